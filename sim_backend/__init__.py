@@ -1,0 +1,1 @@
+"""The drone that is not there: vehicle models, firmware behaviour, emulator servers."""

@@ -1,0 +1,41 @@
+"""Shared fixtures: where the golden inputs from ``../shared`` are, skipping when they are absent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SHARED_DIR = REPO_ROOT.parent / "shared"
+
+
+def _require(path: Path) -> Path:
+    if not path.exists():
+        pytest.skip(f"{path} is absent: this test reads real captures/data from ../shared")
+    return path
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    return _require(SHARED_DIR)
+
+
+@pytest.fixture(scope="session")
+def ardrone_vectors() -> Path:
+    return _require(SHARED_DIR / "vectors" / "ardrone")
+
+
+@pytest.fixture(scope="session")
+def natnet_vectors() -> Path:
+    return _require(SHARED_DIR / "vectors" / "natnet")
+
+
+@pytest.fixture(scope="session")
+def cea_data() -> Path:
+    return _require(SHARED_DIR / "data" / "cea2013")
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
