@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 from groundstation import __version__
 from groundstation.errors import MissionFailure, UserError
+from sim_backend.configfile import ConfigFileError
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -49,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return int(args.func(args))
-    except UserError as exc:
+    except (UserError, ConfigFileError) as exc:
         print(f"groundstation {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except MissionFailure as exc:
