@@ -77,9 +77,7 @@ def config_from_mapping(
         raise ConfigFileError(file, "version", f"missing; expected one of {list(versions)}")
     version = data["version"]
     if isinstance(version, bool) or version not in versions:
-        raise ConfigFileError(
-            file, "version", f"got {_show(version)}, expected one of {list(versions)}"
-        )
+        raise ConfigFileError(file, "version", f"got {_show(version)}, expected one of {list(versions)}")
     body = {k: v for k, v in data.items() if k != "version"}
     if section is not None:
         extra = sorted(str(k) for k in body if k != section)
@@ -87,8 +85,8 @@ def config_from_mapping(
             raise ConfigFileError(file, extra[0], f"unknown key; expected only {section!r}")
         if section not in body:
             raise ConfigFileError(file, section, "missing")
-        return build(cls, body[section], file=file, path=section)
-    return build(cls, body, file=file, path="")
+        return typing.cast(T, build(cls, body[section], file=file, path=section))
+    return typing.cast(T, build(cls, body, file=file, path=""))
 
 
 def build(tp: Any, value: Any, *, file: str, path: str) -> Any:
@@ -116,9 +114,7 @@ def build(tp: Any, value: Any, *, file: str, path: str) -> Any:
     if origin is typing.Literal:
         choices = typing.get_args(tp)
         if value not in choices or isinstance(value, bool) != isinstance(choices[0], bool):
-            raise ConfigFileError(
-                file, path, f"got {_show(value)}, expected one of {list(choices)}"
-            )
+            raise ConfigFileError(file, path, f"got {_show(value)}, expected one of {list(choices)}")
         return value
     if origin in (tuple, list):
         if not isinstance(value, list | tuple):
@@ -126,9 +122,7 @@ def build(tp: Any, value: Any, *, file: str, path: str) -> Any:
         args = typing.get_args(tp)
         if origin is tuple and args and args[-1] is not Ellipsis:
             if len(value) != len(args):
-                raise ConfigFileError(
-                    file, path, f"got {len(value)} items, expected exactly {len(args)}"
-                )
+                raise ConfigFileError(file, path, f"got {len(value)} items, expected exactly {len(args)}")
             items = [
                 build(a, v, file=file, path=f"{path}[{i}]")
                 for i, (a, v) in enumerate(zip(args, value, strict=True))
