@@ -1,0 +1,755 @@
+"""AT commands of the AR.Drone 2.0 (UDP 5556): typed values, encoder and a tolerant decoder.
+
+Formats follow the SDK's ``at_msgs.h`` as summarised in ``shared/reference/ardrone-protocol.md``
+section 2: ``AT*NAME=seq[,arg]...\\r``; ints in decimal, strings in double quotes (no escaping),
+floats as the IEEE-754 single bit pattern read as a signed int32 and printed in decimal.
+
+Commands are frozen dataclasses without a sequence number: the number is assigned when a datagram
+is built (:class:`AtEncoder`), and the decoder returns it beside the command
+(:class:`SequencedCommand`). The decoder is written for the emulator side and accepts the sloppy
+inputs real clients produce (section 2.1); it never raises, it reports.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from ardrone_proto.constants import (
+    AT_MAX_DATAGRAM_BYTES,
+    REF_BASE,
+    REF_EMERGENCY_BIT,
+    REF_TAKEOFF_BIT,
+    PcmdFlag,
+)
+from ardrone_proto.errors import AtDecodeError, AtEncodeError
+
+__all__ = [
+    "Anim",
+    "AtCommand",
+    "AtDatagram",
+    "AtEncoder",
+    "AtUnknownCommandError",
+    "Calib",
+    "Comwdg",
+    "Config",
+    "ConfigIds",
+    "Ctrl",
+    "Ftrim",
+    "Led",
+    "Misc",
+    "Pcmd",
+    "PcmdMag",
+    "Pmode",
+    "Pwm",
+    "Ref",
+    "SequencedCommand",
+    "decode_command",
+    "decode_datagram",
+    "encode_command",
+    "float_to_int32",
+    "int32_to_float",
+]
+
+INT32_MIN = -(2**31)
+INT32_MAX = 2**31 - 1
+UINT32_MAX = 2**32 - 1
+SEQ_MAX = UINT32_MAX
+
+_F32 = struct.Struct("<f")
+_I32 = struct.Struct("<i")
+_U32 = struct.Struct("<I")
+
+_REF_KNOWN_BITS = REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
+
+
+class AtUnknownCommandError(AtDecodeError):
+    """A well-formed command whose name this codec does not know (``name`` holds it)."""
+
+    def __init__(self, name: str, text: str = "") -> None:
+        super().__init__(f"unknown AT command {name!r}", text)
+        self.name = name
+
+
+# --- float-as-int32 ---------------------------------------------------------------------------
+
+
+def float_to_int32(x: float) -> int:
+    """The float32 bit pattern of ``x`` read as a signed int32 (0.5 -> 1056964608)."""
+    if not math.isfinite(x):
+        raise AtEncodeError(f"float argument must be finite, got {x!r}")
+    try:
+        packed = _F32.pack(x)
+    except OverflowError as exc:
+        raise AtEncodeError(f"float argument {x!r} is out of float32 range") from exc
+    value: int = _I32.unpack(packed)[0]
+    return value
+
+
+def int32_to_float(i: int) -> float:
+    """Inverse of :func:`float_to_int32`; also accepts the unsigned spelling (0..2**32-1)."""
+    if not INT32_MIN <= i <= UINT32_MAX:
+        raise AtDecodeError(f"float-as-int32 argument {i} is out of the 32-bit range")
+    value: float = _F32.unpack(_U32.pack(i & UINT32_MAX))[0]
+    return value
+
+
+def _to_f32(x: float) -> float:
+    """Round to the float32 the wire carries, so that decode(encode(cmd)) == cmd."""
+    value: float = _F32.unpack(_F32.pack(x))[0]
+    return value
+
+
+# --- validation helpers --------------------------------------------------------------------
+
+
+def _check_int(name: str, value: object, low: int = INT32_MIN, high: int = INT32_MAX) -> int:
+    # bool is an int subclass; a True flag or mode is always a caller's mistake.
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise AtEncodeError(f"{name} must be an int, got {value!r}")
+    if not low <= value <= high:
+        raise AtEncodeError(f"{name} = {value} is outside [{low}, {high}]")
+    return int(value)
+
+
+def _check_unit_float(name: str, value: object) -> float:
+    """A PCMD fraction: finite, clamped to [-1, 1], rounded to float32."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise AtEncodeError(f"{name} must be a float, got {value!r}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise AtEncodeError(f"{name} must be finite, got {x!r}")
+    return _to_f32(min(1.0, max(-1.0, x)))
+
+
+def _check_float(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise AtEncodeError(f"{name} must be a float, got {value!r}")
+    x = float(value)
+    float_to_int32(x)  # raises AtEncodeError for NaN, Inf, or beyond float32
+    return _to_f32(x)
+
+
+def _check_string(name: str, value: object) -> str:
+    # The wire has no escaping: a quote, CR or LF would end the argument or the command.
+    if not isinstance(value, str):
+        raise AtEncodeError(f"{name} must be a str, got {value!r}")
+    for ch in value:
+        if ch == '"' or not " " <= ch <= "~":
+            raise AtEncodeError(f"{name} contains {ch!r}: AT strings are printable ASCII without '\"'")
+    return value
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)
+
+
+def _fmt_f(x: float) -> str:
+    return str(_I32.unpack(_F32.pack(x))[0])
+
+
+# --- commands ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Ref:
+    """``AT*REF``: take-off (bit 9 held), emergency (bit 8), on the always-set base 0x11540000.
+
+    ``other_bits`` keeps whatever else a client set (bits 0-7, a partial base), so that decoding
+    any REF and encoding it again gives the same number.
+    """
+
+    takeoff: bool = False
+    emergency: bool = False
+    base_bits: bool = True
+    other_bits: int = 0
+    name: ClassVar[str] = "REF"
+
+    def __post_init__(self) -> None:
+        _set(self, "takeoff", bool(self.takeoff))
+        _set(self, "emergency", bool(self.emergency))
+        _set(self, "base_bits", bool(self.base_bits))
+        other = _check_int("other_bits", self.other_bits, 0, UINT32_MAX)
+        if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
+            raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
+        if (other & REF_BASE) == REF_BASE or (self.base_bits and other & REF_BASE):
+            raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
+
+    @property
+    def value(self) -> int:
+        v = self.other_bits
+        if self.base_bits:
+            v |= REF_BASE
+        if self.takeoff:
+            v |= REF_TAKEOFF_BIT
+        if self.emergency:
+            v |= REF_EMERGENCY_BIT
+        return v
+
+    @classmethod
+    def from_value(cls, value: int) -> Ref:
+        """Read a REF input word; a word without the base bits still gives takeoff/emergency."""
+        v = value & UINT32_MAX  # some clients may print the word as a negative int32
+        base = (v & REF_BASE) == REF_BASE
+        return cls(
+            takeoff=bool(v & REF_TAKEOFF_BIT),
+            emergency=bool(v & REF_EMERGENCY_BIT),
+            base_bits=base,
+            other_bits=v & ~(_REF_KNOWN_BITS if base else REF_EMERGENCY_BIT | REF_TAKEOFF_BIT),
+        )
+
+    def wire_args(self) -> str:
+        return f",{self.value}"
+
+
+@dataclass(frozen=True)
+class Pcmd:
+    """``AT*PCMD``: flag (``PcmdFlag`` bits; 0 = hover) and four fractions clamped to [-1, 1].
+
+    Values are stored as the float32 the wire carries; NaN/Inf raise ``AtEncodeError``.
+    """
+
+    flag: int
+    roll: float
+    pitch: float
+    gaz: float
+    yaw: float
+    name: ClassVar[str] = "PCMD"
+
+    def __post_init__(self) -> None:
+        _set(self, "flag", _check_int("flag", self.flag))
+        for f in ("roll", "pitch", "gaz", "yaw"):
+            _set(self, f, _check_unit_float(f, getattr(self, f)))
+
+    @classmethod
+    def hover(cls) -> Pcmd:
+        """Flag 0: the drone ignores the values and holds its position."""
+        return cls(0, 0.0, 0.0, 0.0, 0.0)
+
+    @classmethod
+    def progressive(
+        cls, roll: float, pitch: float, gaz: float, yaw: float, *, combined_yaw: bool = False
+    ) -> Pcmd:
+        """Flag 1 (progressive), optionally with bit 1 (combined yaw)."""
+        flag = PcmdFlag.PROGRESSIVE | (PcmdFlag.COMBINED_YAW if combined_yaw else 0)
+        return cls(int(flag), roll, pitch, gaz, yaw)
+
+    def wire_args(self) -> str:
+        return f",{self.flag},{_fmt_f(self.roll)},{_fmt_f(self.pitch)},{_fmt_f(self.gaz)},{_fmt_f(self.yaw)}"
+
+
+@dataclass(frozen=True)
+class PcmdMag:
+    """``AT*PCMD_MAG``: PCMD plus the controller's heading psi and its accuracy, both in [-1, 1]."""
+
+    flag: int
+    roll: float
+    pitch: float
+    gaz: float
+    yaw: float
+    psi: float
+    psi_accuracy: float
+    name: ClassVar[str] = "PCMD_MAG"
+
+    def __post_init__(self) -> None:
+        _set(self, "flag", _check_int("flag", self.flag))
+        for f in ("roll", "pitch", "gaz", "yaw", "psi", "psi_accuracy"):
+            _set(self, f, _check_unit_float(f, getattr(self, f)))
+
+    def wire_args(self) -> str:
+        values = (self.roll, self.pitch, self.gaz, self.yaw, self.psi, self.psi_accuracy)
+        return f",{self.flag}," + ",".join(_fmt_f(v) for v in values)
+
+
+@dataclass(frozen=True)
+class Ftrim:
+    """``AT*FTRIM``: flat trim, on the ground only."""
+
+    name: ClassVar[str] = "FTRIM"
+
+    def wire_args(self) -> str:
+        return ""
+
+
+@dataclass(frozen=True)
+class Calib:
+    """``AT*CALIB``: calibrate a device (0 = magnetometer), in flight only."""
+
+    device: int = 0
+    name: ClassVar[str] = "CALIB"
+
+    def __post_init__(self) -> None:
+        _set(self, "device", _check_int("device", self.device))
+
+    def wire_args(self) -> str:
+        return f",{self.device}"
+
+
+@dataclass(frozen=True)
+class Config:
+    """``AT*CONFIG``: set one configuration key; the value is always sent as a quoted string."""
+
+    key: str
+    value: str
+    name: ClassVar[str] = "CONFIG"
+
+    def __post_init__(self) -> None:
+        _check_string("key", self.key)
+        _check_string("value", self.value)
+
+    def wire_args(self) -> str:
+        return f',"{self.key}","{self.value}"'
+
+
+@dataclass(frozen=True)
+class ConfigIds:
+    """``AT*CONFIG_IDS``: the multiconfig ids that must precede CONFIG of non-common keys."""
+
+    session: str
+    profile: str
+    application: str
+    name: ClassVar[str] = "CONFIG_IDS"
+
+    def __post_init__(self) -> None:
+        _check_string("session", self.session)
+        _check_string("profile", self.profile)
+        _check_string("application", self.application)
+
+    def wire_args(self) -> str:
+        return f',"{self.session}","{self.profile}","{self.application}"'
+
+
+@dataclass(frozen=True)
+class Comwdg:
+    """``AT*COMWDG``: reset the communication watchdog."""
+
+    name: ClassVar[str] = "COMWDG"
+
+    def wire_args(self) -> str:
+        return ""
+
+
+@dataclass(frozen=True)
+class Ctrl:
+    """``AT*CTRL``: control-thread request (``CtrlMode``: 4 config dump, 5 ack, 6 custom list)."""
+
+    mode: int
+    arg: int = 0
+    name: ClassVar[str] = "CTRL"
+
+    def __post_init__(self) -> None:
+        _set(self, "mode", _check_int("mode", self.mode))
+        _set(self, "arg", _check_int("arg", self.arg))
+
+    def wire_args(self) -> str:
+        return f",{self.mode},{self.arg}"
+
+
+@dataclass(frozen=True)
+class Led:
+    """``AT*LED``: LED animation (deprecated in 2.0 for CONFIG ``leds:leds_anim``)."""
+
+    anim: int
+    freq_hz: float
+    duration_s: int
+    name: ClassVar[str] = "LED"
+
+    def __post_init__(self) -> None:
+        _set(self, "anim", _check_int("anim", self.anim))
+        _set(self, "freq_hz", _check_float("freq_hz", self.freq_hz))
+        _set(self, "duration_s", _check_int("duration_s", self.duration_s))
+
+    def wire_args(self) -> str:
+        return f",{self.anim},{_fmt_f(self.freq_hz)},{self.duration_s}"
+
+
+@dataclass(frozen=True)
+class Anim:
+    """``AT*ANIM``: flight animation (deprecated in 2.0 for CONFIG ``control:flight_anim``)."""
+
+    anim: int
+    duration_ms: int
+    name: ClassVar[str] = "ANIM"
+
+    def __post_init__(self) -> None:
+        _set(self, "anim", _check_int("anim", self.anim))
+        _set(self, "duration_ms", _check_int("duration_ms", self.duration_ms))
+
+    def wire_args(self) -> str:
+        return f",{self.anim},{self.duration_ms}"
+
+
+# The three below are sent by other clients (SDK start-up, PS-Drone); the ground station never
+# sends them, but they encode too so that tests can replay those clients.
+
+
+@dataclass(frozen=True)
+class Pmode:
+    """``AT*PMODE``: undocumented; the SDK sends mode 2 once at start-up."""
+
+    mode: int
+    name: ClassVar[str] = "PMODE"
+
+    def __post_init__(self) -> None:
+        _set(self, "mode", _check_int("mode", self.mode))
+
+    def wire_args(self) -> str:
+        return f",{self.mode}"
+
+
+@dataclass(frozen=True)
+class Misc:
+    """``AT*MISC``: undocumented; the SDK sends 2,20,2000,3000 once at start-up."""
+
+    a: int
+    b: int
+    c: int
+    d: int
+    name: ClassVar[str] = "MISC"
+
+    def __post_init__(self) -> None:
+        for f in ("a", "b", "c", "d"):
+            _set(self, f, _check_int(f, getattr(self, f)))
+
+    def wire_args(self) -> str:
+        return f",{self.a},{self.b},{self.c},{self.d}"
+
+
+@dataclass(frozen=True)
+class Pwm:
+    """``AT*PWM``: direct motor PWM (PS-Drone ``thrust()``)."""
+
+    m1: int
+    m2: int
+    m3: int
+    m4: int
+    name: ClassVar[str] = "PWM"
+
+    def __post_init__(self) -> None:
+        for f in ("m1", "m2", "m3", "m4"):
+            _set(self, f, _check_int(f, getattr(self, f)))
+
+    def wire_args(self) -> str:
+        return f",{self.m1},{self.m2},{self.m3},{self.m4}"
+
+
+AtCommand = (
+    Ref
+    | Pcmd
+    | PcmdMag
+    | Ftrim
+    | Calib
+    | Config
+    | ConfigIds
+    | Comwdg
+    | Ctrl
+    | Led
+    | Anim
+    | Pmode
+    | Misc
+    | Pwm
+)
+
+
+@dataclass(frozen=True)
+class SequencedCommand:
+    """A decoded command with the sequence number it carried."""
+
+    seq: int
+    command: AtCommand
+
+
+@dataclass(frozen=True)
+class AtDatagram:
+    """Everything read from one AT datagram, in order; nothing in it raised."""
+
+    commands: tuple[SequencedCommand, ...] = ()
+    errors: tuple[AtDecodeError, ...] = ()
+    unknown: tuple[str, ...] = ()
+
+
+# --- encoding -----------------------------------------------------------------------------------
+
+
+def encode_command(cmd: AtCommand, seq: int) -> bytes:
+    """``AT*NAME=seq,args\\r`` as ASCII bytes."""
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= SEQ_MAX:
+        raise AtEncodeError(f"sequence number must be an int in [0, {SEQ_MAX}], got {seq!r}")
+    # Every string argument was checked to be printable ASCII at construction.
+    return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
+
+
+@dataclass
+class AtEncoder:
+    """Assigns consecutive sequence numbers and packs commands into datagrams of <= 1024 bytes.
+
+    A command is never split across datagrams; a single command longer than the limit is an
+    ``AtEncodeError`` and leaves ``next_seq`` untouched (nothing of that batch is numbered).
+    """
+
+    first_seq: int = 1
+    max_datagram_bytes: int = AT_MAX_DATAGRAM_BYTES
+    next_seq: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.first_seq, bool) or not 0 <= self.first_seq <= SEQ_MAX:
+            raise AtEncodeError(f"first_seq must be in [0, {SEQ_MAX}], got {self.first_seq!r}")
+        if self.max_datagram_bytes < 1:
+            raise AtEncodeError("max_datagram_bytes must be positive")
+        self.next_seq = self.first_seq
+
+    def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
+        seq = self.next_seq
+        wires: list[bytes] = []
+        for cmd in commands:
+            wire = encode_command(cmd, seq)
+            if len(wire) > self.max_datagram_bytes:
+                raise AtEncodeError(
+                    f"AT*{cmd.name} is {len(wire)} bytes, over the {self.max_datagram_bytes}-byte datagram"
+                )
+            wires.append(wire)
+            seq += 1
+        datagrams: list[bytes] = []
+        current: list[bytes] = []
+        size = 0
+        for wire in wires:
+            if current and size + len(wire) > self.max_datagram_bytes:
+                datagrams.append(b"".join(current))
+                current, size = [], 0
+            current.append(wire)
+            size += len(wire)
+        if current:
+            datagrams.append(b"".join(current))
+        self.next_seq = seq
+        return datagrams
+
+    def reset(self, first_seq: int = 1) -> None:
+        """Start numbering again (seq 1 always resets the drone's counter)."""
+        self.first_seq = first_seq
+        self.__post_init__()
+
+
+# --- decoding -----------------------------------------------------------------------------------
+
+_DIGITS = frozenset("0123456789")
+_NAME_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
+
+
+def _parse_int(token: str, text: str, low: int = INT32_MIN, high: int = UINT32_MAX) -> int:
+    t = token.strip(" \t")
+    digits = t[1:] if t[:1] in ("-", "+") else t
+    # int() alone would also take "1_0", " 5" or non-ASCII digits; the wire has only [0-9].
+    if not digits or not _DIGITS.issuperset(digits):
+        raise AtDecodeError(f"expected an integer, got {token!r}", text)
+    value = int(t)
+    if not low <= value <= high:
+        raise AtDecodeError(f"integer {value} out of range [{low}, {high}]", text)
+    return value
+
+
+def _parse_float(token: str, text: str) -> float:
+    return int32_to_float(_parse_int(token, text, INT32_MIN, UINT32_MAX))
+
+
+def _parse_str(token: str, text: str) -> str:
+    if len(token) < 2 or token[0] != '"' or token[-1] != '"':
+        raise AtDecodeError(f"expected a quoted string, got {token!r}", text)
+    return token[1:-1]
+
+
+def _split_args(rest: str, text: str) -> list[str]:
+    if '"' not in rest:
+        return rest.split(",")
+    args: list[str] = []
+    start = 0
+    in_quote = False
+    for i, ch in enumerate(rest):
+        if ch == '"':
+            in_quote = not in_quote
+        elif ch == "," and not in_quote:
+            args.append(rest[start:i])
+            start = i + 1
+    if in_quote:
+        raise AtDecodeError("unterminated string", text)
+    args.append(rest[start:])
+    return args
+
+
+def _arity(name: str, args: Sequence[str], n: int, text: str) -> None:
+    if len(args) != n:
+        raise AtDecodeError(f"AT*{name} takes {n} arguments after the sequence number, got {len(args)}", text)
+
+
+def _dec_ref(a: Sequence[str], t: str) -> AtCommand:
+    _arity("REF", a, 1, t)
+    return Ref.from_value(_parse_int(a[0], t))
+
+
+def _dec_pcmd(a: Sequence[str], t: str) -> AtCommand:
+    _arity("PCMD", a, 5, t)
+    f = [_parse_float(x, t) for x in a[1:]]
+    return Pcmd(_parse_int(a[0], t, INT32_MIN, INT32_MAX), f[0], f[1], f[2], f[3])
+
+
+def _dec_pcmd_mag(a: Sequence[str], t: str) -> AtCommand:
+    _arity("PCMD_MAG", a, 7, t)
+    f = [_parse_float(x, t) for x in a[1:]]
+    return PcmdMag(_parse_int(a[0], t, INT32_MIN, INT32_MAX), f[0], f[1], f[2], f[3], f[4], f[5])
+
+
+def _dec_ftrim(a: Sequence[str], t: str) -> AtCommand:
+    _arity("FTRIM", a, 0, t)
+    return Ftrim()
+
+
+def _dec_comwdg(a: Sequence[str], t: str) -> AtCommand:
+    _arity("COMWDG", a, 0, t)
+    return Comwdg()
+
+
+def _i32(x: str, t: str) -> int:
+    return _parse_int(x, t, INT32_MIN, INT32_MAX)
+
+
+def _dec_calib(a: Sequence[str], t: str) -> AtCommand:
+    _arity("CALIB", a, 1, t)
+    return Calib(_i32(a[0], t))
+
+
+def _dec_config(a: Sequence[str], t: str) -> AtCommand:
+    _arity("CONFIG", a, 2, t)
+    return Config(_parse_str(a[0], t), _parse_str(a[1], t))
+
+
+def _dec_config_ids(a: Sequence[str], t: str) -> AtCommand:
+    _arity("CONFIG_IDS", a, 3, t)
+    return ConfigIds(_parse_str(a[0], t), _parse_str(a[1], t), _parse_str(a[2], t))
+
+
+def _dec_ctrl(a: Sequence[str], t: str) -> AtCommand:
+    # cvdrone and afParrotSdk2 send `AT*CTRL=n,0` without the second field.
+    if len(a) == 1:
+        return Ctrl(_i32(a[0], t))
+    _arity("CTRL", a, 2, t)
+    return Ctrl(_i32(a[0], t), _i32(a[1], t))
+
+
+def _dec_led(a: Sequence[str], t: str) -> AtCommand:
+    _arity("LED", a, 3, t)
+    return Led(_i32(a[0], t), _parse_float(a[1], t), _i32(a[2], t))
+
+
+def _dec_anim(a: Sequence[str], t: str) -> AtCommand:
+    _arity("ANIM", a, 2, t)
+    return Anim(_i32(a[0], t), _i32(a[1], t))
+
+
+def _dec_pmode(a: Sequence[str], t: str) -> AtCommand:
+    _arity("PMODE", a, 1, t)
+    return Pmode(_i32(a[0], t))
+
+
+def _dec_misc(a: Sequence[str], t: str) -> AtCommand:
+    _arity("MISC", a, 4, t)
+    return Misc(*(_i32(x, t) for x in a))
+
+
+def _dec_pwm(a: Sequence[str], t: str) -> AtCommand:
+    _arity("PWM", a, 4, t)
+    return Pwm(*(_i32(x, t) for x in a))
+
+
+_DECODERS: dict[str, Callable[[Sequence[str], str], AtCommand]] = {
+    "REF": _dec_ref,
+    "PCMD": _dec_pcmd,
+    "PCMD_MAG": _dec_pcmd_mag,
+    "FTRIM": _dec_ftrim,
+    "CALIB": _dec_calib,
+    "CONFIG": _dec_config,
+    "CONFIG_IDS": _dec_config_ids,
+    "COMWDG": _dec_comwdg,
+    "CTRL": _dec_ctrl,
+    "LED": _dec_led,
+    "ANIM": _dec_anim,
+    "PMODE": _dec_pmode,
+    "MISC": _dec_misc,
+    "PWM": _dec_pwm,
+}
+
+
+def decode_command(text: str) -> SequencedCommand:
+    """Read one command (terminator optional); raises ``AtDecodeError`` (``AtUnknownCommandError``
+    for a well-formed command of an unknown name)."""
+    t = text.strip(" \t\r\n\x00")
+    if not t.startswith("AT*"):
+        raise AtDecodeError("not an AT command (must start with 'AT*')", text)
+    eq = t.find("=", 3)
+    if eq < 0:
+        raise AtDecodeError("missing '=' and sequence number", text)
+    name = t[3:eq]
+    if not name or not _NAME_CHARS.issuperset(name):
+        raise AtDecodeError(f"bad command name {name!r}", text)
+    args = _split_args(t[eq + 1 :], text)
+    if len(args) > 1 and args[-1] == "":
+        args.pop()  # a trailing comma (cvdrone's `AT*FTRIM=5,`)
+    seq = _parse_int(args[0], text, 0, SEQ_MAX)
+    decoder = _DECODERS.get(name)
+    if decoder is None:
+        raise AtUnknownCommandError(name, text)
+    try:
+        command = decoder(args[1:], text)
+    except AtEncodeError as exc:
+        # A value the codec refuses to hold (NaN speed, non-ASCII string) is a bad input here.
+        raise AtDecodeError(str(exc), text) from exc
+    return SequencedCommand(seq, command)
+
+
+def _split_commands(piece: str) -> list[str]:
+    """Split a terminator-free piece at every ``AT*`` outside quotes (commands glued together)."""
+    if piece.find("AT*", 1) < 0:
+        return [piece]
+    parts: list[str] = []
+    start = 0
+    in_quote = False
+    i = 0
+    n = len(piece)
+    while i < n:
+        ch = piece[i]
+        if ch == '"':
+            in_quote = not in_quote
+        elif not in_quote and i > start and ch == "A" and piece.startswith("AT*", i):
+            parts.append(piece[start:i])
+            start = i
+        i += 1
+    parts.append(piece[start:])
+    return parts
+
+
+def decode_datagram(data: bytes) -> AtDatagram:
+    """Every command of one datagram; never raises.
+
+    Terminators CR, LF, CRLF and NUL are all accepted, blank pieces (a bare ``\\r``) skipped,
+    unknown commands skipped and listed in ``unknown``, unreadable ones reported in ``errors``.
+    """
+    try:
+        text = bytes(data).decode("utf-8", errors="replace")
+    except TypeError:
+        return AtDatagram(errors=(AtDecodeError(f"datagram must be bytes, got {type(data).__name__}"),))
+    commands: list[SequencedCommand] = []
+    errors: list[AtDecodeError] = []
+    unknown: list[str] = []
+    for line in text.replace("\n", "\r").replace("\x00", "\r").split("\r"):
+        line = line.strip(" \t")
+        if not line:
+            continue
+        for piece in _split_commands(line):
+            try:
+                commands.append(decode_command(piece))
+            except AtUnknownCommandError as exc:
+                unknown.append(exc.name)
+            except AtDecodeError as exc:
+                errors.append(exc)
+    return AtDatagram(tuple(commands), tuple(errors), tuple(unknown))
