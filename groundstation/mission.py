@@ -1,0 +1,185 @@
+"""Mission files: a versioned YAML route (checkpoints), limits, fence and the controller to fly it.
+
+A mission file looks like ``configs/missions/cea2012.yaml``::
+
+    version: 1
+    kind: mission            # optional; lets ``groundstation validate`` tell file kinds apart
+    name: cea2012
+    checkpoints: [[0, 0], [12, 0], ...]   # world frame, metres; the first one is the start
+    checkpoint_radius_m: 0.1
+    altitude_m: 1.0
+    limits: {vx_max_mps: 3.3, vy_max_mps: 2.2, ax_max_mps2: 2.0, ay_max_mps2: 0.9}
+    controller: high_precision            # configs/controllers/<name>.yaml, or a path
+    design_model: configs/models/paper_fig6.yaml
+    drone: {euler_angle_max_rad: 0.21, ...}
+    mocap: {...}                           # groundstation.mocap.MocapConfig
+    safety: {..., geofence: {x_min_m: ..., margin_m: 0.5}}   # groundstation.safety.SafetyConfig
+
+Relative paths (``controller`` given as a path, ``design_model``) are resolved against the mission
+file's directory first and then against the repository root, so both the shipped files (which name
+``configs/...``) and a user's files next to their mission work.
+
+The geofence is the ``safety.geofence`` box (one fence, read by the supervisor and checked here).
+Cross-field checks happen at load time: at least two checkpoints, no two consecutive identical ones,
+every checkpoint inside the fence, the altitude inside the fence and under ``drone.altitude_max_m``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Literal
+
+from groundstation.safety import Geofence, SafetyConfig
+from sim_backend.configfile import config_from_mapping, read_yaml
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+CONTROLLERS_DIR = REPO_ROOT / "configs" / "controllers"
+DEFAULT_DESIGN_MODEL = "configs/models/paper_fig6.yaml"
+
+Point = tuple[float, float]
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0.0:
+        raise ValueError(f"{name}: got {value!r}, expected a positive number")
+
+
+@dataclasses.dataclass(frozen=True)
+class KinematicLimits:
+    """Per-axis (world x/y) box limits of the vehicle that the planner must respect.
+
+    Defaults are the paper's values (Sect. 5): 3.3 / 2.2 m/s and 2.0 / 0.9 m/s².
+    """
+
+    vx_max_mps: float = 3.3
+    vy_max_mps: float = 2.2
+    ax_max_mps2: float = 2.0
+    ay_max_mps2: float = 0.9
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            _positive(field.name, getattr(self, field.name))
+
+
+@dataclasses.dataclass(frozen=True)
+class DroneSettings:
+    """Drone configuration sent before take-off (same names and units as ``VehicleLimits``)."""
+
+    euler_angle_max_rad: float = 0.2094
+    control_vz_max_mps: float = 0.7
+    control_yaw_radps: float = 1.745
+    altitude_max_m: float = 3.0
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            _positive(field.name, getattr(self, field.name))
+        # SDK ranges (reference: ardrone-protocol, configuration keys).
+        if self.euler_angle_max_rad > 0.52:
+            raise ValueError(f"euler_angle_max_rad: got {self.euler_angle_max_rad!r}, expected <= 0.52")
+        if not 0.2 <= self.control_vz_max_mps <= 2.0:
+            raise ValueError(f"control_vz_max_mps: got {self.control_vz_max_mps!r}, expected 0.2 ... 2.0")
+        if not 0.7 <= self.control_yaw_radps <= 6.11:
+            raise ValueError(f"control_yaw_radps: got {self.control_yaw_radps!r}, expected 0.7 ... 6.11")
+
+
+@dataclasses.dataclass(frozen=True)
+class Mission:
+    """A validated mission. ``checkpoints[0]`` is the start; the targets are ``checkpoints[1:]``."""
+
+    name: str
+    checkpoints: tuple[Point, ...]
+    altitude_m: float = 1.0
+    checkpoint_radius_m: float = 0.1
+    limits: KinematicLimits = dataclasses.field(default_factory=KinematicLimits)
+    controller: str = "high_precision"
+    design_model: str = DEFAULT_DESIGN_MODEL
+    drone: DroneSettings = dataclasses.field(default_factory=DroneSettings)
+    safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
+    kind: Literal["mission"] = "mission"
+    # Where the file was read from (for resolving relative paths); not a YAML key.
+    source: Path | None = dataclasses.field(default=None, compare=False, init=False)
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ValueError("name: got '', expected a non-empty string")
+        _positive("checkpoint_radius_m", self.checkpoint_radius_m)
+        _positive("altitude_m", self.altitude_m)
+        if len(self.checkpoints) < 2:
+            raise ValueError(
+                f"checkpoints: got {len(self.checkpoints)} point(s), expected at least 2 (start and a target)"
+            )
+        for i in range(1, len(self.checkpoints)):
+            a, b = self.checkpoints[i - 1], self.checkpoints[i]
+            if math.dist(a, b) < 1e-9:
+                raise ValueError(
+                    f"checkpoints: points {i - 1} and {i} are both {list(b)}, expected consecutive "
+                    "checkpoints to differ"
+                )
+        fence = self.geofence
+        for i, (x, y) in enumerate(self.checkpoints):
+            if not (fence.x_min_m <= x <= fence.x_max_m and fence.y_min_m <= y <= fence.y_max_m):
+                raise ValueError(
+                    f"checkpoints: point {i} = {[x, y]} is outside the geofence "
+                    f"x [{fence.x_min_m}, {fence.x_max_m}], y [{fence.y_min_m}, {fence.y_max_m}] "
+                    "(safety.geofence); expected every checkpoint inside it"
+                )
+        if not fence.z_min_m < self.altitude_m < fence.z_max_m:
+            raise ValueError(
+                f"altitude_m: got {self.altitude_m!r}, expected inside the geofence z "
+                f"({fence.z_min_m}, {fence.z_max_m}) (safety.geofence)"
+            )
+        if self.altitude_m > self.drone.altitude_max_m:
+            raise ValueError(
+                f"altitude_m: got {self.altitude_m!r}, expected at most drone.altitude_max_m "
+                f"= {self.drone.altitude_max_m}"
+            )
+
+    @property
+    def geofence(self) -> Geofence:
+        """The fence lives in the safety section, the one place the supervisor reads it from."""
+        return self.safety.geofence
+
+    @property
+    def start(self) -> Point:
+        return self.checkpoints[0]
+
+    @property
+    def path_length_m(self) -> float:
+        return sum(math.dist(a, b) for a, b in zip(self.checkpoints, self.checkpoints[1:], strict=False))
+
+    def controller_path(self) -> Path:
+        return resolve_controller_path(self.controller, base=self._base())
+
+    def design_model_path(self) -> Path:
+        return _resolve_path(self.design_model, base=self._base())
+
+    def _base(self) -> Path | None:
+        return self.source.parent if self.source is not None else None
+
+
+def _resolve_path(name: str, base: Path | None) -> Path:
+    path = Path(name)
+    if path.is_absolute():
+        return path
+    if base is not None and (base / path).exists():
+        return base / path
+    return REPO_ROOT / path
+
+
+def resolve_controller_path(path_or_name: str | Path, base: Path | None = None) -> Path:
+    """A bare name (no directory, no suffix) is ``configs/controllers/<name>.yaml``; else a path."""
+    text = str(path_or_name)
+    if isinstance(path_or_name, str) and "/" not in text and not text.endswith((".yaml", ".yml")):
+        return CONTROLLERS_DIR / f"{text}.yaml"
+    return _resolve_path(text, base)
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file; raises :class:`ConfigFileError` naming file and key path."""
+    file = str(path)
+    data = read_yaml(path)
+    mission = config_from_mapping(data, Mission, file=file)
+    object.__setattr__(mission, "source", Path(path).resolve())
+    return mission
