@@ -1,0 +1,452 @@
+"""A fake OptiTrack Motive: streams the emulated drone's true pose as NatNet 3.0 or 4.1.
+
+Two layers (sans-I/O core, thin socket shell), following ``shared/reference/natnet-protocol.md``:
+
+``FakeMotive(config)`` - no sockets, no clock:
+
+- ``handle_command(data, source, now) -> list[bytes]``: replies to send back to ``source`` (a
+  client's command socket). NAT_CONNECT (any payload: empty, 264-byte sSender, "Ping...") ->
+  SERVERINFO; NAT_REQUEST_MODELDEF -> MODELDEF (one rigid body, zero markers, offset 0, because
+  libmotioncapture adds the offset to the position); NAT_REQUEST (``Bitstream,X.Y``,
+  ``TimelinePlay`` ...) -> NAT_RESPONSE code 0, the stream version is kept; NAT_KEEPALIVE ->
+  nothing; NAT_DISCONNECT -> forgets the client; unknown ids -> NAT_UNRECOGNIZED_REQUEST.
+- ``step(now, truth) -> list[bytes]``: frame datagrams due at ``now``. ``truth`` is the world pose
+  ``(t, x, y, z, qx, qy, qz, qw)`` (a :class:`TruthPose` or any 8-sequence) sampled at ``now``;
+  a frame is taken every ``1/rate_hz`` seconds of ``now``, delayed by ``latency_s``, dropped with
+  ``dropout_probability``, and flagged tracking-invalid inside ``invalid_windows``.
+- ``get_timer() -> float | None``: when ``step`` next has something to do.
+- ``unicast_targets(own_data_address) -> list[(ip, port)]``: where unicast frames go.
+
+``MotiveServer(config)`` - the sockets: ``open()`` binds a command socket and a data socket (on
+127.0.0.1 by default, ports from the config, 0 = ephemeral; SERVERINFO then advertises the real
+port), ``poll(now, truth)`` answers commands and sends due frames without blocking,
+``serve_for(duration_s, truth_fn)`` is a bounded loop for tests, ``close()``.
+
+Frame of reference (the one convention the ground station's ``groundstation.mocap`` inverts):
+the emulator's world is x forward, y left, z up. Real Motive streams **Y-up** by default, so with
+``z_up=False`` the streamed coordinates are
+
+    (X, Y, Z)_motive = (x, z, -y)_world        (qx, qy, qz, qw)_motive = (qx, qz, -qy, qw)_world
+
+(a proper rotation of -90 deg about x; the quaternion's vector part rotates like a position, so a
+level drone at yaw 0 reports the identity, as a Motive rigid body created level does). With
+``z_up=True`` (Motive's "Z-up" streaming option) the world pose is streamed unchanged.
+Positions are in metres, as NatNet streams them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import select
+import socket
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+from ardrone_proto import natnet
+from ardrone_proto.errors import NatNetError
+from ardrone_proto.natnet import (
+    DEFAULT_COMMAND_PORT,
+    DEFAULT_DATA_PORT,
+    DEFAULT_MULTICAST_GROUP,
+    FrameOfData,
+    MessageId,
+    NatNetVersion,
+    RigidBody,
+    RigidBodyDescription,
+    ServerInfo,
+)
+
+__all__ = ["FakeMotive", "MotiveConfig", "MotiveCounters", "MotiveServer", "TruthPose", "world_to_motive"]
+
+Address = tuple[str, int]
+
+
+@dataclass(frozen=True)
+class TruthPose:
+    """The true pose in the emulator's world frame (x forward, y left, z up), metres."""
+
+    t: float
+    x: float
+    y: float
+    z: float
+    qx: float = 0.0
+    qy: float = 0.0
+    qz: float = 0.0
+    qw: float = 1.0
+
+    @classmethod
+    def of(cls, value: TruthPose | Sequence[float]) -> TruthPose:
+        if isinstance(value, TruthPose):
+            return value
+        if len(value) != 8:
+            raise ValueError(f"truth pose must be (t, x, y, z, qx, qy, qz, qw), got {len(value)} values")
+        return cls(*(float(v) for v in value))
+
+
+def world_to_motive(pose: TruthPose, z_up: bool) -> tuple[float, float, float, float, float, float, float]:
+    """World (z up) -> streamed (x, y, z, qx, qy, qz, qw); see the module docstring."""
+    if z_up:
+        return (pose.x, pose.y, pose.z, pose.qx, pose.qy, pose.qz, pose.qw)
+    return (pose.x, pose.z, -pose.y, pose.qx, pose.qz, -pose.qy, pose.qw)
+
+
+@dataclass(frozen=True)
+class MotiveConfig:
+    """What the fake Motive streams and how. Ports 0 mean "ephemeral" (MotiveServer only)."""
+
+    natnet_version: Literal["3.0", "4.1"] = "3.0"
+    rigid_body_id: int = 1
+    rigid_body_name: str = "ardrone"
+    rate_hz: float = 100.0
+    position_noise_std_m: float = 0.0
+    latency_s: float = 0.0
+    dropout_probability: float = 0.0
+    invalid_windows: tuple[tuple[float, float], ...] = ()  # [start, end) in `now` seconds
+    seed: int = 0
+    z_up: bool = False
+    delivery: Literal["multicast", "unicast", "both"] = "multicast"
+    multicast_group: str = DEFAULT_MULTICAST_GROUP
+    command_port: int = DEFAULT_COMMAND_PORT
+    data_port: int = DEFAULT_DATA_PORT
+    high_res_clock_hz: int = 10_000_000
+    app_name: str = "Motive"
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.rigid_body_id < 2**31:
+            raise ValueError(f"rigid_body_id: must be in 0..2**31-1, got {self.rigid_body_id}")
+        if not self.rigid_body_name or "\0" in self.rigid_body_name:
+            raise ValueError("rigid_body_name: must be a non-empty name without NUL")
+        if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1000):
+            raise ValueError(f"rate_hz: must be in (0, 1000], got {self.rate_hz}")
+        if not (math.isfinite(self.position_noise_std_m) and self.position_noise_std_m >= 0):
+            raise ValueError(f"position_noise_std_m: must be >= 0, got {self.position_noise_std_m}")
+        if not (math.isfinite(self.latency_s) and 0 <= self.latency_s <= 10):
+            raise ValueError(f"latency_s: must be in [0, 10], got {self.latency_s}")
+        if not 0 <= self.dropout_probability < 1:
+            raise ValueError(f"dropout_probability: must be in [0, 1), got {self.dropout_probability}")
+        for start, end in self.invalid_windows:
+            if not (math.isfinite(start) and math.isfinite(end) and start < end):
+                raise ValueError(
+                    f"invalid_windows: each window must be [start, end) with start < end, got {(start, end)}"
+                )
+        for name in ("command_port", "data_port"):
+            port = getattr(self, name)
+            if not 0 <= port <= 65535:
+                raise ValueError(f"{name}: must be in 0..65535, got {port}")
+        if self.high_res_clock_hz <= 0:
+            raise ValueError(f"high_res_clock_hz: must be > 0, got {self.high_res_clock_hz}")
+        parts = self.multicast_group.split(".")
+        if (
+            len(parts) != 4
+            or not all(p.isdigit() and int(p) < 256 for p in parts)
+            or not (224 <= int(parts[0]) <= 239)
+        ):
+            raise ValueError(f"multicast_group: not an IPv4 multicast address: {self.multicast_group!r}")
+
+    @property
+    def version(self) -> NatNetVersion:
+        return NatNetVersion.parse(self.natnet_version)
+
+
+@dataclass
+class MotiveCounters:
+    commands: int = 0
+    bad_commands: int = 0
+    frames_sampled: int = 0
+    frames_dropped: int = 0
+    frames_invalid: int = 0
+    frames_emitted: int = 0
+
+
+@dataclass
+class _Client:
+    got_modeldef: bool = False
+    last_seen: float = 0.0
+
+
+@dataclass
+class FakeMotive:
+    """Sans-I/O fake Motive server (see the module docstring)."""
+
+    config: MotiveConfig
+    counters: MotiveCounters = field(default_factory=MotiveCounters)
+
+    def __post_init__(self) -> None:
+        self._version = self.config.version
+        self._rng = random.Random(self.config.seed)
+        self._period = 1.0 / self.config.rate_hz
+        self._next_sample: float | None = None
+        self._frame_number = 0
+        self._pending: list[tuple[float, bytes]] = []  # (release time, datagram), in order
+        self._last_frame: bytes | None = None
+        self.clients: dict[Address, _Client] = {}
+
+    # --- command channel ---------------------------------------------------------------------
+
+    @property
+    def server_info(self) -> ServerInfo:
+        return ServerInfo(
+            app_name=self.config.app_name,
+            app_version=NatNetVersion(3, 1) if self._version.major >= 4 else NatNetVersion(2, 1),
+            natnet_version=self._version,
+            high_res_clock_hz=self.config.high_res_clock_hz,
+            data_port=self.config.data_port,
+            is_multicast=self.config.delivery != "unicast",
+            multicast_group=self.config.multicast_group,
+        )
+
+    def modeldef(self) -> bytes:
+        body = RigidBodyDescription(self.config.rigid_body_name, self.config.rigid_body_id)
+        return natnet.encode_modeldef([body], self._version)
+
+    def handle_command(self, data: bytes, source: Address, now: float) -> list[bytes]:
+        """Replies for one datagram received on the command port from ``source``."""
+        try:
+            message = natnet.decode_packet(data, self._version)
+        except NatNetError:
+            self.counters.bad_commands += 1
+            return []
+        self.counters.commands += 1
+        client = self.clients.get(source)
+        if client is not None:
+            client.last_seen = now
+        if isinstance(message, natnet.Connect):
+            self.clients.setdefault(source, _Client(last_seen=now))
+            return [natnet.encode_server_info(self.server_info)]
+        if isinstance(message, natnet.RequestModelDef):
+            # Frames go to a unicast client only once it has had this reply: libmotioncapture reads
+            # the next datagram on its command socket as the MODELDEF.
+            self.clients.setdefault(source, _Client(last_seen=now)).got_modeldef = True
+            return [self.modeldef()]
+        if isinstance(message, natnet.Request):
+            return [natnet.encode_response(0)]
+        if isinstance(message, natnet.RequestFrameOfData):
+            return [self._last_frame] if self._last_frame is not None else []
+        if isinstance(message, natnet.KeepAlive):
+            return []
+        if isinstance(message, natnet.Disconnect):
+            self.clients.pop(source, None)
+            return []
+        if isinstance(message, natnet.UnknownMessage):
+            return [natnet.encode_packet(MessageId.NAT_UNRECOGNIZED_REQUEST)]
+        return []  # server-to-client messages sent to us: nothing to say
+
+    def unicast_targets(self, own_data_address: Address | None = None) -> list[Address]:
+        """Each client that got MODELDEF, at ``client_ip:DataPort`` and at its command address.
+
+        ``own_data_address`` (the server's data socket) is left out: on a single host
+        ``client_ip:DataPort`` is that socket, and sending to it would only loop back to ourselves.
+        """
+        if self.config.delivery == "multicast":
+            return []
+        targets: list[Address] = []
+        for address, client in self.clients.items():
+            if not client.got_modeldef:
+                continue
+            for target in ((address[0], self.config.data_port), address):
+                if target != own_data_address and target not in targets:
+                    targets.append(target)
+        return targets
+
+    # --- data channel ------------------------------------------------------------------------
+
+    def _invalid_at(self, now: float) -> bool:
+        return any(start <= now < end for start, end in self.config.invalid_windows)
+
+    def _sample(self, now: float, truth: TruthPose) -> None:
+        self._frame_number += 1
+        self.counters.frames_sampled += 1
+        x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
+        std = self.config.position_noise_std_m
+        if std > 0:
+            x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
+        valid = not self._invalid_at(now)
+        if not valid:
+            # Motive keeps streaming the body with the valid bit clear; its numbers mean nothing.
+            self.counters.frames_invalid += 1
+            x = y = z = qx = qy = qz = 0.0
+            qw = 1.0
+        clock = self.config.high_res_clock_hz
+        exposure = max(0, round(truth.t * clock))
+        transmit = exposure + round(self.config.latency_s * clock)
+        frame = FrameOfData(
+            frame_number=self._frame_number,
+            rigid_bodies=(RigidBody(self.config.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),),
+            timestamp_s=truth.t,
+            cam_mid_exposure=exposure,
+            cam_data_received=transmit,
+            transmit=transmit,
+        )
+        datagram = natnet.encode_frame(frame, self._version)
+        self._last_frame = datagram
+        # The dropout draw happens for every frame, so a seed gives the same loss pattern whatever
+        # the noise setting.
+        if self._rng.random() < self.config.dropout_probability:
+            self.counters.frames_dropped += 1
+            return
+        self._pending.append((now + self.config.latency_s, datagram))
+
+    def step(self, now: float, truth: TruthPose | Sequence[float] | None) -> list[bytes]:
+        """Sample a frame if one is due at ``now`` and return the frames whose latency has passed."""
+        if truth is not None:
+            pose = TruthPose.of(truth)
+            if self._next_sample is None:
+                self._next_sample = now
+            if now >= self._next_sample:
+                self._sample(now, pose)
+                # Stay on the rate grid; after a long gap resume from now instead of bursting.
+                self._next_sample += self._period
+                if self._next_sample <= now:
+                    self._next_sample = now + self._period
+        due = [d for t, d in self._pending if t <= now]
+        self._pending = [(t, d) for t, d in self._pending if t > now]
+        self.counters.frames_emitted += len(due)
+        return due
+
+    def get_timer(self) -> float | None:
+        times = [t for t, _ in self._pending]
+        if self._next_sample is not None:
+            times.append(self._next_sample)
+        return min(times) if times else None
+
+
+class MotiveServer:
+    """The socket side of :class:`FakeMotive`. Constructing does no I/O; :meth:`open` binds."""
+
+    MAX_DATAGRAMS_PER_POLL = 256
+
+    def __init__(
+        self,
+        config: MotiveConfig,
+        *,
+        host: str = "127.0.0.1",
+        multicast_interface: str = "127.0.0.1",
+    ) -> None:
+        self.config = config
+        self.host = host
+        self.multicast_interface = multicast_interface
+        self.motive: FakeMotive | None = None
+        self._command: socket.socket | None = None
+        self._data: socket.socket | None = None
+        self.send_errors = 0
+        self.datagrams_sent = 0
+
+    def open(self) -> None:
+        if self._command is not None:
+            return
+        command = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        data = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for sock in (command, data):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.setblocking(False)
+            command.bind((self.host, self.config.command_port))
+            # Frames leave from a socket bound to DataPort: libNatNet drops frames sent from elsewhere.
+            data.bind((self.host, self.config.data_port))
+            data.setsockopt(
+                socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(self.multicast_interface)
+            )
+            data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)  # never leaves the host
+            data.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        except OSError:
+            command.close()
+            data.close()
+            raise
+        self._command, self._data = command, data
+        cfg = dataclasses.replace(
+            self.config, command_port=command.getsockname()[1], data_port=data.getsockname()[1]
+        )
+        self.config = cfg
+        self.motive = FakeMotive(cfg)
+
+    def close(self) -> None:
+        for sock in (self._command, self._data):
+            if sock is not None:
+                sock.close()
+        self._command = self._data = None
+
+    def __enter__(self) -> MotiveServer:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def command_address(self) -> Address:
+        return self._sockets()[0].getsockname()  # type: ignore[no-any-return]
+
+    @property
+    def data_address(self) -> Address:
+        return self._sockets()[1].getsockname()  # type: ignore[no-any-return]
+
+    def _sockets(self) -> tuple[socket.socket, socket.socket]:
+        if self._command is None or self._data is None:
+            raise RuntimeError("MotiveServer is not open")
+        return self._command, self._data
+
+    def _send(self, sock: socket.socket, datagram: bytes, target: Address) -> None:
+        try:
+            sock.sendto(datagram, target)
+            self.datagrams_sent += 1
+        except OSError:
+            # ICMP "port unreachable" from a vanished unicast client surfaces here; count, go on.
+            self.send_errors += 1
+
+    def poll(self, now: float, truth: TruthPose | Sequence[float] | None = None) -> int:
+        """Answer pending commands, then send the frames due at ``now``; never blocks.
+        Returns the number of frame datagrams handed to the network."""
+        command, data = self._sockets()
+        assert self.motive is not None
+        for _ in range(self.MAX_DATAGRAMS_PER_POLL):
+            try:
+                payload, source = command.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue  # a previous ICMP error reported on this socket
+            for reply in self.motive.handle_command(payload, source, now):
+                self._send(command, reply, source)
+        for _ in range(self.MAX_DATAGRAMS_PER_POLL):
+            try:
+                data.recvfrom(65536)  # nothing should arrive here; drain so it cannot fill up
+            except OSError:
+                break
+        frames = self.motive.step(now, truth)
+        targets = self.motive.unicast_targets(self.data_address)
+        group: Address = (self.config.multicast_group, self.config.data_port)
+        for frame in frames:
+            if self.config.delivery != "unicast":
+                self._send(data, frame, group)
+            for target in targets:
+                self._send(data, frame, target)
+        return len(frames)
+
+    def get_timer(self) -> float | None:
+        return self.motive.get_timer() if self.motive is not None else None
+
+    def serve_for(
+        self,
+        duration_s: float,
+        truth_fn: Callable[[float], TruthPose | Sequence[float] | None],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> int:
+        """Serve in real time for ``duration_s``, asking ``truth_fn(now)`` for the pose each tick.
+        Bounded, single-threaded; returns the number of frames sent."""
+        command, _ = self._sockets()
+        start = clock()
+        deadline = start + duration_s
+        sent = 0
+        while True:
+            now = clock()
+            if now >= deadline:
+                return sent
+            sent += self.poll(now, truth_fn(now))
+            timer = self.get_timer()
+            wait = min(deadline, timer if timer is not None else deadline) - clock()
+            if wait > 0:
+                select.select([command], [], [], min(wait, 0.05))
