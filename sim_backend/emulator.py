@@ -1,0 +1,506 @@
+"""The AR.Drone 2.0 emulator, sans-I/O: firmware + vehicle model + fixed-step physics (+ mocap).
+
+``Emulator(config)`` never touches a socket or a clock. Datagrams come in with
+:meth:`Emulator.receive` (port 5554 = navdata trigger, 5556 = AT commands), go out with
+:meth:`Emulator.datagrams_to_send`, TCP 5559 text with :meth:`Emulator.take_control_output`, and
+time moves only through the ``now`` arguments (:meth:`Emulator.advance`, :meth:`Emulator.get_timer`).
+The same object therefore runs in lockstep (simulated clock, datagrams handed over in memory) and
+behind :class:`sim_backend.server.EmulatorServer` (real clock, sockets), with the same bytes.
+
+Time is kept as an integer physics tick count since the epoch (the ``now`` of the first call), so
+nothing drifts: tick ``k`` is at ``k * physics_dt_s``; navdata goes out every ``13 * 5 ms`` (demo,
+bootstrap) or every ``5 ms`` (full) of ticks, mocap frames every ``1 / mocap_rate_hz``. An input at
+``now`` takes effect from the first tick after it. With ``record_inputs`` every input is logged
+with its time relative to the epoch, and :func:`replay` feeds such a log to a fresh emulator:
+both produce the same navdata bytes, which is how the lockstep/socket equivalence is tested.
+
+Sign conventions at this boundary: the wire speaks the SDK's senses (PCMD roll > 0 = tilt right,
+yaw > 0 = clockwise; navdata phi > 0 = right side down, psi clockwise, vy > 0 = to the right),
+while the models (``sim_backend.models.common``) use the world frame x forward, y left, z up with
+roll > 0 moving towards +y and yaw > 0 counter-clockwise. The emulator negates roll and yaw on the
+way in and phi, psi, vy on the way out, so a client sees the emulated drone exactly as the real one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from ardrone_proto import navdata as nav
+from ardrone_proto.constants import AT_PORT, NAVDATA_PORT, NavdataTag
+from sim_backend.faults import FaultConfig, FaultyLink
+from sim_backend.firmware import Firmware, FirmwareConfig, NavdataMode, VehicleFeedback
+from sim_backend.models.common import SensorReadings, TruthState, VehicleInput, VehicleLimits, VehicleModel
+from sim_backend.motive import FakeMotive, MotiveConfig, TruthPose
+
+Address = tuple[str, int]
+
+_BASE_PERIOD_S = 0.005  # the firmware's 200 Hz navdata loop
+_DEMO_DIVIDER = 13  # demo navdata = 200 Hz sub-sampled by 13 (about 15 Hz)
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """A datagram to send: from the emulator's logical port ``src_port`` to ``dest``."""
+
+    src_port: int
+    dest: Address
+    data: bytes
+
+
+@dataclass(frozen=True)
+class InputEvent:
+    """One input as the emulator saw it, at ``t_s`` seconds after its epoch."""
+
+    t_s: float
+    port: int
+    data: bytes
+    source: Address
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """How to build an emulator. Everything random is derived from ``seed``."""
+
+    model: Literal["physical", "simplified"] = "physical"
+    model_file: Path | None = None  # parameters YAML for the model; None = the model's defaults
+    seed: int = 0
+    physics_dt_s: float = 0.005
+    firmware: FirmwareConfig = field(default_factory=FirmwareConfig)
+    drone_config: Mapping[str, str] = field(default_factory=dict)  # initial config-key values
+    initial_battery_percent: float | None = None
+    at_faults: FaultConfig = field(default_factory=FaultConfig)
+    navdata_faults: FaultConfig = field(default_factory=FaultConfig)
+    mocap_faults: FaultConfig = field(default_factory=FaultConfig)
+    mocap: Literal["none", "natnet"] = "none"
+    natnet_version: str = "3.0"
+    mocap_rate_hz: float = 100.0
+    record_inputs: bool = False
+    gps_tag27: bool = False  # full mode: tag 27 as fw 2.4.8's 216-byte GPS block, not zimmu_3000
+
+    def __post_init__(self) -> None:
+        dt = self.physics_dt_s
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"physics_dt_s: must be > 0, got {dt!r}")
+        ratio = _BASE_PERIOD_S / dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"physics_dt_s: {dt} s does not divide the 5 ms navdata period (use 5 ms / n)")
+        if self.model not in ("physical", "simplified"):
+            raise ValueError(f"model: got {self.model!r}, expected 'physical' or 'simplified'")
+        if self.mocap not in ("none", "natnet"):
+            raise ValueError(f"mocap: got {self.mocap!r}, expected 'natnet' or 'none'")
+        if self.mocap != "none":
+            rate = self.mocap_rate_hz
+            if not (math.isfinite(rate) and rate > 0):
+                raise ValueError(f"mocap_rate_hz: must be > 0, got {rate!r}")
+            ticks = 1.0 / (rate * dt)
+            if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+                raise ValueError(
+                    f"mocap_rate_hz: a {rate} Hz period is not a whole number of {dt} s physics steps"
+                )
+        if self.initial_battery_percent is not None and not 0 <= self.initial_battery_percent <= 100:
+            raise ValueError("initial_battery_percent: expected 0..100")
+
+
+ModelFactory = Callable[[EmulatorConfig, VehicleLimits], VehicleModel]
+
+_REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SIMPLIFIED_PARAMS = _REPO_ROOT / "configs" / "models" / "paper_fig6.yaml"
+
+
+def _with_battery(params: Any, percent: float | None) -> Any:
+    if percent is None or not hasattr(params, "battery"):
+        return params
+    return dataclasses.replace(params, battery=dataclasses.replace(params.battery, initial_percent=percent))
+
+
+def default_model_factory(config: EmulatorConfig, limits: VehicleLimits) -> VehicleModel:
+    """The physical or simplified model of ``config``, with its parameters file if given."""
+    if config.model == "simplified":
+        from sim_backend.models.simplified import SimplifiedModel, load_simplified_params
+
+        sparams = load_simplified_params(config.model_file or DEFAULT_SIMPLIFIED_PARAMS)
+        return SimplifiedModel(_with_battery(sparams, config.initial_battery_percent), limits, config.seed)
+    physical: Any = importlib.import_module("sim_backend.models.physical")
+    if config.model_file is not None:
+        pparams = physical.load_physical_params(config.model_file)
+    else:
+        pparams = physical.PhysicalParams()
+    model: VehicleModel = physical.PhysicalModel(
+        _with_battery(pparams, config.initial_battery_percent), limits, config.seed
+    )
+    return model
+
+
+class Emulator:
+    """One emulated drone; see the module docstring. Deterministic for a given config and inputs."""
+
+    def __init__(
+        self,
+        config: EmulatorConfig | None = None,
+        *,
+        model: VehicleModel | None = None,
+        model_factory: ModelFactory | None = None,
+        motive: FakeMotive | None = None,
+    ) -> None:
+        self.config = cfg = config if config is not None else EmulatorConfig()
+        self.firmware = Firmware(cfg.firmware, cfg.drone_config)
+        limits = self.firmware.take_limits_change() or self.firmware.limits
+        if model is None:
+            model = (model_factory or default_model_factory)(cfg, limits)
+        self.model: VehicleModel = model
+        self._dt = cfg.physics_dt_s
+        self._ticks_per_base = round(_BASE_PERIOD_S / self._dt)
+        self._mocap_ticks = round(1.0 / (cfg.mocap_rate_hz * self._dt)) if cfg.mocap != "none" else 0
+        self._epoch: float | None = None
+        self._tick = 0  # ticks done; the state is that at time tick * dt
+        self._sequence = 0  # navdata sequence of the last packet (first one sent is 1)
+        self._dest: Address | None = None
+        self._seed = cfg.seed
+        self.at_link = FaultyLink(cfg.at_faults, seed=cfg.seed * 3 + 1)
+        self.navdata_link = FaultyLink(cfg.navdata_faults, seed=cfg.seed * 3 + 2)
+        self.mocap_link = FaultyLink(cfg.mocap_faults, seed=cfg.seed * 3 + 3)
+        if motive is None and cfg.mocap == "natnet":
+            motive = FakeMotive(
+                MotiveConfig(
+                    natnet_version="4.1" if cfg.natnet_version == "4.1" else "3.0",
+                    rate_hz=cfg.mocap_rate_hz,
+                    seed=cfg.seed,
+                    delivery="unicast",  # never multicast: loopback only
+                )
+            )
+        self.motive: FakeMotive | None = motive
+        self._mocap_dest: list[Address] = []
+        self.input_log: list[InputEvent] = []
+        self._vinput = VehicleInput(motors_on=False)
+        self._control_out: list[bytes] = []
+        self._mocap_replies: list[Outgoing] = []
+        self.packets_built = 0
+
+    # --- time -----------------------------------------------------------------------------
+
+    def start(self, now: float) -> None:
+        """Fix the epoch (time 0 of the emulation) at ``now``; later calls do nothing."""
+        if self._epoch is None:
+            self._epoch = now
+            self.at_link.epoch = self.navdata_link.epoch = self.mocap_link.epoch = 0.0
+
+    def _rel(self, now: float) -> float:
+        if self._epoch is None:
+            self.start(now)
+        assert self._epoch is not None
+        return now - self._epoch
+
+    @property
+    def time_s(self) -> float:
+        """Emulation time of the current state (seconds since the epoch)."""
+        return self._tick * self._dt
+
+    def advance(self, now: float) -> None:
+        """Integrate physics and run the firmware up to ``now`` (every tick at or before it)."""
+        rel = self._rel(now)
+        dt = self._dt
+        while True:
+            t_tick = (self._tick + 1) * dt
+            due = self.at_link.next_deadline()
+            if due <= rel and due <= t_tick:
+                for t_due, data in self.at_link.deliver_timed(due):
+                    self.firmware.receive_at(data, t_due)
+                continue
+            if t_tick > rel:
+                break
+            self._do_tick(t_tick)
+        self._collect_control()
+
+    def get_timer(self) -> float:
+        """The next time (same clock as ``now``) at which something is due: a tick or a delivery."""
+        if self._epoch is None:
+            return math.inf
+        nxt = min(
+            (self._tick + 1) * self._dt,
+            self.at_link.next_deadline(),
+            self.navdata_link.next_deadline(),
+            self.mocap_link.next_deadline(),
+        )
+        return self._epoch + nxt
+
+    def _do_tick(self, t: float) -> None:
+        fw = self.firmware
+        model = self.model
+        sensors = model.sensors()
+        truth = model.truth()
+        feedback = VehicleFeedback(
+            altitude_m=sensors.altitude_m,
+            landed=model.landed,
+            battery_percent=model.battery_percent,
+            roll_rad=truth.roll_rad,
+            pitch_rad=truth.pitch_rad,
+        )
+        wire = fw.step(t, feedback)
+        limits = fw.take_limits_change()
+        if limits is not None:
+            _apply_limits(model, limits)
+        # SDK senses -> model senses (module docstring).
+        self._vinput = vin = VehicleInput(
+            roll=-wire.roll,
+            pitch=wire.pitch,
+            gaz=wire.gaz,
+            yaw=-wire.yaw,
+            hover=wire.hover,
+            motors_on=wire.motors_on,
+        )
+        model.step(self._dt, vin)
+        self._tick += 1
+        k = self._tick
+        period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+        if k % period == 0 and fw.streaming and self._dest is not None:
+            self.navdata_link.send(self._build_navdata(), t)
+        if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
+            for data in self.motive.step(t, _truth_pose(model.truth())):
+                self.mocap_link.send(data, t)
+
+    # --- inputs / outputs -----------------------------------------------------------------
+
+    def receive(self, port: int, data: bytes, source: Address, now: float) -> None:
+        """A datagram from ``source`` arrived on the emulator's ``port`` (5554 or 5556) at ``now``."""
+        self.advance(now)
+        rel = self._rel(now)
+        if self.config.record_inputs:
+            self.input_log.append(InputEvent(rel, port, bytes(data), source))
+        if self.motive is not None and port == self.motive.config.command_port:
+            self._mocap_replies.extend(
+                Outgoing(port, source, reply) for reply in self.motive.handle_command(data, source, rel)
+            )
+        elif port == NAVDATA_PORT:
+            self._dest = source  # navdata goes to whoever triggered it last
+            self.firmware.navdata_trigger(rel)
+        elif port == AT_PORT:
+            self.at_link.send(bytes(data), rel)
+            for t_due, payload in self.at_link.deliver_timed(rel):
+                self.firmware.receive_at(payload, t_due)
+            self._collect_control()
+        else:
+            raise ValueError(
+                f"port: the emulator receives on {NAVDATA_PORT}, {AT_PORT} and mocap, not {port}"
+            )
+
+    def add_mocap_destination(self, dest: Address) -> None:
+        if dest not in self._mocap_dest:
+            self._mocap_dest.append(dest)
+
+    def datagrams_to_send(self, now: float) -> list[Outgoing]:
+        """Everything due by ``now``: navdata (from 5554 to the trigger's source) and mocap frames."""
+        self.advance(now)
+        rel = self._rel(now)
+        out: list[Outgoing] = []
+        dest = self._dest
+        for data in self.navdata_link.deliver(rel):
+            if dest is not None:
+                out.append(Outgoing(NAVDATA_PORT, dest, data))
+        out.extend(self._mocap_replies)
+        self._mocap_replies.clear()
+        mocap = self.mocap_link.deliver(rel)
+        if mocap and self.motive is not None:
+            port = self.motive.config.data_port
+            targets = [*self.motive.unicast_targets(), *self._mocap_dest]
+            for data in mocap:
+                out.extend(Outgoing(port, d, data) for d in dict.fromkeys(targets))
+        return out
+
+    def take_control_output(self) -> list[bytes]:
+        """TCP 5559 bytes (config dumps on CTRL 4, custom lists on CTRL 6) to write to clients."""
+        self._collect_control()
+        out, self._control_out = self._control_out, []
+        return out
+
+    def _collect_control(self) -> None:
+        self._control_out.extend(self.firmware.take_control_output())
+
+    def truth(self) -> TruthState:
+        return self.model.truth()
+
+    @property
+    def navdata_sequence(self) -> int:
+        return self._sequence
+
+    @property
+    def navdata_destination(self) -> Address | None:
+        return self._dest
+
+    # --- navdata --------------------------------------------------------------------------
+
+    def _build_navdata(self) -> bytes:
+        fw = self.firmware
+        self._sequence += 1
+        self.packets_built += 1
+        state = fw.state
+        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+            return nav.encode_bootstrap(int(state), self._sequence)
+        sensors = self.model.sensors()
+        return encode_options(
+            int(state),
+            self._sequence,
+            fw.navdata_options,
+            demo=self._demo(sensors),
+            sensors=sensors,
+            time_s=self.time_s,
+            vinput=self._vinput,
+            gps_tag27=self.config.gps_tag27,
+        )
+
+    def _demo(self, s: SensorReadings) -> nav.Demo:
+        fw = self.firmware
+        return nav.Demo(
+            flight_state=int(fw.major),
+            minor_state=int(fw.minor),
+            battery_percent=round(max(0.0, min(100.0, s.battery_percent))),
+            theta_rad=s.theta_rad,
+            phi_rad=-s.phi_rad,
+            psi_rad=-s.psi_rad,
+            altitude_m=s.altitude_m,
+            vx_mps=s.vx_body_mps,
+            vy_mps=-s.vy_body_mps,
+            vz_mps=s.vz_mps,
+        )
+
+
+def _truth_pose(t: TruthState) -> TruthPose:
+    """World pose with the ZYX (yaw, pitch, roll) attitude as a quaternion, for the fake Motive."""
+    cr, sr = math.cos(t.roll_rad / 2), math.sin(t.roll_rad / 2)
+    cp, sp = math.cos(t.pitch_rad / 2), math.sin(t.pitch_rad / 2)
+    cy, sy = math.cos(t.yaw_rad / 2), math.sin(t.yaw_rad / 2)
+    return TruthPose(
+        t=t.t,
+        x=t.x_m,
+        y=t.y_m,
+        z=t.z_m,
+        qx=sr * cp * cy - cr * sp * sy,
+        qy=cr * sp * cy + sr * cp * sy,
+        qz=cr * cp * sy - sr * sp * cy,
+        qw=cr * cp * cy + sr * sp * sy,
+    )
+
+
+def _apply_limits(model: VehicleModel, limits: VehicleLimits) -> None:
+    setter = getattr(model, "set_limits", None)
+    if callable(setter):
+        setter(limits)
+    elif hasattr(model, "limits"):
+        model.limits = limits
+
+
+# Tag -> option class of SDK 2.0 (tags 0..27); tag 27 is the 12-byte zimmu block, or with
+# ``gps_tag27`` the 216-byte GPS block of firmware 2.4.8 (what node-ar-drone 0.3.3 expects).
+_STATIC_CLASSES: dict[int, type[Any]] = {
+    NavdataTag.GYROS_OFFSETS: nav.GyrosOffsets,
+    NavdataTag.REFERENCES: nav.References,
+    NavdataTag.TRIMS: nav.Trims,
+    NavdataTag.RC_REFERENCES: nav.RcReferences,
+    NavdataTag.VISION_RAW: nav.VisionRaw,
+    NavdataTag.VISION_OF: nav.VisionOf,
+    NavdataTag.VISION: nav.Vision,
+    NavdataTag.VISION_PERF: nav.VisionPerf,
+    NavdataTag.TRACKERS_SEND: nav.TrackersSend,
+    NavdataTag.VISION_DETECT: nav.VisionDetect,
+    NavdataTag.WATCHDOG: nav.Watchdog,
+    NavdataTag.ADC_DATA_FRAME: nav.AdcDataFrame,
+    NavdataTag.VIDEO_STREAM: nav.VideoStream,
+    NavdataTag.GAMES: nav.Games,
+    NavdataTag.PRESSURE_RAW: nav.PressureRaw,
+    NavdataTag.MAGNETO: nav.Magneto,
+    NavdataTag.WIND_SPEED: nav.WindSpeed,
+    NavdataTag.KALMAN_PRESSURE: nav.KalmanPressure,
+    NavdataTag.HDVIDEO_STREAM: nav.HdvideoStream,
+    NavdataTag.WIFI: nav.Wifi,
+    NavdataTag.ZIMMU_3000: nav.Zimmu3000,
+}
+_STATIC_CACHE: dict[tuple[int, bool], nav.RawOption] = {}
+_DEMO_ONLY_MASK = (1 << NavdataTag.DEMO) | (1 << NavdataTag.VISION_DETECT)
+_SDK20_TAGS = range(28)
+
+
+def _static_option(tag: int, gps_tag27: bool) -> nav.RawOption:
+    """An option that never changes, encoded once with the navdata codec and kept as bytes."""
+    key = (tag, gps_tag27)
+    cached = _STATIC_CACHE.get(key)
+    if cached is None:
+        cls = nav.Gps if (tag == NavdataTag.ZIMMU_3000 and gps_tag27) else _STATIC_CLASSES[tag]
+        option = cls(link_quality=1) if cls is nav.Wifi else cls()
+        cached = nav.RawOption(tag, nav.encode_option(option)[4:])
+        _STATIC_CACHE[key] = cached
+    return cached
+
+
+def encode_options(
+    state: int,
+    sequence: int,
+    mask: int,
+    *,
+    demo: nav.Demo,
+    sensors: SensorReadings,
+    time_s: float,
+    vinput: VehicleInput,
+    gps_tag27: bool = False,
+) -> bytes:
+    """A navdata packet carrying the options selected by ``mask`` (``general:navdata_options``).
+
+    Options are in tag order, as in the real full-mode capture; demo, time, raw_measures,
+    euler_angles, pwm and altitude follow the vehicle, the others are what an idle drone sends.
+    """
+    if mask & _DEMO_ONLY_MASK == _DEMO_ONLY_MASK and mask & ((1 << 28) - 1) == _DEMO_ONLY_MASK:
+        return nav.encode_demo_packet(state, sequence, demo)
+    options: list[nav.NavdataOption] = []
+    for tag in _SDK20_TAGS:
+        if not mask & (1 << tag):
+            continue
+        if tag == NavdataTag.DEMO:
+            options.append(demo)
+        elif tag == NavdataTag.TIME:
+            whole = int(time_s)
+            options.append(nav.Time(seconds=whole % 2048, microseconds=int((time_s - whole) * 1e6)))
+        elif tag == NavdataTag.RAW_MEASURES:
+            # 12.6 V full to 9.0 V (general:vbat_min) empty, roughly linear in percent.
+            vbat_mv = round(9000 + 36 * max(0.0, min(100.0, sensors.battery_percent)))
+            options.append(nav.RawMeasures(vbat_raw=vbat_mv, alt_temp_raw=round(sensors.altitude_m * 1000)))
+        elif tag == NavdataTag.PHYS_MEASURES:
+            options.append(nav.PhysMeasures(phys_accs=(0.0, 0.0, -1000.0)))
+        elif tag == NavdataTag.EULER_ANGLES:
+            options.append(
+                nav.EulerAngles(
+                    theta_a=math.degrees(demo.theta_rad) * 1000.0, phi_a=math.degrees(demo.phi_rad) * 1000.0
+                )
+            )
+        elif tag == NavdataTag.PWM:
+            level = 0 if not vinput.motors_on else max(0, min(255, round(160 + 60 * vinput.gaz)))
+            options.append(nav.Pwm(motor1=level, motor2=level, motor3=level, motor4=level))
+        elif tag == NavdataTag.ALTITUDE:
+            mm = round(demo.altitude_m * 1000.0)
+            options.append(
+                nav.Altitude(altitude_vision=mm, altitude_vz=demo.vz_mps * 1000.0, altitude_raw=mm)
+            )
+        else:
+            options.append(_static_option(tag, gps_tag27))
+    return nav.encode_navdata(state, sequence, options)
+
+
+def replay(
+    config: EmulatorConfig,
+    events: Iterable[InputEvent],
+    until_s: float,
+    *,
+    model_factory: ModelFactory | None = None,
+) -> list[bytes]:
+    """Feed a recorded input log to a fresh emulator in lockstep; the navdata payloads it sends."""
+    emu = Emulator(config, model_factory=model_factory)
+    emu.start(0.0)
+    out: list[bytes] = []
+    for ev in events:
+        out.extend(o.data for o in emu.datagrams_to_send(ev.t_s) if o.src_port == NAVDATA_PORT)
+        emu.receive(ev.port, ev.data, ev.source, ev.t_s)
+    out.extend(o.data for o in emu.datagrams_to_send(until_s) if o.src_port == NAVDATA_PORT)
+    return out

@@ -1,0 +1,616 @@
+"""The AR.Drone 2.0 firmware's observable behaviour, over decoded AT commands (sans-I/O).
+
+What the real drone does, as far as clients can see it (reference §2, §3.1, §4, §8): the flight
+state machine driven by REF bits 9 (start) and 8 (select/emergency) and by PCMD, the AT sequence
+number rule, the communication watchdog (bit 30 after 250 ms without commands, hover) and the
+link loss after 2 s (bit 13, sequence reset, navdata stopped until re-triggered), bootstrap / demo /
+full navdata modes, the CONFIG acknowledgement bit 6, the configuration store answering CTRL 4,
+battery low and critical. Every method that depends on time takes ``now`` (seconds); nothing here
+reads a clock. The vehicle dynamics are elsewhere: :meth:`Firmware.step` turns the firmware's state
+into a :class:`~sim_backend.models.VehicleInput` for the model and reads back a
+:class:`VehicleFeedback`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from ardrone_proto import config as cfgtext
+from ardrone_proto.at import (
+    AtDatagram,
+    Calib,
+    Comwdg,
+    Config,
+    ConfigIds,
+    Ctrl,
+    Ftrim,
+    Pcmd,
+    PcmdMag,
+    Ref,
+    SequencedCommand,
+    decode_datagram,
+)
+from ardrone_proto.constants import (
+    NAVDATA_OPTION_DEMO_MASK,
+    ArdroneState,
+    CtrlMode,
+    CtrlState,
+    PcmdFlag,
+)
+from ardrone_proto.errors import ConfigTextError
+from sim_backend.models.common import VehicleInput, VehicleLimits
+
+
+class NavdataMode(enum.Enum):
+    BOOTSTRAP = "bootstrap"  # header + checksum only, until general:navdata_demo is written
+    DEMO = "demo"  # 15 Hz, state bit 10
+    FULL = "full"  # 200 Hz
+
+
+# Minor states (SDK control_states.h), the ones this firmware produces.
+class FlyingMinor(enum.IntEnum):
+    OK = 0
+    COMBINED_YAW = 4
+
+
+class HoveringMinor(enum.IntEnum):
+    OK = 0
+    LOST_COM = 8
+    MAGNETO_CALIB = 12
+
+
+class TakeoffMinor(enum.IntEnum):
+    GROUND = 0
+    AUTO = 1
+
+
+# Bits a healthy, idle AR.Drone 2.0 always shows (altitude control, camera ready, PIC version ok,
+# AT-codec / navdata / video / acquisition threads on): real landed state 0x4F8000D0 minus the
+# ack (6) and watchdog (30) bits.
+IDLE_STATE = (
+    ArdroneState.ALTITUDE
+    | ArdroneState.CAMERA
+    | ArdroneState.PIC_VERSION
+    | ArdroneState.ATCODEC_THREAD_ON
+    | ArdroneState.NAVDATA_THREAD_ON
+    | ArdroneState.VIDEO_THREAD_ON
+    | ArdroneState.ACQ_THREAD_ON
+)
+
+_AIRBORNE = frozenset(
+    {CtrlState.TRANS_TAKEOFF, CtrlState.HOVERING, CtrlState.FLYING, CtrlState.TRANS_GOTOFIX}
+)
+_MOTORS_ON = _AIRBORNE | {CtrlState.TRANS_LANDING}
+_DEFAULT_IDS = "00000000"
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """Timings and thresholds of the emulated firmware (defaults from reference §2.2, §8)."""
+
+    watchdog_s: float = 0.25  # general:com_watchdog: "fixed delay of 250 ms" -> hover
+    link_loss_s: float = 2.0  # no AT for > 2 s: client gone
+    takeoff_altitude_m: float = 1.0  # TRANS_TAKEOFF ends in HOVERING at about 1 m
+    takeoff_gaz: float = 1.0
+    takeoff_timeout_s: float = 6.0
+    landing_gaz: float = -0.7
+    vbat_low_percent: float = 20.0
+    vbat_critical_percent: float = 10.0
+    angles_out_of_range_rad: float = math.radians(70.0)
+    calib_duration_s: float = 3.0
+    calib_yaw: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("watchdog_s", "link_loss_s", "takeoff_altitude_m", "takeoff_timeout_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be > 0, got {value!r}")
+        if self.link_loss_s <= self.watchdog_s:
+            raise ValueError("link_loss_s: must be longer than watchdog_s")
+        if not 0 <= self.vbat_critical_percent <= self.vbat_low_percent <= 100:
+            raise ValueError("vbat_low_percent: need 0 <= critical <= low <= 100")
+
+
+@dataclass(frozen=True)
+class VehicleFeedback:
+    """What the firmware reads back from the vehicle each step."""
+
+    altitude_m: float
+    landed: bool
+    battery_percent: float
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class FirmwareCounters:
+    datagrams: int
+    commands: int
+    accepted: int
+    dropped_seq: int
+    decode_errors: int
+    unknown: int
+    takeoffs_refused: int
+    configs_ignored: int
+    link_losses: int
+    ftrims: int
+    calibrations: int
+
+
+def _is_true(text: str) -> bool:
+    return text.strip().upper() == "TRUE"
+
+
+class ConfigStore:
+    """The drone's configuration: every key of ``CONFIG_KEYS`` with its default, as dump text."""
+
+    def __init__(self, overrides: Mapping[str, str] | None = None) -> None:
+        self._values: dict[str, str] = {
+            key: cfgtext.format_value(key, spec.default) for key, spec in cfgtext.CONFIG_KEYS.items()
+        }
+        for key, value in (overrides or {}).items():
+            self._values[key] = self._canonical(key, value)
+
+    @staticmethod
+    def _canonical(key: str, text: str) -> str:
+        return cfgtext.format_value(key, cfgtext.parse_value(key, text))
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._values
+
+    def get(self, key: str) -> str:
+        return self._values[key]
+
+    def items(self) -> list[tuple[str, str]]:
+        return list(self._values.items())
+
+    def writable(self, key: str, custom_active: bool) -> bool:
+        spec = cfgtext.CONFIG_KEYS.get(key)
+        if spec is None:
+            return False
+        # Keys read-only in the default configuration become writable once a custom
+        # application/session is active; the truly read-only ones stay read-only (reference §6).
+        return spec.writable_in_custom if custom_active else spec.writable_in_default
+
+    def set(self, key: str, text: str) -> bool:
+        """Store a value; ``False`` if the text is not a valid value of the key."""
+        try:
+            self._values[key] = self._canonical(key, text)
+        except (ConfigTextError, ValueError):
+            return False
+        return True
+
+    def dump(self) -> bytes:
+        return cfgtext.format_config_dump(self.items())
+
+    def custom_list(self, ids: tuple[str, str, str]) -> bytes:
+        """The CTRL 6 answer: the custom configurations that exist (the active non-default ids)."""
+        session, profile, application = ids
+
+        def entries(ident: str, desc_key: str) -> tuple[cfgtext.CustomConfigEntry, ...]:
+            if ident == _DEFAULT_IDS:
+                return ()
+            return (cfgtext.CustomConfigEntry(ident, self._values.get(desc_key, "")),)
+
+        return cfgtext.format_custom_config_list(
+            cfgtext.CustomConfigList(
+                applis=entries(application, "custom:application_desc"),
+                profiles=entries(profile, "custom:profile_desc"),
+                sessions=entries(session, "custom:session_desc"),
+            )
+        )
+
+
+class Firmware:
+    """The drone's state machine over AT commands; pure, every time-dependent call takes ``now``."""
+
+    def __init__(
+        self, config: FirmwareConfig | None = None, drone_config: Mapping[str, str] | None = None
+    ) -> None:
+        self.config = config if config is not None else FirmwareConfig()
+        self.store = ConfigStore(drone_config)
+        self.major = CtrlState.LANDED
+        self.minor = 0
+        self.emergency = False
+        self.navdata_mode = NavdataMode.BOOTSTRAP
+        self.streaming = False  # navdata flows to the last trigger's source
+        self._ack = False
+        self._start_seen = False  # REF bit 9 as last seen (echoed in state bit 5)
+        self._select_prev = False  # REF bit 8 as last seen: the first REF counts as from 0
+        self._start_release_needed = False  # bit 9 must be seen at 0 before it takes off again
+        self._last_seq: int | None = None
+        self._last_at: float | None = None
+        self._watchdog = True  # a fresh drone shows bit 30 until the first command
+        self._link_lost = False
+        self._pcmd: Pcmd | None = None
+        self._phase_start = 0.0
+        self._calib_until: float | None = None
+        self._battery = 100.0
+        self._angles_bad = False
+        self._ids = (_DEFAULT_IDS, _DEFAULT_IDS, _DEFAULT_IDS)  # session, profile, application
+        self._ids_pending = False  # a CONFIG_IDS with the current ids just came
+        self._control_out: list[bytes] = []
+        self._limits_dirty = True
+        self._c = dict.fromkeys(
+            (
+                "datagrams",
+                "commands",
+                "accepted",
+                "dropped_seq",
+                "decode_errors",
+                "unknown",
+                "takeoffs_refused",
+                "configs_ignored",
+                "link_losses",
+                "ftrims",
+                "calibrations",
+            ),
+            0,
+        )
+
+    # --- inputs ---------------------------------------------------------------------------
+
+    def receive_at(self, data: bytes, now: float) -> AtDatagram:
+        """One datagram received on UDP 5556 at ``now``; returns what was decoded."""
+        dgram = decode_datagram(data)
+        self._c["datagrams"] += 1
+        self._c["decode_errors"] += len(dgram.errors)
+        self._c["unknown"] += len(dgram.unknown)
+        if dgram.commands or dgram.unknown:
+            self._traffic(now)
+        for sc in dgram.commands:
+            self.handle_command(sc, now)
+        return dgram
+
+    def receive_commands(self, commands: Iterable[SequencedCommand], now: float) -> None:
+        """Already-decoded commands, as if they came in one datagram."""
+        cmds = list(commands)
+        if cmds:
+            self._traffic(now)
+        for sc in cmds:
+            self.handle_command(sc, now)
+
+    def navdata_trigger(self, now: float) -> None:
+        """Any datagram on UDP 5554: (re)start the stream. A re-trigger never resets the sequence."""
+        del now  # the stream's timing is the emulator's; kept for a uniform signature
+        self.streaming = True
+
+    def handle_command(self, sc: SequencedCommand, now: float) -> bool:
+        """Apply one command if the sequence rule accepts it; returns whether it was executed."""
+        self._c["commands"] += 1
+        seq = sc.seq
+        # Rule accepting every client (reference §2.2): seq > last, or seq <= 1 (a reset;
+        # node-ar-drone starts at 0, the SDK at 1).
+        if self._last_seq is not None and seq > 1 and seq <= self._last_seq:
+            self._c["dropped_seq"] += 1
+            return False
+        self._last_seq = seq
+        self._c["accepted"] += 1
+        cmd = sc.command
+        if not isinstance(cmd, ConfigIds | Config):
+            self._ids_pending = False
+        if isinstance(cmd, Ref):
+            self._on_ref(cmd, now)
+        elif isinstance(cmd, Pcmd):
+            self._on_pcmd(cmd)
+        elif isinstance(cmd, PcmdMag):
+            self._on_pcmd(Pcmd(cmd.flag, cmd.roll, cmd.pitch, cmd.gaz, cmd.yaw))
+        elif isinstance(cmd, Config):
+            self._on_config(cmd)
+        elif isinstance(cmd, ConfigIds):
+            self._ids_pending = (cmd.session.lower(), cmd.profile.lower(), cmd.application.lower()) == (
+                tuple(i.lower() for i in self._ids)
+            )
+        elif isinstance(cmd, Ctrl):
+            self._on_ctrl(cmd)
+        elif isinstance(cmd, Ftrim):
+            if self.major == CtrlState.LANDED and not self.emergency:
+                self._c["ftrims"] += 1
+        elif isinstance(cmd, Calib):
+            if self.major in (CtrlState.HOVERING, CtrlState.FLYING) and cmd.device == 0:
+                self._c["calibrations"] += 1
+                self._calib_until = now + self.config.calib_duration_s
+                self._set_state(CtrlState.HOVERING, HoveringMinor.MAGNETO_CALIB, now)
+        elif isinstance(cmd, Comwdg):
+            pass  # its effect (watchdog cleared) is that of any traffic, done in _traffic
+        # LED, ANIM, PMODE, MISC, PWM: accepted, no visible effect in this emulator.
+        return True
+
+    # --- time -----------------------------------------------------------------------------
+
+    def step(self, now: float, feedback: VehicleFeedback) -> VehicleInput:
+        """Advance timers and transitions to ``now`` given the vehicle's state; the model's input."""
+        cfg = self.config
+        self._battery = feedback.battery_percent
+        idle = math.inf if self._last_at is None else now - self._last_at
+        if self._last_at is not None:
+            self._watchdog = idle > cfg.watchdog_s
+        if self._last_at is not None and idle > cfg.link_loss_s and not self._link_lost:
+            self._link_lost = True
+            self._c["link_losses"] += 1
+            self._last_seq = None  # "reset every time a client disconnects from the AT port"
+            self.streaming = False  # stops all communication until the client re-triggers
+            if self.major in (CtrlState.HOVERING, CtrlState.FLYING):
+                self._set_state(CtrlState.HOVERING, HoveringMinor.LOST_COM, now)
+        if self._watchdog and self.major == CtrlState.FLYING:
+            self._pcmd = None
+            self._set_state(CtrlState.HOVERING, HoveringMinor.OK, now)
+        angles_bad = max(abs(feedback.roll_rad), abs(feedback.pitch_rad)) > cfg.angles_out_of_range_rad
+        if angles_bad and self.major in _MOTORS_ON and not self.emergency:
+            self._angles_bad = True
+            self._enter_emergency(now)
+        elif not angles_bad:
+            self._angles_bad = False
+        if (
+            self.major in _AIRBORNE
+            and self._battery <= cfg.vbat_critical_percent
+            and self.major != CtrlState.TRANS_LANDING
+        ):
+            self._start_release_needed = True  # a held start bit must not take off again
+            self._set_state(CtrlState.TRANS_LANDING, 0, now)
+        if self.major == CtrlState.TRANS_TAKEOFF:
+            if self.minor == TakeoffMinor.GROUND and not feedback.landed:
+                self.minor = TakeoffMinor.AUTO
+            reached = feedback.altitude_m >= cfg.takeoff_altitude_m
+            if reached or now - self._phase_start > cfg.takeoff_timeout_s:
+                self._set_state(CtrlState.HOVERING, HoveringMinor.OK, now)
+        elif self.major == CtrlState.TRANS_LANDING and feedback.landed:
+            self._set_state(CtrlState.LANDED, 0, now)
+        if self._calib_until is not None and now >= self._calib_until:
+            self._calib_until = None
+            if self.major == CtrlState.HOVERING and self.minor == HoveringMinor.MAGNETO_CALIB:
+                self.minor = HoveringMinor.OK
+        return self._vehicle_input(feedback)
+
+    def _vehicle_input(self, feedback: VehicleFeedback) -> VehicleInput:
+        major = self.major
+        if self.emergency or major not in _MOTORS_ON:
+            return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=False, motors_on=False)
+        if major == CtrlState.TRANS_TAKEOFF:
+            return VehicleInput(0.0, 0.0, self.config.takeoff_gaz, 0.0, hover=False, motors_on=True)
+        if major == CtrlState.TRANS_LANDING:
+            return VehicleInput(0.0, 0.0, self.config.landing_gaz, 0.0, hover=False, motors_on=True)
+        if major == CtrlState.HOVERING:
+            if self.minor == HoveringMinor.MAGNETO_CALIB:
+                return VehicleInput(0.0, 0.0, 0.0, self.config.calib_yaw, hover=False, motors_on=True)
+            return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=True, motors_on=True)
+        pcmd = self._pcmd
+        if pcmd is None:
+            return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=True, motors_on=True)
+        gaz = pcmd.gaz
+        if gaz > 0 and feedback.altitude_m >= self.limits.altitude_max_m:
+            gaz = 0.0  # control:altitude_max caps the climb
+        yaw = pcmd.yaw
+        if pcmd.flag & PcmdFlag.COMBINED_YAW:
+            yaw = max(-1.0, min(1.0, yaw + pcmd.roll))  # roll also yaws, like an aeroplane
+        return VehicleInput(pcmd.roll, pcmd.pitch, gaz, yaw, hover=False, motors_on=True)
+
+    def next_deadline(self) -> float:
+        """When the watchdog or the link loss will fire if nothing comes (``inf`` if neither)."""
+        if self._last_at is None:
+            return math.inf
+        if not self._watchdog:
+            return self._last_at + self.config.watchdog_s
+        if not self._link_lost:
+            return self._last_at + self.config.link_loss_s
+        return math.inf
+
+    # --- outputs --------------------------------------------------------------------------
+
+    @property
+    def state(self) -> ArdroneState:
+        """The navdata header's state word, every bit derived from the current state."""
+        s = IDLE_STATE
+        if self.major in _MOTORS_ON and not self.emergency:
+            s |= ArdroneState.FLY
+        if self._start_seen:
+            s |= ArdroneState.USER_FEEDBACK_START
+        if self._ack:
+            s |= ArdroneState.COMMAND
+        if self.navdata_mode is NavdataMode.BOOTSTRAP:
+            # The real bootstrap word 0x4F800C10 carries the demo bit too, not yet camera-ready.
+            s = (s & ~ArdroneState.CAMERA) | ArdroneState.NAVDATA_BOOTSTRAP | ArdroneState.NAVDATA_DEMO
+        elif self.navdata_mode is NavdataMode.DEMO:
+            s |= ArdroneState.NAVDATA_DEMO
+        if self._link_lost:
+            s |= ArdroneState.COM_LOST
+        if self._battery < self.config.vbat_low_percent:
+            s |= ArdroneState.VBAT_LOW
+        if self._angles_bad:
+            s |= ArdroneState.ANGLES_OUT_OF_RANGE
+        if self._watchdog:
+            s |= ArdroneState.COM_WATCHDOG
+        if self.emergency:
+            s |= ArdroneState.EMERGENCY
+        return s
+
+    @property
+    def ctrl_state(self) -> int:
+        """Demo ``ctrl_state``: (major << 16) | minor."""
+        return (int(self.major) << 16) | int(self.minor)
+
+    @property
+    def navdata_options(self) -> int:
+        """The ``general:navdata_options`` mask (which options a packet carries)."""
+        try:
+            return int(self.store.get("general:navdata_options"), 0)
+        except (KeyError, ValueError):
+            return NAVDATA_OPTION_DEMO_MASK
+
+    @property
+    def limits(self) -> VehicleLimits:
+        """The configured control:* limits, in SI units, as the vehicle model takes them."""
+        return VehicleLimits(
+            euler_angle_max_rad=self._float("control:euler_angle_max"),
+            control_vz_max_mps=self._float("control:control_vz_max") / 1000.0,
+            control_yaw_radps=self._float("control:control_yaw"),
+            altitude_max_m=self._float("control:altitude_max") / 1000.0,
+        )
+
+    def take_limits_change(self) -> VehicleLimits | None:
+        """The new limits if a CONFIG changed them since the last call (for the model)."""
+        if not self._limits_dirty:
+            return None
+        self._limits_dirty = False
+        return self.limits
+
+    def take_control_output(self) -> list[bytes]:
+        """Bytes to write to the TCP 5559 clients (config dumps, custom lists), oldest first."""
+        out, self._control_out = self._control_out, []
+        return out
+
+    @property
+    def ack(self) -> bool:
+        return self._ack
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        return self._watchdog
+
+    @property
+    def link_lost(self) -> bool:
+        return self._link_lost
+
+    @property
+    def counters(self) -> FirmwareCounters:
+        return FirmwareCounters(**self._c)
+
+    # --- handlers -------------------------------------------------------------------------
+
+    def _traffic(self, now: float) -> None:
+        self._last_at = now
+        self._watchdog = False
+        self._link_lost = False
+        if self.major == CtrlState.HOVERING and self.minor == HoveringMinor.LOST_COM:
+            self.minor = HoveringMinor.OK
+
+    def _set_state(self, major: CtrlState, minor: int, now: float) -> None:
+        if major != self.major:
+            self._phase_start = now
+        self.major = major
+        self.minor = minor
+        if major not in (CtrlState.FLYING, CtrlState.HOVERING):
+            self._pcmd = None
+
+    def _enter_emergency(self, now: float) -> None:
+        self.emergency = True
+        self._start_release_needed = True
+        self._calib_until = None
+        self._set_state(CtrlState.LANDED, 0, now)  # motors cut: the drone drops
+
+    def _on_ref(self, ref: Ref, now: float) -> None:
+        select, start = ref.emergency, ref.takeoff
+        edge = select and not self._select_prev
+        self._select_prev = select
+        self._start_seen = start
+        if edge:
+            if self.emergency:
+                if not self._angles_bad:  # cleared only if the cause is gone
+                    self.emergency = False
+            else:
+                self._enter_emergency(now)
+        if not start:
+            self._start_release_needed = False
+        if self.emergency:
+            return  # bit 9 is ignored in emergency (and until seen at 0, above)
+        if start and self.major == CtrlState.LANDED and not self._start_release_needed:
+            if self._battery < self.config.vbat_low_percent:
+                self._c["takeoffs_refused"] += 1
+                self._start_release_needed = True  # refused once, not retried every REF
+                return
+            self._set_state(CtrlState.TRANS_TAKEOFF, TakeoffMinor.GROUND, now)
+        elif not start and self.major in _AIRBORNE:
+            self._calib_until = None
+            self._set_state(CtrlState.TRANS_LANDING, 0, now)
+
+    def _on_pcmd(self, pcmd: Pcmd) -> None:
+        if self.major not in (CtrlState.HOVERING, CtrlState.FLYING) or self.emergency:
+            return  # ignored on the ground and during take-off / landing
+        if self.minor == HoveringMinor.MAGNETO_CALIB and self.major == CtrlState.HOVERING:
+            return
+        if pcmd.flag & PcmdFlag.PROGRESSIVE:
+            self._pcmd = pcmd
+            minor = FlyingMinor.COMBINED_YAW if pcmd.flag & PcmdFlag.COMBINED_YAW else FlyingMinor.OK
+            self.major, self.minor = CtrlState.FLYING, int(minor)
+        else:
+            self._pcmd = None
+            self.major, self.minor = CtrlState.HOVERING, int(HoveringMinor.OK)
+
+    def _on_config(self, cmd: Config) -> None:
+        self._ack = True  # the drone acknowledges every CONFIG it processed
+        key, value = cmd.key, cmd.value
+        ids_ok = self._ids_pending
+        self._ids_pending = False
+        if key == "general:navdata_demo":
+            # Leaves bootstrap whatever the value; TRUE -> demo, anything else -> full.
+            self.navdata_mode = NavdataMode.DEMO if _is_true(value) else NavdataMode.FULL
+        if key in ("custom:session_id", "custom:profile_id", "custom:application_id"):
+            self._switch_id(key, value)
+            return
+        custom_active = self._ids != (_DEFAULT_IDS, _DEFAULT_IDS, _DEFAULT_IDS)
+        if key not in self.store or not self.store.writable(key, custom_active):
+            self._c["configs_ignored"] += 1
+            return
+        spec = cfgtext.CONFIG_KEYS[key]
+        if custom_active and spec.category in ("appli", "user", "session") and not ids_ok:
+            # Multiconfig: a non-common key needs CONFIG_IDS with the current ids first.
+            self._c["configs_ignored"] += 1
+            return
+        if not self.store.set(key, value):
+            self._c["configs_ignored"] += 1
+            return
+        if key == "control:outdoor":
+            self._apply_outdoor()
+        elif key.startswith("control:") and key.split(":", 1)[1] in _LIMIT_NAMES:
+            variant = "outdoor_" if _is_true(self.store.get("control:outdoor")) else "indoor_"
+            twin = "control:" + variant + key.split(":", 1)[1]
+            if twin in self.store:
+                self.store.set(twin, self.store.get(key))
+            self._limits_dirty = True
+        elif key == "control:altitude_max":
+            self._limits_dirty = True
+
+    def _apply_outdoor(self) -> None:
+        variant = "outdoor_" if _is_true(self.store.get("control:outdoor")) else "indoor_"
+        for name in _LIMIT_NAMES:
+            twin = "control:" + variant + name
+            if twin in self.store:
+                self.store.set("control:" + name, self.store.get(twin))
+        self._limits_dirty = True
+
+    def _switch_id(self, key: str, value: str) -> None:
+        text = value.strip().lower()
+        if text.startswith("-"):
+            return  # "-<id>" / "-all" delete configurations: nothing to switch to
+        if len(text) != 8 or any(c not in "0123456789abcdef" for c in text):
+            self._c["configs_ignored"] += 1
+            return
+        session, profile, application = self._ids
+        if key == "custom:session_id":
+            session = text
+        elif key == "custom:profile_id":
+            profile = text
+        else:
+            application = text
+        self._ids = (session, profile, application)
+        if key in self.store:
+            self.store.set(key, text)
+
+    def _on_ctrl(self, cmd: Ctrl) -> None:
+        if cmd.mode == CtrlMode.CFG_GET:
+            self._control_out.append(self.store.dump())
+            self._ack = True
+        elif cmd.mode == CtrlMode.CUSTOM_CFG_GET:
+            self._control_out.append(self.store.custom_list(self._ids))
+            self._ack = True
+        elif cmd.mode == CtrlMode.ACK:
+            self._ack = False
+
+    def _float(self, key: str) -> float:
+        return float(self.store.get(key))
+
+
+_LIMIT_NAMES = ("euler_angle_max", "control_vz_max", "control_yaw")
