@@ -27,6 +27,7 @@ import struct
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, TypeVar
+from zlib import adler32 as _adler32
 
 from ardrone_proto.constants import (
     NAVDATA_CKS_SIZE,
@@ -98,20 +99,17 @@ _MAGICS = (NAVDATA_HEADER, NAVDATA_HEADER_DIFFERENTIAL)
 _MDEG_TO_RAD = math.pi / 180000.0
 _RAD_TO_MDEG = 180000.0 / math.pi
 
-# Byte 0 of every 3-byte group: summing the three shifted copies puts the sum of each group of three
-# bytes in a 24-bit lane; 65535 * 255 < 2**24 - 1, so the sum of all lanes modulo 2**24 - 1 is the
-# exact byte sum (the base-B "casting out nines" rule). About 5x faster than sum() over the bytes.
-_LANE_MASK = int.from_bytes(b"\xff\x00\x00" * (MAX_NAVDATA_BYTES // 3 + 1), "little")
-_LANE_MODULUS = (1 << 24) - 1
+# adler32's first half is (1 + sum of bytes) mod 65521; started at 0 and fed at most 256 bytes
+# (256 * 255 = 65280 < 65521) it is the exact byte sum, computed in C. Summing those per 256-byte
+# chunk is about 5x faster than sum() over the bytes (the navdata checksum is a plain byte sum).
+_CKS_CHUNK = 256
 
 
 def checksum_of(data: bytes | bytearray | memoryview, end: int | None = None) -> int:
     """The navdata checksum: the unsigned sum of ``data[:end]`` (u32, as the SDK computes it)."""
-    n = len(data) if end is None else end
-    if n > MAX_NAVDATA_BYTES:
-        return sum(bytes(data[:n])) & 0xFFFFFFFF
-    x = int.from_bytes(data[:n], "little")
-    return ((x & _LANE_MASK) + ((x >> 8) & _LANE_MASK) + ((x >> 16) & _LANE_MASK)) % _LANE_MODULUS
+    view = memoryview(data)[: len(data) if end is None else end]
+    total = sum([_adler32(view[i : i + _CKS_CHUNK], 0) & 0xFFFF for i in range(0, len(view), _CKS_CHUNK)])
+    return total & 0xFFFFFFFF
 
 
 def _f32(x: float) -> float:
@@ -719,6 +717,51 @@ NavdataOption = (
 # ---------------------------------------------------------------------------------------------
 
 
+_Decoder = Callable[[bytes | bytearray | memoryview, int], Any]
+
+
+def _make_decoder(
+    cls: type[Any],
+    names: tuple[str, ...],
+    layout: struct.Struct,
+    getter: Callable[[tuple[Any, ...]], Any] | None,
+    nested: tuple[tuple[int, Callable[[tuple[Any, ...]], tuple[Any, ...]]], ...],
+) -> _Decoder:
+    """A decoder closure for one option: everything it needs is a local (the hot path)."""
+    unpack_from = layout.unpack_from
+    new = _new
+
+    # The wire values are valid by construction, so the frozen __init__ (one object.__setattr__
+    # per field) is skipped and the instance dict filled in one call: half the decode time.
+    if getter is None:
+
+        def decode_flat(data: bytes | bytearray | memoryview, offset: int) -> Any:
+            obj = new(cls)
+            obj.__dict__.update(zip(names, unpack_from(data, offset), strict=False))
+            return obj
+
+        return decode_flat
+    if not nested:
+
+        def decode_arrays(data: bytes | bytearray | memoryview, offset: int) -> Any:
+            obj = new(cls)
+            obj.__dict__.update(zip(names, getter(unpack_from(data, offset)), strict=False))
+            return obj
+
+        return decode_arrays
+
+    def decode_nested(data: bytes | bytearray | memoryview, offset: int) -> Any:
+        values = unpack_from(data, offset)
+        parts = list(getter(values))
+        for index, rows in nested:
+            parts[index] = rows(values)
+        obj = new(cls)
+        obj.__dict__.update(zip(names, parts, strict=False))
+        return obj
+
+    return decode_nested
+
+
 def _single_getter(key: int | slice) -> Callable[[tuple[Any, ...]], tuple[Any, ...]]:
     return lambda values: (values[key],)
 
@@ -726,7 +769,19 @@ def _single_getter(key: int | slice) -> Callable[[tuple[Any, ...]], tuple[Any, .
 class _Layout:
     """How one option dataclass maps to its bytes; built once at import."""
 
-    __slots__ = ("cls", "getter", "name", "names", "nested", "plan", "size", "struct", "tag", "unpack_from")
+    __slots__ = (
+        "cls",
+        "decode",
+        "getter",
+        "name",
+        "names",
+        "nested",
+        "plan",
+        "size",
+        "struct",
+        "tag",
+        "unpack_from",
+    )
 
     def __init__(self, tag: int, name: str, cls: type[Any], spec: str, size: int) -> None:
         self.tag = tag
@@ -775,27 +830,12 @@ class _Layout:
             # itemgetter of a single key returns the item itself, not a 1-tuple.
             self.getter = operator.itemgetter(*keys) if len(keys) > 1 else _single_getter(keys[0])
         self.nested = tuple(nested)
+        self.decode = _make_decoder(cls, self.names, self.struct, self.getter, self.nested)
         self.size = 4 + self.struct.size
         declared = tuple(f.name for f in fields(cls))
         # A typo in a spec would silently shift every later field: refuse to import instead.
         if declared != self.names or self.size != size:
             raise TypeError(f"navdata layout of {cls.__name__} disagrees with its dataclass or SDK size")
-
-    def decode(self, data: bytes | bytearray | memoryview, offset: int) -> Any:
-        values = self.unpack_from(data, offset)
-        # The wire values are valid by construction; skipping the frozen __init__ (one
-        # object.__setattr__ per field) halves the decode time.
-        obj = _new(self.cls)
-        if self.getter is None:
-            obj.__dict__.update(zip(self.names, values, strict=True))
-        else:
-            parts = self.getter(values)
-            if self.nested:
-                parts = list(parts)
-                for index, rows in self.nested:
-                    parts[index] = rows(values)
-            obj.__dict__.update(zip(self.names, parts, strict=True))
-        return obj
 
     def flatten(self, option: object) -> list[Any]:
         flat: list[Any] = []
@@ -1067,6 +1107,20 @@ def _decode_time(data: bytes | bytearray | memoryview, offset: int) -> Time:
     return Time(seconds=raw >> 21, microseconds=raw & 0x1FFFFF)
 
 
+_DecodeEntry = tuple[str, int, _Decoder]
+_DECODE_TABLE: tuple[_DecodeEntry, ...] = tuple(
+    ("demo", _DEMO_SIZE, _decode_demo)
+    if tag == NavdataTag.DEMO
+    else ("time", _TIME_SIZE, _decode_time)
+    if tag == NavdataTag.TIME
+    else (_LAYOUT_BY_TAG[tag].name, _LAYOUT_BY_TAG[tag].size, _LAYOUT_BY_TAG[tag].decode)
+    for tag in range(NavdataTag.HOST + 1)
+)
+_GPS_ENTRY: _DecodeEntry = (_GPS_LAYOUT.name, _GPS_LAYOUT.size, _GPS_LAYOUT.decode)
+_GPS_SIZE = _GPS_LAYOUT.size
+_TAG_27 = int(NavdataTag.ZIMMU_3000)
+
+
 def encode_option(option: NavdataOption) -> bytes:
     """One option with its 4-byte tag/size header."""
     if isinstance(option, Demo):
@@ -1167,48 +1221,37 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
     ok = False
     pos = NAVDATA_HEADER_SIZE
     unpack_option = _OPTION_HEADER.unpack_from
-    layouts = _LAYOUT_BY_TAG
+    table = _DECODE_TABLE
+    ntable = len(table)
     while pos < n:
         if pos + 4 > n:
             raise NavdataError(f"truncated option header at offset {pos}")
         tag, size = unpack_option(data, pos)
-        if size < 4:
-            raise NavdataError(f"option tag {tag} at offset {pos} has invalid size {size}")
         end = pos + size
-        if end > n:
+        if size < 4 or end > n:
+            if size < 4:
+                raise NavdataError(f"option tag {tag} at offset {pos} has invalid size {size}")
             raise NavdataError(f"option tag {tag} at offset {pos} (size {size}) runs past the end ({n})")
-        if tag == NAVDATA_CKS_TAG:
+        if tag < ntable:
+            name, known, decode = table[tag]
+            if tag == _TAG_27 and size >= _GPS_SIZE:
+                name, known, decode = _GPS_ENTRY
+            if size >= known:
+                options[name] = decode(data, pos + 4)
+            else:
+                # Too short for its layout: keeping the bytes is the only sound reading.
+                unknown[tag] = bytes(data[pos + 4 : end])
+                short += 1
+        elif tag == NAVDATA_CKS_TAG:
             if size != NAVDATA_CKS_SIZE:
                 raise NavdataError(f"checksum option at offset {pos} has size {size}, expected 8")
             received = _U32.unpack_from(data, pos + 4)[0]
-            ok = received == checksum_of(data, pos)
+            computed = checksum_of(data, pos)
+            ok = received == computed
             if not ok and verify_checksum:
-                raise ChecksumError(
-                    f"navdata checksum mismatch: received {received}, computed {checksum_of(data, pos)}"
-                )
+                raise ChecksumError(f"navdata checksum mismatch: received {received}, computed {computed}")
             pos = end
             break
-        layout = layouts.get(tag)
-        if layout is not None:
-            if tag == NavdataTag.ZIMMU_3000 and size >= _GPS_LAYOUT.size:
-                layout = _GPS_LAYOUT
-            if size >= layout.size:
-                options[layout.name] = layout.decode(data, pos + 4)
-            else:
-                unknown[tag] = bytes(data[pos + 4 : end])
-                short += 1
-        elif tag == NavdataTag.DEMO:
-            if size >= _DEMO_SIZE:
-                options["demo"] = _decode_demo(data, pos + 4)
-            else:
-                unknown[tag] = bytes(data[pos + 4 : end])
-                short += 1
-        elif tag == NavdataTag.TIME:
-            if size >= _TIME_SIZE:
-                options["time"] = _decode_time(data, pos + 4)
-            else:
-                unknown[tag] = bytes(data[pos + 4 : end])
-                short += 1
         else:
             unknown[tag] = bytes(data[pos + 4 : end])
         pos = end
