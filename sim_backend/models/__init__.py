@@ -13,6 +13,7 @@ from sim_backend.models.common import (
     VehicleModel,
     saturate_tilt,
 )
+from sim_backend.models.physical import PhysicalModel, PhysicalParams, load_physical_params
 from sim_backend.models.simplified import (
     AxisParams,
     SimplifiedModel,
@@ -24,6 +25,8 @@ from sim_backend.models.simplified import (
 __all__ = [
     "AxisParams",
     "BatteryParams",
+    "PhysicalModel",
+    "PhysicalParams",
     "SensorNoise",
     "SensorReadings",
     "SimplifiedModel",
@@ -32,6 +35,7 @@ __all__ = [
     "VehicleInput",
     "VehicleLimits",
     "VehicleModel",
+    "load_physical_params",
     "load_simplified_params",
     "saturate_tilt",
     "simulate_open_loop",

@@ -1,0 +1,533 @@
+"""The paper's physical vehicle model (seed-paper.md Eq. 1 and section 3.1).
+
+A rigid body (mass and inertia from a mass-distribution estimate, paper Fig. 4) driven by four
+propellers with ``T = kT w^2`` and ``M = kM w^2``, first-order motor dynamics and saturation; the
+drone's own low-level controllers as PIDs (attitude 150-300 ms, yaw rate and vertical speed
+400-500 ms response); quadratic aerodynamic friction ``F = -k |v| v`` per horizontal body axis
+(acting on the air-relative speed, so a constant wind is a drag disturbance); the on-board hover
+(PCMD flag 0: a velocity hold on the noisy optical-flow estimate); ground contact; battery; sensors.
+
+Numerics: the controllers run once per ``step`` (the firmware's discrete loop, at the caller's dt);
+the motor speeds follow their first-order lag exactly (closed form); the 12 rigid-body states are
+integrated with one fixed-step RK4 step per ``step``. Internally the attitude is the standard
+ZYX Euler triple of the right-handed world frame (x forward, y left, z up); the drone-convention
+angles of :mod:`sim_backend.models.common` are ``roll = -phi``, ``pitch = -theta``, ``yaw = psi``.
+
+Propeller layout is the paper's "+" (Fig. 2, Eq. 1): motor 1 at +x, 2 at +y, 3 at -x, 4 at -y,
+so the roll torque is ``l (T2 - T4)`` and the pitch torque ``l (T3 - T1)`` about the body axes;
+motors 1 and 3 spin one way, 2 and 4 the other (yaw torque ``(kM/kT)(T1 + T3 - T2 - T4)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim_backend.configfile import load_config
+from sim_backend.models.common import (
+    BatteryParams,
+    SensorNoise,
+    SensorReadings,
+    TruthState,
+    VehicleInput,
+    VehicleLimits,
+    drain_battery,
+    saturate_tilt,
+)
+
+__all__ = [
+    "AttitudeGains",
+    "ControllerParams",
+    "DragParams",
+    "HoverGains",
+    "MassDistribution",
+    "PhysicalModel",
+    "PhysicalParams",
+    "PropulsionParams",
+    "RateGains",
+    "RigidBody",
+    "load_physical_params",
+    "rigid_body",
+]
+
+Vector3 = tuple[float, float, float]
+
+
+def _finite(name: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: got {value!r}, expected a finite number")
+
+
+def _positive(name: str, value: float) -> None:
+    _finite(name, value)
+    if value <= 0.0:
+        raise ValueError(f"{name}: got {value!r}, expected a positive number")
+
+
+def _non_negative(name: str, value: float) -> None:
+    _finite(name, value)
+    if value < 0.0:
+        raise ValueError(f"{name}: got {value!r}, expected a number >= 0")
+
+
+@dataclass(frozen=True)
+class MassDistribution:
+    """The paper's Fig. 4 estimate: point-mass motors, box body and battery, four hull rings."""
+
+    motor_kg: float  # each motor with gear, propeller and mount
+    arm_m: float  # centre of the drone to each motor axis
+    body_kg: float  # central frame, electronics, foam
+    body_size_m: tuple[float, float, float]  # box lx, ly, lz
+    battery_kg: float
+    battery_size_m: tuple[float, float, float]
+    hull_kg: float  # indoor hull, split over four rings centred on the motors
+    hull_ring_radius_m: float
+
+    def __post_init__(self) -> None:
+        for name in ("motor_kg", "arm_m", "body_kg", "battery_kg", "hull_ring_radius_m"):
+            _positive(name, getattr(self, name))
+        _non_negative("hull_kg", self.hull_kg)
+        for name in ("body_size_m", "battery_size_m"):
+            for i, v in enumerate(getattr(self, name)):
+                _positive(f"{name}[{i}]", v)
+
+
+@dataclass(frozen=True)
+class PropulsionParams:
+    thrust_coeff_n_per_radps2: float  # kT
+    torque_coeff_nm_per_radps2: float  # kM
+    motor_time_constant_s: float
+    motor_speed_max_radps: float
+    motor_speed_idle_radps: float  # motors on, resting on the ground
+
+    def __post_init__(self) -> None:
+        for name in (
+            "thrust_coeff_n_per_radps2",
+            "torque_coeff_nm_per_radps2",
+            "motor_time_constant_s",
+            "motor_speed_max_radps",
+        ):
+            _positive(name, getattr(self, name))
+        _non_negative("motor_speed_idle_radps", self.motor_speed_idle_radps)
+        if self.motor_speed_idle_radps >= self.motor_speed_max_radps:
+            raise ValueError(
+                f"motor_speed_idle_radps: got {self.motor_speed_idle_radps}, expected below "
+                f"motor_speed_max_radps ({self.motor_speed_max_radps})"
+            )
+
+
+@dataclass(frozen=True)
+class DragParams:
+    """Friction ``F = -k |v| v`` (paper 3.1) per body axis, on the air-relative velocity."""
+
+    kx_n_s2_per_m2: float
+    ky_n_s2_per_m2: float
+    kz_n_s2_per_m2: float
+
+    def __post_init__(self) -> None:
+        for name in ("kx_n_s2_per_m2", "ky_n_s2_per_m2", "kz_n_s2_per_m2"):
+            _non_negative(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """Angle PID giving an angular-acceleration command (1/s^2, 1/s^3, 1/s)."""
+
+    kp: float
+    ki: float
+    kd: float
+    integral_limit_rad_s: float
+
+    def __post_init__(self) -> None:
+        _positive("kp", self.kp)
+        _non_negative("ki", self.ki)
+        _non_negative("kd", self.kd)
+        _non_negative("integral_limit_rad_s", self.integral_limit_rad_s)
+
+
+@dataclass(frozen=True)
+class RateGains:
+    """PI on a rate (yaw rate or vertical speed): acceleration command per unit of error."""
+
+    kp: float
+    ki: float
+    integral_limit: float
+
+    def __post_init__(self) -> None:
+        _positive("kp", self.kp)
+        _non_negative("ki", self.ki)
+        _non_negative("integral_limit", self.integral_limit)
+
+
+@dataclass(frozen=True)
+class HoverGains:
+    """Flag-0 velocity hold on the optical-flow estimate: tilt per m/s and per m of drift."""
+
+    kp_rad_per_mps: float
+    ki_rad_per_m: float
+
+    def __post_init__(self) -> None:
+        _non_negative("kp_rad_per_mps", self.kp_rad_per_mps)
+        _non_negative("ki_rad_per_m", self.ki_rad_per_m)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    attitude: AttitudeGains
+    yaw_rate: RateGains
+    vertical_speed: RateGains
+    hover: HoverGains
+    altitude_cap_gain_per_s: float  # vz limited to this gain * (altitude_max - z)
+
+    def __post_init__(self) -> None:
+        _positive("altitude_cap_gain_per_s", self.altitude_cap_gain_per_s)
+
+
+@dataclass(frozen=True)
+class PhysicalParams:
+    """``configs/drones/*.yaml``: the physical model's parameters (each commented in the file)."""
+
+    source: str
+    mass: MassDistribution
+    propulsion: PropulsionParams
+    drag: DragParams
+    controller: ControllerParams
+    gravity_mps2: float = 9.81
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    version: int = 1  # the file's top-level version, checked by the loader
+
+    def __post_init__(self) -> None:
+        _positive("gravity_mps2", self.gravity_mps2)
+        body = rigid_body(self.mass)
+        max_thrust = (
+            4.0 * self.propulsion.thrust_coeff_n_per_radps2 * self.propulsion.motor_speed_max_radps**2
+        )
+        if max_thrust <= 1.2 * body.mass_kg * self.gravity_mps2:
+            raise ValueError(
+                f"propulsion: maximum thrust {max_thrust:.2f} N cannot lift {body.mass_kg:.3f} kg with margin"
+            )
+
+
+@dataclass(frozen=True)
+class RigidBody:
+    mass_kg: float
+    ixx_kgm2: float
+    iyy_kgm2: float
+    izz_kgm2: float
+
+
+def rigid_body(m: MassDistribution) -> RigidBody:
+    """Mass and principal inertia from the mass distribution (paper 3.1 step 1, Fig. 4)."""
+    arm2 = m.arm_m * m.arm_m
+    # Motors: point masses, two on each horizontal axis.
+    ixx = iyy = 2.0 * m.motor_kg * arm2
+    izz = 4.0 * m.motor_kg * arm2
+    # Body and battery: solid boxes at the centre.
+    for mass, (lx, ly, lz) in ((m.body_kg, m.body_size_m), (m.battery_kg, m.battery_size_m)):
+        ixx += mass * (ly * ly + lz * lz) / 12.0
+        iyy += mass * (lx * lx + lz * lz) / 12.0
+        izz += mass * (lx * lx + ly * ly) / 12.0
+    # Hull: four thin horizontal rings around the motors (own inertia + parallel axes).
+    ring = m.hull_kg / 4.0
+    r2 = m.hull_ring_radius_m**2
+    ixx += 4.0 * ring * r2 / 2.0 + 2.0 * ring * arm2
+    iyy += 4.0 * ring * r2 / 2.0 + 2.0 * ring * arm2
+    izz += 4.0 * ring * r2 + 4.0 * ring * arm2
+    mass_kg = 4.0 * m.motor_kg + m.body_kg + m.battery_kg + m.hull_kg
+    return RigidBody(mass_kg, ixx, iyy, izz)
+
+
+def load_physical_params(path: str | Path) -> PhysicalParams:
+    """Load a ``configs/drones/*.yaml`` file; errors are ``ConfigFileError`` naming the key path."""
+    return load_config(path, PhysicalParams, versions=(1,))
+
+
+# The 12 integrated states, in order.
+_X, _Y, _Z, _VX, _VY, _VZ, _PHI, _THETA, _PSI, _P, _Q, _R = range(12)
+
+
+class PhysicalModel:
+    """Eq. 1 with the low-level controllers, as a :class:`~sim_backend.models.common.VehicleModel`."""
+
+    def __init__(self, params: PhysicalParams, limits: VehicleLimits | None = None, seed: int = 0) -> None:
+        self.params = params
+        self.limits = limits if limits is not None else VehicleLimits()
+        self._seed = seed
+        self.body = rigid_body(params.mass)
+        prop = params.propulsion
+        self._kt = prop.thrust_coeff_n_per_radps2
+        self._km_over_kt = prop.torque_coeff_nm_per_radps2 / prop.thrust_coeff_n_per_radps2
+        self._t_max = self._kt * prop.motor_speed_max_radps**2
+        self._w_idle = prop.motor_speed_idle_radps
+        self._wind = (0.0, 0.0)
+        self.reset()
+
+    # --- VehicleModel -------------------------------------------------------------------------
+    def reset(self, x_m: float = 0.0, y_m: float = 0.0, z_m: float = 0.0, yaw_rad: float = 0.0) -> None:
+        for name, value in (("x_m", x_m), ("y_m", y_m), ("z_m", z_m), ("yaw_rad", yaw_rad)):
+            _finite(name, value)
+        if z_m < 0.0:
+            raise ValueError(f"z_m: got {z_m}, expected >= 0")
+        self._rng = np.random.default_rng(self._seed)
+        self._t = 0.0
+        self._s: list[float] = [x_m, y_m, z_m, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rad, 0.0, 0.0, 0.0]
+        self._on_ground = z_m <= 0.0
+        # Airborne start: motors already at hover speed, so the vehicle does not drop at t = 0.
+        w0 = 0.0 if self._on_ground else self.hover_motor_speed_radps()
+        self._w = [w0, w0, w0, w0]
+        self._i_att = [0.0, 0.0]
+        self._i_yaw = 0.0
+        self._i_vz = 0.0
+        self._i_hover = [0.0, 0.0]
+        self._battery = self.params.battery.initial_percent
+        self._draw_sensors()
+
+    def set_wind(self, wx_mps: float, wy_mps: float) -> None:
+        _finite("wx_mps", wx_mps)
+        _finite("wy_mps", wy_mps)
+        self._wind = (float(wx_mps), float(wy_mps))
+
+    @property
+    def on_ground(self) -> bool:
+        return self._on_ground
+
+    @property
+    def landed(self) -> bool:
+        return self._on_ground
+
+    @property
+    def battery_percent(self) -> float:
+        return self._battery
+
+    @property
+    def motor_speeds_radps(self) -> tuple[float, float, float, float]:
+        w = self._w
+        return (w[0], w[1], w[2], w[3])
+
+    def hover_motor_speed_radps(self) -> float:
+        """The motor speed at which the four thrusts carry the weight."""
+        return math.sqrt(self.body.mass_kg * self.params.gravity_mps2 / (4.0 * self._kt))
+
+    def truth(self) -> TruthState:
+        s = self._s
+        return TruthState(
+            t=self._t,
+            x_m=s[_X],
+            y_m=s[_Y],
+            z_m=s[_Z],
+            vx_mps=s[_VX],
+            vy_mps=s[_VY],
+            vz_mps=s[_VZ],
+            roll_rad=-s[_PHI],
+            pitch_rad=-s[_THETA],
+            yaw_rad=math.remainder(s[_PSI], math.tau),
+            p=-s[_P],
+            q=-s[_Q],
+            r=s[_R],
+        )
+
+    def sensors(self) -> SensorReadings:
+        return self._sensors
+
+    def step(self, dt: float, vinput: VehicleInput) -> None:
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt: got {dt!r}, expected a positive number")
+        self._battery = drain_battery(self._battery, dt, vinput.motors_on, self.params.battery)
+        w_cmd, lifting = self._control(dt, vinput)
+        # Motor lag in closed form: w(t) = wc + (w0 - wc) exp(-t/tau), sampled at the RK4 nodes.
+        a_half = math.exp(-0.5 * dt / self.params.propulsion.motor_time_constant_s)
+        a_full = a_half * a_half
+        w0 = self._w
+        kt = self._kt
+        w_mid = [wc + (w - wc) * a_half for w, wc in zip(w0, w_cmd, strict=True)]
+        w_end = [wc + (w - wc) * a_full for w, wc in zip(w0, w_cmd, strict=True)]
+        t0 = [kt * w * w for w in w0]
+        tm = [kt * w * w for w in w_mid]
+        te = [kt * w * w for w in w_end]
+        self._w = w_end
+
+        if self._on_ground and not lifting:
+            self._pin_to_ground()
+        else:
+            s = self._s
+            f = self._deriv
+            k1 = f(s, t0)
+            h = 0.5 * dt
+            k2 = f([a + h * b for a, b in zip(s, k1, strict=True)], tm)
+            k3 = f([a + h * b for a, b in zip(s, k2, strict=True)], tm)
+            k4 = f([a + dt * b for a, b in zip(s, k3, strict=True)], te)
+            d6 = dt / 6.0
+            self._s = [
+                a + d6 * (b1 + 2.0 * (b2 + b3) + b4)
+                for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+            ]
+            if self._s[_Z] <= 0.0:
+                # Ground: no sinking; a touchdown stops the vehicle level (no bounce, no tipping).
+                self._pin_to_ground()
+            else:
+                self._on_ground = False
+        self._t += dt
+        self._draw_sensors()
+
+    # --- internals ----------------------------------------------------------------------------
+    def _pin_to_ground(self) -> None:
+        s = self._s
+        psi = s[_PSI]
+        s[_Z] = 0.0
+        for i in (_VX, _VY, _VZ, _PHI, _THETA, _P, _Q, _R):
+            s[i] = 0.0
+        s[_PSI] = psi
+        self._on_ground = True
+
+    def _control(self, dt: float, vi: VehicleInput) -> tuple[list[float], bool]:
+        """The firmware's low-level loops: motor speed commands and whether it is taking off."""
+        lim = self.limits
+        ctl = self.params.controller
+        s = self._s
+        if not vi.motors_on:
+            self._reset_integrators()
+            return [0.0, 0.0, 0.0, 0.0], False
+        emax = lim.euler_angle_max_rad
+        if vi.hover:
+            # On-board velocity hold on the optical-flow estimate (drone signs: pitch > 0 brakes +x).
+            hv = ctl.hover
+            est = self._sensors
+            ih = self._i_hover
+            pitch_f = (hv.kp_rad_per_mps * est.vx_body_mps + hv.ki_rad_per_m * ih[0]) / emax
+            roll_f = -(hv.kp_rad_per_mps * est.vy_body_mps + hv.ki_rad_per_m * ih[1]) / emax
+            # Conditional integration: no wind-up while braking at full tilt.
+            if abs(pitch_f) < 1.0:
+                ih[0] += est.vx_body_mps * dt
+            if abs(roll_f) < 1.0:
+                ih[1] += est.vy_body_mps * dt
+            pitch_f = min(1.0, max(-1.0, pitch_f))
+            roll_f = min(1.0, max(-1.0, roll_f))
+            gaz, yaw = 0.0, 0.0
+        else:
+            self._i_hover = [0.0, 0.0]
+            pitch_f, roll_f, gaz, yaw = vi.pitch, vi.roll, vi.gaz, vi.yaw
+        roll_f, pitch_f = saturate_tilt(roll_f, pitch_f)
+        vz_ref = gaz * lim.control_vz_max_mps
+        vz_ref = min(vz_ref, ctl.altitude_cap_gain_per_s * (lim.altitude_max_m - s[_Z]))
+        if self._on_ground and vz_ref <= 0.0:
+            # Resting on the ground: motors idle, loops held in reset.
+            self._reset_integrators()
+            w = self._w_idle
+            return [w, w, w, w], False
+
+        # Attitude: PID on the standard Euler angles (refs: drone roll/pitch negated), rates as D.
+        att = ctl.attitude
+        phi_ref = -roll_f * emax
+        theta_ref = -pitch_f * emax
+        e_phi = phi_ref - s[_PHI]
+        e_theta = theta_ref - s[_THETA]
+        ia = self._i_att
+        lim_i = att.integral_limit_rad_s
+        ia[0] = min(lim_i, max(-lim_i, ia[0] + e_phi * dt))
+        ia[1] = min(lim_i, max(-lim_i, ia[1] + e_theta * dt))
+        alpha_x = att.kp * e_phi + att.ki * ia[0] - att.kd * s[_P]
+        alpha_y = att.kp * e_theta + att.ki * ia[1] - att.kd * s[_Q]
+        # Yaw rate: PI towards yaw * control_yaw (yaw > 0 turns towards +y = +psi).
+        yr = ctl.yaw_rate
+        e_r = yaw * lim.control_yaw_radps - s[_R]
+        self._i_yaw = min(yr.integral_limit, max(-yr.integral_limit, self._i_yaw + e_r * dt))
+        alpha_z = yr.kp * e_r + yr.ki * self._i_yaw
+        # Vertical speed: PI giving a vertical acceleration, then thrust with tilt compensation.
+        vz = ctl.vertical_speed
+        e_vz = vz_ref - s[_VZ]
+        self._i_vz = min(vz.integral_limit, max(-vz.integral_limit, self._i_vz + e_vz * dt))
+        az = vz.kp * e_vz + vz.ki * self._i_vz
+        m = self.body.mass_kg
+        g = self.params.gravity_mps2
+        tilt = max(0.5, math.cos(s[_PHI]) * math.cos(s[_THETA]))
+        thrust = m * (g + az) / tilt
+        b = self.body
+        l2 = 2.0 * self.params.mass.arm_m
+        tau_x = b.ixx_kgm2 * alpha_x
+        tau_y = b.iyy_kgm2 * alpha_y
+        tau_z = b.izz_kgm2 * alpha_z
+        f4 = 0.25 * thrust
+        yz = tau_z / (4.0 * self._km_over_kt)
+        thrusts = (
+            f4 - tau_y / l2 + yz,  # motor 1, +x
+            f4 + tau_x / l2 - yz,  # motor 2, +y
+            f4 + tau_y / l2 + yz,  # motor 3, -x
+            f4 - tau_x / l2 - yz,  # motor 4, -y
+        )
+        t_max, kt = self._t_max, self._kt
+        w_cmd = [math.sqrt(min(t_max, max(0.0, t)) / kt) for t in thrusts]
+        return w_cmd, vz_ref > 0.0 or not self._on_ground
+
+    def _reset_integrators(self) -> None:
+        self._i_att = [0.0, 0.0]
+        self._i_yaw = 0.0
+        self._i_vz = 0.0
+        self._i_hover = [0.0, 0.0]
+
+    def _deriv(self, s: list[float], thrusts: list[float]) -> list[float]:
+        """Eq. 1 (full Euler kinematics and Euler's equations) plus drag, for the RK4 stages."""
+        t1, t2, t3, t4 = thrusts
+        b = self.body
+        m = b.mass_kg
+        arm = self.params.mass.arm_m
+        phi, theta, psi = s[_PHI], s[_THETA], s[_PSI]
+        p, q, r = s[_P], s[_Q], s[_R]
+        cphi, sphi = math.cos(phi), math.sin(phi)
+        cth, sth = math.cos(theta), math.sin(theta)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        total = t1 + t2 + t3 + t4
+        # Body z axis in the world (ZYX rotation), times thrust.
+        fx = (cpsi * sth * cphi + spsi * sphi) * total
+        fy = (spsi * sth * cphi - cpsi * sphi) * total
+        fz = cth * cphi * total
+        # Drag F = -k|v|v per heading axis, on the air-relative velocity.
+        wx, wy = self._wind
+        ux, uy, uz = s[_VX] - wx, s[_VY] - wy, s[_VZ]
+        hx = cpsi * ux + spsi * uy
+        hy = -spsi * ux + cpsi * uy
+        speed = math.sqrt(hx * hx + hy * hy + uz * uz)
+        drag = self.params.drag
+        dhx = -drag.kx_n_s2_per_m2 * speed * hx
+        dhy = -drag.ky_n_s2_per_m2 * speed * hy
+        fx += cpsi * dhx - spsi * dhy
+        fy += spsi * dhx + cpsi * dhy
+        fz -= drag.kz_n_s2_per_m2 * speed * uz
+        ixx, iyy, izz = b.ixx_kgm2, b.iyy_kgm2, b.izz_kgm2
+        tan_th = sth / cth
+        return [
+            s[_VX],
+            s[_VY],
+            s[_VZ],
+            fx / m,
+            fy / m,
+            fz / m - self.params.gravity_mps2,
+            p + (q * sphi + r * cphi) * tan_th,
+            q * cphi - r * sphi,
+            (q * sphi + r * cphi) / cth,
+            ((iyy - izz) * q * r + arm * (t2 - t4)) / ixx,
+            ((izz - ixx) * p * r + arm * (t3 - t1)) / iyy,
+            ((ixx - iyy) * p * q + self._km_over_kt * (t1 + t3 - t2 - t4)) / izz,
+        ]
+
+    def _draw_sensors(self) -> None:
+        noise = self.params.noise
+        s = self._s
+        e = self._rng.standard_normal(7)
+        psi = s[_PSI]
+        c, sn = math.cos(psi), math.sin(psi)
+        vbx = c * s[_VX] + sn * s[_VY]
+        vby = -sn * s[_VX] + c * s[_VY]
+        self._sensors = SensorReadings(
+            vx_body_mps=vbx + noise.speed_std_mps * float(e[0]),
+            vy_body_mps=vby + noise.speed_std_mps * float(e[1]),
+            vz_mps=s[_VZ] + noise.speed_std_mps * float(e[2]),
+            altitude_m=max(0.0, s[_Z] + noise.altitude_std_m * float(e[3])),
+            theta_rad=-s[_THETA] + noise.attitude_std_rad * float(e[4]),
+            phi_rad=-s[_PHI] + noise.attitude_std_rad * float(e[5]),
+            psi_rad=math.remainder(psi + noise.yaw_std_rad * float(e[6]), math.tau),
+            battery_percent=self._battery,
+        )
