@@ -179,7 +179,8 @@ class FakeMotive:
         self._version = self.config.version
         self._rng = random.Random(self.config.seed)
         self._period = 1.0 / self.config.rate_hz
-        self._next_sample: float | None = None
+        self._grid_start: float | None = None
+        self._grid_index = 0
         self._frame_number = 0
         self._pending: list[tuple[float, bytes]] = []  # (release time, datagram), in order
         self._last_frame: bytes | None = None
@@ -294,23 +295,29 @@ class FakeMotive:
         """Sample a frame if one is due at ``now`` and return the frames whose latency has passed."""
         if truth is not None:
             pose = TruthPose.of(truth)
-            if self._next_sample is None:
-                self._next_sample = now
-            if now >= self._next_sample:
+            if self._grid_start is None:
+                self._grid_start = now
+            # Grid times are start + k * period (no accumulated rounding); a nanosecond of slack
+            # lets a caller stepping at exactly the period hit every sample.
+            if now >= self._sample_time(self._grid_index) - 1e-9:
                 self._sample(now, pose)
-                # Stay on the rate grid; after a long gap resume from now instead of bursting.
-                self._next_sample += self._period
-                if self._next_sample <= now:
-                    self._next_sample = now + self._period
+                self._grid_index += 1
+                if self._sample_time(self._grid_index) <= now:
+                    # After a long gap resume from now instead of bursting the missed frames.
+                    self._grid_start, self._grid_index = now, 1
         due = [d for t, d in self._pending if t <= now]
         self._pending = [(t, d) for t, d in self._pending if t > now]
         self.counters.frames_emitted += len(due)
         return due
 
+    def _sample_time(self, index: int) -> float:
+        assert self._grid_start is not None
+        return self._grid_start + index * self._period
+
     def get_timer(self) -> float | None:
         times = [t for t, _ in self._pending]
-        if self._next_sample is not None:
-            times.append(self._next_sample)
+        if self._grid_start is not None:
+            times.append(self._sample_time(self._grid_index))
         return min(times) if times else None
 
 
