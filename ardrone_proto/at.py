@@ -117,12 +117,20 @@ def _check_int(name: str, value: object, low: int = INT32_MIN, high: int = INT32
 
 def _check_unit_float(name: str, value: object) -> float:
     """A PCMD fraction: finite, clamped to [-1, 1], rounded to float32."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if type(value) is float or (type(value) is int):
+        x = float(value)
+    elif isinstance(value, bool) or not isinstance(value, int | float):
         raise AtEncodeError(f"{name} must be a float, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
+    else:
+        x = float(value)
+    if x != x or x in (math.inf, -math.inf):
         raise AtEncodeError(f"{name} must be finite, got {x!r}")
-    return _to_f32(min(1.0, max(-1.0, x)))
+    if x > 1.0:
+        return 1.0
+    if x < -1.0:
+        return -1.0
+    f32: float = _F32.unpack(_F32.pack(x))[0]
+    return f32
 
 
 def _check_float(name: str, value: object) -> float:
@@ -217,12 +225,16 @@ class Pcmd:
     pitch: float
     gaz: float
     yaw: float
+    # The argument text, built once: the link re-sends the same PCMD every 30 ms.
+    _wire: str = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "PCMD"
 
     def __post_init__(self) -> None:
         _set(self, "flag", _check_int("flag", self.flag))
         for f in ("roll", "pitch", "gaz", "yaw"):
             _set(self, f, _check_unit_float(f, getattr(self, f)))
+        floats = ",".join(_fmt_f(v) for v in (self.roll, self.pitch, self.gaz, self.yaw))
+        _set(self, "_wire", f",{self.flag},{floats}")
 
     @classmethod
     def hover(cls) -> Pcmd:
@@ -238,7 +250,7 @@ class Pcmd:
         return cls(int(flag), roll, pitch, gaz, yaw)
 
     def wire_args(self) -> str:
-        return f",{self.flag},{_fmt_f(self.roll)},{_fmt_f(self.pitch)},{_fmt_f(self.gaz)},{_fmt_f(self.yaw)}"
+        return self._wire
 
 
 @dataclass(frozen=True)
@@ -252,16 +264,18 @@ class PcmdMag:
     yaw: float
     psi: float
     psi_accuracy: float
+    _wire: str = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "PCMD_MAG"
 
     def __post_init__(self) -> None:
         _set(self, "flag", _check_int("flag", self.flag))
         for f in ("roll", "pitch", "gaz", "yaw", "psi", "psi_accuracy"):
             _set(self, f, _check_unit_float(f, getattr(self, f)))
+        values = (self.roll, self.pitch, self.gaz, self.yaw, self.psi, self.psi_accuracy)
+        _set(self, "_wire", f",{self.flag}," + ",".join(_fmt_f(v) for v in values))
 
     def wire_args(self) -> str:
-        values = (self.roll, self.pitch, self.gaz, self.yaw, self.psi, self.psi_accuracy)
-        return f",{self.flag}," + ",".join(_fmt_f(v) for v in values)
+        return self._wire
 
 
 @dataclass(frozen=True)
@@ -534,7 +548,6 @@ class AtEncoder:
 
 # --- decoding -----------------------------------------------------------------------------------
 
-_DIGITS = frozenset("0123456789")
 _NAME_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 
 
@@ -542,7 +555,7 @@ def _parse_int(token: str, text: str, low: int = INT32_MIN, high: int = UINT32_M
     t = token.strip(" \t")
     digits = t[1:] if t[:1] in ("-", "+") else t
     # int() alone would also take "1_0", " 5" or non-ASCII digits; the wire has only [0-9].
-    if not digits or not _DIGITS.issuperset(digits):
+    if not (digits.isascii() and digits.isdigit()):
         raise AtDecodeError(f"expected an integer, got {token!r}", text)
     value = int(t)
     if not low <= value <= high:
