@@ -11,7 +11,8 @@ Two layers (sans-I/O core, thin socket shell), following ``shared/reference/natn
   ``TimelinePlay`` ...) -> NAT_RESPONSE code 0, the stream version is kept; NAT_KEEPALIVE ->
   nothing; NAT_DISCONNECT -> forgets the client; unknown ids -> NAT_UNRECOGNIZED_REQUEST.
 - ``step(now, truth) -> list[bytes]``: frame datagrams due at ``now``. ``truth`` is the world pose
-  ``(t, x, y, z, qx, qy, qz, qw)`` (a :class:`TruthPose` or any 8-sequence) sampled at ``now``;
+  ``(t, x, y, z, qx, qy, qz, qw)`` (a :class:`TruthPose` or any 8-sequence; from Euler angles
+  with ``TruthPose.from_euler(t, x, y, z, roll, pitch, yaw)``) sampled at ``now``;
   a frame is taken every ``1/rate_hz`` seconds of ``now``, delayed by ``latency_s``, dropped with
   ``dropout_probability``, and flagged tracking-invalid inside ``invalid_windows``.
 - ``get_timer() -> float | None``: when ``step`` next has something to do.
@@ -77,6 +78,25 @@ class TruthPose:
     qy: float = 0.0
     qz: float = 0.0
     qw: float = 1.0
+
+    @classmethod
+    def from_euler(
+        cls, t: float, x: float, y: float, z: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+    ) -> TruthPose:
+        """From Z-Y-X (yaw, then pitch, then roll) Euler angles, as ``TruthState`` gives them."""
+        cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+        cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+        cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+        return cls(
+            t,
+            x,
+            y,
+            z,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        )
 
     @classmethod
     def of(cls, value: TruthPose | Sequence[float]) -> TruthPose:

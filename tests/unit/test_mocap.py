@@ -351,3 +351,17 @@ def test_natnet_client_is_inert_until_opened() -> None:
     client = NatNetClient(MocapConfig())
     with pytest.raises(RuntimeError):
         client.poll(0.0)
+
+
+def test_truth_pose_from_euler_matches_the_quaternion_convention() -> None:
+    yaw = TruthPose.from_euler(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.pi / 2)
+    assert (yaw.qx, yaw.qy, yaw.qz, yaw.qw) == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
+    roll = TruthPose.from_euler(0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0)
+    assert (roll.qx, roll.qw) == pytest.approx((math.sin(0.1), math.cos(0.1)))
+    mixed = TruthPose.from_euler(0.0, 0.0, 0.0, 0.0, 0.1, -0.2, 0.3)
+    # Unit norm, and the Z-Y-X order: yaw recovered with the standard formula.
+    q = (mixed.qx, mixed.qy, mixed.qz, mixed.qw)
+    assert sum(v * v for v in q) == pytest.approx(1.0)
+    yaw_back = math.atan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
+    pitch_back = math.asin(2 * (q[3] * q[1] - q[2] * q[0]))
+    assert (yaw_back, pitch_back) == pytest.approx((0.3, -0.2))
