@@ -320,13 +320,16 @@ def _simulate_uniform(axis: AxisParams, dt: float, u: FloatArray, v0: float) -> 
     # Equilibrium at speed v0 = the response to the constant input u0 held forever, so the output is
     # v0 (and p = v0 t) plus the zero-state response to u - u0.
     u0 = v0 / axis.K
-    a3 = np.array([[d.ad[0][0], d.ad[0][1], 0.0], [d.ad[1][0], d.ad[1][1], 0.0], [d.pd[0], d.pd[1], 1.0]])
-    b3 = np.array([[d.bd[0]], [d.bd[1]], [d.pb]])
-    c3 = np.array([[d.c[0], d.c[1], 0.0], [0.0, 0.0, 1.0]])
-    num, den = scipy.signal.ss2tf(a3, b3, c3, np.zeros((2, 1)))
+    # Filter only the stable 2nd-order part (well conditioned); the integrator is a cumulative sum.
+    ad = np.array(d.ad)
+    bd = np.array(d.bd).reshape(2, 1)
+    num, den = scipy.signal.ss2tf(ad, bd, np.eye(2), np.zeros((2, 1)))
     du = u - u0
-    v = scipy.signal.lfilter(num[0], den, du) + v0
-    p = scipy.signal.lfilter(num[1], den, du) + v0 * dt * np.arange(u.size)
+    s1 = scipy.signal.lfilter(num[0], den, du)
+    s2 = scipy.signal.lfilter(num[1], den, du)
+    v = d.c[0] * s1 + d.c[1] * s2 + v0
+    dp = d.pd[0] * s1 + d.pd[1] * s2 + d.pb * du
+    p = np.concatenate(([0.0], np.cumsum(dp[:-1]))) + v0 * dt * np.arange(u.size)
     return np.asarray(v, dtype=float), np.asarray(p, dtype=float)
 
 
