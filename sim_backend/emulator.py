@@ -111,6 +111,7 @@ ModelFactory = Callable[[EmulatorConfig, VehicleLimits], VehicleModel]
 
 _REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SIMPLIFIED_PARAMS = _REPO_ROOT / "configs" / "models" / "paper_fig6.yaml"
+DEFAULT_PHYSICAL_PARAMS = _REPO_ROOT / "configs" / "drones" / "ardrone2_indoor.yaml"
 
 
 def _with_battery(params: Any, percent: float | None) -> Any:
@@ -127,10 +128,7 @@ def default_model_factory(config: EmulatorConfig, limits: VehicleLimits) -> Vehi
         sparams = load_simplified_params(config.model_file or DEFAULT_SIMPLIFIED_PARAMS)
         return SimplifiedModel(_with_battery(sparams, config.initial_battery_percent), limits, config.seed)
     physical: Any = importlib.import_module("sim_backend.models.physical")
-    if config.model_file is not None:
-        pparams = physical.load_physical_params(config.model_file)
-    else:
-        pparams = physical.PhysicalParams()
+    pparams = physical.load_physical_params(config.model_file or DEFAULT_PHYSICAL_PARAMS)
     model: VehicleModel = physical.PhysicalModel(
         _with_battery(pparams, config.initial_battery_percent), limits, config.seed
     )
@@ -154,6 +152,7 @@ class Emulator:
         if model is None:
             model = (model_factory or default_model_factory)(cfg, limits)
         self.model: VehicleModel = model
+        self.firmware.observe_battery(model.battery_percent)
         self._dt = cfg.physics_dt_s
         self._ticks_per_base = round(_BASE_PERIOD_S / self._dt)
         self._mocap_ticks = round(1.0 / (cfg.mocap_rate_hz * self._dt)) if cfg.mocap != "none" else 0

@@ -319,6 +319,10 @@ class Firmware:
         # LED, ANIM, PMODE, MISC, PWM: accepted, no visible effect in this emulator.
         return True
 
+    def observe_battery(self, percent: float) -> None:
+        """The battery level before the first :meth:`step` (the drone knows it from boot)."""
+        self._battery = percent
+
     # --- time -----------------------------------------------------------------------------
 
     def step(self, now: float, feedback: VehicleFeedback) -> VehicleInput:
