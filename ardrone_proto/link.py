@@ -712,7 +712,7 @@ class DroneLink:
 
     def _process_timeouts(self, now: float) -> None:
         cfg = self.config
-        if self._connected and self._last_rx is not None and now - self._last_rx > cfg.link_lost_after_s:
+        if self._connected and self._last_rx is not None and now >= self._last_rx + cfg.link_lost_after_s:
             self._connected = False
             self._state_known = False
             self._events.append(LinkLost())
