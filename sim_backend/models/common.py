@@ -27,8 +27,11 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
 __all__ = [
     "BatteryParams",
+    "GaussianSource",
     "SensorNoise",
     "SensorReadings",
     "TruthState",
@@ -177,6 +180,30 @@ def drain_battery(percent: float, dt: float, motors_on: bool, params: BatteryPar
     """The battery level after ``dt`` seconds, never below 0."""
     rate = params.flying_pct_per_s if motors_on else params.idle_pct_per_s
     return max(0.0, percent - rate * dt)
+
+
+class GaussianSource:
+    """Seeded standard-normal draws, ``width`` per sample, generated in blocks for speed.
+
+    The sequence depends only on the seed (and ``width``), never on how often it is read.
+    """
+
+    __slots__ = ("_block", "_buf", "_i", "_rng", "_width")
+
+    def __init__(self, seed: int, width: int, block: int = 512) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._width = width
+        self._block = block
+        self._buf: list[list[float]] = []
+        self._i = 0
+
+    def draw(self) -> list[float]:
+        if self._i >= len(self._buf):
+            self._buf = self._rng.standard_normal((self._block, self._width)).tolist()
+            self._i = 0
+        row = self._buf[self._i]
+        self._i += 1
+        return row
 
 
 def saturate_tilt(roll: float, pitch: float) -> tuple[float, float]:

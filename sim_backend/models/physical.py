@@ -24,11 +24,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from sim_backend.configfile import load_config
 from sim_backend.models.common import (
     BatteryParams,
+    GaussianSource,
     SensorNoise,
     SensorReadings,
     TruthState,
@@ -253,6 +252,9 @@ _X, _Y, _Z, _VX, _VY, _VZ, _PHI, _THETA, _PSI, _P, _Q, _R = range(12)
 class PhysicalModel:
     """Eq. 1 with the low-level controllers, as a :class:`~sim_backend.models.common.VehicleModel`."""
 
+    _sensors: SensorReadings | None
+    _raw: tuple[float, float, float, float, float, float, float, float]  # SensorReadings fields
+
     def __init__(self, params: PhysicalParams, limits: VehicleLimits | None = None, seed: int = 0) -> None:
         self.params = params
         self.limits = limits if limits is not None else VehicleLimits()
@@ -263,6 +265,20 @@ class PhysicalModel:
         self._km_over_kt = prop.torque_coeff_nm_per_radps2 / prop.thrust_coeff_n_per_radps2
         self._t_max = self._kt * prop.motor_speed_max_radps**2
         self._w_idle = prop.motor_speed_idle_radps
+        # Flat copies of the constants used in the derivative (attribute chains cost time per stage).
+        b = self.body
+        self._consts = (
+            b.mass_kg,
+            b.ixx_kgm2,
+            b.iyy_kgm2,
+            b.izz_kgm2,
+            params.mass.arm_m,
+            self._km_over_kt,
+            params.drag.kx_n_s2_per_m2,
+            params.drag.ky_n_s2_per_m2,
+            params.drag.kz_n_s2_per_m2,
+            params.gravity_mps2,
+        )
         self._wind = (0.0, 0.0)
         self.reset()
 
@@ -272,7 +288,7 @@ class PhysicalModel:
             _finite(name, value)
         if z_m < 0.0:
             raise ValueError(f"z_m: got {z_m}, expected >= 0")
-        self._rng = np.random.default_rng(self._seed)
+        self._noise_src = GaussianSource(self._seed, 7)
         self._t = 0.0
         self._s: list[float] = [x_m, y_m, z_m, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rad, 0.0, 0.0, 0.0]
         self._on_ground = z_m <= 0.0
@@ -331,6 +347,9 @@ class PhysicalModel:
         )
 
     def sensors(self) -> SensorReadings:
+        # Built on demand: the emulator reads navdata less often than it steps.
+        if self._sensors is None:
+            self._sensors = SensorReadings(*self._raw)
         return self._sensors
 
     def step(self, dt: float, vinput: VehicleInput) -> None:
@@ -395,15 +414,15 @@ class PhysicalModel:
         if vi.hover:
             # On-board velocity hold on the optical-flow estimate (drone signs: pitch > 0 brakes +x).
             hv = ctl.hover
-            est = self._sensors
+            est_vx, est_vy = self._raw[0], self._raw[1]
             ih = self._i_hover
-            pitch_f = (hv.kp_rad_per_mps * est.vx_body_mps + hv.ki_rad_per_m * ih[0]) / emax
-            roll_f = -(hv.kp_rad_per_mps * est.vy_body_mps + hv.ki_rad_per_m * ih[1]) / emax
+            pitch_f = (hv.kp_rad_per_mps * est_vx + hv.ki_rad_per_m * ih[0]) / emax
+            roll_f = -(hv.kp_rad_per_mps * est_vy + hv.ki_rad_per_m * ih[1]) / emax
             # Conditional integration: no wind-up while braking at full tilt.
             if abs(pitch_f) < 1.0:
-                ih[0] += est.vx_body_mps * dt
+                ih[0] += est_vx * dt
             if abs(roll_f) < 1.0:
-                ih[1] += est.vy_body_mps * dt
+                ih[1] += est_vy * dt
             pitch_f = min(1.0, max(-1.0, pitch_f))
             roll_f = min(1.0, max(-1.0, roll_f))
             gaz, yaw = 0.0, 0.0
@@ -471,14 +490,12 @@ class PhysicalModel:
     def _deriv(self, s: list[float], thrusts: list[float]) -> list[float]:
         """Eq. 1 (full Euler kinematics and Euler's equations) plus drag, for the RK4 stages."""
         t1, t2, t3, t4 = thrusts
-        b = self.body
-        m = b.mass_kg
-        arm = self.params.mass.arm_m
-        phi, theta, psi = s[_PHI], s[_THETA], s[_PSI]
-        p, q, r = s[_P], s[_Q], s[_R]
-        cphi, sphi = math.cos(phi), math.sin(phi)
-        cth, sth = math.cos(theta), math.sin(theta)
-        cpsi, spsi = math.cos(psi), math.sin(psi)
+        m, ixx, iyy, izz, arm, km_over_kt, kx, ky, kz, g = self._consts
+        _x, _y, _z, vx, vy, vz, phi, theta, psi, p, q, r = s
+        cos, sin = math.cos, math.sin
+        cphi, sphi = cos(phi), sin(phi)
+        cth, sth = cos(theta), sin(theta)
+        cpsi, spsi = cos(psi), sin(psi)
         total = t1 + t2 + t3 + t4
         # Body z axis in the world (ZYX rotation), times thrust.
         fx = (cpsi * sth * cphi + spsi * sphi) * total
@@ -486,48 +503,47 @@ class PhysicalModel:
         fz = cth * cphi * total
         # Drag F = -k|v|v per heading axis, on the air-relative velocity.
         wx, wy = self._wind
-        ux, uy, uz = s[_VX] - wx, s[_VY] - wy, s[_VZ]
+        ux, uy = vx - wx, vy - wy
         hx = cpsi * ux + spsi * uy
-        hy = -spsi * ux + cpsi * uy
-        speed = math.sqrt(hx * hx + hy * hy + uz * uz)
-        drag = self.params.drag
-        dhx = -drag.kx_n_s2_per_m2 * speed * hx
-        dhy = -drag.ky_n_s2_per_m2 * speed * hy
+        hy = cpsi * uy - spsi * ux
+        speed = math.sqrt(hx * hx + hy * hy + vz * vz)
+        dhx = -kx * speed * hx
+        dhy = -ky * speed * hy
         fx += cpsi * dhx - spsi * dhy
         fy += spsi * dhx + cpsi * dhy
-        fz -= drag.kz_n_s2_per_m2 * speed * uz
-        ixx, iyy, izz = b.ixx_kgm2, b.iyy_kgm2, b.izz_kgm2
-        tan_th = sth / cth
+        fz -= kz * speed * vz
+        qs_rc = q * sphi + r * cphi
         return [
-            s[_VX],
-            s[_VY],
-            s[_VZ],
+            vx,
+            vy,
+            vz,
             fx / m,
             fy / m,
-            fz / m - self.params.gravity_mps2,
-            p + (q * sphi + r * cphi) * tan_th,
+            fz / m - g,
+            p + qs_rc * sth / cth,
             q * cphi - r * sphi,
-            (q * sphi + r * cphi) / cth,
+            qs_rc / cth,
             ((iyy - izz) * q * r + arm * (t2 - t4)) / ixx,
             ((izz - ixx) * p * r + arm * (t3 - t1)) / iyy,
-            ((ixx - iyy) * p * q + self._km_over_kt * (t1 + t3 - t2 - t4)) / izz,
+            ((ixx - iyy) * p * q + km_over_kt * (t1 + t3 - t2 - t4)) / izz,
         ]
 
     def _draw_sensors(self) -> None:
         noise = self.params.noise
         s = self._s
-        e = self._rng.standard_normal(7)
+        e = self._noise_src.draw()
         psi = s[_PSI]
         c, sn = math.cos(psi), math.sin(psi)
         vbx = c * s[_VX] + sn * s[_VY]
         vby = -sn * s[_VX] + c * s[_VY]
-        self._sensors = SensorReadings(
-            vx_body_mps=vbx + noise.speed_std_mps * float(e[0]),
-            vy_body_mps=vby + noise.speed_std_mps * float(e[1]),
-            vz_mps=s[_VZ] + noise.speed_std_mps * float(e[2]),
-            altitude_m=max(0.0, s[_Z] + noise.altitude_std_m * float(e[3])),
-            theta_rad=-s[_THETA] + noise.attitude_std_rad * float(e[4]),
-            phi_rad=-s[_PHI] + noise.attitude_std_rad * float(e[5]),
-            psi_rad=math.remainder(psi + noise.yaw_std_rad * float(e[6]), math.tau),
-            battery_percent=self._battery,
+        self._sensors = None
+        self._raw = (
+            vbx + noise.speed_std_mps * e[0],
+            vby + noise.speed_std_mps * e[1],
+            s[_VZ] + noise.speed_std_mps * e[2],
+            max(0.0, s[_Z] + noise.altitude_std_m * e[3]),
+            -s[_THETA] + noise.attitude_std_rad * e[4],
+            -s[_PHI] + noise.attitude_std_rad * e[5],
+            math.remainder(psi + noise.yaw_std_rad * e[6], math.tau),
+            self._battery,
         )

@@ -54,6 +54,7 @@ import scipy.signal
 from sim_backend.configfile import load_config
 from sim_backend.models.common import (
     BatteryParams,
+    GaussianSource,
     SensorNoise,
     SensorReadings,
     TruthState,
@@ -354,6 +355,9 @@ def _simulate_loop(
 class SimplifiedModel:
     """The Fig. 3 model as a :class:`~sim_backend.models.common.VehicleModel`."""
 
+    _sensors: SensorReadings | None
+    _raw: tuple[float, float, float, float, float, float, float, float]  # SensorReadings fields
+
     def __init__(self, params: SimplifiedParams, limits: VehicleLimits | None = None, seed: int = 0) -> None:
         self.params = params
         self.limits = limits if limits is not None else VehicleLimits()
@@ -371,7 +375,7 @@ class SimplifiedModel:
             _finite(name, value)
         if z_m < 0.0:
             raise ValueError(f"z_m: got {z_m}, expected >= 0")
-        self._rng = np.random.default_rng(self._seed)
+        self._noise_src = GaussianSource(self._seed, 7)
         self._t = 0.0
         self._px, self._py, self._pz = x_m, y_m, z_m
         self._vz = 0.0
@@ -421,6 +425,9 @@ class SimplifiedModel:
         )
 
     def sensors(self) -> SensorReadings:
+        # Built on demand: the emulator reads navdata less often than it steps.
+        if self._sensors is None:
+            self._sensors = SensorReadings(*self._raw)
         return self._sensors
 
     def step(self, dt: float, vinput: VehicleInput) -> None:
@@ -430,8 +437,8 @@ class SimplifiedModel:
         if vinput.hover:
             # The drone's own velocity hold acts on its (noisy) estimate, not on the truth.
             g = self.params.hover_gain_per_mps
-            pitch_cmd = min(1.0, max(-1.0, g * self._sensors.vx_body_mps))
-            roll_cmd = min(1.0, max(-1.0, -g * self._sensors.vy_body_mps))
+            pitch_cmd = min(1.0, max(-1.0, g * self._raw[0]))
+            roll_cmd = min(1.0, max(-1.0, -g * self._raw[1]))
             gaz, yaw_cmd = 0.0, 0.0
         else:
             pitch_cmd, roll_cmd, gaz, yaw_cmd = vinput.pitch, vinput.roll, vinput.gaz, vinput.yaw
@@ -516,16 +523,17 @@ class SimplifiedModel:
 
     def _draw_sensors(self) -> None:
         noise = self.params.noise
-        e = self._rng.standard_normal(7)
+        e = self._noise_src.draw()
         vbx, vby = self._body_speed()
         # Wind is felt by the optical flow only through the ground speed, which G(s) already has.
-        self._sensors = SensorReadings(
-            vx_body_mps=vbx + noise.speed_std_mps * float(e[0]),
-            vy_body_mps=vby + noise.speed_std_mps * float(e[1]),
-            vz_mps=self._vz + noise.speed_std_mps * float(e[2]),
-            altitude_m=max(0.0, self._pz + noise.altitude_std_m * float(e[3])),
-            theta_rad=self._pitch + noise.attitude_std_rad * float(e[4]),
-            phi_rad=self._roll + noise.attitude_std_rad * float(e[5]),
-            psi_rad=math.remainder(self._yaw + noise.yaw_std_rad * float(e[6]), math.tau),
-            battery_percent=self._battery,
+        self._sensors = None
+        self._raw = (
+            vbx + noise.speed_std_mps * e[0],
+            vby + noise.speed_std_mps * e[1],
+            self._vz + noise.speed_std_mps * e[2],
+            max(0.0, self._pz + noise.altitude_std_m * e[3]),
+            self._pitch + noise.attitude_std_rad * e[4],
+            self._roll + noise.attitude_std_rad * e[5],
+            math.remainder(self._yaw + noise.yaw_std_rad * e[6], math.tau),
+            self._battery,
         )
