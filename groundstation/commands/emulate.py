@@ -1,0 +1,121 @@
+"""``groundstation emulate``: serve an emulated AR.Drone 2.0 on loopback until Ctrl-C or --duration."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from groundstation.errors import UserError
+from sim_backend.emulator import Emulator, EmulatorConfig
+from sim_backend.faults import Blackout, FaultConfig
+from sim_backend.server import EmulatorServer
+
+
+def _blackout(text: str) -> Blackout:
+    start, _sep, end = text.partition(":")
+    try:
+        return Blackout(float(start), float(end))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected START:END seconds, got {text!r} ({exc})") from None
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "emulate",
+        help="serve an emulated AR.Drone 2.0 (navdata 5554, AT 5556, config 5559) on loopback",
+        description="Serve an emulated AR.Drone 2.0 that real clients accept, until Ctrl-C or --duration.",
+    )
+    p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
+    p.add_argument("--model", choices=("physical", "simplified"), default="physical")
+    p.add_argument("--model-file", type=Path, help="model parameters YAML (configs/drones or configs/models)")
+    p.add_argument("--mocap", choices=("natnet", "none"), default="none")
+    p.add_argument("--natnet-version", choices=("3.0", "4.1"), default="3.0")
+    p.add_argument("--port-offset", type=int, default=0, help="add N to every port (several drones)")
+    p.add_argument("--navdata-port", type=int)
+    p.add_argument("--at-port", type=int)
+    p.add_argument("--control-port", type=int)
+    p.add_argument("--mocap-command-port", type=int)
+    p.add_argument("--mocap-data-port", type=int)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--battery", type=float, help="initial battery percent")
+    p.add_argument("--loss", type=float, default=0.0, help="loss probability on every link")
+    p.add_argument("--delay-ms", type=float, default=0.0)
+    p.add_argument("--jitter-ms", type=float, default=0.0)
+    p.add_argument("--duplicate", type=float, default=0.0)
+    p.add_argument("--reorder", type=float, default=0.0)
+    p.add_argument("--corrupt", type=float, default=0.0)
+    p.add_argument("--blackout", type=_blackout, action="append", default=[], metavar="START:END")
+    p.add_argument("--duration", type=float, help="serve for S seconds, then exit 0")
+    p.set_defaults(func=run)
+
+
+def build_config(args: argparse.Namespace) -> EmulatorConfig:
+    try:
+        faults = FaultConfig(
+            loss=args.loss,
+            delay_s=args.delay_ms / 1000.0,
+            jitter_s=args.jitter_ms / 1000.0,
+            duplicate=args.duplicate,
+            reorder=args.reorder,
+            corrupt=args.corrupt,
+            blackouts=tuple(args.blackout),
+        )
+        return EmulatorConfig(
+            model=args.model,
+            model_file=args.model_file,
+            seed=args.seed,
+            initial_battery_percent=args.battery,
+            at_faults=faults,
+            navdata_faults=faults,
+            mocap_faults=faults,
+            mocap=args.mocap,
+            natnet_version=args.natnet_version,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration: must be > 0, got {args.duration}")
+    emulator = Emulator(build_config(args))  # a bad --model-file is a ConfigFileError: exit 2
+    server = EmulatorServer(
+        emulator,
+        bind=args.bind,
+        port_offset=args.port_offset,
+        navdata_port=args.navdata_port,
+        at_port=args.at_port,
+        control_port=args.control_port,
+        mocap_command_port=args.mocap_command_port,
+        mocap_data_port=args.mocap_data_port,
+    )
+    try:
+        ports = server.open()
+    except (OSError, ValueError) as exc:
+        raise UserError(f"cannot bind the emulator's sockets on {args.bind}: {exc}") from None
+    print(
+        f"emulating AR.Drone 2.0 on {args.bind}: navdata {ports.navdata}, AT {ports.at}, "
+        f"control {ports.control}"
+        + (f", NatNet command {ports.mocap_command} data {ports.mocap_data}" if ports.mocap_command else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        if args.duration is not None:
+            server.serve_forever(deadline=time.monotonic() + args.duration)
+        else:
+            server.serve_forever()
+    except KeyboardInterrupt:
+        pass  # Ctrl-C is how one stops it: a clean exit
+    finally:
+        server.close()
+    fw = emulator.firmware.counters
+    print(
+        f"served {server.sent_navdata} navdata packets, {fw.accepted} AT commands accepted, "
+        f"{fw.dropped_seq} dropped by sequence",
+        file=sys.stderr,
+    )
+    return 0
