@@ -39,6 +39,7 @@ identification tool writes the same schema)::
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections.abc import Mapping
@@ -129,7 +130,15 @@ class AxisParams:
 
     def static_speed(self, command: float) -> float:
         """The map: steady-state LTI input for a constant command (clamped beyond the end knots)."""
-        return float(np.interp(command, self.map_command, self.map_speed_mps))
+        # Pure Python (bisect) rather than np.interp: ~10x faster for one scalar per step.
+        us, vs = self.map_command, self.map_speed_mps
+        if command <= us[0]:
+            return vs[0]
+        if command >= us[-1]:
+            return vs[-1]
+        i = bisect.bisect_right(us, command)
+        u0, u1 = us[i - 1], us[i]
+        return vs[i - 1] + (vs[i] - vs[i - 1]) * (command - u0) / (u1 - u0)
 
     def static_speed_array(self, command: npt.ArrayLike) -> FloatArray:
         out: FloatArray = np.interp(np.asarray(command, dtype=float), self.map_command, self.map_speed_mps)

@@ -384,3 +384,13 @@ def test_fig6_signs_agree_with_the_cea_data(cea_data: Path, fig6: SimplifiedPara
     # identification tool is there to beat this.
     assert float(np.mean(np.abs(mx - x))) < 1.5
     assert float(np.mean(np.abs(my - y))) < 2.0
+
+
+def test_scalar_and_array_maps_agree(fig6: SimplifiedParams) -> None:
+    # The model steps with the scalar map, simulate_open_loop with the array one.
+    u = np.linspace(-1.3, 1.3, 521)
+    for axis in (fig6.x, fig6.y):
+        scalar = np.array([axis.static_speed(float(v)) for v in u])
+        np.testing.assert_allclose(scalar, axis.static_speed_array(u), atol=1e-12)
+    assert fig6.x.static_speed(-0.35) == pytest.approx((2.47 + 3.01) / 2)
+    assert fig6.x.static_speed(-5.0) == 3.05  # clamped beyond the end knots
