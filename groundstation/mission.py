@@ -33,6 +33,7 @@ from typing import Literal
 
 from groundstation.safety import Geofence, SafetyConfig
 from sim_backend.configfile import config_from_mapping, read_yaml
+from sim_backend.models.common import VehicleLimits
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONTROLLERS_DIR = REPO_ROOT / "configs" / "controllers"
@@ -64,27 +65,6 @@ class KinematicLimits:
 
 
 @dataclasses.dataclass(frozen=True)
-class DroneSettings:
-    """Drone configuration sent before take-off (same names and units as ``VehicleLimits``)."""
-
-    euler_angle_max_rad: float = 0.2094
-    control_vz_max_mps: float = 0.7
-    control_yaw_radps: float = 1.745
-    altitude_max_m: float = 3.0
-
-    def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            _positive(field.name, getattr(self, field.name))
-        # SDK ranges (reference: ardrone-protocol, configuration keys).
-        if self.euler_angle_max_rad > 0.52:
-            raise ValueError(f"euler_angle_max_rad: got {self.euler_angle_max_rad!r}, expected <= 0.52")
-        if not 0.2 <= self.control_vz_max_mps <= 2.0:
-            raise ValueError(f"control_vz_max_mps: got {self.control_vz_max_mps!r}, expected 0.2 ... 2.0")
-        if not 0.7 <= self.control_yaw_radps <= 6.11:
-            raise ValueError(f"control_yaw_radps: got {self.control_yaw_radps!r}, expected 0.7 ... 6.11")
-
-
-@dataclasses.dataclass(frozen=True)
 class Mission:
     """A validated mission. ``checkpoints[0]`` is the start; the targets are ``checkpoints[1:]``."""
 
@@ -95,7 +75,7 @@ class Mission:
     limits: KinematicLimits = dataclasses.field(default_factory=KinematicLimits)
     controller: str = "high_precision"
     design_model: str = DEFAULT_DESIGN_MODEL
-    drone: DroneSettings = dataclasses.field(default_factory=DroneSettings)
+    drone: VehicleLimits = dataclasses.field(default_factory=VehicleLimits)
     safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
     kind: Literal["mission"] = "mission"
     # Where the file was read from (for resolving relative paths); not a YAML key.

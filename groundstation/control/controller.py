@@ -1,0 +1,148 @@
+"""The trajectory controller (seed paper Fig. 9): route geometry + speed planner + FSM + cascade.
+
+``TrajectoryController(mission, profile, design_model).step(now, estimate) -> ControlOutput`` once
+per control tick, with the Kalman filter's :class:`~groundstation.estimation.StateEstimate`. Pure:
+no clock, no I/O. Controller profiles are versioned YAML files (``configs/controllers/*.yaml``)::
+
+    version: 1
+    kind: controller          # optional (lets ``groundstation validate`` tell kinds apart)
+    name: high_precision
+    control_period_s: 0.03    # the period the profile was tuned at
+    arc_d_m: 0.04             # corner arcs pass this far from the checkpoint (R_conf / 2)
+    planner: {...}            # PlannerParams
+    fsm: {...}                # FsmParams
+    midlevel: {...}           # MidLevelParams
+    estimator: {...}          # EstimatorConfig
+    map_x / map_y: null       # optional SineMap overriding the model's map inverse
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Literal
+
+from groundstation.control.fsm import FsmParams, FsmState, TrajectoryFsm
+from groundstation.control.geometry import Route, build_route
+from groundstation.control.midlevel import FrictionMap, MidLevelController, MidLevelParams, SineMap
+from groundstation.control.planner import AxisDrive, PlannerParams, SpeedPlan
+from groundstation.estimation import EstimatorConfig, StateEstimate
+from sim_backend.models.simplified import AxisParams, SimplifiedParams
+
+if TYPE_CHECKING:
+    from groundstation.mission import Mission
+
+
+def axis_lag_s(axis: AxisParams) -> float:
+    """First-order equivalent lag of G(s): the sum of its pole time constants minus the zero's.
+
+    For ``(s/wn)^2 + (2 xi/wn) s + 1`` the poles' time constants add up to ``2 xi / wn``; a zero
+    ``s/wz + 1`` leads by ``1/wz``.
+    """
+    lag = 2.0 * axis.xi / axis.wn_radps
+    if axis.wz_radps is not None:
+        lag -= 1.0 / axis.wz_radps
+    return max(lag, 1e-3)
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerProfile:
+    name: str
+    control_period_s: float = 0.03
+    arc_d_m: float = 0.05
+    planner: PlannerParams = dataclasses.field(default_factory=PlannerParams)
+    fsm: FsmParams = dataclasses.field(default_factory=FsmParams)
+    midlevel: MidLevelParams = dataclasses.field(default_factory=MidLevelParams)
+    estimator: EstimatorConfig = dataclasses.field(default_factory=EstimatorConfig)
+    map_x: SineMap | None = None
+    map_y: SineMap | None = None
+    kind: Literal["controller"] = "controller"
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ValueError("name: got '', expected a non-empty string")
+        if not 0.005 <= self.control_period_s <= 0.2:
+            raise ValueError(f"control_period_s: got {self.control_period_s!r}, expected 0.005 ... 0.2 s")
+        if not self.arc_d_m > 0.0:
+            raise ValueError(f"arc_d_m: got {self.arc_d_m!r}, expected a positive number")
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlOutput:
+    pitch: float  # PCMD fractions in [-1, 1] (pitch < 0: towards +x at yaw 0)
+    roll: float
+    fsm_state: FsmState
+    dx_ref: float  # FSM position error command (world, m)
+    dy_ref: float
+    vx_ref: float  # total speed reference of the speed loop (world, m/s)
+    vy_ref: float
+    target_index: int  # index into mission.checkpoints of the checkpoint being chased
+    done: bool
+    vx_plan: float = 0.0  # the FSM's feed-forward speed (world, m/s)
+    vy_plan: float = 0.0
+    segment_index: int = 0
+
+
+class TrajectoryController:
+    def __init__(self, mission: Mission, profile: ControllerProfile, design_model: SimplifiedParams) -> None:
+        if profile.arc_d_m >= mission.checkpoint_radius_m:
+            raise ValueError(
+                f"arc_d_m: {profile.arc_d_m} m would never enter the {mission.checkpoint_radius_m} m "
+                "checkpoint circle; expected less than checkpoint_radius_m"
+            )
+        self.mission = mission
+        self.profile = profile
+        self.route: Route = build_route(mission.checkpoints, profile.arc_d_m)
+        map_x = (
+            FrictionMap.from_sine(profile.map_x) if profile.map_x else FrictionMap.from_axis(design_model.x)
+        )
+        map_y = (
+            FrictionMap.from_sine(profile.map_y) if profile.map_y else FrictionMap.from_axis(design_model.y)
+        )
+        frac = profile.midlevel.linear_fraction
+        self.drives = (
+            AxisDrive(axis_lag_s(design_model.x), frac * min(abs(v) for v in map_x.speed_range)),
+            AxisDrive(axis_lag_s(design_model.y), frac * min(abs(v) for v in map_y.speed_range)),
+        )
+        self.plan = SpeedPlan(self.route, mission.limits, profile.planner, self.drives)
+        self.fsm = TrajectoryFsm(self.route, self.plan, mission.checkpoint_radius_m, profile.fsm)
+        lags = (self.drives[0].lag_s, self.drives[1].lag_s)
+        self.midlevel = MidLevelController(profile.midlevel, mission.limits, map_x, map_y, lags)
+
+    def reset(self, now: float) -> None:
+        self.fsm.reset()
+        self.fsm.start(now)
+        self.midlevel.reset()
+
+    @property
+    def done(self) -> bool:
+        return self.fsm.done
+
+    def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
+        ref = self.fsm.step(now, estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps)
+        out = self.midlevel.step(
+            now,
+            ref.dx_m,
+            ref.dy_m,
+            ref.vx_mps,
+            ref.vy_mps,
+            ref.along,
+            estimate.vx_mps,
+            estimate.vy_mps,
+            yaw_rad,
+            ref.ax_mps2,
+            ref.ay_mps2,
+        )
+        return ControlOutput(
+            pitch=out.pitch,
+            roll=out.roll,
+            fsm_state=ref.state,
+            dx_ref=ref.dx_m,
+            dy_ref=ref.dy_m,
+            vx_ref=out.vx_ref_mps,
+            vy_ref=out.vy_ref_mps,
+            target_index=ref.target_index,
+            done=ref.done,
+            vx_plan=ref.vx_mps,
+            vy_plan=ref.vy_mps,
+            segment_index=ref.segment_index,
+        )

@@ -1,0 +1,288 @@
+"""The high-level finite-state machine of the seed paper's Fig. 10, table-driven.
+
+States: IDLE (not started), HOVER (hold a point, Eq. 2), STRAIGHT (follow a segment, Eq. 3), TURN
+(follow a corner arc, Eq. 4), DONE (last checkpoint reached; hold it). Every transition is an entry
+of :data:`TRANSITIONS` ``(state, event) -> state``; an event the table does not list for the current
+state is a programming error (:class:`FsmError`), the explicit error state of h11's machines.
+
+References are orthogonal, as the paper builds them: the position error points from the drone to
+the nearest point of the path (across the track), the speed reference is along the track.
+
+Checkpoint bookkeeping is exactly the competition's: ``target_index`` (into the mission's
+checkpoints; 0 is the start) advances by one when the drone is within ``checkpoint_radius_m`` of the
+current target, whatever the state; the mission is done when the last one is reached. The path never
+lets a checkpoint be skipped: a turn (or pivot) that ends without having reached its checkpoint goes
+to HOVER over the checkpoint itself and resumes only once it has been reached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+
+from groundstation.control.geometry import Point, Route
+from groundstation.control.planner import SpeedPlan
+
+
+class FsmError(RuntimeError):
+    """An event that the transition table does not allow in the current state (a bug of ours)."""
+
+
+class FsmState(enum.Enum):
+    IDLE = "idle"
+    HOVER = "hover"
+    STRAIGHT = "straight"
+    TURN = "turn"
+    DONE = "done"
+
+
+class FsmEvent(enum.Enum):
+    START = "start"  # the mission begins: hold the start point first
+    SETTLED = "settled"  # at the hover point, slow, and the leg to resume is allowed
+    TURN_ENTRY = "turn_entry"  # the straight reached the corner arc's entry tangent point
+    TURN_DONE = "turn_done"  # the arc was swept and its checkpoint was reached
+    PIVOT_DONE = "pivot_done"  # a sharp corner's checkpoint was reached: on to the next leg
+    MISSED = "missed"  # a turn/pivot ended without reaching its checkpoint: go back to it
+    OFF_TRACK = "off_track"  # too far from the path: hover at its nearest point
+    LAST_REACHED = "last_reached"  # the final checkpoint was reached
+
+
+S, E = FsmState, FsmEvent
+TRANSITIONS: dict[tuple[FsmState, FsmEvent], FsmState] = {
+    (S.IDLE, E.START): S.HOVER,
+    (S.HOVER, E.SETTLED): S.STRAIGHT,
+    (S.HOVER, E.LAST_REACHED): S.DONE,
+    (S.STRAIGHT, E.TURN_ENTRY): S.TURN,
+    (S.STRAIGHT, E.PIVOT_DONE): S.STRAIGHT,
+    (S.STRAIGHT, E.MISSED): S.HOVER,
+    (S.STRAIGHT, E.OFF_TRACK): S.HOVER,
+    (S.STRAIGHT, E.LAST_REACHED): S.DONE,
+    (S.TURN, E.TURN_DONE): S.STRAIGHT,
+    (S.TURN, E.MISSED): S.HOVER,
+    (S.TURN, E.OFF_TRACK): S.HOVER,
+    (S.TURN, E.LAST_REACHED): S.DONE,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class FsmParams:
+    max_cross_track_m: float = 1.0  # STRAIGHT/TURN -> HOVER beyond this distance from the path
+    max_behind_m: float = 1.0  # STRAIGHT -> HOVER this far behind the segment start
+    overshoot_m: float = 0.3  # a pivot/last checkpoint missed by flying this far past it
+    settle_radius_m: float = 0.05  # HOVER -> STRAIGHT inside this distance of the hover point
+    settle_speed_mps: float = 0.3  # ... and below this speed
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            if not getattr(self, field.name) > 0.0:
+                raise ValueError(
+                    f"{field.name}: got {getattr(self, field.name)!r}, expected a positive number"
+                )
+
+
+@dataclasses.dataclass(frozen=True)
+class Reference:
+    """What the FSM asks of the mid-level controller (world frame)."""
+
+    state: FsmState
+    dx_m: float  # position error command: reference point - position
+    dy_m: float
+    vx_mps: float  # speed command
+    vy_mps: float
+    along: Point | None  # unit along-track direction (None when hovering)
+    ax_mps2: float  # acceleration feed-forward: planned along-track or centripetal (world)
+    ay_mps2: float
+    target_index: int  # checkpoint being chased (len(checkpoints) once done)
+    segment_index: int
+    done: bool
+
+
+class TrajectoryFsm:
+    """Fig. 10 over a :class:`Route` and its :class:`SpeedPlan`; ``step`` once per control tick."""
+
+    def __init__(self, route: Route, plan: SpeedPlan, checkpoint_radius_m: float, params: FsmParams) -> None:
+        if not checkpoint_radius_m > 0.0:
+            raise ValueError(f"checkpoint_radius_m: got {checkpoint_radius_m!r}, expected > 0")
+        self.route = route
+        self.plan = plan
+        self.radius_m = checkpoint_radius_m
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = FsmState.IDLE
+        self.target_index = 1
+        self.segment_index = 0
+        self.hover_point: Point = self.route.checkpoints[0]
+        self.events: list[tuple[float, FsmState, FsmEvent, FsmState]] = []
+        self._now = 0.0
+        self._vel = (0.0, 0.0)
+
+    @property
+    def done(self) -> bool:
+        return self.state is FsmState.DONE
+
+    def start(self, now: float) -> None:
+        self._now = now
+        self.hover_point = self.route.checkpoints[0]
+        self.segment_index = 0
+        self._fire(FsmEvent.START)
+
+    def _fire(self, event: FsmEvent) -> None:
+        key = (self.state, event)
+        if key not in TRANSITIONS:
+            raise FsmError(f"event {event.value} is not allowed in state {self.state.value}")
+        new = TRANSITIONS[key]
+        self.events.append((self._now, self.state, event, new))
+        self.state = new
+
+    def _hover_at(self, event: FsmEvent, point: Point, resume_segment: int) -> None:
+        self.hover_point = point
+        self.segment_index = resume_segment
+        self._fire(event)
+
+    def step(self, now: float, x_m: float, y_m: float, vx_mps: float, vy_mps: float) -> Reference:
+        """Advance the bookkeeping and the machine with the filtered state; return the references."""
+        if self.state is FsmState.IDLE:
+            self.start(now)
+        self._now = now
+        p = (x_m, y_m)
+        cps = self.route.checkpoints
+        n = len(cps)
+        # The competition's rule: one checkpoint per sample, when within the radius.
+        if self.target_index < n and math.dist(p, cps[self.target_index]) <= self.radius_m:
+            self.target_index += 1
+        if self.target_index >= n and self.state is not FsmState.DONE:
+            self._fire(FsmEvent.LAST_REACHED)
+            self.hover_point = cps[-1]
+            self.segment_index = len(self.route.segments) - 1
+        speed = math.hypot(vx_mps, vy_mps)
+        self._vel = (vx_mps, vy_mps)
+        # At most a couple of transitions per tick (e.g. SETTLED then an immediate TURN_ENTRY).
+        for _ in range(3):
+            if not self._transition(p, speed):
+                break
+        return self._reference(p, speed)
+
+    def _transition(self, p: Point, speed: float) -> bool:
+        """Fire at most one event for the current state; True when one fired."""
+        prm, cps = self.params, self.route.checkpoints
+        last_seg = len(self.route.segments) - 1
+        if self.state is FsmState.HOVER:
+            # Resume segment i only once its start checkpoint i has been reached.
+            allowed = self.target_index > self.segment_index
+            if (
+                allowed
+                and math.dist(p, self.hover_point) <= prm.settle_radius_m
+                and speed <= prm.settle_speed_mps
+            ):
+                self._fire(FsmEvent.SETTLED)
+                return True
+            return False
+        if self.state is FsmState.STRAIGHT:
+            i = self.segment_index
+            seg = self.route.segments[i]
+            proj = seg.project(p)
+            if abs(proj.cross_m) > prm.max_cross_track_m:
+                self._hover_at(FsmEvent.OFF_TRACK, proj.nearest, i)
+                return True
+            if proj.s_m < -prm.max_behind_m:
+                self._hover_at(FsmEvent.OFF_TRACK, seg.start, i)
+                return True
+            k = i + 1  # the corner / checkpoint at the end of this segment
+            if k <= last_seg and not self.plan.is_pivot(k) and self.route.corners[k] is not None:
+                if proj.s_m >= self.plan.segments[i].s_end_m:
+                    self._fire(FsmEvent.TURN_ENTRY)
+                    return True
+                return False
+            # A pivot, a collinear checkpoint or the last one: fly through the checkpoint itself.
+            if self.target_index > k and k <= last_seg:
+                self.segment_index = k
+                self._fire(FsmEvent.PIVOT_DONE)
+                return True
+            if proj.s_m > seg.length_m + prm.overshoot_m:
+                self._hover_at(FsmEvent.MISSED, cps[k], min(k, last_seg))
+                return True
+            return False
+        if self.state is FsmState.TURN:
+            k = self.segment_index + 1
+            corner = self.route.corners[k]
+            assert corner is not None  # TURN is only entered at an arc corner
+            arc = corner.locate(p)
+            if abs(arc.radial_error_m) > prm.max_cross_track_m:
+                self._hover_at(FsmEvent.OFF_TRACK, cps[k], k)
+                return True
+            out = self.route.segments[k].project(p)
+            if arc.swept_rad >= corner.sweep_rad or out.s_m >= self.plan.segments[k].s_start_m:
+                if self.target_index > k:
+                    self.segment_index = k
+                    self._fire(FsmEvent.TURN_DONE)
+                else:
+                    self._hover_at(FsmEvent.MISSED, cps[k], k)
+                return True
+            return False
+        return False
+
+    def _reference(self, p: Point, speed: float) -> Reference:
+        n = len(self.route.checkpoints)
+        target = min(self.target_index, n)
+        if self.state in (FsmState.HOVER, FsmState.DONE, FsmState.IDLE):
+            h = self.hover_point
+            return Reference(
+                self.state,
+                h[0] - p[0],
+                h[1] - p[1],
+                0.0,
+                0.0,
+                None,
+                0.0,
+                0.0,
+                target,
+                self.segment_index,
+                self.done,
+            )
+        if self.state is FsmState.STRAIGHT:
+            i = self.segment_index
+            seg = self.route.segments[i]
+            proj = seg.project(p)
+            v = self.plan.planned_speed(i, proj.s_m, speed)
+            a = self.plan.planned_accel(i, proj.s_m, self._vel[0] * seg.u[0] + self._vel[1] * seg.u[1])
+            if proj.s_m > seg.length_m:
+                v = a = 0.0  # past the checkpoint: the position loop brings the drone back to it
+            ref = proj.nearest
+            return Reference(
+                self.state,
+                ref[0] - p[0],
+                ref[1] - p[1],
+                v * seg.u[0],
+                v * seg.u[1],
+                seg.u,
+                a * seg.u[0],
+                a * seg.u[1],
+                target,
+                i,
+                False,
+            )
+        k = self.segment_index + 1
+        corner = self.route.corners[k]
+        assert corner is not None
+        arc = corner.locate(p)
+        v = self.plan.turn_speed(k)
+        # Centripetal acceleration v^2/R towards the centre: the left normal of the tangent
+        # for a left turn, the right normal for a right turn.
+        a_c = v * v / corner.radius_m if corner.radius_m > 0.0 else 0.0
+        nx, ny = -arc.tangent[1] * corner.turn_sign, arc.tangent[0] * corner.turn_sign
+        return Reference(
+            self.state,
+            arc.nearest[0] - p[0],
+            arc.nearest[1] - p[1],
+            v * arc.tangent[0],
+            v * arc.tangent[1],
+            arc.tangent,
+            a_c * nx,
+            a_c * ny,
+            target,
+            self.segment_index,
+            False,
+        )

@@ -1,0 +1,334 @@
+"""Kalman filter of the seed paper's section 4.1: the simplified model plus constant-wind states.
+
+Model (per body axis, the design model's Fig. 3 blocks): the PCMD fraction goes through the 2D tilt
+saturation and the static map to the steady speed ``u`` it would produce; the LTI block
+``G(s) = K (s/wz + 1) / ((s/wn)^2 + (2 xi/wn) s + 1)`` (controllable canonical states ``s1, s2``,
+exact zero-order-hold discretisation shared with the simulator) gives the body speed ``v = C s``;
+the world position integrates the body speed rotated by yaw. The constant wind ``w`` (world frame,
+m/s) is the steady drift it causes: it enters each axis's LTI input as ``R(-yaw) w / K``, the way a
+constant disturbance moves a drone that holds zero tilt. State (8)::
+
+    x = [px, py, s1x, s2x, s1y, s2y, wx, wy]
+
+Measurements: motion-capture position (world, 2) and the drone's optical-flow velocity (body, 2;
+equivalent to fusing it rotated into the world by yaw, but exact because the LTI states are in the
+body axes). Each group is gated by its Mahalanobis distance ``y^T S^-1 y`` against ``gate_chi2`` and
+skipped (and counted) when it fails; a missing group is simply not fused, both missing is
+``update(None)`` (predict only). After ``reacquire_after`` consecutive rejected mocap fixes the
+position is re-initialised on the measurement, so one bad initial guess cannot lock the filter out.
+
+Built on :class:`filterpy.kalman.KalmanFilter` with its textbook names (x, P, F, B, Q, H, R).
+"""
+
+# Kalman-filter textbook names (F, B, Q, H, R, S, P) are kept upper case on purpose.
+# ruff: noqa: N803, N806
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+from filterpy.kalman import KalmanFilter
+
+from sim_backend.models.common import saturate_tilt
+from sim_backend.models.simplified import AxisDiscretisation, SimplifiedParams, discretise_axis
+
+FloatArray = npt.NDArray[np.float64]
+DIM_X = 8
+PX, PY, S1X, S2X, S1Y, S2Y, WX, WY = range(DIM_X)
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorConfig:
+    mocap_std_m: float = 0.005
+    velocity_std_mps: float = 0.1
+    input_std_mps: float = 0.3  # model error, as noise on the LTI input (m/s of steady speed)
+    wind_walk_mps_per_sqrt_s: float = 0.02  # how fast the "constant" wind may drift
+    position_walk_m_per_sqrt_s: float = 0.005
+    initial_position_std_m: float = 0.2
+    initial_speed_std_mps: float = 0.3
+    initial_wind_std_mps: float = 0.3
+    gate_chi2: float = 16.0  # 2 dof: 99.97 %; 0 disables the gate
+    reacquire_after: int = 10
+    use_velocity: bool = True
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, bool):
+                continue
+            if field.name == "gate_chi2":
+                if value < 0.0:
+                    raise ValueError(f"gate_chi2: got {value!r}, expected a number >= 0 (0 = off)")
+            elif field.name == "reacquire_after":
+                if value < 1:
+                    raise ValueError(f"reacquire_after: got {value!r}, expected at least 1")
+            elif not value > 0.0:
+                raise ValueError(f"{field.name}: got {value!r}, expected a positive number")
+
+
+@dataclasses.dataclass(frozen=True)
+class StateEstimate:
+    """The filtered state the FSM and the mid-level controller use (world frame unless noted)."""
+
+    t: float
+    x_m: float
+    y_m: float
+    vx_mps: float
+    vy_mps: float
+    wind_x: float  # m/s, world
+    wind_y: float
+    vx_body_mps: float
+    vy_body_mps: float
+    std_x_m: float
+    std_y_m: float
+    mocap_used: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimatorOutput:
+    """Everything the log needs: state, covariance, innovations and counters."""
+
+    t: float
+    x: tuple[float, ...]
+    P: tuple[tuple[float, ...], ...]
+    innovation_pos: tuple[float, float] | None  # z - Hx of the last mocap fix (None: none this step)
+    nis_pos: float | None  # normalised innovation squared (Mahalanobis distance squared)
+    innovation_vel: tuple[float, float] | None
+    nis_vel: float | None
+    rejected_pos: int
+    rejected_vel: int
+    mocap_dropouts: int
+    reacquisitions: int
+
+
+class Estimator:
+    """``step(now, pitch, roll, mocap_xy, velocity_body, yaw) -> StateEstimate`` once per tick.
+
+    ``command_pitch``/``command_roll`` are the PCMD fractions *in effect since the previous step*
+    (the ones sent at the previous tick; 0, 0 while the drone hovers on its own).
+    """
+
+    def __init__(
+        self,
+        design_model: SimplifiedParams,
+        config: EstimatorConfig,
+        dt: float,
+        x0_m: float = 0.0,
+        y0_m: float = 0.0,
+    ) -> None:
+        if not dt > 0.0:
+            raise ValueError(f"dt: got {dt!r}, expected a positive number")
+        self.model = design_model
+        self.config = config
+        self.dt = dt
+        self._disc: dict[float, tuple[AxisDiscretisation, AxisDiscretisation]] = {}
+        self.kf = KalmanFilter(dim_x=DIM_X, dim_z=2, dim_u=2)
+        self.reset(x0_m, y0_m)
+
+    def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
+        cfg = self.config
+        kf = self.kf
+        kf.x = np.zeros((DIM_X, 1))
+        kf.x[PX, 0], kf.x[PY, 0] = x_m, y_m
+        ax, ay = self.model.x, self.model.y
+        # s1 per m/s of speed is 1/(K wn^2); the initial speed spread maps onto s1.
+        s1x_std = cfg.initial_speed_std_mps / (ax.K * ax.wn_radps**2)
+        s1y_std = cfg.initial_speed_std_mps / (ay.K * ay.wn_radps**2)
+        diag = np.array(
+            [
+                cfg.initial_position_std_m**2,
+                cfg.initial_position_std_m**2,
+                s1x_std**2,
+                (s1x_std * ax.wn_radps) ** 2,
+                s1y_std**2,
+                (s1y_std * ay.wn_radps) ** 2,
+                cfg.initial_wind_std_mps**2,
+                cfg.initial_wind_std_mps**2,
+            ]
+        )
+        kf.P = np.diag(diag)
+        self._last_now = now
+        self._innov_pos: tuple[float, float] | None = None
+        self._innov_vel: tuple[float, float] | None = None
+        self._nis_pos: float | None = None
+        self._nis_vel: float | None = None
+        self.rejected_pos = 0
+        self.rejected_vel = 0
+        self.mocap_dropouts = 0
+        self.reacquisitions = 0
+        self._consecutive_rejects = 0
+        self._mocap_used = False
+        self._t = 0.0 if now is None else now
+
+    def _discretisations(self, dt: float) -> tuple[AxisDiscretisation, AxisDiscretisation]:
+        key = round(dt, 6)
+        pair = self._disc.get(key)
+        if pair is None:
+            if len(self._disc) > 32:  # jittery dt must not grow the cache without bound
+                self._disc.clear()
+            pair = (discretise_axis(self.model.x, key), discretise_axis(self.model.y, key))
+            self._disc[key] = pair
+        return pair
+
+    def transition(self, dt: float, yaw_rad: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """F, B (per steady-speed input, body x/y) and Q for one step of ``dt`` at heading ``yaw``."""
+        dx, dy = self._discretisations(dt)
+        kx, ky = self.model.x.K, self.model.y.K
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        # Body-input response columns of each axis: (displacement, s1, s2) per unit input.
+        gx = np.array([dx.pb, dx.bd[0], dx.bd[1]])
+        gy = np.array([dy.pb, dy.bd[0], dy.bd[1]])
+        F = np.eye(DIM_X)
+        # LTI states: s' = Ad s + Bd (u + wind_body / K)
+        F[S1X, S1X], F[S1X, S2X] = dx.ad[0]
+        F[S2X, S1X], F[S2X, S2X] = dx.ad[1]
+        F[S1Y, S1Y], F[S1Y, S2Y] = dy.ad[0]
+        F[S2Y, S1Y], F[S2Y, S2Y] = dy.ad[1]
+        # Body displacement over the step: dpb = Pd s + pb (u + wind_body / K); world = R(yaw) dpb.
+        # wind_body = R(-yaw) w  ->  x: c wx + s wy,  y: -s wx + c wy
+        wbx = np.array([c, s]) / kx  # body-x LTI input per world wind (wx, wy)
+        wby = np.array([-s, c]) / ky
+        rot = np.array([[c, -s], [s, c]])
+        for row, (rx, ry) in zip((PX, PY), rot, strict=True):
+            F[row, S1X] = rx * dx.pd[0]
+            F[row, S2X] = rx * dx.pd[1]
+            F[row, S1Y] = ry * dy.pd[0]
+            F[row, S2Y] = ry * dy.pd[1]
+            F[row, WX] = rx * gx[0] * wbx[0] + ry * gy[0] * wby[0]
+            F[row, WY] = rx * gx[0] * wbx[1] + ry * gy[0] * wby[1]
+        F[S1X, WX], F[S1X, WY] = gx[1] * wbx
+        F[S2X, WX], F[S2X, WY] = gx[2] * wbx
+        F[S1Y, WX], F[S1Y, WY] = gy[1] * wby
+        F[S2Y, WX], F[S2Y, WY] = gy[2] * wby
+        # B: columns = body-x and body-y steady-speed inputs.
+        B = np.zeros((DIM_X, 2))
+        B[PX, 0], B[PY, 0] = c * gx[0], s * gx[0]
+        B[PX, 1], B[PY, 1] = -s * gy[0], c * gy[0]
+        B[S1X, 0], B[S2X, 0] = gx[1], gx[2]
+        B[S1Y, 1], B[S2Y, 1] = gy[1], gy[2]
+        # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
+        cfg = self.config
+        Q = B @ B.T * cfg.input_std_mps**2
+        Q[WX, WX] += cfg.wind_walk_mps_per_sqrt_s**2 * dt
+        Q[WY, WY] += cfg.wind_walk_mps_per_sqrt_s**2 * dt
+        Q[PX, PX] += cfg.position_walk_m_per_sqrt_s**2 * dt
+        Q[PY, PY] += cfg.position_walk_m_per_sqrt_s**2 * dt
+        return F, B, Q
+
+    def _velocity_h(self) -> FloatArray:
+        dx, dy = self._discretisations(self.dt)
+        H = np.zeros((2, DIM_X))
+        H[0, S1X], H[0, S2X] = dx.c  # v_body_x = C s_x
+        H[1, S1Y], H[1, S2Y] = dy.c
+        return H
+
+    def _gated_update(self, z: FloatArray, H: FloatArray, R: FloatArray) -> tuple[bool, FloatArray, float]:
+        kf = self.kf
+        y = z - H @ kf.x  # innovation y = z - H x
+        S = H @ kf.P @ H.T + R  # innovation covariance S = H P H^T + R
+        nis = float((y.T @ np.linalg.solve(S, y))[0, 0])  # d^2 = y^T S^-1 y
+        if self.config.gate_chi2 > 0.0 and nis > self.config.gate_chi2:
+            return False, y, nis
+        kf.update(z, R=R, H=H)  # K = P H^T S^-1; x = x + K y; P = (I - K H) P (I - K H)^T + K R K^T
+        return True, y, nis
+
+    def step(
+        self,
+        now: float,
+        command_pitch: float,
+        command_roll: float,
+        mocap_xy: tuple[float, float] | None,
+        velocity_body: tuple[float, float] | None,
+        yaw_rad: float,
+    ) -> StateEstimate:
+        kf, cfg = self.kf, self.config
+        dt = self.dt if self._last_now is None else now - self._last_now
+        self._last_now = now
+        self._t = now
+        if dt > 0.0:
+            roll, pitch = saturate_tilt(max(-1.0, min(1.0, command_roll)), max(-1.0, min(1.0, command_pitch)))
+            # Map-linearised command: the steady speed each body axis is driven towards.
+            u = np.array([[self.model.x.static_speed(pitch)], [self.model.y.static_speed(roll)]])
+            F, B, Q = self.transition(dt, yaw_rad)
+            kf.predict(u=u, B=B, F=F, Q=Q)  # x = F x + B u;  P = F P F^T + Q
+        self._innov_pos = self._innov_vel = None
+        self._nis_pos = self._nis_vel = None
+        self._mocap_used = False
+        if mocap_xy is None and (velocity_body is None or not cfg.use_velocity):
+            kf.update(None)  # dropout: the prior is the posterior
+        if mocap_xy is None:
+            self.mocap_dropouts += 1
+        else:
+            z = np.array([[mocap_xy[0]], [mocap_xy[1]]])
+            H = np.zeros((2, DIM_X))
+            H[0, PX] = H[1, PY] = 1.0
+            R = np.eye(2) * cfg.mocap_std_m**2
+            ok, y, nis = self._gated_update(z, H, R)
+            self._innov_pos, self._nis_pos = (float(y[0, 0]), float(y[1, 0])), nis
+            if ok:
+                self._consecutive_rejects = 0
+                self._mocap_used = True
+            else:
+                self.rejected_pos += 1
+                self._consecutive_rejects += 1
+                if self._consecutive_rejects >= cfg.reacquire_after:
+                    self._reacquire(mocap_xy)
+        if velocity_body is not None and cfg.use_velocity:
+            z = np.array([[velocity_body[0]], [velocity_body[1]]])
+            R = np.eye(2) * cfg.velocity_std_mps**2
+            ok, y, nis = self._gated_update(z, self._velocity_h(), R)
+            self._innov_vel, self._nis_vel = (float(y[0, 0]), float(y[1, 0])), nis
+            if not ok:
+                self.rejected_vel += 1
+        return self.estimate(yaw_rad)
+
+    def _reacquire(self, xy: tuple[float, float]) -> None:
+        kf = self.kf
+        kf.x[PX, 0], kf.x[PY, 0] = xy
+        kf.P[PX, :] = kf.P[:, PX] = 0.0
+        kf.P[PY, :] = kf.P[:, PY] = 0.0
+        kf.P[PX, PX] = kf.P[PY, PY] = self.config.initial_position_std_m**2
+        self._consecutive_rejects = 0
+        self.reacquisitions += 1
+        self._mocap_used = True
+
+    def estimate(self, yaw_rad: float) -> StateEstimate:
+        x = self.kf.x[:, 0]
+        dx, dy = self._discretisations(self.dt)
+        vbx = dx.c[0] * x[S1X] + dx.c[1] * x[S2X]
+        vby = dy.c[0] * x[S1Y] + dy.c[1] * x[S2Y]
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        return StateEstimate(
+            t=self._t,
+            x_m=float(x[PX]),
+            y_m=float(x[PY]),
+            vx_mps=float(c * vbx - s * vby),
+            vy_mps=float(s * vbx + c * vby),
+            wind_x=float(x[WX]),
+            wind_y=float(x[WY]),
+            vx_body_mps=float(vbx),
+            vy_body_mps=float(vby),
+            std_x_m=float(math.sqrt(max(self.kf.P[PX, PX], 0.0))),
+            std_y_m=float(math.sqrt(max(self.kf.P[PY, PY], 0.0))),
+            mocap_used=self._mocap_used,
+        )
+
+    @property
+    def output(self) -> EstimatorOutput:
+        kf = self.kf
+        return EstimatorOutput(
+            t=self._t,
+            x=tuple(float(v) for v in kf.x[:, 0]),
+            P=tuple(tuple(float(v) for v in row) for row in kf.P),
+            innovation_pos=self._innov_pos,
+            nis_pos=self._nis_pos,
+            innovation_vel=self._innov_vel,
+            nis_vel=self._nis_vel,
+            rejected_pos=self.rejected_pos,
+            rejected_vel=self.rejected_vel,
+            mocap_dropouts=self.mocap_dropouts,
+            reacquisitions=self.reacquisitions,
+        )
