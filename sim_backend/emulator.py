@@ -419,6 +419,10 @@ _STATIC_CLASSES: dict[int, type[Any]] = {
     NavdataTag.ZIMMU_3000: nav.Zimmu3000,
 }
 _STATIC_CACHE: dict[tuple[int, bool], nav.RawOption] = {}
+_PHYS_1G = nav.RawOption(
+    NavdataTag.PHYS_MEASURES, nav.encode_option(nav.PhysMeasures(phys_accs=(0.0, 0.0, -1000.0)))[4:]
+)
+_PWM_CACHE: dict[int, nav.RawOption] = {}
 _DEMO_ONLY_MASK = (1 << NavdataTag.DEMO) | (1 << NavdataTag.VISION_DETECT)
 _SDK20_TAGS = range(28)
 
@@ -467,7 +471,7 @@ def encode_options(
             vbat_mv = round(9000 + 36 * max(0.0, min(100.0, sensors.battery_percent)))
             options.append(nav.RawMeasures(vbat_raw=vbat_mv, alt_temp_raw=round(sensors.altitude_m * 1000)))
         elif tag == NavdataTag.PHYS_MEASURES:
-            options.append(nav.PhysMeasures(phys_accs=(0.0, 0.0, -1000.0)))
+            options.append(_PHYS_1G)
         elif tag == NavdataTag.EULER_ANGLES:
             options.append(
                 nav.EulerAngles(
@@ -476,7 +480,12 @@ def encode_options(
             )
         elif tag == NavdataTag.PWM:
             level = 0 if not vinput.motors_on else max(0, min(255, round(160 + 60 * vinput.gaz)))
-            options.append(nav.Pwm(motor1=level, motor2=level, motor3=level, motor4=level))
+            pwm = _PWM_CACHE.get(level)
+            if pwm is None:
+                # Few distinct levels: encode each once with the codec, then reuse the bytes.
+                raw = nav.encode_option(nav.Pwm(motor1=level, motor2=level, motor3=level, motor4=level))
+                pwm = _PWM_CACHE[level] = nav.RawOption(NavdataTag.PWM, raw[4:])
+            options.append(pwm)
         elif tag == NavdataTag.ALTITUDE:
             mm = round(demo.altitude_m * 1000.0)
             options.append(

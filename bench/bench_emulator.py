@@ -1,0 +1,132 @@
+"""Emulator speed and timing: lockstep real-time factor and real-time navdata period jitter.
+
+Run: ``.venv/bin/python bench/bench_emulator.py [--seconds 20] [--model physical]``.
+Prints ratios against baselines measured in the same run (the bare physics loop, demo mode).
+Targets: lockstep full-navdata RTF >= 100x; real-time navdata period jitter p99 < 2 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import socket
+import statistics
+import threading
+import time
+
+from sim_backend.emulator import Emulator, EmulatorConfig
+from sim_backend.models.common import VehicleInput
+from sim_backend.server import EmulatorServer
+
+CLIENT = ("127.0.0.1", 40999)
+FULL = [
+    b'AT*CONFIG=1,"general:navdata_demo","FALSE"\r',
+    b'AT*CONFIG=2,"general:navdata_options","268435455"\r',
+]
+DEMO = [b'AT*CONFIG=1,"general:navdata_demo","TRUE"\r']
+
+
+def lockstep(model: str, seconds: float, setup: list[bytes]) -> tuple[float, int]:
+    emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
+    emu.start(0.0)
+    emu.receive(5554, b"\x01", CLIENT, 0.0)
+    for data in setup:
+        emu.receive(5556, data, CLIENT, 0.0)
+    emu.receive(5556, b"AT*REF=3,290718208\r", CLIENT, 0.0)
+    packets = 0
+    seq = 4
+    steps = round(seconds / 0.005)
+    t0 = time.perf_counter()
+    for k in range(1, steps + 1):
+        now = k * 0.005
+        if k % 20 == 0:  # keep-alive every 100 ms, as cvdrone does
+            emu.receive(5556, b"AT*COMWDG=%d\r" % seq, CLIENT, now)
+            seq += 1
+        packets += len(emu.datagrams_to_send(now))
+    return seconds / (time.perf_counter() - t0), packets
+
+
+def bare_physics(model: str, seconds: float) -> float:
+    emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
+    m = emu.model
+    vin = VehicleInput(0.0, 0.0, 0.5, 0.0, hover=False, motors_on=True)
+    steps = round(seconds / 0.005)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        m.step(0.005, vin)
+        m.sensors()
+    return seconds / (time.perf_counter() - t0)
+
+
+def realtime_jitter(model: str, seconds: float) -> tuple[list[float], int]:
+    emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
+    server = EmulatorServer(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
+    ports = server.open()
+    stop = threading.Event()
+
+    def client() -> None:
+        nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        at = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        nav.bind(("127.0.0.1", 0))
+        nav.settimeout(0.01)
+        nav.sendto(b"\x01\x00\x00\x00", ("127.0.0.1", ports.navdata))
+        for data in FULL:
+            at.sendto(data, ("127.0.0.1", ports.at))
+        seq = 3
+        while not stop.is_set():
+            at.sendto(b"AT*COMWDG=%d\r" % seq, ("127.0.0.1", ports.at))
+            seq += 1
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                with contextlib.suppress(TimeoutError):
+                    nav.recvfrom(65535)
+        nav.close()
+        at.close()
+
+    thread = threading.Thread(target=client, daemon=True)
+    thread.start()
+    try:
+        server.run_for(seconds)
+    finally:
+        stop.set()
+        thread.join(timeout=2)
+        server.close()
+    times = server.navdata_send_times[20:]  # skip start-up
+    periods_ms = [(b - a) * 1000 for a, b in itertools.pairwise(times)]
+    return [abs(p - 5.0) for p in periods_ms], len(times)
+
+
+def pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, round(q * (len(s) - 1)))]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per lockstep run")
+    ap.add_argument("--realtime", type=float, default=3.0, help="real seconds of socket serving")
+    ap.add_argument("--model", default="physical", choices=("physical", "simplified"))
+    a = ap.parse_args()
+    bare = bare_physics(a.model, a.seconds)
+    demo, n_demo = lockstep(a.model, a.seconds, DEMO)
+    full, n_full = lockstep(a.model, a.seconds, FULL)
+    print(f"model {a.model}, {a.seconds:.0f} s simulated per run")
+    print(f"bare physics loop (200 Hz)      RTF {bare:8.1f}x")
+    print(f"emulator, demo navdata 15 Hz    RTF {demo:8.1f}x  ({n_demo} packets)  {demo / bare:.2f} of bare")
+    print(
+        f"emulator, full navdata 200 Hz   RTF {full:8.1f}x  ({n_full} packets)  {full / bare:.2f} of bare,"
+        f" {full / demo:.2f} of demo   target >= 100x: {'OK' if full >= 100 else 'MISSED'}"
+    )
+    jitter, n = realtime_jitter(a.model, a.realtime)
+    p50, p99 = pct(jitter, 0.5), pct(jitter, 0.99)
+    print(
+        f"real time, full navdata: {n} packets in {a.realtime:.1f} s ({n / a.realtime:.0f} Hz);"
+        f" |period - 5 ms| p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {max(jitter):.3f} ms,"
+        f" mean {statistics.fmean(jitter):.3f} ms   target p99 < 2 ms:"
+        f" {'OK' if p99 < 2 else 'MISSED'}"
+    )
+
+
+if __name__ == "__main__":
+    main()
