@@ -355,6 +355,7 @@ class DroneLink:
         self._oneshots: list[AtCommand] = []
         self._takeoff_bit = False
         self._flight_goal: _FlightGoal | None = None
+        self._takeoff_needs_edge = False  # take-off asked while still airborne after a land()
         self._flight_deadline: float | None = None
         self._emg_goal: bool | None = None  # the wanted value of navdata bit 31
         self._emg_deadline: float | None = None
@@ -452,13 +453,16 @@ class DroneLink:
                 self._emg_release_ticks = cfg.emergency_release_ticks
                 self._emg_press_since = None
 
+        edge = self._flying is False and flying
         if self._flying is not None and flying != self._flying:
             self._events.append(TookOff() if flying else Landed())
-            if not flying:
+            if not flying and self._flight_goal != "takeoff":
                 self._takeoff_bit = False  # landed on its own (battery...): never re-take off
         self._flying = flying
-        if self._flight_goal == ("takeoff" if flying else "land"):
+        if self._flight_goal == "takeoff" and (edge or (flying and not self._takeoff_needs_edge)):
             self._flight_goal, self._flight_deadline = None, None  # confirmed by navdata
+        elif self._flight_goal == "land" and not flying:
+            self._flight_goal, self._flight_deadline = None, None
 
         if bootstrap and self._bootstrap is False:
             self._requeue_after_reboot()
@@ -485,12 +489,15 @@ class DroneLink:
             raise LinkError("takeoff refused: the drone's state is unknown (no fresh navdata)")
         if self._emg_goal is True or nav.state & ArdroneState.EMERGENCY:
             raise LinkError("takeoff refused: the drone is in emergency (clear_emergency first)")
+        landing = not self._takeoff_bit  # a land() may still be under way
         self._takeoff_bit = True
-        if nav.state & ArdroneState.FLY:
-            self._flight_goal, self._flight_deadline = None, None
+        if nav.state & ArdroneState.FLY and not landing:
+            self._flight_goal, self._flight_deadline = None, None  # already flying, and staying
             return
         if self._flight_goal != "takeoff":
             self._flight_goal, self._flight_deadline = "takeoff", None
+            # Airborne but told to land: FLY now proves nothing, only a new 0 -> 1 edge does.
+            self._takeoff_needs_edge = bool(nav.state & ArdroneState.FLY)
 
     def land(self) -> None:
         """Hold REF bit 9 at 0 until navdata shows FLY cleared (timeout -> ``CommandTimeout``)."""
@@ -727,9 +734,13 @@ class DroneLink:
         if self._flight_deadline is not None and now >= self._flight_deadline:
             what = self._flight_goal or "takeoff"
             self._flight_goal, self._flight_deadline = None, None
-            if what == "takeoff":
-                self._takeoff_bit = False  # an unconfirmed take-off must not fire later
-            self._events.append(CommandTimeout(what))
+            nav = self._last_nav
+            # A take-off asked during a landing that never happened: flying, as asked.
+            airborne = what == "takeoff" and nav is not None and bool(nav.state & ArdroneState.FLY)
+            if not airborne:
+                if what == "takeoff":
+                    self._takeoff_bit = False  # an unconfirmed take-off must not fire later
+                self._events.append(CommandTimeout(what))
         if self._emg_deadline is not None and now >= self._emg_deadline and not self._emg_timed_out:
             if self._emg_goal is False:
                 self._end_emergency_goal()

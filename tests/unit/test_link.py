@@ -596,6 +596,32 @@ def test_unsolicited_landing_clears_the_takeoff_level() -> None:
     assert refs_in(h.tick()) == [Ref(takeoff=False)]
 
 
+def test_takeoff_asked_while_still_landing_is_kept() -> None:
+    h = connected(state=FLYING)
+    h.link.land()
+    h.tick()
+    h.nav(FLYING)
+    h.link.takeoff()  # changed its mind before the landing finished
+    h.nav(LANDED)
+    assert h.take(Landed)
+    assert refs_in(h.tick()) == [Ref(takeoff=True)]
+    h.nav(FLYING)
+    assert h.take(TookOff) and not h.take(CommandTimeout)
+    assert refs_in(h.tick()) == [Ref(takeoff=True)]
+
+
+def test_takeoff_during_a_landing_that_never_happens_is_not_a_failure() -> None:
+    h = connected(LinkConfig(takeoff_timeout_s=0.5), state=FLYING)
+    h.link.land()
+    h.tick()
+    h.link.takeoff()
+    for _ in range(30):  # the drone never saw the land: it keeps flying
+        h.tick()
+        h.nav(FLYING)
+    assert not h.take(CommandTimeout) and not h.take(Landed)
+    assert refs_in(h.tick()) == [Ref(takeoff=True)]
+
+
 def test_ftrim_only_landed_calibrate_only_flying() -> None:
     h = connected()
     with pytest.raises(LinkError):

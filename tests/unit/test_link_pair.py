@@ -12,7 +12,7 @@ import pytest
 
 from ardrone_proto.at import Comwdg, Config, ConfigIds, Ctrl, Ref, decode_datagram
 from ardrone_proto.config import CONFIG_KEYS
-from ardrone_proto.constants import ArdroneState, CtrlState
+from ardrone_proto.constants import AT_PORT, NAVDATA_PORT, ArdroneState, CtrlState
 from ardrone_proto.link import (
     ConfigAcked,
     ConfigFailed,
@@ -27,6 +27,8 @@ from ardrone_proto.link import (
     TookOff,
 )
 from ardrone_proto.navdata import Demo, encode_bootstrap, encode_demo_packet
+from sim_backend.emulator import Emulator, EmulatorConfig
+from sim_backend.faults import FaultConfig
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -345,3 +347,71 @@ def test_comwdg_answers_the_drones_watchdog_bit() -> None:
     assert tripped and sent
     assert len(sent) == len(tripped)  # once per navdata packet showing bit 30, not every tick
     assert all(t >= mute_start + 0.25 for t in sent)
+
+
+# --- the same link against the project's emulator (sim_backend), in lockstep ---------------------
+
+
+def _lockstep(
+    emu: Emulator,
+    link: DroneLink,
+    events: list[LinkEvent],
+    t: float,
+    end: float,
+    stop: type[LinkEvent] | None = None,
+) -> tuple[float, bool]:
+    me = ("10.0.0.2", 40000)  # the ground station's address as the emulator sees it
+    steps = 0
+    while t < end:
+        steps += 1
+        assert steps < 200_000, f"lockstep stuck at t={t}"
+        t = max(t, min(link.get_timer(), emu.get_timer(), end))
+        for o in emu.datagrams_to_send(t):
+            events.extend(link.receive_navdata(o.data, ("192.168.1.1", o.src_port), t))
+        events.extend(link.handle_timer(t))
+        for channel, data in link.datagrams_to_send(t):
+            emu.receive(NAVDATA_PORT if channel == "navdata" else AT_PORT, data, me, t)
+        if stop is not None and any(isinstance(e, stop) for e in events):
+            return t, True
+    return t, False
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_against_the_emulator_with_loss_duplicates_reordering_and_corruption(seed: int) -> None:
+    # No corruption towards the drone: AT text has no checksum, so a flipped digit in a REF word can
+    # set bit 8 and toggle the emergency whatever the client does (real links rely on the UDP/Wi-Fi
+    # checksums for that). Corrupted navdata is the link's business and is included.
+    at_faults = FaultConfig(loss=0.2, duplicate=0.05, reorder=0.1, jitter_s=0.005)
+    nav_faults = FaultConfig(loss=0.2, duplicate=0.05, reorder=0.1, corrupt=0.02, jitter_s=0.005)
+    emu = Emulator(
+        EmulatorConfig(model="simplified", seed=seed, at_faults=at_faults, navdata_faults=nav_faults)
+    )
+    emu.start(0.0)
+    # An attempt fails ~25 % of the time here (loss, plus reordered CONFIGs overtaken by the next
+    # tick and so dropped by the drone's sequence rule): 6 retries make a give-up ~1e-4 per key.
+    link = DroneLink(LinkConfig(config_retries=6))
+    for key, value in MISSION_CONFIG:
+        link.configure(key, value)
+    events: list[LinkEvent] = []
+    t, ok = _lockstep(emu, link, events, 0.0, 30.0, Ready)
+    assert ok and not [e for e in events if isinstance(e, ConfigFailed)]
+    t, _ = _lockstep(emu, link, events, t, t + 0.5)
+    store = emu.firmware.store
+    assert float(store.get("control:euler_angle_max")) == 0.25
+    assert float(store.get("control:control_yaw")) == 3.0
+    assert int(store.get("general:navdata_options"), 0) == 65537
+    link.takeoff()
+    t, ok = _lockstep(emu, link, events, t, t + 10.0, TookOff)
+    assert ok
+    t, _ = _lockstep(emu, link, events, t, t + 2.0)
+    assert emu.truth().z_m > 0.5
+    events.clear()
+    link.emergency_stop()
+    t, ok = _lockstep(emu, link, events, t, t + 5.0, EmergencyChanged)
+    assert ok
+    t, _ = _lockstep(emu, link, events, t, t + 3.0)
+    assert emu.firmware.emergency  # held, never toggled back
+    assert [e.on for e in events if isinstance(e, EmergencyChanged)] == [True]
+    c = link.counters
+    # The faults were real: the link saw reordered and corrupted navdata and carried on.
+    assert c.navdata_dropped_out_of_order + c.navdata_bad > 0
