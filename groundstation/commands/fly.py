@@ -1,0 +1,155 @@
+"""``groundstation fly MISSION``: take off, fly the route, land, write the report and the flight log."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from ardrone_proto.constants import DRONE_DEFAULT_IP
+from groundstation.backends import BACKENDS, SimOptions, create_backend
+from groundstation.control.controller import ControllerProfile
+from groundstation.errors import UserError
+from groundstation.flightlog import FlightLogWriter
+from groundstation.mission import Mission, load_mission, resolve_controller_path
+from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
+from sim_backend.configfile import load_config
+from sim_backend.faults import FaultConfig
+from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "fly",
+        help="fly a mission (real drone, loopback emulator, or lockstep simulation)",
+        description="Take off, fly the mission's checkpoints with the paper's FSM controller, land.",
+    )
+    parser.add_argument("mission", type=Path, help="mission YAML (configs/missions/...)")
+    parser.add_argument(
+        "--backend", default="sim", help=f"one of: {', '.join(sorted(BACKENDS))} (default sim)"
+    )
+    parser.add_argument(
+        "--drone-ip", default=DRONE_DEFAULT_IP, help="address of a real drone (backend drone)"
+    )
+    parser.add_argument("--report", type=Path, help="write the JSON report here")
+    parser.add_argument("--log", type=Path, help="write the MCAP flight log here")
+    parser.add_argument("--controller", help="controller profile name or path (default: the mission's)")
+    parser.add_argument(
+        "--model",
+        choices=("simplified", "physical"),
+        default="simplified",
+        help="vehicle model of the emulated drone (sim, lockstep)",
+    )
+    parser.add_argument("--model-file", type=Path, help="parameter file of the emulated drone's model")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the emulated drone's noise")
+    parser.add_argument("--mocap-noise-m", type=float, default=0.0, help="fake Motive position noise (m)")
+    parser.add_argument("--delay-ms", type=float, default=0.0, help="emulated Wi-Fi delay on AT and navdata")
+    parser.add_argument("--loss", type=float, default=0.0, help="emulated packet loss rate, both ways")
+    parser.add_argument(
+        "--wind",
+        type=float,
+        nargs=2,
+        metavar=("WX", "WY"),
+        default=(0.0, 0.0),
+        help="constant wind on the emulated drone (m/s, world frame)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.set_defaults(func=run)
+
+
+def load_profile(path_or_name: str | Path) -> ControllerProfile:
+    path = resolve_controller_path(path_or_name)
+    return load_config(path, ControllerProfile)
+
+
+def load_design_model(mission: Mission) -> SimplifiedParams:
+    return load_simplified_params(mission.design_model_path())
+
+
+def sim_options_from_args(args: argparse.Namespace) -> SimOptions:
+    for name in ("loss", "delay_ms", "mocap_noise_m"):
+        value = getattr(args, name)
+        if not value >= 0:
+            raise UserError(f"--{name.replace('_', '-')}: got {value}, expected a number >= 0")
+    if args.loss >= 1:
+        raise UserError(f"--loss: got {args.loss}, expected a rate below 1")
+    faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
+    return SimOptions(
+        model=args.model,
+        model_file=args.model_file,
+        seed=args.seed,
+        mocap_noise_std_m=args.mocap_noise_m,
+        at_faults=faults,
+        navdata_faults=faults,
+        wind_mps=(float(args.wind[0]), float(args.wind[1])),
+    )
+
+
+@contextmanager
+def operator_signals(operator: OperatorInput) -> Iterator[None]:
+    """Ctrl-C lands at once; a second Ctrl-C cuts the motors (the supervisor escalates)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_sigint(signum: int, frame: object) -> None:
+        operator.press()
+        what = "landing now" if operator.requests == 1 else "cutting the motors"
+        print(f"\noperator stop ({what})", file=sys.stderr)
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    profile = load_profile(args.controller or mission.controller_path())
+    design_model = load_design_model(mission)
+    backend = create_backend(args.backend, drone_ip=args.drone_ip, sim=sim_options_from_args(args))
+    operator = OperatorInput()
+    mission_text = Path(args.mission).read_text(encoding="utf-8")
+    progress = None if args.quiet else sys.stderr
+    log = FlightLogWriter(args.log, mission_text) if args.log else None
+    try:
+        runner = FlightRunner(
+            mission,
+            profile,
+            design_model,
+            backend,
+            log=log,
+            options=RunnerOptions(),
+            progress=progress,
+            operator=operator,
+        )
+        with operator_signals(operator):
+            report = runner.run()
+    finally:
+        if log is not None:
+            log.close()
+    if args.report:
+        write_report(report, args.report)
+    summary = {
+        k: report[k]
+        for k in (
+            "completed",
+            "waypoints_reached",
+            "waypoints_total",
+            "route_time_s",
+            "v_mean_mps",
+            "d_mean_m",
+            "d_max_m",
+            "gpp",
+            "failsafe",
+        )
+    }
+    print(json.dumps(summary, default=str))
+    return 0 if report["completed"] and report["failsafe"] is None else 1

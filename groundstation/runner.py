@@ -1,0 +1,587 @@
+"""The flight runner: the one loop that owns a clock and a backend, and flies a mission.
+
+One control tick, as data (``shared/design/architecture.md``)::
+
+    navdata datagram -> DroneLink.receive_navdata -> Navdata (SI) --+
+    mocap datagram  -> MocapReceiver            -> Pose (world)  --+-> Estimator.step (KF + wind)
+                                   Supervisor.update(now, health) -> continue / hold / land / cut
+                                   TrajectoryController.step      -> pitch, roll in [-1, 1]
+    DroneLink.set_pcmd(Pcmd) -> DroneLink.datagrams_to_send(now) -> backend -> drone / emulator
+
+Phases: CONNECT (navdata flows, every CONFIG acknowledged) -> PREFLIGHT (the supervisor's take-off
+gate) -> TAKEOFF (REF bit 9 until navdata shows flying) -> MISSION (the FSM flies the route; the
+competition's bookkeeping advances the target when the measured position enters the checkpoint
+radius) -> LANDING (REF bit 9 cleared until navdata shows landed) -> DONE. Any failsafe decision
+overrides: HOLD sends PCMD flag 0 (hover in place), LAND lands, EMERGENCY_STOP cuts the motors
+through the state-aware emergency of the link.
+
+Frames: the wire speaks the SDK's senses (roll > 0 tilts right, navdata vy > 0 is to the right,
+psi clockwise); the world and the design model use x forward, y left, z up, counter-clockwise
+yaw. This module converts at the boundary: roll, vy and psi change sign.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TextIO
+
+from ardrone_proto.at import Pcmd
+from ardrone_proto.constants import ArdroneState, CtrlState
+from ardrone_proto.link import (
+    BadNavdata,
+    CommandTimeout,
+    ConfigFailed,
+    DroneLink,
+    DroppedNavdata,
+    LinkConfig,
+    LinkEvent,
+    NavdataReceived,
+)
+from ardrone_proto.navdata import Navdata
+from groundstation.backends import Backend
+from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
+from groundstation.control.fsm import FsmState
+from groundstation.estimation import Estimator, StateEstimate
+from groundstation.flightlog import FlightLogWriter
+from groundstation.metrics import RouteIndexAccumulator
+from groundstation.mission import Mission
+from groundstation.mocap import Pose
+from groundstation.safety import Action, Decision, Health, Supervisor
+from sim_backend.models.simplified import SimplifiedParams
+
+
+class Phase(enum.Enum):
+    CONNECT = "connect"
+    PREFLIGHT = "preflight"
+    TAKEOFF = "takeoff"
+    MISSION = "mission"
+    LANDING = "landing"
+    DONE = "done"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunnerOptions:
+    connect_timeout_s: float = 15.0
+    preflight_timeout_s: float = 10.0
+    takeoff_timeout_s: float = 15.0
+    landing_timeout_s: float = 20.0
+    mission_timeout_s: float = 240.0
+    altitude_kp_per_s: float = 1.2  # climb-rate command per metre of altitude error
+    progress_period_s: float = 1.0
+
+
+@dataclasses.dataclass
+class _Stats:
+    navdata_packets: int = 0
+    mocap_poses: int = 0
+    mocap_invalid: int = 0
+    control_ticks: int = 0
+    at_datagrams: int = 0
+    fsm_transitions: int = 0
+    hold_ticks: int = 0
+
+
+class OperatorInput:
+    """Operator requests: the first lands at once, the second cuts the motors."""
+
+    def __init__(self) -> None:
+        self.requests = 0
+
+    def press(self) -> None:
+        self.requests += 1
+
+
+class FlightRunner:
+    """Fly ``mission`` through ``backend``; :meth:`run` returns the JSON-able report."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        profile: ControllerProfile,
+        design_model: SimplifiedParams,
+        backend: Backend,
+        *,
+        log: FlightLogWriter | None = None,
+        options: RunnerOptions | None = None,
+        progress: TextIO | None = None,
+        operator: OperatorInput | None = None,
+        on_tick: Callable[[FlightRunner, float], None] | None = None,
+    ) -> None:
+        self.mission = mission
+        self.profile = profile
+        self.design_model = design_model
+        self.backend = backend
+        self.log = log
+        self.options = options if options is not None else RunnerOptions()
+        self.progress = progress
+        self.operator = operator if operator is not None else OperatorInput()
+        self.on_tick = on_tick
+        self.phase = Phase.CONNECT
+        self.phase_since = 0.0
+        self.link: DroneLink | None = None
+        self.supervisor = Supervisor(mission.safety)
+        self.estimator: Estimator | None = None
+        self.controller: TrajectoryController | None = None
+        self.targets = mission.checkpoints[1:]
+        self.indices = RouteIndexAccumulator(self.targets, start=mission.start)
+        self.truth_indices = RouteIndexAccumulator(self.targets, start=mission.start)
+        self.target_index = 0
+        self.mission_start_s: float | None = None
+        self.mission_end_s: float | None = None
+        self.failsafe: dict[str, Any] | None = None
+        self.events: list[dict[str, Any]] = []
+        self.stats = _Stats()
+        self._pose: Pose | None = None
+        self._pose_fresh = False
+        self._velocity_fresh = False
+        self._estimate: StateEstimate | None = None
+        self._last_output: ControlOutput | None = None
+        self._last_action = Action.CONTINUE
+        self._fsm_state: FsmState | None = None
+        self._next_progress = 0.0
+        self._operator_seen = 0
+        self._emergency_sent = False
+        self._config_failures: list[str] = []
+
+    # --- set-up ---------------------------------------------------------------------------------
+
+    def _link_config(self) -> LinkConfig:
+        backend = self.backend
+        return LinkConfig(
+            drone_ip=backend.drone_ip,
+            navdata_port=backend.navdata_port,
+            at_port=backend.at_port,
+            navdata_mode="demo",
+        )
+
+    def _queue_mission_config(self, link: DroneLink) -> None:
+        limits = self.mission.drone
+        # control:outdoor first: it selects which indoor/outdoor variant the limits are stored in.
+        link.configure("control:outdoor", False)
+        link.configure("control:flight_without_shell", False)
+        link.configure("control:euler_angle_max", limits.euler_angle_max_rad)
+        link.configure("control:control_vz_max", limits.control_vz_max_mps * 1000.0)
+        link.configure("control:control_yaw", limits.control_yaw_radps)
+        link.configure("control:altitude_max", round(limits.altitude_max_m * 1000.0))
+
+    # --- the loop -------------------------------------------------------------------------------
+
+    def run(self) -> dict[str, Any]:
+        backend = self.backend
+        backend.open()
+        try:
+            return self._run()
+        finally:
+            backend.close()
+
+    def _run(self) -> dict[str, Any]:
+        backend = self.backend
+        clock = backend.clock
+        now = clock.now()
+        link = self.link = DroneLink(self._link_config())
+        self._queue_mission_config(link)
+        self.phase_since = now
+        period = self.profile.control_period_s
+        next_control = now
+        while self.phase is not Phase.DONE:
+            deadline = min(link.get_timer(), next_control)
+            received = backend.wait(deadline)
+            now = clock.now()
+            for data, source in received.navdata:
+                self._on_events(link.receive_navdata(data, source, now), now)
+            for pose in received.poses:
+                self._on_pose(pose, now)
+            if now >= link.get_timer():
+                self._on_events(link.handle_timer(now), now)
+            if now >= next_control:
+                self._control_tick(now)
+                next_control += period
+                if next_control <= now:  # fell behind (a slow machine): no burst of ticks
+                    next_control = now + period
+            for channel, data in link.datagrams_to_send(now):
+                backend.send(channel, data, now)
+                if channel == "at":
+                    self.stats.at_datagrams += 1
+                    if self.log is not None:
+                        self.log.log("/commands", now, {"raw": data.decode("ascii", "replace")})
+            if self.on_tick is not None:
+                self.on_tick(self, now)
+        return self.report(clock.now())
+
+    # --- inputs ---------------------------------------------------------------------------------
+
+    def _on_events(self, events: list[LinkEvent], now: float) -> None:
+        for event in events:
+            if isinstance(event, NavdataReceived):
+                self._on_navdata(event.navdata, now)
+                continue
+            if isinstance(event, BadNavdata | DroppedNavdata):
+                continue  # counted by the link; not worth an event line each
+            if isinstance(event, ConfigFailed):
+                self._config_failures.append(event.key)
+            self._event(now, "link", type(event).__name__, _describe(event))
+
+    def _on_navdata(self, navdata: Navdata, now: float) -> None:
+        self.stats.navdata_packets += 1
+        if navdata.demo is not None:
+            self._velocity_fresh = True
+        if self.log is not None:
+            demo = navdata.demo
+            self.log.log(
+                "/navdata",
+                now,
+                {
+                    "sequence": navdata.sequence,
+                    "state": int(navdata.state),
+                    "flight_state": demo.flight_state if demo else None,
+                    "battery_percent": demo.battery_percent if demo else None,
+                    "theta_rad": demo.theta_rad if demo else None,
+                    "phi_rad": demo.phi_rad if demo else None,
+                    "psi_rad": demo.psi_rad if demo else None,
+                    "altitude_m": demo.altitude_m if demo else None,
+                    "vx_mps": demo.vx_mps if demo else None,
+                    "vy_mps": demo.vy_mps if demo else None,
+                    "vz_mps": demo.vz_mps if demo else None,
+                },
+            )
+
+    def _on_pose(self, pose: Pose, now: float) -> None:
+        self.stats.mocap_poses += 1
+        if not pose.valid:
+            self.stats.mocap_invalid += 1
+        self._pose = pose
+        self._pose_fresh = True
+        if self.log is not None:
+            self.log.log("/mocap", now, dataclasses.asdict(pose))
+        if self.phase is Phase.MISSION and pose.valid:
+            self._competition_sample(now, pose.x_m, pose.y_m)
+
+    def _competition_sample(self, now: float, x: float, y: float) -> None:
+        """The benchmark's bookkeeping on the measured position (the organisers' mocap)."""
+        if self.target_index >= len(self.targets):
+            return
+        self.indices.add(now, x, y, self.target_index)
+        truth = self.backend.truth()
+        if truth is not None:
+            self.truth_indices.add(now, truth.x_m, truth.y_m, self.target_index)
+        if math.dist((x, y), self.targets[self.target_index]) <= self.mission.checkpoint_radius_m:
+            self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
+            self.target_index += 1
+            if self.target_index == len(self.targets):
+                self.mission_end_s = now
+                self._event(now, "mission", "complete", "every checkpoint reached")
+
+    # --- the control tick -------------------------------------------------------------------------
+
+    def _health(self, now: float) -> Health:
+        link = self.link
+        assert link is not None
+        navdata = link.navdata
+        demo = navdata.demo if navdata is not None else None
+        position = None
+        if self._estimate is not None:
+            position = (self._estimate.x_m, self._estimate.y_m, self._altitude())
+        return Health(
+            navdata_time_s=link.last_navdata_time,
+            state=navdata.state if navdata is not None else ArdroneState(0),
+            battery_percent=float(demo.battery_percent) if demo is not None else None,
+            mocap_pose=self._pose,
+            position_m=position,
+            operator_requests=self.operator.requests,
+            operator_cut=False,
+        )
+
+    def _altitude(self) -> float:
+        pose = self._pose
+        if pose is not None and pose.valid:
+            return pose.z_m
+        link = self.link
+        demo = link.navdata.demo if link is not None and link.navdata is not None else None
+        return demo.altitude_m if demo is not None else 0.0
+
+    def _yaw(self) -> float:
+        link = self.link
+        demo = link.navdata.demo if link is not None and link.navdata is not None else None
+        return -demo.psi_rad if demo is not None else 0.0  # SDK psi is clockwise
+
+    def _set_phase(self, phase: Phase, now: float, why: str) -> None:
+        if phase is self.phase:
+            return
+        self._event(now, "phase", phase.value, why)
+        self.phase = phase
+        self.phase_since = now
+
+    def _control_tick(self, now: float) -> None:
+        link = self.link
+        assert link is not None
+        self.stats.control_ticks += 1
+        navdata = link.navdata
+        flying = navdata is not None and navdata.has(ArdroneState.FLY)
+        elapsed = now - self.phase_since
+        opts = self.options
+
+        if self.phase is Phase.CONNECT:
+            if link.ready:
+                self._set_phase(Phase.PREFLIGHT, now, "navdata flows and the configuration is acknowledged")
+            elif elapsed > opts.connect_timeout_s:
+                self._abort(now, "connect", "no navdata / configuration not acknowledged in time")
+            self._progress(now)
+            return
+
+        self._update_estimate(now)
+        health = self._health(now)
+
+        if self.phase is Phase.PREFLIGHT:
+            if self.operator.requests:
+                self._abort(now, "operator", "operator stop before take-off")
+                return
+            allowed, reason = self.supervisor.takeoff_allowed(now, health)
+            if allowed:
+                link.ftrim()
+                link.takeoff()
+                self._set_phase(Phase.TAKEOFF, now, "take-off gate passed")
+            elif elapsed > opts.preflight_timeout_s:
+                self._abort(now, "preflight", f"take-off refused: {reason}")
+            self._progress(now)
+            return
+
+        if self.phase is Phase.DONE:
+            return
+
+        decision = self.supervisor.update(now, health)
+        self._apply_decision(now, decision)
+
+        if self.phase is Phase.TAKEOFF:
+            link.set_pcmd(Pcmd.hover())
+            at_height = self._altitude() >= 0.7 * self.mission.altitude_m
+            state = navdata.demo.flight_state if navdata is not None and navdata.demo else None
+            if flying and state in (CtrlState.HOVERING, CtrlState.FLYING) and at_height:
+                self._start_mission(now)
+            elif elapsed > opts.takeoff_timeout_s:
+                self._abort(now, "takeoff", "navdata did not confirm the take-off in time", land=True)
+        elif self.phase is Phase.MISSION:
+            self._fly(now, decision)
+        elif self.phase is Phase.LANDING:
+            link.set_pcmd(Pcmd.hover())
+            if (
+                navdata is not None
+                and not flying
+                and (navdata.demo is None or navdata.demo.flight_state == CtrlState.LANDED)
+            ):
+                self._set_phase(Phase.DONE, now, "navdata shows landed")
+            elif navdata is not None and navdata.has(ArdroneState.EMERGENCY) and not flying:
+                self._set_phase(Phase.DONE, now, "motors cut (emergency)")
+            elif elapsed > opts.landing_timeout_s:
+                self._event(now, "landing", "timeout", "navdata did not confirm the landing")
+                self._set_phase(Phase.DONE, now, "landing not confirmed")
+        self._progress(now)
+
+    def _update_estimate(self, now: float) -> None:
+        estimator = self.estimator
+        if estimator is None:
+            return
+        pose = self._pose
+        mocap_xy = (pose.x_m, pose.y_m) if (self._pose_fresh and pose is not None and pose.valid) else None
+        velocity = None
+        link = self.link
+        if self._velocity_fresh and link is not None and link.navdata is not None and link.navdata.demo:
+            demo = link.navdata.demo
+            velocity = (demo.vx_mps, -demo.vy_mps)  # SDK vy is to the right
+        self._pose_fresh = self._velocity_fresh = False
+        out = self._last_output
+        pitch, roll = (
+            (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
+        )
+        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
+        if self.log is not None:
+            self.log.log("/estimate", now, dataclasses.asdict(est))
+
+    def _start_mission(self, now: float) -> None:
+        x0, y0 = self.mission.start
+        pose = self._pose
+        if pose is not None and pose.valid:
+            x0, y0 = pose.x_m, pose.y_m
+        self.estimator = Estimator(
+            self.design_model, self.profile.estimator, self.profile.control_period_s, x0, y0
+        )
+        self.controller = TrajectoryController(self.mission, self.profile, self.design_model)
+        self.controller.reset(now)
+        self.mission_start_s = now
+        self._set_phase(Phase.MISSION, now, "airborne")
+        self._update_estimate(now)
+
+    def _fly(self, now: float, decision: Decision) -> None:
+        link, controller, est = self.link, self.controller, self._estimate
+        assert link is not None and controller is not None and est is not None
+        if self.mission_end_s is not None:
+            link.set_pcmd(Pcmd.hover())
+            link.land()
+            self._set_phase(Phase.LANDING, now, "mission complete")
+            return
+        if now - (self.mission_start_s or now) > self.options.mission_timeout_s:
+            self._abort(now, "mission", "mission timeout", land=True)
+            return
+        out = controller.step(now, est, self._yaw())
+        self._last_output = out
+        if out.fsm_state is not self._fsm_state:
+            if self._fsm_state is not None:
+                self.stats.fsm_transitions += 1
+            if self.log is not None:
+                self.log.log(
+                    "/fsm",
+                    now,
+                    {"from": self._fsm_state.value if self._fsm_state else None, "to": out.fsm_state.value},
+                )
+            self._fsm_state = out.fsm_state
+        if self.log is not None:
+            self.log.log("/references", now, dataclasses.asdict(out))
+        if decision.action is Action.CONTINUE:
+            gaz = self._gaz()
+            link.set_pcmd(Pcmd.progressive(roll=-out.roll, pitch=out.pitch, gaz=gaz, yaw=0.0))
+        else:
+            self.stats.hold_ticks += 1
+            link.set_pcmd(Pcmd.hover())
+
+    def _gaz(self) -> float:
+        error = self.mission.altitude_m - self._altitude()
+        vz = self.options.altitude_kp_per_s * error
+        return max(-1.0, min(1.0, vz / self.mission.drone.control_vz_max_mps))
+
+    def _apply_decision(self, now: float, decision: Decision) -> None:
+        link = self.link
+        assert link is not None
+        action = decision.action
+        if action is not self._last_action:
+            self._event(now, "safety", action.name, "; ".join(decision.reasons) or "recovered")
+            if action > Action.HOLD and self.failsafe is None:
+                self.failsafe = {"time_s": now, "action": action.name, "reasons": list(decision.reasons)}
+            self._last_action = action
+        if action is Action.HOLD:
+            link.set_pcmd(Pcmd.hover())
+        elif action is Action.LAND:
+            link.set_pcmd(Pcmd.hover())
+            if self.phase is not Phase.LANDING:
+                link.land()
+                self._set_phase(Phase.LANDING, now, "failsafe: " + "; ".join(decision.reasons))
+        elif action is Action.EMERGENCY_STOP:
+            if not self._emergency_sent:
+                link.emergency_stop()
+                self._emergency_sent = True
+            if self.phase is not Phase.LANDING:
+                self._set_phase(Phase.LANDING, now, "emergency stop: " + "; ".join(decision.reasons))
+
+    def _abort(self, now: float, where: str, reason: str, *, land: bool = False) -> None:
+        if self.failsafe is None:
+            self.failsafe = {"time_s": now, "action": "ABORT", "reasons": [f"{where}: {reason}"]}
+        self._event(now, where, "abort", reason)
+        link = self.link
+        if land and link is not None:
+            link.set_pcmd(Pcmd.hover())
+            link.land()
+            self._set_phase(Phase.LANDING, now, f"abort: {reason}")
+        else:
+            self._set_phase(Phase.DONE, now, f"abort: {reason}")
+
+    # --- output -----------------------------------------------------------------------------------
+
+    def _event(self, now: float, source: str, kind: str, detail: str) -> None:
+        record = {"time_s": round(now, 4), "source": source, "kind": kind, "detail": detail}
+        self.events.append(record)
+        if self.log is not None:
+            self.log.log("/events", now, record)
+        if self.progress is not None and source in (
+            "safety",
+            "phase",
+            "mission",
+            "link",
+            "connect",
+            "preflight",
+        ):
+            print(f"[{now:7.2f} s] {source}: {kind} - {detail}", file=self.progress)
+
+    def _progress(self, now: float) -> None:
+        if self.progress is None or now < self._next_progress:
+            return
+        self._next_progress = now + self.options.progress_period_s
+        est = self._estimate
+        where = (
+            f"x {est.x_m:6.2f} y {est.y_m:6.2f} v {math.hypot(est.vx_mps, est.vy_mps):4.2f}" if est else ""
+        )
+        link = self.link
+        demo = link.navdata.demo if link is not None and link.navdata is not None else None
+        battery = f"bat {demo.battery_percent}%" if demo is not None else ""
+        print(
+            f"[{now:7.2f} s] {self.phase.value:9s} target {self.target_index}/{len(self.targets)}"
+            f" {where} {battery}",
+            file=self.progress,
+        )
+
+    def report(self, now: float) -> dict[str, Any]:
+        link = self.link
+        counters = link.counters if link is not None else None
+        completed = self.target_index == len(self.targets)
+        indices = self.indices.result() if self.indices.samples else None
+        report: dict[str, Any] = {
+            "mission": self.mission.name,
+            "backend": self.backend.name,
+            "completed": completed,
+            "waypoints_reached": self.target_index,
+            "waypoints_total": len(self.targets),
+            "route_time_s": (
+                (self.mission_end_s - self.mission_start_s)
+                if completed and self.mission_end_s is not None and self.mission_start_s is not None
+                else None
+            ),
+            "path_length_m": self.mission.path_length_m,
+            "v_mean_mps": indices.v_mean_mps if indices and completed else None,
+            "d_mean_m": indices.d_mean_m if indices else None,
+            "d_max_m": indices.d_max_m if indices else None,
+            "gpp": indices.gpp if indices and completed else None,
+            "failsafe": self.failsafe,
+            "link": {
+                "navdata_received": counters.navdata_received if counters else 0,
+                "navdata_dropped": (
+                    counters.navdata_dropped_out_of_order + counters.navdata_dropped_foreign
+                    if counters
+                    else 0
+                ),
+                "navdata_bad": counters.navdata_bad if counters else 0,
+                "at_datagrams_sent": self.stats.at_datagrams,
+                "config_failed": self._config_failures,
+            },
+            "mocap": {"poses": self.stats.mocap_poses, "invalid": self.stats.mocap_invalid},
+            "control_ticks": self.stats.control_ticks,
+            "hold_ticks": self.stats.hold_ticks,
+            "fsm_transitions": self.stats.fsm_transitions,
+            "duration_s": now,
+            "events": self.events,
+        }
+        if self.truth_indices.samples:
+            truth = self.truth_indices.result()
+            report["truth"] = {"d_mean_m": truth.d_mean_m, "d_max_m": truth.d_max_m}
+        if indices is not None:
+            report["zones"] = list(indices.zones)
+        return report
+
+
+def _describe(event: LinkEvent) -> str:
+    fields = dataclasses.asdict(event) if dataclasses.is_dataclass(event) else {}
+    if isinstance(event, CommandTimeout | ConfigFailed):
+        return ", ".join(f"{k}={v}" for k, v in fields.items())
+    return ", ".join(f"{k}={v}" for k, v in fields.items() if k != "navdata")
+
+
+def write_report(report: dict[str, Any], path: Path) -> None:
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
+
+
+def default_progress() -> TextIO:
+    return sys.stderr
