@@ -25,7 +25,7 @@ from ardrone_proto.link import Channel
 from groundstation.clock import Clock, RealClock, SimClock
 from groundstation.errors import UserError
 from groundstation.mocap import MocapClient, MocapConfig, NatNetReceiver, Pose, open_mocap
-from sim_backend.emulator import Emulator, EmulatorConfig
+from sim_backend.emulator import Emulator, EmulatorConfig, ModelFactory
 from sim_backend.faults import FaultConfig
 from sim_backend.models.common import TruthState
 from sim_backend.motive import MotiveConfig
@@ -66,6 +66,9 @@ class SimOptions:
     mocap_invalid_windows: tuple[tuple[float, float], ...] = ()
     initial_battery_percent: float | None = None
     wind_mps: tuple[float, float] = (0.0, 0.0)
+    # Builds the vehicle model instead of ``model``/``model_file`` (robustness studies use it to fly
+    # perturbed plants); must be picklable for process-pool sweeps (a module-level callable).
+    model_factory: ModelFactory | None = None
 
     def emulator_config(self) -> EmulatorConfig:
         return EmulatorConfig(
@@ -101,6 +104,7 @@ class SimOptions:
 
         emulator = Emulator(
             self.emulator_config(),
+            model_factory=self.model_factory,
             motive=FakeMotive(self.motive_config(command_port=command_port, data_port=data_port)),
         )
         if self.wind_mps != (0.0, 0.0):
