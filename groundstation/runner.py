@@ -157,6 +157,9 @@ class FlightRunner:
             navdata_port=backend.navdata_port,
             at_port=backend.at_port,
             navdata_mode="demo",
+            # A reordered CONFIG datagram is overtaken by the next tick and dropped by the drone's
+            # sequence rule; on a poor link a key needs more than the default 3 retries.
+            config_retries=6,
         )
 
     def _queue_mission_config(self, link: DroneLink) -> None:

@@ -1,0 +1,117 @@
+"""``groundstation fly`` through the whole protocol stack: lockstep (simulated clock) and real sockets.
+
+Every flight here goes through the real AT encoder, the emulator's firmware and tolerant decoder, the
+navdata encoder and decoder, the fake Motive's NatNet frames and the ground station's receiver.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from groundstation.backends import LockstepBackend, SimOptions
+from groundstation.cli import main
+from groundstation.commands.fly import load_design_model, load_profile
+from groundstation.flightlog import read_flight_log, read_flight_log_info
+from groundstation.mission import load_mission
+from groundstation.runner import FlightRunner
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "configs" / "missions"
+
+
+def _fly_lockstep(mission_name: str, model: str, seed: int = 0) -> dict[str, object]:
+    mission = load_mission(MISSIONS / f"{mission_name}.yaml")
+    profile = load_profile("physical" if model == "physical" else mission.controller_path())
+    backend = LockstepBackend(SimOptions(model=model, seed=seed))  # type: ignore[arg-type]
+    return FlightRunner(mission, profile, load_design_model(mission), backend).run()
+
+
+def test_lockstep_line_mission_completes_and_lands() -> None:
+    report = _fly_lockstep("line_short", "simplified")
+    assert report["completed"] is True
+    assert report["waypoints_reached"] == report["waypoints_total"] == 2
+    assert report["failsafe"] is None
+    kinds = [(e["source"], e["kind"]) for e in report["events"]]  # type: ignore[index, union-attr]
+    order = [k for k in kinds if k[0] == "phase"]
+    assert order == [("phase", p) for p in ("preflight", "takeoff", "mission", "landing", "done")]
+    link = report["link"]
+    assert link["navdata_received"] > 100 and link["at_datagrams_sent"] > 100  # type: ignore[index]
+    assert link["navdata_bad"] == 0 and link["config_failed"] == []  # type: ignore[index]
+
+
+def test_lockstep_is_deterministic() -> None:
+    first = _fly_lockstep("line_short", "simplified", seed=3)
+    second = _fly_lockstep("line_short", "simplified", seed=3)
+    for key in ("route_time_s", "d_mean_m", "d_max_m", "control_ticks"):
+        assert first[key] == second[key]
+
+
+def test_fly_cli_writes_report_and_a_complete_log(tmp_path: Path) -> None:
+    report_path, log_path = tmp_path / "r.json", tmp_path / "f.mcap"
+    code = main(
+        [
+            "fly",
+            str(MISSIONS / "line_short.yaml"),
+            "--backend",
+            "lockstep",
+            "--quiet",
+            "--report",
+            str(report_path),
+            "--log",
+            str(log_path),
+        ]
+    )
+    assert code == 0
+    report = json.loads(report_path.read_text())
+    for key in (
+        "completed",
+        "waypoints_reached",
+        "waypoints_total",
+        "route_time_s",
+        "path_length_m",
+        "v_mean_mps",
+        "d_mean_m",
+        "d_max_m",
+        "gpp",
+        "failsafe",
+        "link",
+    ):
+        assert key in report
+    info = read_flight_log_info(log_path)
+    assert info.complete
+    assert info.mission_yaml is not None and "line_short" in info.mission_yaml
+    channels = {channel for channel, _, _ in read_flight_log(log_path)}
+    assert {"/navdata", "/mocap", "/estimate", "/references", "/commands", "/fsm", "/events"} <= channels
+    raw = [p["raw"] for c, _, p in read_flight_log(log_path) if c == "/commands"]
+    assert any("AT*REF=" in r and "AT*PCMD=" in r for r in raw)  # REF + PCMD in one datagram
+
+
+def test_fly_cli_rejects_an_unknown_backend(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["fly", str(MISSIONS / "line_short.yaml"), "--backend", "moon"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "moon" in err[0] and "lockstep" in err[0]
+
+
+@pytest.mark.slow
+def test_sim_backend_flies_over_real_loopback_sockets(tmp_path: Path) -> None:
+    report_path = tmp_path / "r.json"
+    code = main(
+        [
+            "fly",
+            str(MISSIONS / "line_short.yaml"),
+            "--backend",
+            "sim",
+            "--quiet",
+            "--report",
+            str(report_path),
+        ]
+    )
+    report = json.loads(report_path.read_text())
+    assert code == 0, report["failsafe"]
+    assert report["completed"] is True and report["backend"] == "sim"
+    assert report["mocap"]["poses"] > 100
+    assert report["d_max_m"] < 0.3
