@@ -26,13 +26,14 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+import struct
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from ardrone_proto import navdata as nav
-from ardrone_proto.constants import AT_PORT, NAVDATA_PORT, NavdataTag
+from ardrone_proto.constants import AT_PORT, NAVDATA_CKS_SIZE, NAVDATA_CKS_TAG, NAVDATA_PORT, NavdataTag
 from sim_backend.faults import FaultConfig, FaultyLink
 from sim_backend.firmware import Firmware, FirmwareConfig, NavdataMode, VehicleFeedback
 from sim_backend.models.common import SensorReadings, TruthState, VehicleInput, VehicleLimits, VehicleModel
@@ -180,6 +181,8 @@ class Emulator:
         self._control_out: list[bytes] = []
         self._mocap_replies: list[Outgoing] = []
         self.packets_built = 0
+        self._packet_builder: NavdataPacketBuilder | None = None
+        self._vin_memo: dict[VehicleInput, VehicleInput] = {}
 
     # --- time -----------------------------------------------------------------------------
 
@@ -244,21 +247,28 @@ class Emulator:
         limits = fw.take_limits_change()
         if limits is not None:
             _apply_limits(model, limits)
-        # SDK senses -> model senses (module docstring).
-        self._vinput = vin = VehicleInput(
-            roll=-wire.roll,
-            pitch=wire.pitch,
-            gaz=wire.gaz,
-            yaw=-wire.yaw,
-            hover=wire.hover,
-            motors_on=wire.motors_on,
-        )
+        # SDK senses -> model senses (module docstring). The firmware repeats the same input for
+        # long stretches, so the converted one is memoised (VehicleInput is frozen and hashable).
+        vin = self._vin_memo.get(wire)
+        if vin is None:
+            vin = VehicleInput(
+                roll=-wire.roll,
+                pitch=wire.pitch,
+                gaz=wire.gaz,
+                yaw=-wire.yaw,
+                hover=wire.hover,
+                motors_on=wire.motors_on,
+            )
+            if len(self._vin_memo) > 1024:
+                self._vin_memo.clear()
+            self._vin_memo[wire] = vin
+        self._vinput = vin
         model.step(self._dt, vin)
         self._tick += 1
         k = self._tick
         period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
         if k % period == 0 and fw.streaming and self._dest is not None:
-            self.navdata_link.send(self._build_navdata(), t)
+            self.navdata_link.send(self._build_navdata(model.sensors()), t)
         if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
             for data in self.motive.step(t, _truth_pose(model.truth())):
                 self.mocap_link.send(data, t)
@@ -333,39 +343,48 @@ class Emulator:
 
     # --- navdata --------------------------------------------------------------------------
 
-    def _build_navdata(self) -> bytes:
+    def _build_navdata(self, sensors: SensorReadings) -> bytes:
+        """The next navdata packet for the state whose ``sensors`` were read this tick."""
         fw = self.firmware
         self._sequence += 1
         self.packets_built += 1
-        state = fw.state
+        state = int(fw.state)
         if fw.navdata_mode is NavdataMode.BOOTSTRAP:
-            return nav.encode_bootstrap(int(state), self._sequence)
-        sensors = self.model.sensors()
-        return encode_options(
-            int(state),
+            return nav.encode_bootstrap(state, self._sequence)
+        mask = fw.navdata_options
+        builder = self._packet_builder
+        if builder is None or builder.mask != mask:
+            # Re-planned only when general:navdata_options changes (gps_tag27 is fixed per emulator).
+            builder = self._packet_builder = NavdataPacketBuilder(mask, gps_tag27=self.config.gps_tag27)
+        return builder.build(
+            state,
             self._sequence,
-            fw.navdata_options,
-            demo=self._demo(sensors),
-            sensors=sensors,
+            sensors,
+            flight_state=int(fw.major),
+            minor_state=int(fw.minor),
             time_s=self.time_s,
             vinput=self._vinput,
-            gps_tag27=self.config.gps_tag27,
         )
 
     def _demo(self, s: SensorReadings) -> nav.Demo:
         fw = self.firmware
-        return nav.Demo(
-            flight_state=int(fw.major),
-            minor_state=int(fw.minor),
-            battery_percent=round(max(0.0, min(100.0, s.battery_percent))),
-            theta_rad=s.theta_rad,
-            phi_rad=-s.phi_rad,
-            psi_rad=-s.psi_rad,
-            altitude_m=s.altitude_m,
-            vx_mps=s.vx_body_mps,
-            vy_mps=-s.vy_body_mps,
-            vz_mps=s.vz_mps,
-        )
+        return demo_of(s, int(fw.major), int(fw.minor))
+
+
+def demo_of(s: SensorReadings, flight_state: int, minor_state: int) -> nav.Demo:
+    """The demo option for sensor readings ``s`` (model senses -> SDK senses: phi, psi, vy negated)."""
+    return nav.Demo(
+        flight_state=flight_state,
+        minor_state=minor_state,
+        battery_percent=round(max(0.0, min(100.0, s.battery_percent))),
+        theta_rad=s.theta_rad,
+        phi_rad=-s.phi_rad,
+        psi_rad=-s.psi_rad,
+        altitude_m=s.altitude_m,
+        vx_mps=s.vx_body_mps,
+        vy_mps=-s.vy_body_mps,
+        vz_mps=s.vz_mps,
+    )
 
 
 def _truth_pose(t: TruthState) -> TruthPose:
@@ -494,6 +513,141 @@ def encode_options(
         else:
             options.append(_static_option(tag, gps_tag27))
     return nav.encode_navdata(state, sequence, options)
+
+
+_OPT_HEADER = struct.Struct("<HH")
+_CKS = struct.Struct("<HHI")
+_U32 = struct.Struct("<I")
+_I32 = struct.Struct("<i")
+_HEADER_STATE_SEQ = struct.Struct("<II")  # state and sequence, @4 of the navdata header
+_DEMO_DYNAMIC = struct.Struct("<IIfffifff")  # ctrl_state .. vz, @4 of navdata_demo_t
+_EULER = struct.Struct("<ff")
+_PWM_MOTORS = struct.Struct("<BBBB")
+_ALTITUDE_DYNAMIC = struct.Struct("<ifi")  # altitude_vision, altitude_vz, altitude_ref (kept 0)
+_RAD_TO_MDEG = 180000.0 / math.pi  # the demo codec's unit conversion, applied in the same order
+_ZERO_SENSORS = SensorReadings(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_IDLE_INPUT = VehicleInput(motors_on=False)
+
+
+class NavdataPacketBuilder:
+    """The packets of :func:`encode_options` for one ``navdata_options`` mask, fast.
+
+    The packet is encoded once with the navdata codec (all options in tag order, checksum last)
+    as a template and cut into the static runs between the fields that follow the vehicle (header
+    state/sequence, demo, time, raw_measures vbat/altitude, euler angles, pwm motors, altitude).
+    :meth:`build` packs only those fields with precompiled structs and joins them with the static
+    runs; the checksum is the static runs' byte sum (computed once) plus the packed fields' sum.
+    The result is byte-for-byte what :func:`encode_options` (hence ``encode_navdata``) gives for
+    the same inputs, about 10x faster.
+    """
+
+    def __init__(self, mask: int, *, gps_tag27: bool = False) -> None:
+        self.mask = mask
+        self.gps_tag27 = gps_tag27
+        template = encode_options(
+            0,
+            0,
+            mask,
+            demo=demo_of(_ZERO_SENSORS, 0, 0),
+            sensors=_ZERO_SENSORS,
+            time_s=0.0,
+            vinput=_IDLE_INPUT,
+            gps_tag27=gps_tag27,
+        )
+        cks_at = len(template) - 8
+        offsets: dict[int, int] = {}
+        pos = 16
+        while pos < cks_at:
+            tag, size = _OPT_HEADER.unpack_from(template, pos)
+            offsets[tag] = pos
+            pos += size
+        self._has_demo = NavdataTag.DEMO in offsets
+        self._has_time = NavdataTag.TIME in offsets
+        self._has_raw = NavdataTag.RAW_MEASURES in offsets
+        self._has_euler = NavdataTag.EULER_ANGLES in offsets
+        self._has_pwm = NavdataTag.PWM in offsets
+        self._has_alt = NavdataTag.ALTITUDE in offsets
+        # (offset, length) of every dynamic field, in wire order (tag order = offset order).
+        regions: list[tuple[int, int]] = [(4, _HEADER_STATE_SEQ.size)]
+        for tag, rel, size in (
+            (NavdataTag.DEMO, 4, _DEMO_DYNAMIC.size),
+            (NavdataTag.TIME, 4, 4),
+            (NavdataTag.RAW_MEASURES, 20, 4),  # vbat_raw
+            (NavdataTag.RAW_MEASURES, 46, 4),  # alt_temp_raw
+            (NavdataTag.EULER_ANGLES, 4, _EULER.size),
+            (NavdataTag.PWM, 4, _PWM_MOTORS.size),
+            (NavdataTag.ALTITUDE, 4, _ALTITUDE_DYNAMIC.size),
+            (NavdataTag.ALTITUDE, 16, 4),  # altitude_raw
+        ):
+            if tag in offsets:
+                regions.append((offsets[tag] + rel, size))
+        statics: list[bytes] = []
+        pos = 0
+        for off, size in regions:
+            statics.append(template[pos:off])
+            pos = off + size
+        statics.append(template[pos:cks_at])
+        self._static_sum = sum(nav.checksum_of(run) for run in statics)
+        # parts[0::2] are the static runs; build() drops the packed fields into parts[1::2].
+        self._parts: list[bytes] = [b""] * (2 * len(statics) - 1)
+        self._parts[0::2] = statics
+        self.size = len(template)
+
+    def build(
+        self,
+        state: int,
+        sequence: int,
+        sensors: SensorReadings,
+        *,
+        flight_state: int,
+        minor_state: int,
+        time_s: float,
+        vinput: VehicleInput,
+    ) -> bytes:
+        """One packet; the same bytes as ``encode_options`` with ``demo_of(sensors, ...)``."""
+        try:
+            dyn = [_HEADER_STATE_SEQ.pack(state, sequence)]
+        except struct.error as exc:
+            raise ValueError(f"navdata header value out of the u32 range ({exc})") from exc
+        s = sensors
+        theta = s.theta_rad
+        phi = -s.phi_rad
+        altitude_m = s.altitude_m
+        vz = s.vz_mps
+        battery = s.battery_percent
+        if self._has_demo:
+            dyn.append(
+                _DEMO_DYNAMIC.pack(
+                    (flight_state << 16) | minor_state,
+                    round(max(0.0, min(100.0, battery))),
+                    theta * _RAD_TO_MDEG,
+                    phi * _RAD_TO_MDEG,
+                    -s.psi_rad * _RAD_TO_MDEG,
+                    round(altitude_m * 1000.0),
+                    s.vx_body_mps * 1000.0,
+                    -s.vy_body_mps * 1000.0,
+                    vz * 1000.0,
+                )
+            )
+        if self._has_time:
+            whole = int(time_s)
+            dyn.append(_U32.pack(((whole % 2048) << 21) | (int((time_s - whole) * 1e6) & 0x1FFFFF)))
+        if self._has_raw:
+            dyn.append(_U32.pack(round(9000 + 36 * max(0.0, min(100.0, battery)))))
+            dyn.append(_I32.pack(round(altitude_m * 1000)))
+        if self._has_euler:
+            dyn.append(_EULER.pack(math.degrees(theta) * 1000.0, math.degrees(phi) * 1000.0))
+        if self._has_pwm:
+            level = max(0, min(255, round(160 + 60 * vinput.gaz))) if vinput.motors_on else 0
+            dyn.append(_PWM_MOTORS.pack(level, level, level, level))
+        if self._has_alt:
+            mm = round(altitude_m * 1000.0)
+            dyn.append(_ALTITUDE_DYNAMIC.pack(mm, vz * 1000.0, 0))
+            dyn.append(_I32.pack(mm))
+        parts = self._parts
+        parts[1::2] = dyn
+        cks = (self._static_sum + nav.checksum_of(b"".join(dyn))) & 0xFFFFFFFF
+        return b"".join(parts) + _CKS.pack(NAVDATA_CKS_TAG, NAVDATA_CKS_SIZE, cks)
 
 
 def replay(

@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
+import math
+import random
+
 import pytest
 
+from ardrone_proto import navdata as nav
 from ardrone_proto.navdata import decode_navdata
-from sim_backend.emulator import Emulator, EmulatorConfig, InputEvent, replay
+from sim_backend.emulator import (
+    Emulator,
+    EmulatorConfig,
+    InputEvent,
+    NavdataPacketBuilder,
+    demo_of,
+    encode_options,
+    replay,
+)
 from sim_backend.faults import FaultConfig
+from sim_backend.firmware import NavdataMode
+from sim_backend.models.common import SensorReadings, VehicleInput
 
 CLIENT = ("127.0.0.1", 40002)
 
@@ -112,3 +126,121 @@ def test_mocap_frames_stream_the_truth() -> None:
     assert 99 <= len(frames) <= 101
     msg = natnet.decode_packet(frames[-1].data, natnet.NatNetVersion.parse("3.0"))
     assert msg is not None
+
+
+def _random_sensors(rng: random.Random) -> SensorReadings:
+    wide = rng.random() < 0.2  # now and then values far outside a normal flight
+    scale = 50.0 if wide else 2.0
+    return SensorReadings(
+        vx_body_mps=rng.uniform(-scale, scale),
+        vy_body_mps=rng.uniform(-scale, scale),
+        vz_mps=rng.uniform(-scale, scale),
+        altitude_m=rng.choice([0.0, rng.uniform(0.0, 5.0), rng.uniform(0.0, 2000.0) if wide else 1.0]),
+        theta_rad=rng.uniform(-math.pi, math.pi),
+        phi_rad=rng.uniform(-math.pi, math.pi),
+        psi_rad=rng.uniform(-math.pi, math.pi),
+        battery_percent=rng.choice([0.0, 100.0, -3.0, 104.0, rng.uniform(0.0, 100.0)]),
+    )
+
+
+@pytest.mark.parametrize("gps_tag27", [False, True])
+def test_fast_packet_builder_equals_the_codec_on_random_states(gps_tag27: bool) -> None:
+    """The template-and-patch fast path gives encode_navdata's bytes, for any mask and state."""
+    rng = random.Random(20240611 + gps_tag27)
+    full = (1 << 28) - 1
+    masks = [full, 1, (1 << 0) | (1 << 16), 1 << 27, 0, (1 << 9) | (1 << 10)]
+    masks += [rng.getrandbits(28) for _ in range(30)]
+    checked = 0
+    for mask in masks:
+        builder = NavdataPacketBuilder(mask, gps_tag27=gps_tag27)
+        for _ in range(40):
+            sensors = _random_sensors(rng)
+            major, minor = rng.randrange(10), rng.randrange(8)
+            time_s = rng.choice([0.0, rng.uniform(0.0, 5000.0), 2047.999999, 2048.0])
+            vin = VehicleInput(
+                gaz=rng.uniform(-1.0, 1.0), motors_on=rng.random() < 0.7, hover=rng.random() < 0.5
+            )
+            state, seq = rng.getrandbits(32), rng.getrandbits(32)
+            fast = builder.build(
+                state, seq, sensors, flight_state=major, minor_state=minor, time_s=time_s, vinput=vin
+            )
+            ref = encode_options(
+                state,
+                seq,
+                mask,
+                demo=demo_of(sensors, major, minor),
+                sensors=sensors,
+                time_s=time_s,
+                vinput=vin,
+                gps_tag27=gps_tag27,
+            )
+            assert fast == ref, (mask, sensors, time_s)
+            decoded = nav.decode_navdata(fast)  # and the checksum verifies
+            assert decoded.sequence == seq and decoded.checksum_ok
+            checked += 1
+    assert checked == len(masks) * 40
+
+
+class _CodecPathEmulator(Emulator):
+    """The emulator with every packet built by encode_options (encode_navdata), the slow path."""
+
+    def _build_navdata(self, sensors: SensorReadings) -> bytes:
+        fw = self.firmware
+        self._sequence += 1
+        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+            return nav.encode_bootstrap(int(fw.state), self._sequence)
+        return encode_options(
+            int(fw.state),
+            self._sequence,
+            fw.navdata_options,
+            demo=demo_of(sensors, int(fw.major), int(fw.minor)),
+            sensors=sensors,
+            time_s=self.time_s,
+            vinput=self._vinput,
+            gps_tag27=self.config.gps_tag27,
+        )
+
+
+def _session(emu: Emulator, events: list[InputEvent], until_s: float) -> list[bytes]:
+    emu.start(0.0)
+    out: list[bytes] = []
+    for ev in events:
+        out.extend(o.data for o in emu.datagrams_to_send(ev.t_s))
+        emu.receive(ev.port, ev.data, ev.source, ev.t_s)
+    out.extend(o.data for o in emu.datagrams_to_send(until_s))
+    return out
+
+
+@pytest.mark.parametrize("gps_tag27", [False, True])
+def test_full_mode_session_bytes_equal_the_codec_path(gps_tag27: bool) -> None:
+    """A flight in full mode, with a mask change mid-way: the same bytes as the codec path."""
+    cfg = EmulatorConfig(model="physical", seed=5, gps_tag27=gps_tag27)
+    events = [
+        InputEvent(0.0, 5554, b"\x01", CLIENT),
+        InputEvent(0.001, 5556, b'AT*CONFIG=1,"general:navdata_demo","FALSE"\r', CLIENT),
+        InputEvent(0.002, 5556, b'AT*CONFIG=2,"general:navdata_options","268435455"\r', CLIENT),
+    ]
+    seq = 3
+    for k in range(50):
+        ref = 290718208 if k < 40 else 290717696
+        events.append(InputEvent(0.01 + 0.05 * k, 5556, b"AT*REF=%d,%d\r" % (seq, ref), CLIENT))
+        seq += 1
+        if k == 25:  # demo + time + pwm + altitude only, then back on the next packets
+            mask = b"%d" % ((1 << 0) | (1 << 1) | (1 << 9) | (1 << 10))
+            events.append(
+                InputEvent(
+                    0.011 + 0.05 * k,
+                    5556,
+                    b'AT*CONFIG=%d,"general:navdata_options","%s"\r' % (seq, mask),
+                    CLIENT,
+                )
+            )
+            seq += 1
+    fast = _session(Emulator(cfg), events, 2.6)
+    slow = _session(_CodecPathEmulator(cfg), events, 2.6)
+    assert fast == slow
+    sizes = {len(p) for p in fast}
+    # full, then 16 + demo 148 + time 8 + pwm 76 + altitude 56 + cks 8 after the mask change
+    assert len(sizes) == 2 and 312 in sizes and len(fast) > 400
+    flying = [nav.decode_navdata(p) for p in fast if len(p) > 500]
+    assert max(d.demo.altitude_m for d in flying if d.demo) > 0.3
