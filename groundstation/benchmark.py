@@ -1,0 +1,881 @@
+"""The benchmark: the paper's Table 2 through the whole protocol stack, the robustness study of its
+section 4.2 (and what a real drone adds), and the physical limit of the route time.
+
+Every flight is an *episode*: ``run_episode(case, seed) -> dict``, a pure function of an
+:class:`EpisodeSpec` and a seed (lockstep backend: simulated clock, datagrams in memory, no socket,
+no global state), so a sweep runs on a process pool or a Dask cluster and gives the same numbers.
+
+Indices (``shared/reference/cea-benchmark.md`` 1.3) are computed on the measured (mocap) position at
+the mocap rate, with the true point-to-line distance; the kit's signed distance on vertical segments
+(``x - x1``) is computed beside it (``indices_quirk``) and can be made the headline with
+``quirk=True``. The route time is compared with the minimum route time of a double integrator with
+the mission's box limits (:func:`groundstation.bounds.minimum_route_time`, reference 4.2).
+
+Stable (for the robustness study) means: the mission completed, every waypoint was reached, no
+failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (1 m: the last edge of the
+benchmark's ``d_max`` preference row, beyond which a run is "out of all consideration").
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import functools
+import json
+import math
+import os
+import statistics
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from groundstation.backends import LockstepBackend, ModelName, SimOptions
+from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time
+from groundstation.control.controller import ControllerProfile
+from groundstation.errors import UserError
+from groundstation.flightlog import FlightLogWriter, read_flight_log
+from groundstation.metrics import RouteIndexAccumulator, controller_preferences, gpp_detail
+from groundstation.mission import Mission, load_mission, resolve_controller_path
+from groundstation.runner import FlightRunner, RunnerOptions
+from sim_backend.configfile import load_config
+from sim_backend.faults import FaultConfig
+from sim_backend.models.simplified import load_simplified_params
+from sim_backend.models.variants import FastPoles, PlantVariant, sample_sign_combinations
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_MISSION = REPO_ROOT / "configs" / "missions" / "cea2012.yaml"
+
+D_MAX_BOUND_M = 1.0
+"""``d_max`` above this is unstable (the last edge of the kit's d_max preference row)."""
+
+# Sensor noise and link timing of the Table 2 rows (and the base of every robustness case).
+MOCAP_NOISE_STD_M = 0.002
+"""2 mm: a motion-capture system's position noise (ground-station-practice: sub-millimetre to mm)."""
+LINK_DELAY_S = 0.03
+"""30 ms one way on AT and on navdata (60 ms round trip): the low end of the AR.Drone's Wi-Fi
+delays (cea-benchmark.md 4.1: 60-260 ms round trip with video; no video here)."""
+LINK_JITTER_S = 0.01
+"""Up to 10 ms more, uniform, per datagram (so navdata can arrive out of order and be dropped)."""
+
+# What the paper did not test and a real drone has.
+WIFI_DELAY_S = 0.08
+WIFI_JITTER_S = 0.02  # 80 + [0, 20] ms one way: delays up to 100 ms
+WIND_MPS = (0.4, -0.3)  # a constant 0.5 m/s draught, oblique to both axes
+NAVDATA_LOSS = 0.10
+
+PAPER_TABLE2: Mapping[str, tuple[float, float, float]] = {
+    "high_speed": (0.037, 0.226, 1.80),
+    "high_precision": (0.016, 0.187, 1.33),
+    "physical": (0.165, 0.701, 1.60),
+}
+"""seed-paper.md Table 2: d_mean (m), d_max (m), v_mean (m/s)."""
+COMPETITION_RESULT: tuple[float, float, float] = (0.10, 0.62, 1.96)
+"""The CEA 2012 competition result of the same controller (paper section 6)."""
+
+TARGETS: Mapping[str, Mapping[str, float]] = {
+    "simplified": {"d_mean_m": 0.03, "d_max_m": 0.10, "v_mean_mps": 1.5},
+    "physical": {"d_mean_m": 0.06, "d_max_m": 0.20, "v_mean_mps": 1.5},
+}
+ROUTE_TIME_TARGET_RATIO = 1.2
+"""Route time within 20 % of the computed lower bound."""
+
+TABLE2_ROWS: tuple[tuple[str, str, ModelName], ...] = (
+    ("high_speed", "high_speed", "simplified"),
+    ("high_precision", "high_precision", "simplified"),
+    ("physical", "physical", "physical"),
+)
+"""(row, controller profile, vehicle model) of the paper's Table 2."""
+
+Group = Literal["table2", "robustness"]
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One flight to make: mission, controller profile, plant, sensor noise and link faults."""
+
+    case: str
+    group: Group = "table2"
+    mission: str = str(DEFAULT_MISSION)
+    controller: str = "high_precision"  # a profile name (configs/controllers/<name>.yaml) or a path
+    model: ModelName = "simplified"
+    plant: PlantVariant | None = None  # replaces ``model`` with a perturbed simplified plant
+    mocap_noise_std_m: float = MOCAP_NOISE_STD_M
+    link_delay_s: float = LINK_DELAY_S
+    link_jitter_s: float = LINK_JITTER_S
+    navdata_loss: float = 0.0
+    wind_mps: tuple[float, float] = (0.0, 0.0)
+    record_trace: bool = False
+    description: str = ""
+    mission_timeout_s: float = 180.0
+
+    def __post_init__(self) -> None:
+        if not self.case:
+            raise ValueError("case: expected a non-empty name")
+        for name in ("mocap_noise_std_m", "link_delay_s", "link_jitter_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: got {value!r}, expected a number >= 0")
+        if not 0.0 <= self.navdata_loss < 1.0:
+            raise ValueError(f"navdata_loss: got {self.navdata_loss!r}, expected 0 <= loss < 1")
+
+    @property
+    def plant_label(self) -> str:
+        if self.plant is not None:
+            return f"simplified, {self.plant.label()}"
+        return self.model
+
+    def sim_options(self, seed: int) -> SimOptions:
+        at = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s)
+        nav = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s, loss=self.navdata_loss)
+        return SimOptions(
+            model=self.model,
+            seed=seed,
+            mocap_noise_std_m=self.mocap_noise_std_m,
+            at_faults=at,
+            navdata_faults=nav,
+            wind_mps=self.wind_mps,
+            model_factory=self.plant,
+        )
+
+
+# --- profiles --------------------------------------------------------------------------------------
+
+
+def resolve_profile(controller: str) -> tuple[ControllerProfile, str]:
+    """The profile and where it came from; an absent ``configs/controllers/<name>.yaml`` falls back
+    to the built-in defaults of :class:`ControllerProfile` (reported as ``"defaults"``)."""
+    path = resolve_controller_path(controller)
+    if path.exists():
+        return load_config(path, ControllerProfile), str(path)
+    if "/" in controller or controller.endswith((".yaml", ".yml")):
+        raise UserError(f"controller profile {controller!r}: no such file")
+    return ControllerProfile(name=controller), "defaults"
+
+
+# --- one episode ------------------------------------------------------------------------------------
+
+
+class _RecordingIndices(RouteIndexAccumulator):
+    """The runner's index accumulator, also computing the kit's quirk and keeping the samples."""
+
+    def __init__(self, route: Sequence[tuple[float, float]], start: tuple[float, float], keep: bool) -> None:
+        super().__init__(route, start=start)
+        self.quirk = RouteIndexAccumulator(route, quirk=True, start=start)
+        self.keep = keep
+        self.rows: list[tuple[float, float, float, float, int]] = []
+
+    def add(self, t: float, x: float, y: float, target_index: int) -> float:
+        d = super().add(t, x, y, target_index)
+        self.quirk.add(t, x, y, target_index)
+        if self.keep:
+            self.rows.append((t, x, y, d, target_index))
+        return d
+
+
+def _indices_dict(acc: RouteIndexAccumulator, completed: bool) -> dict[str, Any] | None:
+    if acc.samples == 0:
+        return None
+    d_mean, d_max, time_s = acc.d_mean_m, acc.d_max_m, acc.route_time_s
+    out: dict[str, Any] = {"d_mean_m": d_mean, "d_max_m": d_max, "samples": acc.samples}
+    if completed and time_s > 0.0:
+        score = gpp_detail((d_mean, d_max, time_s), controller_preferences(acc.path_length_m))
+        out.update(
+            route_time_s=time_s,
+            v_mean_mps=acc.path_length_m / time_s,
+            gpp=score.total,
+            zones=list(score.zones),
+        )
+    return out
+
+
+def _read_trace(path: Path, t0: float | None, t1: float | None) -> dict[str, list[Any]]:
+    """Speed references, FSM state and the estimate from a flight log, mission phase only."""
+    refs: dict[str, list[Any]] = {
+        "t": [],
+        "fsm": [],
+        "vx_ref": [],
+        "vy_ref": [],
+        "vx_plan": [],
+        "vy_plan": [],
+    }
+    est: dict[str, list[Any]] = {"t": [], "vx": [], "vy": []}
+    for channel, t, payload in read_flight_log(path):
+        if (t0 is not None and t < t0) or (t1 is not None and t > t1):
+            continue
+        if channel == "/references":
+            refs["t"].append(t)
+            refs["fsm"].append(str(payload.get("fsm_state")))
+            for key in ("vx_ref", "vy_ref", "vx_plan", "vy_plan"):
+                value = payload.get(key)
+                refs[key].append(float(value) if value is not None else math.nan)
+        elif channel == "/estimate":
+            est["t"].append(t)
+            est["vx"].append(float(payload.get("vx_mps") or 0.0))
+            est["vy"].append(float(payload.get("vy_mps") or 0.0))
+    return {**{f"ref_{k}": v for k, v in refs.items()}, **{f"est_{k}": v for k, v in est.items()}}
+
+
+def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
+    """Fly ``case`` once in lockstep with ``seed``; a JSON-able result (report, indices, trace)."""
+    mission = load_mission(case.mission)
+    profile, profile_source = resolve_profile(case.controller)
+    design_model = load_simplified_params(mission.design_model_path())
+    backend = LockstepBackend(case.sim_options(seed))
+    targets = list(mission.checkpoints[1:])
+    measured = _RecordingIndices(targets, mission.start, case.record_trace)
+    truth = _RecordingIndices(targets, mission.start, case.record_trace)
+    truth_speed: list[tuple[float, float, float]] = []
+    ticks = [0]
+
+    def on_tick(runner: FlightRunner, now: float) -> None:
+        # Truth speed once per control tick of the mission (the Fig. 13 speed plot).
+        if runner.stats.control_ticks != ticks[0]:
+            ticks[0] = runner.stats.control_ticks
+            state = runner.backend.truth()
+            if state is not None and runner.mission_start_s is not None and runner.mission_end_s is None:
+                truth_speed.append((now, state.vx_mps, state.vy_mps))
+
+    with tempfile.TemporaryDirectory(prefix="gs-bench-") as tmp:
+        log_path = Path(tmp) / "flight.mcap"
+        log = FlightLogWriter(log_path) if case.record_trace else None
+        try:
+            runner = FlightRunner(
+                mission,
+                profile,
+                design_model,
+                backend,
+                log=log,
+                options=RunnerOptions(mission_timeout_s=case.mission_timeout_s),
+                on_tick=on_tick if case.record_trace else None,
+            )
+            # The runner feeds these exactly as its own accumulators (same samples, same order).
+            runner.indices = measured
+            runner.truth_indices = truth
+            report = runner.run()
+        finally:
+            if log is not None:
+                log.close()
+        trace = (
+            _read_trace(log_path, runner.mission_start_s, runner.mission_end_s) if case.record_trace else None
+        )
+
+    completed = bool(report["completed"])
+    result: dict[str, Any] = {
+        "case": case.case,
+        "group": case.group,
+        "seed": seed,
+        "controller": profile.name,
+        "profile_source": profile_source,
+        "plant": case.plant_label,
+        "completed": completed,
+        "waypoints_reached": report["waypoints_reached"],
+        "waypoints_total": report["waypoints_total"],
+        "failsafe": report["failsafe"],
+        "route_time_s": report["route_time_s"],
+        "path_length_m": report["path_length_m"],
+        "indices": _indices_dict(measured, completed),
+        "indices_quirk": _indices_dict(measured.quirk, completed),
+        "truth_indices": _indices_dict(truth, completed),
+        "link": report["link"],
+        "mocap": report["mocap"],
+        "control_ticks": report["control_ticks"],
+        "hold_ticks": report["hold_ticks"],
+        "simulated_s": report["duration_s"],
+    }
+    result["stability"] = dataclasses.asdict(classify_stability(result))
+    if trace is not None:
+        trace["truth_speed"] = [list(r) for r in truth_speed]
+        trace["measured"] = [list(r) for r in measured.rows]
+        trace["truth"] = [list(r) for r in truth.rows]
+        result["trace"] = trace
+    return result
+
+
+# --- stability and statistics ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Stability:
+    stable: bool
+    reasons: tuple[str, ...] = ()
+
+
+def classify_stability(result: Mapping[str, Any], d_max_bound_m: float = D_MAX_BOUND_M) -> Stability:
+    """Stable: completed, every waypoint reached, no failsafe, ``d_max`` finite and within bound."""
+    reasons: list[str] = []
+    if not result.get("completed"):
+        reasons.append("mission not completed")
+    reached, total = result.get("waypoints_reached"), result.get("waypoints_total")
+    if reached != total:
+        reasons.append(f"{reached} of {total} waypoints reached")
+    failsafe = result.get("failsafe")
+    if failsafe:
+        action = failsafe.get("action", "?") if isinstance(failsafe, Mapping) else failsafe
+        reasons.append(f"failsafe {action}")
+    indices = result.get("indices")
+    d_max = indices.get("d_max_m") if isinstance(indices, Mapping) else None
+    if d_max is None or not math.isfinite(float(d_max)):
+        reasons.append("no d_max")
+    elif float(d_max) > d_max_bound_m:
+        reasons.append(f"d_max {float(d_max):.3f} m > {d_max_bound_m:g} m")
+    return Stability(stable=not reasons, reasons=tuple(reasons))
+
+
+@dataclass(frozen=True)
+class Spread:
+    mean: float
+    min: float
+    max: float
+    n: int
+
+
+def spread(values: Iterable[float | None]) -> Spread | None:
+    """Mean, min and max of the finite values (None when there are none)."""
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    if not vals:
+        return None
+    return Spread(mean=statistics.fmean(vals), min=min(vals), max=max(vals), n=len(vals))
+
+
+def episode_seeds(master_seed: int, runs: int) -> list[int]:
+    """``runs`` independent seeds spawned from ``master_seed`` (numpy SeedSequence)."""
+    if runs < 1:
+        raise ValueError(f"runs: got {runs}, expected at least 1")
+    children = np.random.SeedSequence(master_seed).spawn(runs)
+    return [int(c.generate_state(1, dtype=np.uint32)[0]) for c in children]
+
+
+_METRICS = ("d_mean_m", "d_max_m", "v_mean_mps", "route_time_s", "gpp")
+
+
+def aggregate(results: Sequence[Mapping[str, Any]], *, quirk: bool = False) -> dict[str, Any]:
+    """One row of a table from the runs of one case: spreads of the indices, stability, zones."""
+    if not results:
+        raise ValueError("results: need at least one run")
+    key = "indices_quirk" if quirk else "indices"
+    row: dict[str, Any] = {
+        "case": results[0]["case"],
+        "group": results[0]["group"],
+        "controller": results[0]["controller"],
+        "profile_source": results[0]["profile_source"],
+        "plant": results[0]["plant"],
+        "runs": len(results),
+        "seeds": [r["seed"] for r in results],
+        "completed": sum(1 for r in results if r["completed"]),
+        "stable": sum(1 for r in results if r["stability"]["stable"]),
+        "reasons": sorted({reason for r in results for reason in r["stability"]["reasons"]}),
+        "distance": "kit signed (quirk)" if quirk else "true",
+    }
+    for metric in _METRICS:
+        s = spread((r.get(key) or {}).get(metric) for r in results)
+        row[metric] = dataclasses.asdict(s) if s is not None else None
+    zones = [tuple(r[key]["zones"]) for r in results if r.get(key) and r[key].get("zones")]
+    # The most frequent zone triple (ties: the first seen).
+    row["zones"] = list(collections.Counter(zones).most_common(1)[0][0]) if zones else None
+    return row
+
+
+# --- cases -------------------------------------------------------------------------------------------
+
+
+def table2_cases(mission: str = str(DEFAULT_MISSION), *, trace: bool = True) -> list[EpisodeSpec]:
+    """The three rows of the paper's Table 2, with sensor noise and the drone's link delay."""
+    return [
+        EpisodeSpec(
+            case=row,
+            group="table2",
+            mission=mission,
+            controller=profile,
+            model=model,
+            record_trace=trace,
+            description=f"Table 2 '{row}': profile {profile} on the {model} model",
+        )
+        for row, profile, model in TABLE2_ROWS
+    ]
+
+
+def _robust_case(mission: str, profile: str, name: str, **kw: Any) -> EpisodeSpec:
+    return EpisodeSpec(
+        case=f"{profile}: {name}", group="robustness", mission=mission, controller=profile, **kw
+    )
+
+
+def robustness_cases(
+    mission: str = str(DEFAULT_MISSION),
+    *,
+    profiles: Sequence[str] = ("high_speed", "high_precision"),
+    combinations: int = 16,
+    seed: int = 2012,
+    quick: bool = False,
+) -> list[EpisodeSpec]:
+    """Section 4.2's tests, per profile, plus a real drone's Wi-Fi delay, wind and navdata loss.
+
+    ``combinations`` sign combinations of the simultaneous ±5 % LTI changes (the two extremes and a
+    seeded sample); fast poles at 5x (zeta 0.3, the harder end) and 10x (zeta 0.5); the physical
+    model. ``quick``: one combination, one fast-pole case and the three real-drone cases, for the
+    first profile only.
+    """
+    design = load_simplified_params(load_mission(mission).design_model_path())
+    combos = sample_sign_combinations(design, 1 if quick else combinations, seed)
+    poles = [FastPoles(5.0, 0.3)] if quick else [FastPoles(5.0, 0.3), FastPoles(10.0, 0.5)]
+    cases: list[EpisodeSpec] = []
+    for profile in profiles[:1] if quick else profiles:
+        case = functools.partial(_robust_case, mission, profile)
+        for combo in combos:
+            cases.append(
+                case(
+                    f"LTI ±5 % {combo.label()}",
+                    plant=PlantVariant(perturbation=combo),
+                    description="paper 4.2",
+                )
+            )
+        for p in poles:
+            cases.append(
+                case(f"fast poles {p.label()}", plant=PlantVariant(fast_poles=p), description="paper 4.2")
+            )
+        if not quick:
+            cases.append(case("physical model", model="physical", description="paper 4.2"))
+        cases.append(
+            case(
+                "Wi-Fi delay 80-100 ms",
+                link_delay_s=WIFI_DELAY_S,
+                link_jitter_s=WIFI_JITTER_S,
+                description="not in the paper",
+            )
+        )
+        cases.append(
+            case(
+                f"wind {WIND_MPS[0]:g},{WIND_MPS[1]:g} m/s", wind_mps=WIND_MPS, description="not in the paper"
+            )
+        )
+        cases.append(case("navdata loss 10 %", navdata_loss=NAVDATA_LOSS, description="not in the paper"))
+    return cases
+
+
+# --- executors ----------------------------------------------------------------------------------------
+
+Job = tuple[EpisodeSpec, int]
+
+
+def _run_job(job: Job) -> dict[str, Any]:
+    return run_episode(job[0], job[1])
+
+
+def run_local(jobs: Sequence[Job], workers: int) -> list[dict[str, Any]]:
+    """Run the jobs on a process pool (in this process when ``workers`` is 1), in job order."""
+    if workers < 1:
+        raise UserError(f"--workers: got {workers}, expected at least 1")
+    if workers == 1 or len(jobs) <= 1:
+        return [_run_job(job) for job in jobs]
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        return list(pool.map(_run_job, jobs))
+
+
+def dask_available() -> bool:
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_dask(jobs: Sequence[Job], workers: int, scheduler: str | None = None) -> list[dict[str, Any]]:
+    """The same sweep on Dask: a LocalCluster of ``workers`` processes, or a given scheduler."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise UserError("--executor dask needs the optional extra: pip install .[dask]") from None
+    if scheduler:
+        client = Client(scheduler)
+        cluster = None
+    else:
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    try:
+        futures = client.map(run_episode, [j[0] for j in jobs], [j[1] for j in jobs], pure=False)
+        results: list[dict[str, Any]] = client.gather(futures)
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# --- the physical limit -----------------------------------------------------------------------------------
+
+
+def route_bound(mission: Mission, steps: int = 120) -> RouteBound:
+    """Minimum route time of ``mission`` under its kinematic limits (free final speed)."""
+    lim = mission.limits
+    return minimum_route_time(
+        list(mission.checkpoints),
+        radius_m=mission.checkpoint_radius_m,
+        x_limits=AxisLimits(lim.vx_max_mps, lim.ax_max_mps2),
+        y_limits=AxisLimits(lim.vy_max_mps, lim.ay_max_mps2),
+        steps=steps,
+    )
+
+
+# --- tables ----------------------------------------------------------------------------------------------
+
+
+def _fmt_spread(value: Mapping[str, Any] | None, digits: int) -> str:
+    if not value:
+        return "–"
+    mean, lo, hi = value["mean"], value["min"], value["max"]
+    if value.get("n", 1) == 1 or lo == hi:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _target_check(row: Mapping[str, Any], model: str, bound_s: float | None) -> str:
+    target = TARGETS.get(model)
+    if target is None:
+        return "–"
+    misses = []
+    for metric, limit in target.items():
+        value = row.get(metric)
+        if not value:
+            misses.append(f"{metric} n/a")
+            continue
+        worst = value["min"] if metric == "v_mean_mps" else value["max"]
+        ok = worst >= limit if metric == "v_mean_mps" else worst <= limit
+        if not ok:
+            misses.append(f"{metric.rsplit('_', 1)[0]} {worst:.3f} vs {limit:g}")
+    t = row.get("route_time_s")
+    if bound_s and t and t["max"] > ROUTE_TIME_TARGET_RATIO * bound_s:
+        misses.append(f"T/Tmin {t['max'] / bound_s:.2f} vs {ROUTE_TIME_TARGET_RATIO:g}")
+    return "met" if not misses else "missed: " + "; ".join(misses)
+
+
+def format_table2_markdown(rows: Sequence[Mapping[str, Any]], bound_s: float | None) -> str:
+    """Table 2 beside the paper's figures and the competition result, with the bound ratio."""
+    lines = [
+        "| row | plant | profile | runs | d_mean (m) | d_max (m) | v_mean (m/s) | route time (s) | "
+        "T / T_min | GPP | zones | paper d_mean / d_max / v_mean | targets |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        paper = PAPER_TABLE2.get(str(row["case"]))
+        paper_text = f"{paper[0]:.3f} / {paper[1]:.3f} / {paper[2]:.2f}" if paper else "–"
+        t = row.get("route_time_s")
+        ratio = f"{t['mean'] / bound_s:.2f}" if t and bound_s else "–"
+        zones = ", ".join(row["zones"]) if row.get("zones") else "–"
+        model = "physical" if str(row["plant"]).startswith("physical") else "simplified"
+        runs = f"{row['runs']}" + (f" ({row['completed']} done)" if row["completed"] != row["runs"] else "")
+        profile = str(row["controller"]) + (" (defaults)" if row.get("profile_source") == "defaults" else "")
+        lines.append(
+            f"| {row['case']} | {row['plant']} | {profile} | {runs} | {_fmt_spread(row['d_mean_m'], 3)} | "
+            f"{_fmt_spread(row['d_max_m'], 3)} | {_fmt_spread(row['v_mean_mps'], 2)} | "
+            f"{_fmt_spread(t, 1)} | {ratio} | {_fmt_spread(row['gpp'], 1)} | {zones} | {paper_text} | "
+            f"{_target_check(row, model, bound_s)} |"
+        )
+    c = COMPETITION_RESULT
+    lines.append(
+        f"| competition result (real drone, 2012) | – | – | – | {c[0]:.3f} | {c[1]:.3f} | {c[2]:.2f} | "
+        f"{56.92 / c[2]:.1f} | {'%.2f' % (56.92 / c[2] / bound_s) if bound_s else '–'} | – | – | – | – |"
+    )
+    return "\n".join(lines) + "\n"
+
+
+def format_robustness_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    lines = [
+        "| case | plant | stable | d_mean (m) | d_max (m) | v_mean (m/s) | route time (s) | GPP | why not |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        stable = f"{row['stable']}/{row['runs']}"
+        lines.append(
+            f"| {row['case']} | {row['plant']} | {'yes' if row['stable'] == row['runs'] else 'NO'} "
+            f"({stable}) | {_fmt_spread(row['d_mean_m'], 3)} | {_fmt_spread(row['d_max_m'], 3)} | "
+            f"{_fmt_spread(row['v_mean_mps'], 2)} | {_fmt_spread(row['route_time_s'], 1)} | "
+            f"{_fmt_spread(row['gpp'], 1)} | {'; '.join(row['reasons']) or '–'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+# --- the whole benchmark -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    out_dir: Path
+    mission: Path = DEFAULT_MISSION
+    runs: int = 5
+    robust_runs: int = 1
+    quick: bool = False
+    executor: Literal["local", "dask"] = "local"
+    workers: int = 2
+    scheduler: str | None = None
+    seed: int = 2012
+    combinations: int = 16
+    robust_profiles: tuple[str, ...] = ("high_speed", "high_precision")
+    quirk: bool = False
+    bound_steps: int = 120
+    plots: bool = True
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _group(results: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        out.setdefault(r["case"], []).append(r)
+    return out
+
+
+def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Fly every case, write ``benchmark.json``, ``benchmark.md`` and the PNGs; return the summary."""
+    say = progress or (lambda _msg: None)
+    mission_path = str(config.mission)
+    mission = load_mission(mission_path)
+    if config.executor == "dask" and not dask_available():
+        raise UserError("--executor dask needs the optional extra: pip install .[dask]")
+    table = table2_cases(mission_path, trace=config.plots)
+    robust = robustness_cases(
+        mission_path,
+        profiles=config.robust_profiles,
+        combinations=config.combinations,
+        seed=config.seed,
+        quick=config.quick,
+    )
+    table_seeds = episode_seeds(config.seed, config.runs)
+    robust_seeds = episode_seeds(config.seed + 1, config.robust_runs)
+    jobs: list[Job] = []
+    for spec in table:
+        for i, s in enumerate(table_seeds):
+            # Only the first run of a row keeps its trace (the plots); the spread needs no samples.
+            jobs.append((dataclasses.replace(spec, record_trace=spec.record_trace and i == 0), s))
+    jobs.extend((spec, s) for spec in robust for s in robust_seeds)
+    say(f"{len(jobs)} flights ({len(table)} Table 2 rows x {config.runs}, {len(robust)} robustness cases)")
+    if config.executor == "dask":
+        results = run_dask(jobs, config.workers, config.scheduler)
+    else:
+        results = run_local(jobs, config.workers)
+    say("computing the route-time lower bound")
+    bound = route_bound(mission, config.bound_steps)
+
+    by_case = _group(results)
+    table_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in table]
+    robust_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in robust]
+    for row in table_rows:
+        t = row.get("route_time_s")
+        row["route_time_ratio"] = (
+            {k: t[k] / bound.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
+        )
+        row["paper"] = dict(
+            zip(("d_mean_m", "d_max_m", "v_mean_mps"), PAPER_TABLE2[row["case"]], strict=True)
+        )
+    out = config.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    plots: list[str] = []
+    if config.plots:
+        for r in results:
+            if "trace" in r:
+                plots.extend(str(p) for p in plot_episode(r, mission, out))
+    summary: dict[str, Any] = {
+        "mission": mission.name,
+        "path_length_m": mission.path_length_m,
+        "config": {
+            "runs": config.runs,
+            "robust_runs": config.robust_runs,
+            "quick": config.quick,
+            "executor": config.executor,
+            "workers": config.workers,
+            "seed": config.seed,
+            "distance": "kit signed (quirk)" if config.quirk else "true",
+            "mocap_noise_std_m": MOCAP_NOISE_STD_M,
+            "link_delay_s": LINK_DELAY_S,
+            "link_jitter_s": LINK_JITTER_S,
+            "d_max_bound_m": D_MAX_BOUND_M,
+            **dict(config.extra),
+        },
+        "bound": {
+            "time_s": bound.time_s,
+            "v_mean_mps": bound.v_mean_mps,
+            "visit_times_s": list(bound.visit_times_s),
+            "steps": bound.steps,
+            "limits": dataclasses.asdict(mission.limits),
+        },
+        "paper": {
+            "table2": {k: list(v) for k, v in PAPER_TABLE2.items()},
+            "competition": list(COMPETITION_RESULT),
+        },
+        "targets": {k: dict(v) for k, v in TARGETS.items()} | {"route_time_ratio": ROUTE_TIME_TARGET_RATIO},
+        "table2": table_rows,
+        "robustness": robust_rows,
+        "all_stable": all(row["stable"] == row["runs"] for row in robust_rows),
+        "plots": [os.path.basename(p) for p in plots],
+        "episodes": [{k: v for k, v in r.items() if k != "trace"} for r in results],
+    }
+    (out / "benchmark.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+    (out / "benchmark.md").write_text(format_report_markdown(summary), encoding="utf-8")
+    return summary
+
+
+def format_report_markdown(summary: Mapping[str, Any]) -> str:
+    cfg, bound = summary["config"], summary["bound"]
+    lim = bound["limits"]
+    parts = [
+        f"# Benchmark: {summary['mission']} ({summary['path_length_m']:.2f} m), lockstep, "
+        "full protocol stack",
+        "",
+        f"Sensor noise: mocap {cfg['mocap_noise_std_m'] * 1000:g} mm std plus the models' own navdata "
+        f"noise; link: {cfg['link_delay_s'] * 1000:g} ms + [0, {cfg['link_jitter_s'] * 1000:g}] ms one way "
+        f"on AT and navdata. Distance: {cfg['distance']}. Runs per row: {cfg['runs']} "
+        f"(seeds from SeedSequence({cfg['seed']})); cells are mean [min, max].",
+        "",
+        f"Physical limit: minimum route time {bound['time_s']:.1f} s "
+        f"(v_mean {bound['v_mean_mps']:.2f} m/s) for "
+        f"|vx| <= {lim['vx_max_mps']:g}, |vy| <= {lim['vy_max_mps']:g} m/s, |ax| <= {lim['ax_max_mps2']:g}, "
+        f"|ay| <= {lim['ay_max_mps2']:g} m/s² (double integrator, free final speed).",
+        "",
+        "## Table 2",
+        "",
+        format_table2_markdown(summary["table2"], bound["time_s"]),
+        "## Robustness (paper 4.2 and a real drone's link)",
+        "",
+        f"Stable = completed, every waypoint, no failsafe, d_max <= {cfg['d_max_bound_m']:g} m. "
+        f"All stable: {'yes' if summary['all_stable'] else 'NO'}.",
+        "",
+        format_robustness_markdown(summary["robustness"]),
+    ]
+    if summary.get("plots"):
+        parts += ["## Plots", "", *(f"![{p}]({p})" for p in summary["plots"]), ""]
+    return "\n".join(parts)
+
+
+# --- plots ---------------------------------------------------------------------------------------------
+
+_FSM_COLOURS = {"STRAIGHT": "#dbe9f6", "TURN": "#fde2c8", "HOVER": "#e5e5e5"}
+_FSM_SHORT = {"STRAIGHT": "st", "TURN": "t", "HOVER": "h"}
+
+
+def fsm_spans(times: Sequence[float], states: Sequence[str]) -> list[tuple[float, float, str]]:
+    """Consecutive runs of one FSM state as ``(start, end, state)``."""
+    spans: list[tuple[float, float, str]] = []
+    for t, s in zip(times, states, strict=True):
+        if spans and spans[-1][2] == s:
+            spans[-1] = (spans[-1][0], t, s)
+        else:
+            if spans:
+                spans[-1] = (spans[-1][0], t, spans[-1][2])
+            spans.append((t, t, s))
+    return spans
+
+
+def _shade(ax: Any, spans: Sequence[tuple[float, float, str]], t0: float, labels: bool) -> None:
+    for a, b, s in spans:
+        ax.axvspan(a - t0, b - t0, color=_FSM_COLOURS.get(s, "#ffffff"), lw=0, zorder=0)
+        if labels and b - a > 0.6:
+            ax.text(
+                (a + b) / 2 - t0,
+                1.0,
+                _FSM_SHORT.get(s, s.lower()),
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text).strip("_").lower()
+
+
+def plot_episode(result: Mapping[str, Any], mission: Mission, out_dir: Path) -> list[Path]:
+    """The route with the flown trajectory, the speed profile with FSM states (paper Fig. 13), and
+    the distance to the reference line along the path: three PNGs named after the case."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    trace = result["trace"]
+    stem = _slug(str(result["case"]))
+    truth = np.asarray(trace["truth"], dtype=float).reshape(-1, 5)
+    measured = np.asarray(trace["measured"], dtype=float).reshape(-1, 5)
+    t0 = float(measured[0, 0]) if measured.size else 0.0
+    idx = result.get("indices") or {}
+    title = (
+        f"{result['case']} ({result['plant']}, seed {result['seed']}): "
+        f"d_mean {idx.get('d_mean_m', math.nan):.3f} m, "
+        f"d_max {idx.get('d_max_m', math.nan):.3f} m, v_mean {idx.get('v_mean_mps', math.nan):.2f} m/s"
+    )
+    spans = fsm_spans(trace["ref_t"], trace["ref_fsm"])
+    paths: list[Path] = []
+
+    # 1. the route
+    fig, ax = plt.subplots(figsize=(9, 6))
+    cps = np.asarray(mission.checkpoints, dtype=float)
+    ax.plot(cps[:, 0], cps[:, 1], "k--", lw=0.8, label="route")
+    for i, (x, y) in enumerate(cps):
+        ax.add_patch(Circle((x, y), mission.checkpoint_radius_m, fill=False, color="k", lw=0.8))
+        ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    if truth.size:
+        ax.plot(truth[:, 1], truth[:, 2], "-", color="tab:blue", lw=1.2, label="flown (truth)")
+    if measured.size:
+        ax.plot(measured[:, 1], measured[:, 2], "-", color="tab:orange", lw=0.5, alpha=0.8, label="mocap")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    path = out_dir / f"route_{stem}.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    paths.append(path)
+
+    # 2. the speed profile with the FSM states (Fig. 13)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ts = np.asarray(trace["truth_speed"], dtype=float).reshape(-1, 3)
+    rt = np.asarray(trace["ref_t"], dtype=float) - t0
+    et = np.asarray(trace["est_t"], dtype=float) - t0
+    for ax, axis, col in ((axes[0], "x", 1), (axes[1], "y", 2)):
+        _shade(ax, spans, t0, labels=axis == "x")
+        ax.plot(rt, trace[f"ref_v{axis}_ref"], color="tab:red", lw=1.0, label=f"v{axis} command")
+        ax.plot(rt, trace[f"ref_v{axis}_plan"], color="tab:green", lw=0.8, ls="--", label=f"v{axis} planned")
+        ax.plot(et, trace[f"est_v{axis}"], color="tab:orange", lw=0.8, label=f"v{axis} estimate")
+        if ts.size:
+            ax.plot(ts[:, 0] - t0, ts[:, col], color="tab:blue", lw=1.0, label=f"v{axis} truth")
+        ax.set_ylabel(f"v{axis} (m/s)")
+        ax.grid(True, lw=0.3)
+        ax.legend(loc="upper right", fontsize=7, ncol=4)
+    axes[1].set_xlabel("mission time (s); shading: FSM state (st straight, t turn, h hover)")
+    axes[0].set_title(title, fontsize=9, pad=14)
+    path = out_dir / f"speed_{stem}.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    paths.append(path)
+
+    # 3. the distance to the reference line along the path
+    fig, ax = plt.subplots(figsize=(10, 4))
+    _shade(ax, spans, t0, labels=True)
+    if measured.size:
+        ax.plot(measured[:, 0] - t0, measured[:, 3] * 100, color="tab:orange", lw=0.7, label="mocap")
+        changes = np.flatnonzero(np.diff(measured[:, 4]) != 0)
+        for k in changes:
+            ax.axvline(measured[k + 1, 0] - t0, color="k", lw=0.6, ls=":")
+    if truth.size:
+        ax.plot(truth[:, 0] - t0, truth[:, 3] * 100, color="tab:blue", lw=1.0, label="truth")
+    ax.set_xlabel("mission time (s); dotted: checkpoint reached")
+    ax.set_ylabel("distance to the segment line (cm)")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=9, pad=14)
+    path = out_dir / f"error_{stem}.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    paths.append(path)
+    return paths
