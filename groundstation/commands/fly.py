@@ -1,14 +1,14 @@
-"""``groundstation fly MISSION``: take off, fly the route, land, write the report and the flight log."""
+"""``groundstation fly MISSION``: take off, fly the route, land, write the report and the flight log.
+
+Stopping (``groundstation/operator.py``, ``docs/safety.md``): when stdin is a terminal any key lands at
+once and a second key cuts the motors; Ctrl-C does the same; SIGTERM / SIGHUP land.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.flightlog import FlightLogWriter
 from groundstation.mission import Mission, load_mission, resolve_controller_path
+from groundstation.operator import KeyStop, operator_signals
 from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
 from sim_backend.configfile import load_config
 from sim_backend.faults import FaultConfig
@@ -60,6 +61,11 @@ def register(subparsers: Any) -> None:
         help="constant wind on the emulated drone (m/s, world frame)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument(
+        "--no-keys",
+        action="store_true",
+        help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -91,25 +97,6 @@ def sim_options_from_args(args: argparse.Namespace) -> SimOptions:
     )
 
 
-@contextmanager
-def operator_signals(operator: OperatorInput) -> Iterator[None]:
-    """Ctrl-C lands at once; a second Ctrl-C cuts the motors (the supervisor escalates)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def on_sigint(signum: int, frame: object) -> None:
-        operator.press()
-        what = "landing now" if operator.requests == 1 else "cutting the motors"
-        print(f"\noperator stop ({what})", file=sys.stderr)
-
-    previous = signal.signal(signal.SIGINT, on_sigint)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     profile = load_profile(args.controller or mission.controller_path())
@@ -120,6 +107,11 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else sys.stderr
     log = FlightLogWriter(args.log, mission_text) if args.log else None
     try:
+        keys = KeyStop(operator, out=sys.stderr)
+
+        def poll_keys(runner: FlightRunner, now: float) -> None:
+            keys.poll(now)
+
         runner = FlightRunner(
             mission,
             profile,
@@ -129,9 +121,16 @@ def run(args: argparse.Namespace) -> int:
             options=RunnerOptions(),
             progress=progress,
             operator=operator,
+            on_tick=None if args.no_keys else poll_keys,
         )
-        with operator_signals(operator):
-            report = runner.run()
+        with operator_signals(operator, sys.stderr):
+            if args.no_keys:
+                report = runner.run()
+            else:
+                with keys:
+                    if keys.active and progress is not None:
+                        print("press any key to land, a second key to cut the motors", file=progress)
+                    report = runner.run()
     finally:
         if log is not None:
             log.close()
