@@ -29,11 +29,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
+from groundstation.mocap import MocapConfig
 from groundstation.safety import Geofence, SafetyConfig
-from sim_backend.configfile import config_from_mapping, read_yaml
+from sim_backend.configfile import ConfigFileError, config_from_mapping, load_config, read_yaml
 from sim_backend.models.common import VehicleLimits
+
+if TYPE_CHECKING:
+    from groundstation.control.controller import ControllerProfile
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONTROLLERS_DIR = REPO_ROOT / "configs" / "controllers"
@@ -77,6 +81,7 @@ class Mission:
     design_model: str = DEFAULT_DESIGN_MODEL
     drone: VehicleLimits = dataclasses.field(default_factory=VehicleLimits)
     safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
+    mocap: MocapConfig = dataclasses.field(default_factory=MocapConfig)
     kind: Literal["mission"] = "mission"
     # Where the file was read from (for resolving relative paths); not a YAML key.
     source: Path | None = dataclasses.field(default=None, compare=False, init=False)
@@ -163,3 +168,15 @@ def load_mission(path: str | Path) -> Mission:
     mission = config_from_mapping(data, Mission, file=file)
     object.__setattr__(mission, "source", Path(path).resolve())
     return mission
+
+
+def load_controller_profile(path_or_name: str | Path) -> ControllerProfile:
+    """Load ``configs/controllers/<name>.yaml`` (or a path) into a validated profile."""
+    # Imported here: the control package imports this module, not the other way round.
+    from groundstation.control.controller import ControllerProfile
+
+    path = resolve_controller_path(path_or_name)
+    if not path.exists():
+        available = sorted(p.stem for p in CONTROLLERS_DIR.glob("*.yaml"))
+        raise ConfigFileError(str(path), "", f"no such controller profile; available: {available}")
+    return load_config(path, ControllerProfile)

@@ -21,3 +21,7 @@ safety:
     z_min_m: 0.0
     z_max_m: 2.5
     margin_m: 0.5
+mocap:
+  source: natnet
+  rigid_body_name: ardrone
+  axis_convention: y_up

@@ -21,7 +21,7 @@ from groundstation.control.fsm import FsmState
 from groundstation.estimation import Estimator
 from groundstation.metrics import RouteIndexAccumulator, RouteIndices
 from groundstation.mission import Mission
-from sim_backend.models.common import VehicleInput
+from sim_backend.models.common import VehicleInput, VehicleModel
 from sim_backend.models.simplified import SimplifiedModel, SimplifiedParams
 
 
@@ -72,11 +72,20 @@ def fly(
     design_model: SimplifiedParams,
     plant: SimplifiedParams | None = None,
     config: ClosedLoopConfig | None = None,
+    plant_model: VehicleModel | None = None,
 ) -> ClosedLoopResult:
-    """Fly ``mission`` in simulated time; ``plant`` defaults to the design model itself."""
+    """Fly ``mission`` in simulated time.
+
+    The plant is ``plant_model`` when given (any :class:`VehicleModel`, e.g. the physical model),
+    else a :class:`SimplifiedModel` of ``plant`` (default: the design model itself).
+    """
     cfg = config if config is not None else ClosedLoopConfig()
     dt = cfg.dt_s if cfg.dt_s is not None else profile.control_period_s
-    model = SimplifiedModel(plant if plant is not None else design_model, mission.drone, seed=cfg.seed)
+    model: VehicleModel = (
+        plant_model
+        if plant_model is not None
+        else SimplifiedModel(plant if plant is not None else design_model, mission.drone, seed=cfg.seed)
+    )
     x0, y0 = mission.start
     model.reset(x_m=x0, y_m=y0, z_m=mission.altitude_m)
     model.set_wind(*cfg.wind_mps)

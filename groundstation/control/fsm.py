@@ -246,7 +246,7 @@ class TrajectoryFsm:
             i = self.segment_index
             seg = self.route.segments[i]
             proj = seg.project(p)
-            v = self.plan.planned_speed(i, proj.s_m, speed)
+            v = self.plan.planned_speed(i, proj.s_m)
             a = self.plan.planned_accel(i, proj.s_m, self._vel[0] * seg.u[0] + self._vel[1] * seg.u[1])
             if proj.s_m > seg.length_m:
                 v = a = 0.0  # past the checkpoint: the position loop brings the drone back to it

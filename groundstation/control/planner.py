@@ -5,9 +5,11 @@ The planned speed ``v_plan(s)`` on a straight is the lowest of
 * the direction-dependent cruise limit: the box limits ``|vx| <= vx_max``, ``|vy| <= vy_max`` along
   the segment direction ``u`` allow ``min(vx_max/|ux|, vy_max/|uy|)``, times ``speed_fraction``
   (< 1: the position loop keeps a speed margin, as the paper says);
-* the braking curve to the end of the straight, ``sqrt(v_end^2 + 2 a (s_end - s - lag |v|))``, where
-  ``a`` is the direction-dependent acceleration limit times ``accel_fraction`` and ``lag |v|``
-  starts braking earlier to absorb the speed loop's lag (CVG's ``speed_tr``);
+* the braking curve to the end of the straight: the highest speed ``v`` from which braking at ``a``
+  (the direction-dependent acceleration limit times ``accel_fraction``) reaches ``v_end`` within
+  the remaining distance less ``lag * v``, so braking starts ``lag`` seconds early to absorb the
+  speed loop's lag (CVG's ``speed_tr``). The lag uses the plan's own speed, not the measured one:
+  a measured-speed term makes the plan rise again as the drone slows, a non-monotonic reference;
 * the acceleration ramp from the start of the straight, ``sqrt(v_start^2 + 2 a (s - s_start))``, so
   the speed loop is only asked for achievable speeds (a function of position: a lagging drone just
   sees a lower reference, never a runaway one).
@@ -200,7 +202,8 @@ class SpeedPlan:
                 acc, brk = model_accel_limits(u, v, self.drives)
                 a = min(a, self.params.model_accel_fraction * (brk if braking else acc))
             v_next = min(cap, math.sqrt(v * v + 2.0 * max(a, 0.0) * step))
-            x += step
+            # Braking (read backwards): each speed increment also needs lag * dv more room.
+            x += step + (self.params.speed_lag_s * (v_next - v) if braking else 0.0)
             v = v_next
             xs.append(x)
             vs.append(v)
@@ -217,11 +220,10 @@ class SpeedPlan:
     def is_pivot(self, corner_index: int) -> bool:
         return self.pivot[corner_index]
 
-    def planned_speed(self, seg_index: int, s_m: float, speed_mps: float = 0.0) -> float:
-        """``v_plan(s)`` on segment ``seg_index`` at along-track ``s_m``, moving at ``speed_mps``."""
+    def planned_speed(self, seg_index: int, s_m: float) -> float:
+        """``v_plan(s)`` on segment ``seg_index`` at along-track ``s_m`` (a function of position only)."""
         plan = self.segments[seg_index]
-        lag = self.params.speed_lag_s * abs(speed_mps)
-        remaining = max(0.0, plan.s_end_m - s_m - lag)
+        remaining = max(0.0, plan.s_end_m - s_m)
         brake = float(np.interp(remaining, *self._brake_tables[seg_index]))
         ramp = float(np.interp(max(0.0, s_m - plan.s_start_m), *self._ramp_tables[seg_index]))
         return min(plan.v_cap_mps, brake, ramp)
@@ -232,9 +234,8 @@ class SpeedPlan:
         ``dv/dt = dv_plan/ds * ds/dt``: a drone slower than the plan is asked for less, so the
         acceleration feed-forward never brakes a drone that is already below the planned speed.
         """
-        speed = abs(along_speed_mps)
-        v0 = self.planned_speed(seg_index, s_m - 0.5 * ds_m, speed)
-        v1 = self.planned_speed(seg_index, s_m + 0.5 * ds_m, speed)
+        v0 = self.planned_speed(seg_index, s_m - 0.5 * ds_m)
+        v1 = self.planned_speed(seg_index, s_m + 0.5 * ds_m)
         return max(along_speed_mps, 0.0) * (v1 - v0) / ds_m
 
     def nominal_time_s(self, step_m: float = 0.01) -> float:
