@@ -1,4 +1,4 @@
-"""Real-time socket front end of the emulator: UDP 5554/5556, TCP 5559.
+"""Real-time socket front end of the emulator: UDP 5554/5556, TCP 5559, video TCP 5555, FTP 5551.
 
 The emulator (:class:`sim_backend.emulator.Emulator`) does all the work; this only moves bytes
 between sockets and it, reading the clock. One thread, one ``selectors`` loop, woken by incoming
@@ -8,6 +8,15 @@ data or by the emulator's next deadline (``get_timer``). Nothing happens in the 
 Navdata is sent **from the navdata socket** (port 5554 + offset) to whoever triggered it, since
 pyardrone drops navdata from any other source. Loopback by default; several drones can run side by
 side with ``port_offset`` (each port + offset) or explicit ports (0 = any free port, for tests).
+
+Video (:mod:`sim_backend.video`) and FTP (:mod:`sim_backend.ftp`) are served on 5555 and 5551
+(+ offset) by a server on the standard ports; a server whose navdata port is given explicitly
+(tests, the ``sim`` backend) serves them only when their ports are given too (or ``video=True`` /
+``ftp=True``), so that existing callers on free ports never collide on 5555/5551. Every video
+connection gets its own :class:`~sim_backend.video.VideoSession` starting with an IDR frame, frames
+are written non-blocking from a per-client queue of at most ``video_backlog_frames`` whole frames
+(a frame that does not fit is dropped whole and the next frame is an IDR). FTP control and data
+connections are non-blocking too; replies after a RETR wait until its data has gone.
 """
 
 from __future__ import annotations
@@ -18,11 +27,14 @@ import selectors
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from ardrone_proto.constants import AT_PORT, CONTROL_PORT, NAVDATA_PORT
+from ardrone_proto.constants import AT_PORT, CONTROL_PORT, FTP_PORT, NAVDATA_PORT, VIDEO_PORT
 from sim_backend.emulator import Emulator
+from sim_backend.ftp import Close, FtpAction, FtpSession, OpenPassive, Reply, Transfer
+from sim_backend.video import VideoConfig, VideoSession, VideoSource
 
 Clock = Callable[[], float]
 
@@ -39,6 +51,33 @@ class ServerPorts:
     control: int
     mocap_command: int | None
     mocap_data: int | None
+    video: int | None = None
+    ftp: int | None = None
+    ftp_media: int | None = None  # the optional second FTP port (21 + offset on a drone)
+
+
+@dataclass(eq=False)
+class _VideoClient:
+    sock: socket.socket
+    session: VideoSession
+    queue: deque[bytes] = field(default_factory=deque)  # whole frames not started yet
+    current: memoryview | None = None  # the frame being written
+    writing: bool = False  # registered for EVENT_WRITE
+    frames_sent: int = 0
+
+
+@dataclass(eq=False)
+class _FtpClient:
+    sock: socket.socket
+    session: FtpSession
+    out: bytearray = field(default_factory=bytearray)
+    held: bytearray = field(default_factory=bytearray)  # commands received during a transfer
+    listener: socket.socket | None = None
+    data_conn: socket.socket | None = None
+    transfer: Transfer | None = None
+    data_out: memoryview | None = None
+    close_after: bool = False
+    writing: bool = False
 
 
 class EmulatorServer:
@@ -55,11 +94,30 @@ class EmulatorServer:
         control_port: int | None = None,
         mocap_command_port: int | None = None,
         mocap_data_port: int | None = None,
+        video_port: int | None = None,
+        ftp_port: int | None = None,
+        ftp_media_port: int | None = None,
+        video: bool | None = None,
+        ftp: bool | None = None,
+        video_config: VideoConfig | None = None,
+        video_backlog_frames: int = 15,
         clock: Clock = time.monotonic,
         record_navdata_times: bool = False,
     ) -> None:
         if not 0 <= port_offset < 60000:
             raise ValueError(f"port_offset: expected 0..59999, got {port_offset}")
+        if video_backlog_frames < 1:
+            raise ValueError(f"video_backlog_frames: expected >= 1, got {video_backlog_frames}")
+        standard = navdata_port is None  # standard ports (+ offset): video and FTP by default
+        serve_video = (standard or video_port is not None) if video is None else video
+        serve_ftp = (standard or ftp_port is not None) if ftp is None else ftp
+        self._video_want = (
+            (VIDEO_PORT + port_offset if video_port is None else video_port) if serve_video else None
+        )
+        self._ftp_want = (FTP_PORT + port_offset if ftp_port is None else ftp_port) if serve_ftp else None
+        self._ftp_media_want = ftp_media_port if serve_ftp else None
+        self.video_source = VideoSource(video_config) if serve_video else None
+        self.video_backlog_frames = video_backlog_frames
         self.emulator = emulator
         self.bind = bind
         self._want = {
@@ -90,6 +148,13 @@ class EmulatorServer:
         self.sent_navdata = 0
         self.received = 0
         self.send_errors = 0
+        self._video_listen: socket.socket | None = None
+        self._ftp_listeners: list[socket.socket] = []
+        self._video_clients: dict[socket.socket, _VideoClient] = {}
+        self._ftp_clients: dict[socket.socket, _FtpClient] = {}
+        self.video_frames_dropped = 0
+        self.video_connections = 0
+        self.ftp_connections = 0
 
     # --- lifecycle ------------------------------------------------------------------------
 
@@ -104,6 +169,11 @@ class EmulatorServer:
             if self._mocap_ports is not None:
                 self._mocap_cmd = self._udp(self._mocap_ports[0])
                 self._mocap_data = self._udp(self._mocap_ports[1])
+            if self._video_want is not None:
+                self._video_listen = self._tcp(self._video_want)
+            for port in (self._ftp_want, self._ftp_media_want):
+                if port is not None:
+                    self._ftp_listeners.append(self._tcp(port))
         except OSError:
             self._close_sockets()
             raise
@@ -113,15 +183,26 @@ class EmulatorServer:
         if self._mocap_cmd is not None and self._mocap_data is not None:
             sel.register(self._mocap_cmd, selectors.EVENT_READ, "mocap-command")
             sel.register(self._mocap_data, selectors.EVENT_READ, "mocap-data")
+        if self._video_listen is not None:
+            sel.register(self._video_listen, selectors.EVENT_READ, "video-listen")
+        for listener in self._ftp_listeners:
+            sel.register(listener, selectors.EVENT_READ, "ftp-listen")
         self._sel = sel
+        ftp_ports = [s.getsockname()[1] for s in self._ftp_listeners]
         self._ports = ServerPorts(
             navdata=self._nav_sock.getsockname()[1],
             at=self._at_sock.getsockname()[1],
             control=self._ctl_listen.getsockname()[1],
             mocap_command=self._mocap_cmd.getsockname()[1] if self._mocap_cmd else None,
             mocap_data=self._mocap_data.getsockname()[1] if self._mocap_data else None,
+            video=self._video_listen.getsockname()[1] if self._video_listen else None,
+            ftp=ftp_ports[0] if self._ftp_want is not None else None,
+            ftp_media=ftp_ports[-1] if self._ftp_media_want is not None else None,
         )
-        self.emulator.start(self.clock())
+        now = self.clock()
+        self.emulator.start(now)
+        if self.video_source is not None:
+            self.video_source.start(now)
         return self._ports
 
     @property
@@ -163,10 +244,29 @@ class EmulatorServer:
         for conn in self._ctl_clients:
             conn.close()
         self._ctl_clients.clear()
-        for s in (self._nav_sock, self._at_sock, self._ctl_listen, self._mocap_cmd, self._mocap_data):
+        for vc in self._video_clients.values():
+            vc.sock.close()
+        self._video_clients.clear()
+        for fc in self._ftp_clients.values():
+            for sock in (fc.sock, fc.listener, fc.data_conn):
+                if sock is not None:
+                    sock.close()
+        self._ftp_clients.clear()
+        for listener in self._ftp_listeners:
+            listener.close()
+        self._ftp_listeners.clear()
+        for s in (
+            self._nav_sock,
+            self._at_sock,
+            self._ctl_listen,
+            self._mocap_cmd,
+            self._mocap_data,
+            self._video_listen,
+        ):
             if s is not None:
                 s.close()
         self._nav_sock = self._at_sock = self._ctl_listen = self._mocap_cmd = self._mocap_data = None
+        self._video_listen = None
 
     # --- loops ----------------------------------------------------------------------------
 
@@ -194,13 +294,26 @@ class EmulatorServer:
             self.open()
             sel = self._sel
             assert sel is not None
-        wait = max(0.0, min(max_wait_s, self.emulator.get_timer() - self.clock()))
-        for key, _ in sel.select(wait):
-            self._on_ready(key.fileobj, key.data)  # type: ignore[arg-type]
+        timer = self.emulator.get_timer()
+        if self.video_source is not None:
+            timer = min(timer, self.video_source.get_timer())
+        wait = max(0.0, min(max_wait_s, timer - self.clock()))
+        for key, events in sel.select(wait):
+            self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
         self._flush(self.clock())
 
-    def _on_ready(self, sock: socket.socket, what: str) -> None:
-        if what in ("navdata", "at"):
+    def _on_ready(self, sock: socket.socket, what: object, events: int = selectors.EVENT_READ) -> None:
+        if isinstance(what, tuple):
+            kind, client = what
+            if kind == "video-client":
+                self._on_video_client(client, events)
+            else:
+                self._on_ftp(kind, client, events)
+        elif what == "video-listen":
+            self._accept_video(sock)
+        elif what == "ftp-listen":
+            self._accept_ftp(sock)
+        elif what in ("navdata", "at"):
             port = NAVDATA_PORT if what == "navdata" else AT_PORT
             while True:
                 try:
@@ -284,3 +397,223 @@ class EmulatorServer:
                     conn.sendall(blob)
                 except OSError:
                     self._drop(conn)
+        if self.video_source is not None:
+            slots = self.video_source.due(now)  # the camera runs with or without viewers
+            if slots:
+                for vc in list(self._video_clients.values()):
+                    for slot in slots:
+                        if len(vc.queue) >= self.video_backlog_frames:
+                            vc.session.drop(slot)  # whole frames only; the next one is an IDR
+                            self.video_frames_dropped += 1
+                        else:
+                            vc.queue.append(vc.session.encode(slot))
+                    self._video_write(vc)
+
+    # --- video (TCP 5555) -----------------------------------------------------------------
+
+    def _accept_video(self, listener: socket.socket) -> None:
+        conn = self._accept_nonblocking(listener)
+        if conn is None or self.video_source is None or self._sel is None:
+            return
+        vc = _VideoClient(conn, self.video_source.session())
+        self._video_clients[conn] = vc
+        self.video_connections += 1
+        self._sel.register(conn, selectors.EVENT_READ, ("video-client", vc))
+
+    def _on_video_client(self, vc: _VideoClient, events: int) -> None:
+        if events & selectors.EVENT_READ:
+            try:
+                chunk = vc.sock.recv(4096)  # e.g. the Windows SDK's "Init"; nothing is expected
+            except (BlockingIOError, InterruptedError):
+                chunk = None
+            except OSError:
+                chunk = b""
+            if chunk == b"":
+                self._close_video(vc)
+                return
+        if events & selectors.EVENT_WRITE:
+            self._video_write(vc)
+
+    def _video_write(self, vc: _VideoClient) -> None:
+        while True:
+            if vc.current is None:
+                if not vc.queue:
+                    break
+                vc.current = memoryview(vc.queue.popleft())
+            try:
+                n = vc.sock.send(vc.current)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self._close_video(vc)
+                return
+            vc.current = vc.current[n:]
+            if not vc.current:
+                vc.current = None
+                vc.frames_sent += 1
+        pending = vc.current is not None or bool(vc.queue)
+        if pending != vc.writing and self._sel is not None:
+            vc.writing = pending
+            mask = selectors.EVENT_READ | (selectors.EVENT_WRITE if pending else 0)
+            self._sel.modify(vc.sock, mask, ("video-client", vc))
+
+    def _close_video(self, vc: _VideoClient) -> None:
+        self._video_clients.pop(vc.sock, None)
+        self._unregister_close(vc.sock)
+
+    @property
+    def video_clients(self) -> int:
+        return len(self._video_clients)
+
+    # --- FTP (TCP 5551, 21) ---------------------------------------------------------------
+
+    def _accept_ftp(self, listener: socket.socket) -> None:
+        conn = self._accept_nonblocking(listener)
+        if conn is None or self._sel is None:
+            return
+        fc = _FtpClient(conn, FtpSession())
+        self._ftp_clients[conn] = fc
+        self.ftp_connections += 1
+        self._sel.register(conn, selectors.EVENT_READ, ("ftp-control", fc))
+        self._ftp_do(fc, fc.session.greeting())
+
+    def _on_ftp(self, kind: str, fc: _FtpClient, events: int) -> None:
+        if kind == "ftp-control":
+            if events & selectors.EVENT_READ:
+                try:
+                    chunk: bytes | None = fc.sock.recv(4096)
+                except (BlockingIOError, InterruptedError):
+                    chunk = None
+                except OSError:
+                    chunk = b""
+                if chunk == b"":
+                    self._close_ftp(fc)
+                    return
+                if chunk:
+                    if fc.transfer is not None:
+                        fc.held += chunk  # answered after the transfer's 226
+                    else:
+                        self._ftp_do(fc, fc.session.receive(chunk))
+            if events & selectors.EVENT_WRITE and fc.sock.fileno() >= 0:
+                self._ftp_write(fc)
+        elif kind == "ftp-pasv" and fc.listener is not None:
+            conn = self._accept_nonblocking(fc.listener)
+            if conn is None:
+                return
+            self._unregister_close(fc.listener)  # one data connection per PASV
+            fc.listener = None
+            if fc.data_conn is not None:
+                self._unregister_close(fc.data_conn)
+            fc.data_conn = conn
+            if self._sel is not None:
+                self._sel.register(conn, selectors.EVENT_READ, ("ftp-data", fc))
+            self._ftp_data_write(fc)
+        elif kind == "ftp-data" and fc.data_conn is not None:
+            if events & selectors.EVENT_READ and fc.data_out is None:
+                try:
+                    chunk = fc.data_conn.recv(4096)
+                except (BlockingIOError, InterruptedError):
+                    return
+                except OSError:
+                    chunk = b""
+                if chunk == b"":
+                    self._unregister_close(fc.data_conn)
+                    fc.data_conn = None
+                return
+            self._ftp_data_write(fc)
+
+    def _ftp_do(self, fc: _FtpClient, actions: list[FtpAction]) -> None:
+        for action in actions:
+            if isinstance(action, Reply):
+                fc.out += action.data
+            elif isinstance(action, OpenPassive):
+                if fc.listener is not None:
+                    self._unregister_close(fc.listener)
+                host = fc.sock.getsockname()[0]  # our own address as the client reached it
+                listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                listener.bind((host, 0))
+                listener.listen(1)
+                listener.setblocking(False)
+                fc.listener = listener
+                if self._sel is not None:
+                    self._sel.register(listener, selectors.EVENT_READ, ("ftp-pasv", fc))
+                self._ftp_do(fc, fc.session.passive_opened(host, listener.getsockname()[1]))
+            elif isinstance(action, Transfer):
+                fc.transfer = action
+                self._ftp_data_write(fc)
+            elif isinstance(action, Close):
+                fc.close_after = True
+        self._ftp_write(fc)
+
+    def _ftp_data_write(self, fc: _FtpClient) -> None:
+        if fc.transfer is None or fc.data_conn is None:
+            return  # waiting for RETR, or for the client to connect to the passive port
+        if fc.data_out is None:
+            fc.data_out = memoryview(fc.transfer.data)
+        try:
+            while fc.data_out:
+                fc.data_out = fc.data_out[fc.data_conn.send(fc.data_out) :]
+        except (BlockingIOError, InterruptedError):
+            if self._sel is not None:
+                self._sel.modify(fc.data_conn, selectors.EVENT_WRITE, ("ftp-data", fc))
+            return
+        except OSError:
+            pass  # the client went away: the transfer still ends
+        done = fc.transfer.done
+        self._unregister_close(fc.data_conn)  # end of file = the data connection closes
+        fc.data_conn = None
+        fc.data_out = None
+        fc.transfer = None
+        fc.out += done
+        held, fc.held = bytes(fc.held), bytearray()
+        if held:
+            self._ftp_do(fc, fc.session.receive(held))
+        else:
+            self._ftp_write(fc)
+
+    def _ftp_write(self, fc: _FtpClient) -> None:
+        if fc.sock.fileno() < 0:
+            return
+        try:
+            while fc.out:
+                del fc.out[: fc.sock.send(fc.out)]
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            self._close_ftp(fc)
+            return
+        if not fc.out and fc.close_after:
+            self._close_ftp(fc)
+            return
+        pending = bool(fc.out)
+        if pending != fc.writing and self._sel is not None:
+            fc.writing = pending
+            mask = selectors.EVENT_READ | (selectors.EVENT_WRITE if pending else 0)
+            self._sel.modify(fc.sock, mask, ("ftp-control", fc))
+
+    def _close_ftp(self, fc: _FtpClient) -> None:
+        self._ftp_clients.pop(fc.sock, None)
+        for sock in (fc.listener, fc.data_conn, fc.sock):
+            if sock is not None:
+                self._unregister_close(sock)
+        fc.listener = fc.data_conn = None
+
+    # --- helpers --------------------------------------------------------------------------
+
+    @staticmethod
+    def _accept_nonblocking(listener: socket.socket) -> socket.socket | None:
+        try:
+            conn, _ = listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            return None
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return conn
+
+    def _unregister_close(self, sock: socket.socket) -> None:
+        if self._sel is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self._sel.unregister(sock)
+        sock.close()
