@@ -111,7 +111,8 @@ class EpisodeSpec:
     wind_mps: tuple[float, float] = (0.0, 0.0)
     record_trace: bool = False
     description: str = ""
-    mission_timeout_s: float = 180.0
+    # ~4x the bound: a run still flying then is stuck (and lands in the "undesirable" time zone).
+    mission_timeout_s: float = 120.0
 
     def __post_init__(self) -> None:
         if not self.case:
@@ -466,14 +467,25 @@ def _run_job(job: Job) -> dict[str, Any]:
     return run_episode(job[0], job[1])
 
 
-def run_local(jobs: Sequence[Job], workers: int) -> list[dict[str, Any]]:
-    """Run the jobs on a process pool (in this process when ``workers`` is 1), in job order."""
+def run_local(
+    jobs: Sequence[Job], workers: int, during: Callable[[], None] | None = None
+) -> list[dict[str, Any]]:
+    """Run the jobs on a process pool (in this process when ``workers`` is 1), in job order.
+
+    ``during`` runs in this process while the workers fly (the route bound: otherwise idle time).
+    """
     if workers < 1:
         raise UserError(f"--workers: got {workers}, expected at least 1")
     if workers == 1 or len(jobs) <= 1:
-        return [_run_job(job) for job in jobs]
+        results = [_run_job(job) for job in jobs]
+        if during is not None:
+            during()
+        return results
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        return list(pool.map(_run_job, jobs))
+        futures = [pool.submit(_run_job, job) for job in jobs]
+        if during is not None:
+            during()
+        return [f.result() for f in futures]
 
 
 def dask_available() -> bool:
@@ -484,7 +496,12 @@ def dask_available() -> bool:
     return True
 
 
-def run_dask(jobs: Sequence[Job], workers: int, scheduler: str | None = None) -> list[dict[str, Any]]:
+def run_dask(
+    jobs: Sequence[Job],
+    workers: int,
+    scheduler: str | None = None,
+    during: Callable[[], None] | None = None,
+) -> list[dict[str, Any]]:
     """The same sweep on Dask: a LocalCluster of ``workers`` processes, or a given scheduler."""
     try:
         from dask.distributed import Client, LocalCluster
@@ -500,6 +517,8 @@ def run_dask(jobs: Sequence[Job], workers: int, scheduler: str | None = None) ->
         client = Client(cluster)
     try:
         futures = client.map(run_episode, [j[0] for j in jobs], [j[1] for j in jobs], pure=False)
+        if during is not None:
+            during()
         results: list[dict[str, Any]] = client.gather(futures)
         return results
     finally:
@@ -654,12 +673,17 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
             jobs.append((dataclasses.replace(spec, record_trace=spec.record_trace and i == 0), s))
     jobs.extend((spec, s) for spec in robust for s in robust_seeds)
     say(f"{len(jobs)} flights ({len(table)} Table 2 rows x {config.runs}, {len(robust)} robustness cases)")
+    bounds: list[RouteBound] = []
+
+    def compute_bound() -> None:
+        say("computing the route-time lower bound while the flights run")
+        bounds.append(route_bound(mission, config.bound_steps))
+
     if config.executor == "dask":
-        results = run_dask(jobs, config.workers, config.scheduler)
+        results = run_dask(jobs, config.workers, config.scheduler, during=compute_bound)
     else:
-        results = run_local(jobs, config.workers)
-    say("computing the route-time lower bound")
-    bound = route_bound(mission, config.bound_steps)
+        results = run_local(jobs, config.workers, during=compute_bound)
+    bound = bounds[0]
 
     by_case = _group(results)
     table_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in table]

@@ -81,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
         robust_profiles=profiles,
         quirk=args.quirk,
         plots=not args.no_plots,
+        # Quick mode: a coarser bound (60 steps: ~1 s, ~0.2 s above the 120-step value).
+        bound_steps=60 if args.quick else 120,
     )
     start = time.perf_counter()
     summary = run_benchmark(config, progress=lambda msg: print(msg, file=sys.stderr))

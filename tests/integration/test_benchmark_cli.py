@@ -1,0 +1,119 @@
+"""``groundstation benchmark`` end to end (quick mode), episodes' determinism, the Dask path.
+
+Lockstep flights only: no socket, no sleep, no network traffic; bounded by the simulated mission
+timeout of each episode and pytest-timeout.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from groundstation.benchmark import PAPER_TABLE2, EpisodeSpec, run_dask, run_episode
+
+ROOT = Path(__file__).resolve().parents[2]
+HAVE_DASK = (
+    importlib.util.find_spec("dask") is not None and importlib.util.find_spec("distributed") is not None
+)
+
+
+def _cli(*args: str, timeout: float = 170.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "groundstation", "benchmark", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], str]:
+    out = tmp_path_factory.mktemp("bench")
+    proc = _cli("--quick", "--runs", "1", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads((out / "benchmark.json").read_text(encoding="utf-8"))
+    return out, summary, proc.stdout
+
+
+@pytest.mark.timeout(200)
+def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict[str, Any], str]) -> None:
+    out, summary, stdout = quick_run
+    assert summary["mission"] == "cea2012"
+    assert summary["path_length_m"] == pytest.approx(56.92, abs=0.01)
+    # The physical limit (reference 4.2: ~31.2 s for the paper's box limits).
+    assert 30.5 <= summary["bound"]["time_s"] <= 32.5
+    rows = {row["case"]: row for row in summary["table2"]}
+    assert list(rows) == list(PAPER_TABLE2)
+    for name, row in rows.items():
+        assert row["runs"] == 1
+        assert row["paper"]["d_mean_m"] == PAPER_TABLE2[name][0]
+        assert row["d_mean_m"] is not None and row["d_mean_m"]["n"] == 1
+    for row in summary["table2"][:2]:  # the simplified-model rows complete with any sane profile
+        assert row["completed"] == 1
+        assert 0.0 < row["d_mean_m"]["mean"] < row["d_max_m"]["mean"] < 1.0
+        assert row["route_time_ratio"]["mean"] > 1.0  # nothing beats the physical limit
+        assert row["route_time_ratio"]["mean"] == pytest.approx(
+            row["route_time_s"]["mean"] / summary["bound"]["time_s"]
+        )
+    assert summary["robustness"], "quick mode still flies robustness cases"
+    for row in summary["robustness"]:
+        assert row["group"] == "robustness" and row["runs"] == 1
+        assert (row["stable"] == 1) == (not row["reasons"])
+    assert summary["all_stable"] == all(r["stable"] == r["runs"] for r in summary["robustness"])
+    episodes = summary["episodes"]
+    assert len(episodes) == len(summary["table2"]) + len(summary["robustness"])
+    for ep in episodes:
+        assert ep["link"]["at_datagrams_sent"] > 0 and ep["mocap"]["poses"] > 0
+        if ep["completed"]:
+            # The runner's own report and the benchmark's recording accumulator saw the same samples.
+            assert ep["indices"]["route_time_s"] == pytest.approx(ep["route_time_s"], abs=0.02)
+            assert ep["indices_quirk"]["d_max_m"] >= 0.0
+
+    md = (out / "benchmark.md").read_text(encoding="utf-8")
+    assert "## Table 2" in md and "## Robustness" in md
+    assert "0.016 / 0.187 / 1.33" in md and "competition result" in md
+    assert md in stdout
+    assert len(summary["plots"]) == 3 * len(PAPER_TABLE2)
+    for name in summary["plots"]:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+        assert f"![{name}]({name})" in md
+
+
+def test_episode_is_a_pure_function_of_spec_and_seed() -> None:
+    spec = EpisodeSpec(case="det", controller="high_precision", link_jitter_s=0.01, navdata_loss=0.05)
+    a, b = run_episode(spec, 11), run_episode(spec, 11)
+    assert a == b
+    c = run_episode(spec, 12)
+    assert c["indices"] != a["indices"]  # the seed drives noise, jitter and loss
+
+
+def test_bad_usage_exits_2() -> None:
+    proc = _cli("--runs", "0", "--out", "/tmp/unused", timeout=60)
+    assert proc.returncode == 2 and "--runs" in proc.stderr
+
+
+@pytest.mark.skipif(HAVE_DASK, reason="dask is installed: the missing-extra message cannot be shown")
+def test_dask_executor_without_dask_exits_2_with_the_install_hint() -> None:
+    proc = _cli("--executor", "dask", "--quick", "--out", "/tmp/unused", timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install .[dask]" in lines[0]
+
+
+@pytest.mark.skipif(
+    not HAVE_DASK, reason="dask[distributed] is not installed (optional extra: pip install .[dask])"
+)
+@pytest.mark.timeout(200)
+def test_dask_executor_gives_the_same_results_as_in_process() -> None:
+    jobs = [(EpisodeSpec(case="dask", controller="high_precision"), seed) for seed in (1, 2)]
+    results = run_dask(jobs, workers=2)
+    assert results == [run_episode(spec, seed) for spec, seed in jobs]
