@@ -101,6 +101,7 @@ class EmulatorServer:
         ftp: bool | None = None,
         video_config: VideoConfig | None = None,
         video_backlog_frames: int = 15,
+        video_send_buffer_bytes: int | None = None,
         clock: Clock = time.monotonic,
         record_navdata_times: bool = False,
     ) -> None:
@@ -118,6 +119,7 @@ class EmulatorServer:
         self._ftp_media_want = ftp_media_port if serve_ftp else None
         self.video_source = VideoSource(video_config) if serve_video else None
         self.video_backlog_frames = video_backlog_frames
+        self.video_send_buffer_bytes = video_send_buffer_bytes  # SO_SNDBUF of video connections
         self.emulator = emulator
         self.bind = bind
         self._want = {
@@ -415,6 +417,8 @@ class EmulatorServer:
         conn = self._accept_nonblocking(listener)
         if conn is None or self.video_source is None or self._sel is None:
             return
+        if self.video_send_buffer_bytes is not None:
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.video_send_buffer_bytes)
         vc = _VideoClient(conn, self.video_source.session())
         self._video_clients[conn] = vc
         self.video_connections += 1
