@@ -12,6 +12,7 @@ from groundstation.errors import UserError
 from sim_backend.emulator import Emulator, EmulatorConfig
 from sim_backend.faults import Blackout, FaultConfig
 from sim_backend.server import EmulatorServer
+from sim_backend.video import VideoConfig
 
 
 def _blackout(text: str) -> Blackout:
@@ -25,7 +26,7 @@ def _blackout(text: str) -> Blackout:
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "emulate",
-        help="serve an emulated AR.Drone 2.0 (navdata 5554, AT 5556, config 5559) on loopback",
+        help="serve an emulated AR.Drone 2.0 (navdata 5554, AT 5556, config 5559, video 5555, FTP 5551)",
         description="Serve an emulated AR.Drone 2.0 that real clients accept, until Ctrl-C or --duration.",
     )
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
@@ -39,6 +40,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--control-port", type=int)
     p.add_argument("--mocap-command-port", type=int)
     p.add_argument("--mocap-data-port", type=int)
+    p.add_argument("--video-port", type=int, help="live video TCP port (default 5555 + offset)")
+    p.add_argument("--ftp-port", type=int, help="FTP (version.txt) TCP port (default 5551 + offset)")
+    p.add_argument("--ftp-media-port", type=int, help="also serve FTP here (a drone's is 21); default off")
+    p.add_argument("--no-video", action="store_true", help="do not serve the video stream")
+    p.add_argument("--video-fps", type=float, default=30.0)
+    p.add_argument("--video-header-size", type=int, choices=(64, 68), default=68, help="PaVE header bytes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--battery", type=float, help="initial battery percent")
     p.add_argument("--loss", type=float, default=0.0, help="loss probability on every link")
@@ -81,6 +88,10 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration: must be > 0, got {args.duration}")
+    try:
+        video_config = VideoConfig(fps=args.video_fps, header_size=args.video_header_size)
+    except ValueError as exc:
+        raise UserError(f"--video-{exc}") from None
     emulator = Emulator(build_config(args))  # a bad --model-file is a ConfigFileError: exit 2
     server = EmulatorServer(
         emulator,
@@ -91,6 +102,12 @@ def run(args: argparse.Namespace) -> int:
         control_port=args.control_port,
         mocap_command_port=args.mocap_command_port,
         mocap_data_port=args.mocap_data_port,
+        video_port=args.video_port,
+        ftp_port=args.ftp_port,
+        ftp_media_port=args.ftp_media_port,
+        video=not args.no_video,
+        ftp=True,
+        video_config=video_config,
     )
     try:
         ports = server.open()
@@ -99,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"emulating AR.Drone 2.0 on {args.bind}: navdata {ports.navdata}, AT {ports.at}, "
         f"control {ports.control}"
+        + (f", video {ports.video}" if ports.video is not None else ", no video")
+        + f", FTP {ports.ftp}"
+        + (f" and {ports.ftp_media}" if ports.ftp_media is not None else "")
         + (f", NatNet command {ports.mocap_command} data {ports.mocap_data}" if ports.mocap_command else ""),
         file=sys.stderr,
         flush=True,
@@ -115,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
     fw = emulator.firmware.counters
     print(
         f"served {server.sent_navdata} navdata packets, {fw.accepted} AT commands accepted, "
-        f"{fw.dropped_seq} dropped by sequence",
+        f"{fw.dropped_seq} dropped by sequence, {server.video_connections} video and "
+        f"{server.ftp_connections} FTP connections",
         file=sys.stderr,
     )
     return 0
