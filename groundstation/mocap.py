@@ -248,10 +248,22 @@ def _floats(value: object, n: int) -> tuple[float, ...] | None:
         return None
     out: list[float] = []
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        number = _finite(v)
+        if number is None:
             return None
-        out.append(float(v))
+        out.append(number)
     return tuple(out)
+
+
+def _finite(value: object) -> float | None:
+    """``value`` as a finite float, or None (a JSON integer beyond float range is not a number here)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
 
 
 class JsonUdpReceiver:
@@ -269,14 +281,14 @@ class JsonUdpReceiver:
             return None
         try:
             doc = json.loads(data.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            # ValueError covers JSONDecodeError and the int-string length limit (over 4300 digits).
             self.counters.bad += 1
             return None
         bodies = doc.get("bodies") if isinstance(doc, Mapping) else None
-        t = doc.get("t") if isinstance(doc, Mapping) else None
-        if not isinstance(bodies, Mapping) or (
-            t is not None and (isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t))
-        ):
+        t_raw = doc.get("t") if isinstance(doc, Mapping) else None
+        t = _finite(t_raw)
+        if not isinstance(bodies, Mapping) or (t_raw is not None and t is None):
             self.counters.bad += 1
             return None
         self.counters.received += 1
@@ -301,7 +313,7 @@ class JsonUdpReceiver:
         self.counters.poses += 1
         position = (p[0], p[1], p[2]) if p is not None else (_NAN, _NAN, _NAN)
         quat = (q[0], q[1], q[2], q[3]) if q is not None else (_NAN, _NAN, _NAN, _NAN)
-        return convert_pose(self.config, now, position, quat, valid, None if t is None else float(t))
+        return convert_pose(self.config, now, position, quat, valid, t)
 
 
 # --- socket shells ------------------------------------------------------------------------------

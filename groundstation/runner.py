@@ -336,7 +336,8 @@ class FlightRunner:
             self._progress(now)
             return
 
-        self._update_estimate(now)
+        # The supervisor judges this tick's mocap pose against the estimate before it is corrected
+        # by that pose (the jump gate), and says whether mocap may correct the filter at all.
         health = self._health(now)
 
         if self.phase is Phase.PREFLIGHT:
@@ -357,6 +358,7 @@ class FlightRunner:
             return
 
         decision = self.supervisor.update(now, health)
+        self._update_estimate(now, use_mocap=not decision.predict_only)
         self._apply_decision(now, decision)
 
         if self.phase is Phase.TAKEOFF:
@@ -371,25 +373,26 @@ class FlightRunner:
             self._fly(now, decision)
         elif self.phase is Phase.LANDING:
             link.set_pcmd(Pcmd.hover())
-            if (
+            if navdata is not None and navdata.has(ArdroneState.EMERGENCY) and not flying:
+                self._set_phase(Phase.DONE, now, "motors cut (emergency)")
+            elif (
                 navdata is not None
                 and not flying
                 and (navdata.demo is None or navdata.demo.flight_state == CtrlState.LANDED)
             ):
                 self._set_phase(Phase.DONE, now, "navdata shows landed")
-            elif navdata is not None and navdata.has(ArdroneState.EMERGENCY) and not flying:
-                self._set_phase(Phase.DONE, now, "motors cut (emergency)")
             elif elapsed > opts.landing_timeout_s:
                 self._event(now, "landing", "timeout", "navdata did not confirm the landing")
                 self._set_phase(Phase.DONE, now, "landing not confirmed")
         self._progress(now)
 
-    def _update_estimate(self, now: float) -> None:
+    def _update_estimate(self, now: float, *, use_mocap: bool = True) -> None:
         estimator = self.estimator
         if estimator is None:
             return
         pose = self._pose
-        mocap_xy = (pose.x_m, pose.y_m) if (self._pose_fresh and pose is not None and pose.valid) else None
+        fresh = use_mocap and self._pose_fresh and pose is not None and pose.valid
+        mocap_xy = (pose.x_m, pose.y_m) if fresh and pose is not None else None
         velocity = None
         link = self.link
         if self._velocity_fresh and link is not None and link.navdata is not None and link.navdata.demo:

@@ -426,7 +426,7 @@ class Supervisor:
         self.config = config if config is not None else SafetyConfig()
         self.events: list[SafetyEvent] = []
         self.latched = Action.CONTINUE
-        self._latch_reasons: list[str] = []
+        self._latch_reasons: dict[str, str] = {}  # rule name -> its first reason (one per cause)
         self._active: set[str] = set()
         self._last_now: float | None = None
         self._lost_after: float | None = None
@@ -509,11 +509,11 @@ class Supervisor:
             if rule.latching and rule.action >= self.latched:
                 if rule.action > self.latched:
                     self.latched = rule.action
-                if reason not in self._latch_reasons:
-                    self._latch_reasons.append(reason)
+                self._latch_reasons.setdefault(rule.name, reason)
         action = max([self.latched, *(rule.action for rule, _ in active.values())])
         reasons = [reason for _, reason in active.values()]
-        reasons += [r for r in self._latch_reasons if r not in reasons]
+        latched_names = [n for n in self._latch_reasons if n not in active]
+        reasons += [self._latch_reasons[n] for n in latched_names]
         link_down = tick.nav_age_s > self.config.navdata_lost_s or (
             self._lost_after is not None and not self._navdata_fresh_since_loss(tick)
         )
@@ -529,7 +529,7 @@ class Supervisor:
         """Whether a takeoff may be commanded now, with the reason when not (``"ok"`` when it may)."""
         cfg = self.config
         if self.mission_over:
-            return False, f"mission over: {'; '.join(self._latch_reasons)}"
+            return False, f"mission over: {'; '.join(self._latch_reasons.values())}"
         if health.navdata_time_s is None or now - health.navdata_time_s > cfg.navdata_stale_s:
             return False, "navdata not fresh"
         if ArdroneState.EMERGENCY in health.state:

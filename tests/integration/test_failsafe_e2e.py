@@ -378,11 +378,6 @@ def test_gust_towards_the_fence_holds_then_lands(tmp_path: Path) -> None:
     assert_log_complete(flight, "HOLD", "LAND")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="safety.Supervisor.update appends every distinct reason text of a latched rule; the fence "
-    "breach text carries the distance, so failsafe reasons grow by one entry per tick",
-)
 def test_failsafe_reasons_name_each_cause_once(tmp_path: Path) -> None:
     flight = _gust_flight(tmp_path)
     reasons = flight.report["failsafe"]["reasons"]

@@ -149,12 +149,6 @@ _OVERFLOW = {
 }
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="groundstation/mocap.py JsonUdpReceiver.receive: math.isfinite(int) raises OverflowError "
-    "for integers beyond float range (t, and p/q via _floats), and json.loads raises a plain "
-    "ValueError for integers over 4300 digits (only JSONDecodeError is caught)",
-)
 @pytest.mark.parametrize("name", sorted(_OVERFLOW))
 def test_json_receiver_numbers_beyond_float_range_are_bad_not_a_crash(name: str) -> None:
     rx = _json_receiver()
