@@ -1,7 +1,9 @@
 """Emulator speed and timing: lockstep real-time factor and real-time navdata period jitter.
 
 Run: ``.venv/bin/python bench/bench_emulator.py [--seconds 20] [--model physical]``.
-Prints ratios against baselines measured in the same run (the bare physics loop, demo mode).
+Prints ratios against baselines measured in the same run (the bare physics loop, demo mode, and
+full navdata built by the codec, ``encode_navdata`` for every option of every packet, as the
+emulator did before its template-and-patch packet builder).
 Targets: lockstep full-navdata RTF >= 100x; real-time navdata period jitter p99 < 2 ms.
 """
 
@@ -15,8 +17,10 @@ import statistics
 import threading
 import time
 
-from sim_backend.emulator import Emulator, EmulatorConfig
-from sim_backend.models.common import VehicleInput
+from ardrone_proto import navdata as nav
+from sim_backend.emulator import Emulator, EmulatorConfig, demo_of, encode_options
+from sim_backend.firmware import NavdataMode
+from sim_backend.models.common import SensorReadings, VehicleInput
 from sim_backend.server import EmulatorServer
 
 CLIENT = ("127.0.0.1", 40999)
@@ -27,8 +31,30 @@ FULL = [
 DEMO = [b'AT*CONFIG=1,"general:navdata_demo","TRUE"\r']
 
 
-def lockstep(model: str, seconds: float, setup: list[bytes]) -> tuple[float, int]:
-    emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
+class CodecPathEmulator(Emulator):
+    """Every packet through encode_options / encode_navdata (the baseline of the fast builder)."""
+
+    def _build_navdata(self, sensors: SensorReadings) -> bytes:
+        fw = self.firmware
+        self._sequence += 1
+        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+            return nav.encode_bootstrap(int(fw.state), self._sequence)
+        return encode_options(
+            int(fw.state),
+            self._sequence,
+            fw.navdata_options,
+            demo=demo_of(sensors, int(fw.major), int(fw.minor)),
+            sensors=sensors,
+            time_s=self.time_s,
+            vinput=self._vinput,
+            gps_tag27=self.config.gps_tag27,
+        )
+
+
+def lockstep(
+    model: str, seconds: float, setup: list[bytes], cls: type[Emulator] = Emulator
+) -> tuple[float, int]:
+    emu = cls(EmulatorConfig(model=model))  # type: ignore[arg-type]
     emu.start(0.0)
     emu.receive(5554, b"\x01", CLIENT, 0.0)
     for data in setup:
@@ -107,10 +133,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per lockstep run")
     ap.add_argument("--realtime", type=float, default=3.0, help="real seconds of socket serving")
     ap.add_argument("--model", default="physical", choices=("physical", "simplified"))
+    ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket run")
     a = ap.parse_args()
     bare = bare_physics(a.model, a.seconds)
     demo, n_demo = lockstep(a.model, a.seconds, DEMO)
     full, n_full = lockstep(a.model, a.seconds, FULL)
+    codec, _ = lockstep(a.model, a.seconds, FULL, CodecPathEmulator)
     print(f"model {a.model}, {a.seconds:.0f} s simulated per run")
     print(f"bare physics loop (200 Hz)      RTF {bare:8.1f}x")
     print(f"emulator, demo navdata 15 Hz    RTF {demo:8.1f}x  ({n_demo} packets)  {demo / bare:.2f} of bare")
@@ -118,6 +146,12 @@ def main() -> None:
         f"emulator, full navdata 200 Hz   RTF {full:8.1f}x  ({n_full} packets)  {full / bare:.2f} of bare,"
         f" {full / demo:.2f} of demo   target >= 100x: {'OK' if full >= 100 else 'MISSED'}"
     )
+    print(
+        f"  same, packets via encode_navdata RTF {codec:8.1f}x  {codec / bare:.2f} of bare;"
+        f" packet builder speed-up of the whole loop {full / codec:.2f}x"
+    )
+    if a.no_realtime:
+        return
     jitter, n = realtime_jitter(a.model, a.realtime)
     p50, p99 = pct(jitter, 0.5), pct(jitter, 0.99)
     print(

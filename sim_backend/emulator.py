@@ -27,6 +27,7 @@ import dataclasses
 import importlib
 import math
 import struct
+import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -581,6 +582,8 @@ class NavdataPacketBuilder:
         ):
             if tag in offsets:
                 regions.append((offsets[tag] + rel, size))
+        if sum(size for _off, size in regions) > 256:
+            raise AssertionError("the dynamic fields outgrew build()'s one-call byte sum")
         statics: list[bytes] = []
         pos = 0
         for off, size in regions:
@@ -646,7 +649,9 @@ class NavdataPacketBuilder:
             dyn.append(_I32.pack(mm))
         parts = self._parts
         parts[1::2] = dyn
-        cks = (self._static_sum + nav.checksum_of(b"".join(dyn))) & 0xFFFFFFFF
+        # The fields are at most 84 bytes: adler32's first half (started at 0) is their exact
+        # byte sum below 257 bytes (checksum_of's own trick, in one call).
+        cks = (self._static_sum + (zlib.adler32(b"".join(dyn), 0) & 0xFFFF)) & 0xFFFFFFFF
         return b"".join(parts) + _CKS.pack(NAVDATA_CKS_TAG, NAVDATA_CKS_SIZE, cks)
 
 
