@@ -14,6 +14,13 @@ bootstrap) or every ``5 ms`` (full) of ticks, mocap frames every ``1 / mocap_rat
 with its time relative to the epoch, and :func:`replay` feeds such a log to a fresh emulator:
 both produce the same navdata bytes, which is how the lockstep/socket equivalence is tested.
 
+Packets are built by :class:`NavdataPacketBuilder`: the options of the current
+``general:navdata_options`` mask are encoded once with the navdata codec into a template (rebuilt
+only when the mask changes) and each packet packs just the fields that follow the vehicle, then
+the checksum. The bytes are exactly those of :func:`encode_options` (``encode_navdata`` over the
+option dataclasses), which the unit tests check on random states and on whole flights; it is what
+lets full navdata at 200 Hz run in lockstep far faster than real time.
+
 Sign conventions at this boundary: the wire speaks the SDK's senses (PCMD roll > 0 = tilt right,
 yaw > 0 = clockwise; navdata phi > 0 = right side down, psi clockwise, vy > 0 = to the right),
 while the models (``sim_backend.models.common``) use the world frame x forward, y left, z up with

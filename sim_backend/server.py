@@ -543,6 +543,10 @@ class EmulatorServer:
                     self._sel.register(listener, selectors.EVENT_READ, ("ftp-pasv", fc))
                 self._ftp_do(fc, fc.session.passive_opened(host, listener.getsockname()[1]))
             elif isinstance(action, Transfer):
+                if fc.data_conn is None and fc.listener is None:
+                    # The client closed its data connection before RETR: nothing can carry the file.
+                    fc.out += b"425 Can't open data connection\r\n"
+                    continue
                 fc.transfer = action
                 self._ftp_data_write(fc)
             elif isinstance(action, Close):
