@@ -21,6 +21,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
+import importlib
 import json
 import math
 import os
@@ -316,8 +317,12 @@ def classify_stability(result: Mapping[str, Any], d_max_bound_m: float = D_MAX_B
         reasons.append(f"{reached} of {total} waypoints reached")
     failsafe = result.get("failsafe")
     if failsafe:
-        action = failsafe.get("action", "?") if isinstance(failsafe, Mapping) else failsafe
-        reasons.append(f"failsafe {action}")
+        if isinstance(failsafe, Mapping):
+            why = failsafe.get("reasons") or []
+            detail = f" ({str(why[0]).split(': ', 1)[-1]})" if why else ""
+            reasons.append(f"failsafe {failsafe.get('action', '?')}{detail}")
+        else:
+            reasons.append(f"failsafe {failsafe}")
     indices = result.get("indices")
     d_max = indices.get("d_max_m") if isinstance(indices, Mapping) else None
     if d_max is None or not math.isfinite(float(d_max)):
@@ -490,7 +495,7 @@ def run_local(
 
 def dask_available() -> bool:
     try:
-        import dask.distributed  # noqa: F401
+        importlib.import_module("dask.distributed")
     except ImportError:
         return False
     return True
@@ -504,17 +509,18 @@ def run_dask(
 ) -> list[dict[str, Any]]:
     """The same sweep on Dask: a LocalCluster of ``workers`` processes, or a given scheduler."""
     try:
-        from dask.distributed import Client, LocalCluster
+        # Imported as an untyped module: dask is an optional extra (strict mypy with or without it).
+        distributed: Any = importlib.import_module("dask.distributed")
     except ImportError:
         raise UserError("--executor dask needs the optional extra: pip install .[dask]") from None
+    cluster: Any = None
     if scheduler:
-        client = Client(scheduler)
-        cluster = None
+        client: Any = distributed.Client(scheduler)
     else:
-        cluster = LocalCluster(
+        cluster = distributed.LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
         )
-        client = Client(cluster)
+        client = distributed.Client(cluster)
     try:
         futures = client.map(run_episode, [j[0] for j in jobs], [j[1] for j in jobs], pure=False)
         if during is not None:

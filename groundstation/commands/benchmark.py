@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from groundstation.benchmark import DEFAULT_MISSION, BenchmarkConfig, run_benchmark
+from groundstation.benchmark import DEFAULT_MISSION, BenchmarkConfig, dask_available, run_benchmark
 from groundstation.errors import UserError
 
 
@@ -62,11 +62,8 @@ def run(args: argparse.Namespace) -> int:
     profiles = tuple(p.strip() for p in str(args.robust_profiles).split(",") if p.strip())
     if not profiles:
         raise UserError("--robust-profiles: expected at least one profile name")
-    if args.executor == "dask":
-        try:
-            import dask.distributed  # noqa: F401
-        except ImportError:
-            raise UserError("--executor dask needs the optional extra: pip install .[dask]") from None
+    if args.executor == "dask" and not dask_available():
+        raise UserError("--executor dask needs the optional extra: pip install .[dask]")
     config = BenchmarkConfig(
         out_dir=args.out,
         mission=args.mission,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -23,7 +24,9 @@ HAVE_DASK = (
 )
 
 
-def _cli(*args: str, timeout: float = 170.0) -> subprocess.CompletedProcess[str]:
+def _cli(
+    *args: str, timeout: float = 170.0, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "groundstation", "benchmark", *args],
         cwd=ROOT,
@@ -31,6 +34,7 @@ def _cli(*args: str, timeout: float = 170.0) -> subprocess.CompletedProcess[str]
         text=True,
         timeout=timeout,
         check=False,
+        env=env,
     )
 
 
@@ -101,9 +105,13 @@ def test_bad_usage_exits_2() -> None:
     assert proc.returncode == 2 and "--runs" in proc.stderr
 
 
-@pytest.mark.skipif(HAVE_DASK, reason="dask is installed: the missing-extra message cannot be shown")
-def test_dask_executor_without_dask_exits_2_with_the_install_hint() -> None:
-    proc = _cli("--executor", "dask", "--quick", "--out", "/tmp/unused", timeout=60)
+def test_dask_executor_without_dask_exits_2_with_the_install_hint(tmp_path: Path) -> None:
+    # A shadowing ``dask`` package that fails to import: the message shows whether or not the real
+    # one is installed.
+    (tmp_path / "dask").mkdir()
+    (tmp_path / "dask" / "__init__.py").write_text("raise ImportError('no dask here')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    proc = _cli("--executor", "dask", "--quick", "--out", str(tmp_path / "out"), timeout=60, env=env)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install .[dask]" in lines[0]

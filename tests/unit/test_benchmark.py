@@ -297,7 +297,9 @@ def _result(**kw: Any) -> dict[str, Any]:
 def test_stability_classification() -> None:
     assert classify_stability(_result()).stable
     failsafe = classify_stability(_result(failsafe={"action": "LAND", "reasons": ["geofence"]}))
-    assert not failsafe.stable and "failsafe LAND" in failsafe.reasons
+    assert not failsafe.stable and "failsafe LAND (geofence)" in failsafe.reasons
+    stuck = classify_stability(_result(failsafe={"action": "ABORT", "reasons": ["mission: mission timeout"]}))
+    assert "failsafe ABORT (mission timeout)" in stuck.reasons
     partial = classify_stability(_result(completed=False, waypoints_reached=3))
     assert not partial.stable and "3 of 6 waypoints reached" in partial.reasons
     wild = _result(indices={"d_mean_m": 0.3, "d_max_m": D_MAX_BOUND_M + 0.01})
