@@ -50,10 +50,10 @@ class OpenPassive:
 
 @dataclass(frozen=True)
 class Transfer:
-    """Send ``data`` on the passive data connection, close it, then write ``done`` (226)."""
+    """Send ``data`` on the passive data connection and close it; then call
+    :meth:`FtpSession.transfer_complete` (which gives the 226 and the replies held meanwhile)."""
 
     data: bytes
-    done: bytes
 
 
 @dataclass(frozen=True)
@@ -89,6 +89,7 @@ class FtpSession:
     closed: bool = False
     _buffer: bytearray = field(default_factory=bytearray, init=False, repr=False)
     _passive: bool = field(default=False, init=False, repr=False)
+    _transferring: bool = field(default=False, init=False, repr=False)
 
     def greeting(self) -> list[FtpAction]:
         return [Reply(_line(220, "Operation successful"))]
@@ -98,8 +99,13 @@ class FtpSession:
         if self.closed:
             return []
         self._buffer += data
+        return self._process()
+
+    def _process(self) -> list[FtpAction]:
         out: list[FtpAction] = []
-        while not self.closed:
+        # Commands after a RETR wait for its end: a pipelined QUIT must not close the passive
+        # listener (resetting a data connection not accepted yet) nor answer before the 226.
+        while not self.closed and not self._transferring:
             end = self._buffer.find(b"\n")
             if end < 0:
                 if len(self._buffer) > _MAX_LINE:
@@ -110,6 +116,17 @@ class FtpSession:
             del self._buffer[: end + 1]
             out.extend(self._command(raw.decode("latin-1")))
         return out
+
+    def transfer_complete(self) -> list[FtpAction]:
+        """The data of the last :class:`Transfer` has gone and its connection is closed."""
+        if not self._transferring:
+            raise RuntimeError("transfer_complete() without a Transfer in progress")
+        self._transferring = False
+        return [Reply(_line(226, "Operation successful")), *self._process()]
+
+    @property
+    def transferring(self) -> bool:
+        return self._transferring
 
     def passive_opened(self, host: str, port: int) -> list[FtpAction]:
         """The listener asked for by :class:`OpenPassive` is bound at ``(host, port)``."""
@@ -146,8 +163,9 @@ class FtpSession:
             if not self._passive:
                 return [Reply(_line(425, "Use PASV first"))]
             self._passive = False  # one transfer per PASV, as BusyBox
+            self._transferring = True
             opening = _line(150, f"Opening BINARY connection for {name} ({len(data)} bytes)")
-            return [Reply(opening), Transfer(data, _line(226, "Operation successful"))]
+            return [Reply(opening), Transfer(data)]
         if verb == "QUIT":
             self.closed = True
             return [Reply(_line(221, "Goodbye")), Close()]

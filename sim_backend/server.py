@@ -71,7 +71,6 @@ class _FtpClient:
     sock: socket.socket
     session: FtpSession
     out: bytearray = field(default_factory=bytearray)
-    held: bytearray = field(default_factory=bytearray)  # commands received during a transfer
     listener: socket.socket | None = None
     data_conn: socket.socket | None = None
     transfer: Transfer | None = None
@@ -494,10 +493,7 @@ class EmulatorServer:
                     self._close_ftp(fc)
                     return
                 if chunk:
-                    if fc.transfer is not None:
-                        fc.held += chunk  # answered after the transfer's 226
-                    else:
-                        self._ftp_do(fc, fc.session.receive(chunk))
+                    self._ftp_do(fc, fc.session.receive(chunk))  # held by the session during a RETR
             if events & selectors.EVENT_WRITE and fc.sock.fileno() >= 0:
                 self._ftp_write(fc)
         elif kind == "ftp-pasv" and fc.listener is not None:
@@ -546,6 +542,7 @@ class EmulatorServer:
                 if fc.data_conn is None and fc.listener is None:
                     # The client closed its data connection before RETR: nothing can carry the file.
                     fc.out += b"425 Can't open data connection\r\n"
+                    self._ftp_do(fc, fc.session.transfer_complete()[1:])  # the held commands, no 226
                     continue
                 fc.transfer = action
                 self._ftp_data_write(fc)
@@ -567,17 +564,11 @@ class EmulatorServer:
             return
         except OSError:
             pass  # the client went away: the transfer still ends
-        done = fc.transfer.done
         self._unregister_close(fc.data_conn)  # end of file = the data connection closes
         fc.data_conn = None
         fc.data_out = None
         fc.transfer = None
-        fc.out += done
-        held, fc.held = bytes(fc.held), bytearray()
-        if held:
-            self._ftp_do(fc, fc.session.receive(held))
-        else:
-            self._ftp_write(fc)
+        self._ftp_do(fc, fc.session.transfer_complete())
 
     def _ftp_write(self, fc: _FtpClient) -> None:
         if fc.sock.fileno() < 0:

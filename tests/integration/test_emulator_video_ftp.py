@@ -170,13 +170,20 @@ def test_ftp_session_core() -> None:
     assert session.passive_opened("192.168.1.1", 5001) == [Reply(b"227 PASV ok (192,168,1,1,19,137)\r\n")]
     opening, transfer = session.receive(b"RETR version.txt\r\n")
     assert isinstance(opening, Reply) and opening.data.startswith(b"150")
-    assert transfer == Transfer(b"2.4.8\n", b"226 Operation successful\r\n")
-    assert session.receive(b"QUIT\r\nPWD\r\n") == [Reply(b"221 Goodbye\r\n"), Close()]
+    assert transfer == Transfer(b"2.4.8\n") and session.transferring
+    assert session.receive(b"QUIT\r\nPWD\r\n") == []  # held until the data has gone
+    assert session.transfer_complete() == [
+        Reply(b"226 Operation successful\r\n"),
+        Reply(b"221 Goodbye\r\n"),
+        Close(),
+    ]
     assert session.receive(b"PWD\r\n") == []  # nothing after QUIT
     assert session.unknown == 1
     assert FtpSession(files={"a.bin": b"xyz"}).receive(b"SIZE a.bin\r\n") == [Reply(b"213 3\r\n")]
     with pytest.raises(ValueError, match="IPv4"):
         pasv_reply("::1", 21)
+    with pytest.raises(RuntimeError, match="without a Transfer"):
+        session.transfer_complete()
 
 
 def test_explicit_port_servers_serve_video_and_ftp_only_when_asked() -> None:
