@@ -44,6 +44,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--ftp-port", type=int, help="FTP (version.txt) TCP port (default 5551 + offset)")
     p.add_argument("--ftp-media-port", type=int, help="also serve FTP here (a drone's is 21); default off")
     p.add_argument("--no-video", action="store_true", help="do not serve the video stream")
+    p.add_argument("--no-ftp", action="store_true", help="do not serve FTP")
     p.add_argument("--video-fps", type=float, default=30.0)
     p.add_argument("--video-header-size", type=int, choices=(64, 68), default=68, help="PaVE header bytes")
     p.add_argument("--seed", type=int, default=0)
@@ -106,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         ftp_port=args.ftp_port,
         ftp_media_port=args.ftp_media_port,
         video=not args.no_video,
-        ftp=True,
+        ftp=not args.no_ftp,
         video_config=video_config,
     )
     try:
@@ -117,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         f"emulating AR.Drone 2.0 on {args.bind}: navdata {ports.navdata}, AT {ports.at}, "
         f"control {ports.control}"
         + (f", video {ports.video}" if ports.video is not None else ", no video")
-        + f", FTP {ports.ftp}"
+        + (f", FTP {ports.ftp}" if ports.ftp is not None else ", no FTP")
         + (f" and {ports.ftp_media}" if ports.ftp_media is not None else "")
         + (f", NatNet command {ports.mocap_command} data {ports.mocap_data}" if ports.mocap_command else ""),
         file=sys.stderr,
