@@ -598,11 +598,13 @@ def _experiment_data(
     vs: list[FloatArray] = []
     masks: list[FloatArray] = []
     for a, b in experiments:
-        u = np.interp(record.command(axis)[a:b], knots[0], knots[1])
+        cmd = record.command(axis)[a:b]
+        u = np.interp(cmd, knots[0], knots[1])
         v = record.speed(axis)[a:b]
-        lead = record.t_s[a:b] < record.t_s[a] + lead_s - dt / 2
-        if not np.any(lead):
-            lead[0] = True
+        # The offsets are those before the experiment's first command change.
+        changes = np.flatnonzero(cmd != cmd[0])
+        first_change = int(changes[0]) if changes.size else cmd.size
+        lead = np.arange(cmd.size) < max(first_change, 1)
         us.extend([u - float(np.mean(u[lead])), np.zeros(pad)])
         vs.extend([v - float(np.mean(v[lead])), np.zeros(pad)])
         masks.extend([np.ones(b - a), np.zeros(pad)])

@@ -3,7 +3,7 @@
 #   groundstation identify ../shared/data/cea2013/exp_ini_fase1_b.txt --format cea --out configs/models/cea2013.yaml
 # Schema: sim_backend/models/simplified.py (module docstring).
 # Model: refined (the best GPP of the identified models on the fitted data).
-#   paper_method      whole record: dx_mean 0.936 dy_mean 1.784 dx_max 4.449 dy_max 5.129 m, GPP 3573.04
+#   paper_method      whole record: dx_mean 0.779 dy_mean 1.733 dx_max 3.139 dy_max 5.142 m, GPP 3101.89
 #   refined_monotone  whole record: dx_mean 0.615 dy_mean 0.444 dx_max 2.643 dy_max 1.808 m, GPP 29.94
 #   refined           whole record: dx_mean 0.473 dy_mean 0.352 dx_max 1.279 dy_max 1.362 m, GPP 4.29
 #   paper_fig6        whole record: dx_mean 0.758 dy_mean 1.154 dx_max 3.192 dy_max 4.635 m, GPP 498.04
@@ -16,23 +16,23 @@ source: identified from exp_ini_fase1_b.txt by groundstation identify (paper two
 x:
   map_command: [-1.0, -0.9, -0.8, -0.7, -0.6, -0.5, -0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5,
     0.6, 0.7, 0.8, 0.9, 1.0]
-  map_speed_mps: [2.51285, 2.714289, 2.75283, 2.989347, 3.313811, 2.910445, 2.749084, 2.379401, 1.658398,
-    0.5197341, 0.004474694, -0.6078916, -1.54885, -2.450801, -2.875877, -2.840421, -3.258705, -2.813484,
-    -2.632765, -2.940123, -2.731958]
-  K: 1.041111
-  xi: 0.7449065
-  wn_radps: 1.686603
+  map_speed_mps: [2.695527, 2.911609, 2.952949, 3.20666, 3.554712, 3.122022, 2.948931, 2.552374, 1.778954,
+    0.5575166, 0.004800035, -0.6520835, -1.661446, -2.628967, -3.084941, -3.046907, -3.4956, -3.018012,
+    -2.824156, -3.153858, -2.93056]
+  K: 0.9705531
+  xi: 0.7448699
+  wn_radps: 1.686528
   wz_radps: null
 y:
   map_command: [-1.0, -0.9, -0.8, -0.7, -0.6, -0.5, -0.4, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5,
     0.6, 0.7, 0.8, 0.9, 1.0]
-  map_speed_mps: [-1.518876, -1.963914, -1.866106, -1.959105, -1.970416, -1.875941, -1.413974, -1.563132,
-    -1.024694, -0.3444685, -0.00645382, 0.6521528, 1.031515, 1.493273, 1.31558, 1.865811, 2.019011, 2.055843,
-    1.915374, 1.982245, 1.733719]
-  K: 1.056556
-  xi: 0.91016
-  wn_radps: 0.8920867
-  wz_radps: 1.044545
+  map_speed_mps: [-1.654787, -2.139646, -2.033085, -2.134405, -2.146727, -2.043801, -1.540495, -1.703001,
+    -1.116382, -0.3752891, -0.007031303, 0.7105071, 1.123814, 1.62689, 1.433298, 2.032764, 2.199671, 2.2398,
+    2.086761, 2.159616, 1.888853]
+  K: 0.9697779
+  xi: 0.9101353
+  wn_radps: 0.8921756
+  wz_radps: 1.044825
 vz_time_constant_s: 0.2
 yaw_rate_time_constant_s: 0.2
 attitude_time_constant_s: 0.1
