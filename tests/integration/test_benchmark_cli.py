@@ -19,6 +19,7 @@ import pytest
 from groundstation.benchmark import PAPER_TABLE2, EpisodeSpec, run_dask, run_episode
 
 ROOT = Path(__file__).resolve().parents[2]
+SHORT = str(ROOT / "configs" / "missions" / "square_short.yaml")  # 16 m: a fast episode
 HAVE_DASK = (
     importlib.util.find_spec("dask") is not None and importlib.util.find_spec("distributed") is not None
 )
@@ -93,7 +94,9 @@ def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict
 
 
 def test_episode_is_a_pure_function_of_spec_and_seed() -> None:
-    spec = EpisodeSpec(case="det", controller="high_precision", link_jitter_s=0.01, navdata_loss=0.05)
+    spec = EpisodeSpec(
+        case="det", mission=SHORT, controller="high_precision", link_jitter_s=0.01, navdata_loss=0.05
+    )
     a, b = run_episode(spec, 11), run_episode(spec, 11)
     assert a == b
     c = run_episode(spec, 12)
@@ -122,6 +125,6 @@ def test_dask_executor_without_dask_exits_2_with_the_install_hint(tmp_path: Path
 )
 @pytest.mark.timeout(200)
 def test_dask_executor_gives_the_same_results_as_in_process() -> None:
-    jobs = [(EpisodeSpec(case="dask", controller="high_precision"), seed) for seed in (1, 2)]
+    jobs = [(EpisodeSpec(case="dask", mission=SHORT, controller="high_precision"), seed) for seed in (1, 2)]
     results = run_dask(jobs, workers=2)
     assert results == [run_episode(spec, seed) for spec, seed in jobs]
