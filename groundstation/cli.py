@@ -7,6 +7,12 @@ never produces a traceback.
 
 from __future__ import annotations
 
+import os
+
+# The models' matrices are 2x2 to 12x12: OpenBLAS threads only add contention (a matrix exponential
+# was measured 700x slower with threads on a loaded 2-core machine). Before numpy is first imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import importlib
 import pkgutil
