@@ -5,19 +5,19 @@ version: 1
 kind: controller
 name: high_precision
 control_period_s: 0.03      # AT command period of the link (30 ms)
-arc_d_m: 0.048             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
+arc_d_m: 0.042             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
 planner:
-  speed_fraction: 0.8      # of the direction-dependent box speed limit
-  accel_fraction: 0.797      # of the direction-dependent box acceleration limit
-  turn_accel_fraction: 0.8 # v_turn = sqrt(R * this * min(ax, ay))
+  speed_fraction: 0.833      # of the direction-dependent box speed limit
+  accel_fraction: 0.79      # of the direction-dependent box acceleration limit
+  turn_accel_fraction: 0.873 # v_turn = sqrt(R * this * min(ax, ay))
   model_accel: true
-  model_accel_fraction: 0.841 # of the design model's drive limits (u_max -/+ v) / T
-  speed_lag_s: 0.3         # brake earlier by this times the speed
-  min_arc_radius_m: 0.036   # sharper corners are pivots through the checkpoint
-  pivot_speed_mps: 0.364
+  model_accel_fraction: 0.951 # of the design model's drive limits (u_max -/+ v) / T
+  speed_lag_s: 0.754         # brake earlier by this times the speed
+  min_arc_radius_m: 0.035   # sharper corners are pivots through the checkpoint
+  pivot_speed_mps: 0.32
   min_turn_speed_mps: 0.1
   start_speed_mps: 0.3
-  end_speed_mps: 0       # the run ends on entering the last circle
+  end_speed_mps: 0.866       # the run ends on entering the last circle
 fsm:
   max_cross_track_m: 1.0
   max_behind_m: 1.0
@@ -25,16 +25,16 @@ fsm:
   settle_radius_m: 0.05
   settle_speed_mps: 0.3
 midlevel:
-  pos_kp: 1.282             # (m/s) per m of cross-track error
-  pos_kd: 0.3
+  pos_kp: 0.886             # (m/s) per m of cross-track error
+  pos_kd: 0.288
   pos_ki: 0.0
-  cross_speed_max_mps: 0.797
+  cross_speed_max_mps: 1.199
   hover_speed_max_mps: 1.0
-  speed_x: {kp: 1.0, ki: 1.026, kd: 0.0, integral_max_mps: 1.0}
-  speed_y: {kp: 8.458, ki: 0, kd: 0.0, integral_max_mps: 1.0}
+  speed_x: {kp: 0.706, ki: 0.635, kd: 0.0, integral_max_mps: 1.0}
+  speed_y: {kp: 12, ki: 0.257, kd: 0.0, integral_max_mps: 1.0}
   derivative_tau_s: 0.1
-  linear_fraction: 0.937     # of the map's monotonic speed range
-  accel_ff_gain: 0.901       # u += gain * lag * planned acceleration
+  linear_fraction: 1.0     # of the map's monotonic speed range
+  accel_ff_gain: 1.035       # u += gain * lag * planned acceleration
   command_tau_s: 0.0
   use_map_inverse: true
 estimator:

@@ -5,19 +5,19 @@ version: 1
 kind: controller
 name: high_speed
 control_period_s: 0.03      # AT command period of the link (30 ms)
-arc_d_m: 0.048             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
+arc_d_m: 0.069             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
 planner:
-  speed_fraction: 0.95      # of the direction-dependent box speed limit
+  speed_fraction: 1.0      # of the direction-dependent box speed limit
   accel_fraction: 1.0      # of the direction-dependent box acceleration limit
-  turn_accel_fraction: 0.95 # v_turn = sqrt(R * this * min(ax, ay))
+  turn_accel_fraction: 1.0 # v_turn = sqrt(R * this * min(ax, ay))
   model_accel: true
   model_accel_fraction: 1.0 # of the design model's drive limits (u_max -/+ v) / T
-  speed_lag_s: 0.3         # brake earlier by this times the speed
-  min_arc_radius_m: 0.036   # sharper corners are pivots through the checkpoint
-  pivot_speed_mps: 0.364
+  speed_lag_s: 0.373         # brake earlier by this times the speed
+  min_arc_radius_m: 0.1   # sharper corners are pivots through the checkpoint
+  pivot_speed_mps: 0.26
   min_turn_speed_mps: 0.1
   start_speed_mps: 0.3
-  end_speed_mps: 1.0       # the run ends on entering the last circle
+  end_speed_mps: 1.601       # the run ends on entering the last circle
 fsm:
   max_cross_track_m: 1.0
   max_behind_m: 1.0
@@ -25,16 +25,16 @@ fsm:
   settle_radius_m: 0.05
   settle_speed_mps: 0.3
 midlevel:
-  pos_kp: 1.282             # (m/s) per m of cross-track error
-  pos_kd: 0.3
+  pos_kp: 1.332             # (m/s) per m of cross-track error
+  pos_kd: 0
   pos_ki: 0.0
-  cross_speed_max_mps: 0.797
+  cross_speed_max_mps: 0.941
   hover_speed_max_mps: 1.0
-  speed_x: {kp: 1.0, ki: 1.026, kd: 0.0, integral_max_mps: 1.0}
-  speed_y: {kp: 8.458, ki: 0, kd: 0.0, integral_max_mps: 1.0}
+  speed_x: {kp: 4, ki: 1.425, kd: 0.0, integral_max_mps: 1.0}
+  speed_y: {kp: 4.681, ki: 4, kd: 0.0, integral_max_mps: 1.0}
   derivative_tau_s: 0.1
-  linear_fraction: 0.97     # of the map's monotonic speed range
-  accel_ff_gain: 0.901       # u += gain * lag * planned acceleration
+  linear_fraction: 1.0     # of the map's monotonic speed range
+  accel_ff_gain: 0.715       # u += gain * lag * planned acceleration
   command_tau_s: 0.0
   use_map_inverse: true
 estimator:

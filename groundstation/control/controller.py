@@ -13,7 +13,8 @@ no clock, no I/O. Controller profiles are versioned YAML files (``configs/contro
     fsm: {...}                # FsmParams
     midlevel: {...}           # MidLevelParams
     estimator: {...}          # EstimatorConfig
-    map_x / map_y: null       # optional SineMap overriding the model's map inverse
+    map_x / map_y: null       # optional SineMap (the paper's regressor) for the map inverse
+    map_x_knots / map_y_knots: null   # optional piecewise-linear map, e.g. of another vehicle
 """
 
 from __future__ import annotations
@@ -45,6 +46,34 @@ def axis_lag_s(axis: AxisParams) -> float:
 
 
 @dataclasses.dataclass(frozen=True)
+class MapKnots:
+    """A piecewise-linear static map given in the profile (overrides the design model's)."""
+
+    map_command: tuple[float, ...]
+    map_speed_mps: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.map_command) != len(self.map_speed_mps) or len(self.map_command) < 2:
+            raise ValueError("map_speed_mps: expected one speed per command knot (at least 2)")
+        if any(b <= a for a, b in zip(self.map_command, self.map_command[1:], strict=False)):
+            raise ValueError("map_command: knots must be strictly increasing")
+        if any(not -1.0 <= c <= 1.0 for c in self.map_command):
+            raise ValueError("map_command: knots must be within [-1, 1]")
+
+
+def _friction_map(sine: SineMap | None, knots: MapKnots | None, axis: AxisParams) -> FrictionMap:
+    if sine is not None and knots is not None:
+        raise ValueError("map: give either a sine map or knots for an axis, not both")
+    if sine is not None:
+        return FrictionMap.from_sine(sine)
+    if knots is not None:
+        return FrictionMap.from_axis(
+            AxisParams(knots.map_command, knots.map_speed_mps, axis.K, axis.xi, axis.wn_radps, axis.wz_radps)
+        )
+    return FrictionMap.from_axis(axis)
+
+
+@dataclasses.dataclass(frozen=True)
 class ControllerProfile:
     name: str
     control_period_s: float = 0.03
@@ -55,6 +84,8 @@ class ControllerProfile:
     estimator: EstimatorConfig = dataclasses.field(default_factory=EstimatorConfig)
     map_x: SineMap | None = None
     map_y: SineMap | None = None
+    map_x_knots: MapKnots | None = None
+    map_y_knots: MapKnots | None = None
     kind: Literal["controller"] = "controller"
 
     def __post_init__(self) -> None:
@@ -92,12 +123,8 @@ class TrajectoryController:
         self.mission = mission
         self.profile = profile
         self.route: Route = build_route(mission.checkpoints, profile.arc_d_m)
-        map_x = (
-            FrictionMap.from_sine(profile.map_x) if profile.map_x else FrictionMap.from_axis(design_model.x)
-        )
-        map_y = (
-            FrictionMap.from_sine(profile.map_y) if profile.map_y else FrictionMap.from_axis(design_model.y)
-        )
+        map_x = _friction_map(profile.map_x, profile.map_x_knots, design_model.x)
+        map_y = _friction_map(profile.map_y, profile.map_y_knots, design_model.y)
         frac = profile.midlevel.linear_fraction
         self.drives = (
             AxisDrive(axis_lag_s(design_model.x), frac * min(abs(v) for v in map_x.speed_range)),
