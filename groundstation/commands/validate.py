@@ -1,12 +1,13 @@
 """``groundstation validate FILE``: check a mission, controller, model or drone file.
 
-The kind of file is its top-level ``kind:`` (``mission``, ``controller``, ``model``, ``drone``) when
-it has one, else it is told by its keys:
+The kind of file is its top-level ``kind:`` (``mission``, ``controller``, ``model``, ``drone``,
+``step_experiment``) when it has one, else it is told by its keys:
 
 * ``checkpoints`` -> mission (:func:`groundstation.mission.load_mission`);
 * ``planner``, ``midlevel``, ``fsm``, ``estimator`` or ``control_period_s`` -> controller profile;
 * ``x`` and ``y`` (the per-axis maps and LTI blocks) -> simplified model (``configs/models``);
-* ``mass``, ``propulsion`` or ``drag`` -> physical drone model (``configs/drones``).
+* ``mass``, ``propulsion`` or ``drag`` -> physical drone model (``configs/drones``);
+* ``steps`` -> identification step experiment (:func:`groundstation.identify.load_step_experiment`).
 
 Prints ``FILE: ok`` and exits 0 when the file validates; otherwise the loader's ConfigFileError
 (file, key path, value, what was expected) reaches the CLI, which prints it on one line, exit 2.
@@ -20,12 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.control.controller import ControllerProfile
+from groundstation.identify import load_step_experiment
 from groundstation.mission import load_mission
 from sim_backend.configfile import ConfigFileError, config_from_mapping, read_yaml
 from sim_backend.models.physical import PhysicalParams
 from sim_backend.models.simplified import SimplifiedParams
 
-KINDS = ("mission", "controller", "model", "drone")
+KINDS = ("mission", "controller", "model", "drone", "step_experiment")
 
 
 def detect_kind(data: Any, file: str) -> str:
@@ -46,6 +48,8 @@ def detect_kind(data: Any, file: str) -> str:
         return "model"
     if keys & {"mass", "propulsion", "drag"}:
         return "drone"
+    if "steps" in keys:
+        return "step_experiment"
     raise ConfigFileError(
         file,
         "",
@@ -69,6 +73,7 @@ def validate_file(path: Path) -> str:
         "controller": lambda: config_from_mapping(data, ControllerProfile, file=file),
         "model": lambda: config_from_mapping(_without_kind(data), SimplifiedParams, file=file),
         "drone": lambda: config_from_mapping(_without_kind(data), PhysicalParams, file=file),
+        "step_experiment": lambda: load_step_experiment(path),
     }
     loaders[kind]()
     return kind

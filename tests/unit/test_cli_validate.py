@@ -82,6 +82,7 @@ def test_kind_detection() -> None:
     assert detect_kind({"planner": {}}, "f") == "controller"
     assert detect_kind({"x": {}, "y": {}}, "f") == "model"
     assert detect_kind({"mass": {}}, "f") == "drone"
+    assert detect_kind({"steps": []}, "f") == "step_experiment"
     assert detect_kind({"kind": "drone", "checkpoints": []}, "f") == "drone"  # kind: wins
     with pytest.raises(ConfigFileError):
         detect_kind([1, 2], "f")
