@@ -28,7 +28,7 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO
 
 from ardrone_proto.at import Pcmd
 from ardrone_proto.constants import ArdroneState, CtrlState
@@ -73,6 +73,8 @@ class RunnerOptions:
     mission_timeout_s: float = 240.0
     altitude_kp_per_s: float = 1.2  # climb-rate command per metre of altitude error
     progress_period_s: float = 1.0
+    navdata_mode: Literal["demo", "full"] = "demo"  # 15 Hz demo, or 200 Hz full (options below)
+    navdata_options: int | None = None  # None: the link's default mask for the mode
 
 
 @dataclasses.dataclass
@@ -156,7 +158,8 @@ class FlightRunner:
             drone_ip=backend.drone_ip,
             navdata_port=backend.navdata_port,
             at_port=backend.at_port,
-            navdata_mode="demo",
+            navdata_mode=self.options.navdata_mode,
+            navdata_options=self.options.navdata_options,
             # A reordered CONFIG datagram is overtaken by the next tick and dropped by the drone's
             # sequence rule; on a poor link a key needs more than the default 3 retries.
             config_retries=6,
