@@ -14,6 +14,10 @@ known prefix and the growth is ignored; unknown tags (and options shorter than t
 are kept as raw bytes; a size below 4 or an option running past the end is a ``NavdataError``; the
 walker always advances by at least 4 bytes, so it cannot loop.
 
+Speed: a drone repeats one option layout, so from its second sighting a layout gets a decoder
+generated for it (one struct for the whole packet, dataclasses built from the flat tuple), checked
+against each packet's option headers before use; every call still decodes all of its bytes.
+
 Option dataclasses keep the wire values and the SDK field names (``alim3V3``, ``est_bias_PWM``...
 hence the ``noqa: N815``). Only ``Demo`` converts to SI at this boundary (mdeg -> rad, mm -> m,
 mm/s -> m/s).
@@ -717,7 +721,8 @@ NavdataOption = (
 # ---------------------------------------------------------------------------------------------
 
 
-_Decoder = Callable[[bytes | bytearray | memoryview, int], Any]
+_Buffer = bytes | bytearray | memoryview
+_Decoder = Callable[[_Buffer, int], Any]
 
 
 def _make_decoder(
@@ -1205,7 +1210,20 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
 
     ``verify_checksum=False`` is for diagnostics: a mismatching or missing checksum is then
     reported through ``checksum_ok`` instead of raising.
+
+    A drone sends the same option layout in every packet, so a layout seen twice gets a decoder
+    compiled for it (see :func:`_compile_layout`); every call still decodes all of its bytes.
     """
+    fast = _FAST_BY_LENGTH.get(len(data))
+    if fast is not None:
+        nav = fast(data, verify_checksum)
+        if nav is not None:
+            return nav
+    return _decode_walking(data, verify_checksum)
+
+
+def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
+    """The general decoder: walks the options one by one (first packets, unusual layouts)."""
     n = len(data)
     if n > MAX_NAVDATA_BYTES:
         raise NavdataError(f"navdata datagram of {n} bytes is over the {MAX_NAVDATA_BYTES}-byte limit")
@@ -1218,11 +1236,13 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
     unknown: dict[int, bytes] = {}
     short = 0
     received: int | None = None
+    computed = 0
     ok = False
     pos = NAVDATA_HEADER_SIZE
     unpack_option = _OPTION_HEADER.unpack_from
     table = _DECODE_TABLE
     ntable = len(table)
+    layout: list[tuple[int, int]] = []
     while pos < n:
         if pos + 4 > n:
             raise NavdataError(f"truncated option header at offset {pos}")
@@ -1232,6 +1252,7 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
             if size < 4:
                 raise NavdataError(f"option tag {tag} at offset {pos} has invalid size {size}")
             raise NavdataError(f"option tag {tag} at offset {pos} (size {size}) runs past the end ({n})")
+        layout.append((tag, size))
         if tag < ntable:
             name, known, decode = table[tag]
             if tag == _TAG_27 and size >= _GPS_SIZE:
@@ -1248,15 +1269,19 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
             received = _U32.unpack_from(data, pos + 4)[0]
             computed = checksum_of(data, pos)
             ok = received == computed
-            if not ok and verify_checksum:
-                raise ChecksumError(f"navdata checksum mismatch: received {received}, computed {computed}")
             pos = end
             break
         else:
             unknown[tag] = bytes(data[pos + 4 : end])
         pos = end
-    if received is None and verify_checksum:
-        raise ChecksumError("navdata datagram has no checksum option")
+    if received is None:
+        if verify_checksum:
+            raise ChecksumError("navdata datagram has no checksum option")
+    else:
+        # The walk succeeded up to the checksum: the layout is sound whatever the checksum says.
+        _remember_layout(n, tuple(layout))
+        if not ok and verify_checksum:
+            raise ChecksumError(f"navdata checksum mismatch: received {received}, computed {computed}")
     # Same bypass of the frozen __init__ as for the options: every field is set here.
     nav: Navdata = _new(Navdata)
     nav.__dict__.update(
@@ -1272,6 +1297,306 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
         trailing_bytes=n - pos,
     )
     return nav
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-layout decoders
+#
+# The walk above depends only on the packet length and on the (tag, size) pair of each option it
+# visits; everything else (header words, payloads, checksum) is read fresh from the bytes. So for
+# one (length, layout) the walk always takes the same path, and a decoder compiled for it can read
+# the whole packet with ONE struct (option headers included) and build every dataclass from the
+# flat tuple by index. Before trusting a compiled decoder for a packet of its length, the option
+# headers it unpacked are compared with the layout's: any difference falls back to the walk.
+# ---------------------------------------------------------------------------------------------
+
+_FastDecoder = Callable[[_Buffer, bool], "Navdata | None"]
+# How one field is read from the flat tuple ``v``: an index, a slice (an array), row slices (an
+# array of arrays) or a Python expression over ``v`` (the SI conversions of Demo, Time's bits).
+_FieldRead = int | slice | tuple[slice, ...] | str
+_FieldReads = Callable[[int], list[tuple[str, _FieldRead]]]
+# (option name, known size, dataclass, struct codes of the known prefix, value count, field reads)
+_FastEntry = tuple[str, int, type[Any], str, int, _FieldReads]
+
+_FAST_BY_LENGTH: dict[int, _FastDecoder] = {}
+_FAST_BY_LAYOUT: dict[tuple[int, tuple[tuple[int, int], ...]], _FastDecoder] = {}
+_SEEN_LAYOUTS: dict[tuple[int, tuple[tuple[int, int], ...]], None] = {}
+_MAX_COMPILED_LAYOUTS = 32
+_MAX_SEEN_LAYOUTS = 256
+
+
+def _clear_layout_cache() -> None:
+    """Forget every seen and compiled layout (tests, to exercise both decoders)."""
+    _FAST_BY_LENGTH.clear()
+    _FAST_BY_LAYOUT.clear()
+    _SEEN_LAYOUTS.clear()
+
+
+def _remember_layout(n: int, layout: tuple[tuple[int, int], ...]) -> None:
+    """Compile a decoder for a layout the second time it is seen (a one-off costs only a dict entry)."""
+    key = (n, layout)
+    fast = _FAST_BY_LAYOUT.get(key)
+    if fast is None:
+        if key not in _SEEN_LAYOUTS:
+            if len(_SEEN_LAYOUTS) >= _MAX_SEEN_LAYOUTS:
+                _SEEN_LAYOUTS.clear()
+            _SEEN_LAYOUTS[key] = None
+            return
+        if len(_FAST_BY_LAYOUT) >= _MAX_COMPILED_LAYOUTS:
+            _FAST_BY_LAYOUT.clear()
+            _FAST_BY_LENGTH.clear()
+        fast = _compile_layout(n, layout)
+        _FAST_BY_LAYOUT[key] = fast
+    _FAST_BY_LENGTH[n] = fast
+
+
+_BUILDERS: dict[type[Any], type[Any]] = {}
+
+
+def _builder_class(cls: type[Any]) -> type[Any]:
+    """A plain class with the same instance layout as the frozen dataclass ``cls``.
+
+    A compiled decoder fills an instance of it with plain attribute stores (which the frozen
+    ``__setattr__`` of ``cls`` refuses; filling the instance ``__dict__`` key by key costs up to a
+    third more), then assigns ``__class__ = cls``, which Python allows between classes of the same
+    layout: the result is an ordinary ``cls`` instance whose ``__dict__`` holds exactly the fields,
+    in field order, as the dataclass ``__init__`` would have set them.
+    """
+    builder = _BUILDERS.get(cls)
+    if builder is None:
+        builder = type(f"_{cls.__name__}Builder", (), {"__module__": __name__})
+        _BUILDERS[cls] = builder
+    return builder
+
+
+def _layout_reads(layout: _Layout) -> _FieldReads:
+    plan = layout.plan
+
+    def reads(base: int) -> list[tuple[str, _FieldRead]]:
+        out: list[tuple[str, _FieldRead]] = []
+        for fname, start, outer, inner in plan:
+            i = base + start
+            if outer == 0:
+                out.append((fname, i))
+            elif inner == 0:
+                out.append((fname, slice(i, i + outer)))
+            else:
+                out.append((fname, tuple(slice(i + r * inner, i + (r + 1) * inner) for r in range(outer))))
+        return out
+
+    return reads
+
+
+def _demo_reads(base: int) -> list[tuple[str, _FieldRead]]:
+    """What :func:`_decode_demo` computes, on the flat tuple ``v`` from index ``base``."""
+    to_rad = f"* {_MDEG_TO_RAD!r}"  # repr round-trips: the same float as the constant
+
+    def at(k: int) -> str:
+        return f"v{base + k}"
+
+    def span(a: int, b: int) -> slice:
+        return slice(base + a, base + b)
+
+    return [
+        ("flight_state", f"{at(0)} >> 16"),
+        ("minor_state", f"{at(0)} & 0xFFFF"),
+        ("battery_percent", base + 1),
+        ("theta_rad", f"{at(2)} {to_rad}"),
+        ("phi_rad", f"{at(3)} {to_rad}"),
+        ("psi_rad", f"{at(4)} {to_rad}"),
+        ("altitude_m", f"{at(5)} / 1000.0"),
+        ("vx_mps", f"{at(6)} / 1000.0"),
+        ("vy_mps", f"{at(7)} / 1000.0"),
+        ("vz_mps", f"{at(8)} / 1000.0"),
+        ("num_frames", base + 9),
+        ("detection_camera_rot", span(10, 19)),
+        ("detection_camera_trans", span(19, 22)),
+        ("detection_tag_index", base + 22),
+        ("detection_camera_type", base + 23),
+        ("drone_camera_rot", span(24, 33)),
+        ("drone_camera_trans", span(33, 36)),
+    ]
+
+
+def _time_reads(base: int) -> list[tuple[str, _FieldRead]]:
+    return [("seconds", f"v{base} >> 21"), ("microseconds", f"v{base} & 0x1FFFFF")]
+
+
+def _values(key: slice) -> str:
+    """The tuple display of the values ``v<i>`` in ``key``."""
+    return "(" + "".join(f"v{i}, " for i in range(key.start, key.stop)) + ")"
+
+
+def _field_lines(reads: list[tuple[str, _FieldRead]], target: str) -> list[str]:
+    """Statements setting the attributes of ``target`` in field order, from the locals ``v<i>``.
+
+    Arrays are tuple displays of those locals: building a small tuple from locals costs a few
+    times less than slicing it out of the flat tuple.
+    """
+    lines: list[str] = []
+    for fname, read in reads:
+        if isinstance(read, int):
+            value = f"v{read}"
+        elif isinstance(read, slice):
+            value = _values(read)
+        elif isinstance(read, str):
+            value = read
+        else:
+            value = "(" + "".join(f"{_values(row)}, " for row in read) + ")"
+        lines.append(f"    {target}.{fname} = {value}")
+    return lines
+
+
+def _fast_entry(name: str, known: int, cls: type[Any], codes: str, reads: _FieldReads) -> _FastEntry:
+    prefix = struct.Struct("<" + codes)
+    if 4 + prefix.size != known:
+        raise TypeError(f"navdata fast layout of {name} disagrees with its size")
+    return (name, known, cls, codes, len(prefix.unpack(bytes(prefix.size))), reads)
+
+
+def _layout_entry(layout: _Layout) -> _FastEntry:
+    codes = layout.struct.format.lstrip("<")
+    return _fast_entry(layout.name, layout.size, layout.cls, codes, _layout_reads(layout))
+
+
+_FAST_TABLE: tuple[_FastEntry, ...] = tuple(
+    _fast_entry("demo", _DEMO_SIZE, Demo, _DEMO_STRUCT.format.lstrip("<"), _demo_reads)
+    if tag == NavdataTag.DEMO
+    else _fast_entry("time", _TIME_SIZE, Time, "I", _time_reads)
+    if tag == NavdataTag.TIME
+    else _layout_entry(_LAYOUT_BY_TAG[tag])
+    for tag in range(NavdataTag.HOST + 1)
+)
+_FAST_GPS_ENTRY = _layout_entry(_GPS_LAYOUT)
+if [(e[0], e[1]) for e in _FAST_TABLE] != [(e[0], e[1]) for e in _DECODE_TABLE]:
+    raise TypeError("navdata fast table disagrees with the decode table")
+
+
+def _layout_source(n: int, layout: tuple[tuple[int, int], ...]) -> tuple[str, dict[str, Any]]:
+    """The source of the decoder of one (length, layout), mirroring :func:`_decode_walking` step by step.
+
+    The generated function unpacks the whole packet with one struct: header, then per option its
+    tag and size, the known prefix of its payload and a pad over any growth
+    (or the payload as ``Ns`` bytes when it is kept raw), then the checksum. It returns None when
+    the option headers of the packet are not those of ``layout``, so that the walk decides.
+    """
+    codes = ["<IIII"]
+    header_indices: list[int] = []
+    expected: list[int] = []
+    body: list[str] = []
+    names: list[tuple[str, str]] = []  # (option name, variable), wire order, repeats kept
+    unknown: list[tuple[int, str]] = []
+    namespace: dict[str, Any] = {
+        "_new": _new,
+        "_adler32": _adler32,
+        "_STATE_CACHE": _STATE_CACHE,
+        "_state": _state,
+        "Navdata": Navdata,
+        "NavdataBuilder": _builder_class(Navdata),
+        "NavdataError": NavdataError,
+        "ChecksumError": ChecksumError,
+    }
+    short = 0
+    index = 4  # next value in the flat tuple
+    pos = NAVDATA_HEADER_SIZE
+    cks_index = -1
+    cks_pos = -1
+    ntable = len(_FAST_TABLE)
+    for k, (tag, size) in enumerate(layout):
+        # As two u16: tags and most sizes are small ints, which Python does not allocate.
+        header_indices += (index, index + 1)
+        expected += (tag, size)
+        codes.append("HH")
+        index += 2
+        if tag == NAVDATA_CKS_TAG:
+            codes.append("I")
+            cks_index, cks_pos = index, pos
+            index += 1
+            pos += size
+            break
+        entry: _FastEntry | None = None
+        if tag < ntable:
+            entry = _FAST_GPS_ENTRY if tag == _TAG_27 and size >= _GPS_SIZE else _FAST_TABLE[tag]
+        if entry is not None and size >= entry[1]:
+            name, known, cls, option_codes, count, reads = entry
+            codes.append(option_codes)
+            if size > known:
+                codes.append(f"{size - known}x")
+            var = f"o{k}"
+            namespace[f"C{k}"] = cls
+            namespace[f"B{k}"] = _builder_class(cls)
+            body.append(f"    {var} = _new(B{k})")
+            body.extend(_field_lines(reads(index), var))
+            body.append(f"    {var}.__class__ = C{k}")
+            names.append((name, var))
+            index += count
+        else:
+            codes.append(f"{size - 4}s")
+            unknown.append((tag, f"v{index}"))
+            index += 1
+            if entry is not None:
+                short += 1
+        pos += size
+    if cks_index < 0 or pos > n:
+        raise ValueError("a compiled navdata layout must end with its checksum option, within the packet")
+    packet = struct.Struct("".join(codes))
+    if len(packet.unpack(bytes(packet.size))) != index:
+        raise AssertionError("navdata layout compiler miscounted the values")
+    namespace["_unpack_from"] = packet.unpack_from
+    namespace["_EXPECTED"] = tuple(expected)
+    headers = "".join(f"v{i}, " for i in header_indices)
+    every_value = ", ".join(f"v{i}" for i in range(index))
+    # The checksum as in checksum_of: exact adler32 sums of at most 256 bytes (no modulo wrap).
+    chunks = " + ".join(
+        f"(_adler32(data[{a}:{min(a + _CKS_CHUNK, cks_pos)}], 0) & 0xFFFF)"
+        for a in range(0, cks_pos, _CKS_CHUNK)
+    )
+    options = ", ".join(f"{name!r}: {var}" for name, var in names)
+    unknowns = ", ".join(f"{tag}: {expr}" for tag, expr in unknown)
+    source = "\n".join(
+        [
+            "def decode(data, verify):",
+            f"    {every_value}, = _unpack_from(data, 0)",
+            f"    if ({headers}) != _EXPECTED:",
+            "        return None",
+            "    magic = v0",
+            f"    if magic != {NAVDATA_HEADER} and magic != {NAVDATA_HEADER_DIFFERENTIAL}:",
+            "        raise NavdataError(f'bad navdata magic 0x{magic:08X}')",
+            f"    received = v{cks_index}",
+            f"    computed = ({chunks}) & 0xFFFFFFFF",
+            "    ok = received == computed",
+            "    if not ok and verify:",
+            "        raise ChecksumError(",
+            "            f'navdata checksum mismatch: received {received}, computed {computed}'",
+            "        )",
+            "    state = _STATE_CACHE.get(v1)",
+            "    if state is None:",
+            "        state = _state(v1)",
+            *body,
+            "    nav = _new(NavdataBuilder)",
+            "    nav.header = magic",
+            "    nav.state = state",
+            "    nav.sequence = v2",
+            "    nav.vision_flag = v3",
+            f"    nav.options = {{{options}}}",
+            f"    nav.unknown_options = {{{unknowns}}}",
+            "    nav.checksum = received",
+            "    nav.checksum_ok = ok",
+            f"    nav.short_options = {short}",
+            f"    nav.trailing_bytes = {n - pos}",
+            "    nav.__class__ = Navdata",
+            "    return nav",
+        ]
+    )
+    return source, namespace
+
+
+def _compile_layout(n: int, layout: tuple[tuple[int, int], ...]) -> _FastDecoder:
+    """The decoder of one (length, layout): :func:`_layout_source` compiled in its namespace."""
+    source, namespace = _layout_source(n, layout)
+    exec(compile(source, f"<navdata layout {n} B, {len(layout)} options>", "exec"), namespace)
+    decoder: _FastDecoder = namespace["decode"]
+    return decoder
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,12 +5,17 @@ packet (all tags 0..27) rebuilt with tag 27 as the 216-byte GPS block, because n
 throws on the 12-byte zimmu_3000 block of the SDK 2.0 capture. Installs ``ar-drone@0.3.3`` from the
 npm registry into ``.peers/node`` when absent. Prints ns/call for each and the ratio. Not a test.
 
-    .venv/bin/python bench/bench_navdata.py [--n 20000]
+Both sides time the same number of calls the same way: in windows of ``--window`` calls, keeping the
+best window (timeit's rule), so that time spent descheduled on a shared machine is not counted; the
+median window is printed too. Python is timed with the garbage collector on, as node's GC is.
+
+    .venv/bin/python bench/bench_navdata.py [--n 20000] [--window 100]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import shutil
 import subprocess
@@ -55,17 +60,20 @@ def full_packet_with_gps(full_sdk20: bytes) -> bytes:
     return encode_navdata(nav.state, nav.sequence, [*options, gps], nav.vision_flag)  # type: ignore[list-item]
 
 
-def python_ns_per_call(data: bytes, n: int) -> float:
-    decode_navdata(data)
-    best = min(timeit.repeat(lambda: decode_navdata(data), number=n, repeat=5))
-    return best / n * 1e9
+def python_ns_per_call(data: bytes, n: int, window: int) -> tuple[float, float]:
+    """(best, median) ns per call of ``decode_navdata(data)`` over ``n`` calls in windows."""
+    for _ in range(min(n, 2000)):  # as the node driver warms its JIT up
+        decode_navdata(data)
+    timer = timeit.Timer(lambda: decode_navdata(data), setup=gc.enable)
+    windows = sorted(timer.repeat(number=window, repeat=max(1, n // window)))
+    return windows[0] / window * 1e9, windows[len(windows) // 2] / window * 1e9
 
 
-def node_ns_per_call(files: list[Path], n: int) -> dict[str, dict[str, object]]:
+def node_ns_per_call(files: list[Path], n: int, window: int) -> dict[str, dict[str, object]]:
     if shutil.which("node") is None or not ensure_node_ar_drone():
         return {}
     out = subprocess.run(
-        ["node", str(NODE_DRIVER), str(NODE_PREFIX), str(n), *map(str, files)],
+        ["node", str(NODE_DRIVER), str(NODE_PREFIX), str(n), str(window), *map(str, files)],
         capture_output=True,
         text=True,
         check=True,
@@ -78,6 +86,7 @@ def node_ns_per_call(files: list[Path], n: int) -> dict[str, dict[str, object]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=20000, help="calls per timing (default 20000)")
+    parser.add_argument("--window", type=int, default=100, help="calls per timed window (default 100)")
     args = parser.parse_args()
     if not VECTORS.is_dir():
         print(f"{VECTORS} is absent: the benchmark needs the real captures", file=sys.stderr)
@@ -92,21 +101,24 @@ def main() -> int:
             path = Path(tmp) / f"case{i}.bin"
             path.write_bytes(data)
             files.append(path)
-        node = node_ns_per_call(files, args.n)
-        node_sdk20 = node_ns_per_call([VECTORS / "navdata_full_sdk20.bin"], 10)
-        print(f"{'packet':<22} {'python ns/call':>15} {'node ns/call':>13} {'python/node':>12}")
+        node = node_ns_per_call(files, args.n, args.window)
+        node_sdk20 = node_ns_per_call([VECTORS / "navdata_full_sdk20.bin"], 10, args.window)
+        print(f"{args.n} calls in windows of {args.window}: best window (median window)")
+        print(f"{'packet':<22} {'python ns/call':>18} {'node ns/call':>18} {'python/node':>12}")
         for (label, data), path in zip(cases.items(), files, strict=True):
-            py = python_ns_per_call(data, args.n)
+            py, py_median = python_ns_per_call(data, args.n, args.window)
             res = node.get(str(path), {})
-            ns = res.get("ns_per_call")
-            if isinstance(ns, (int, float)):
-                print(f"{label:<22} {py:>15.0f} {ns:>13.0f} {py / ns:>12.2f}")
+            ns, ns_median = res.get("ns_per_call"), res.get("median_ns_per_call")
+            py_text = f"{py:.0f} ({py_median:.0f})"
+            if isinstance(ns, (int, float)) and isinstance(ns_median, (int, float)):
+                node_text = f"{ns:.0f} ({ns_median:.0f})"
+                print(f"{label:<22} {py_text:>18} {node_text:>18} {py / ns:>12.2f}")
             else:
-                print(f"{label:<22} {py:>15.0f} {'n/a':>13} {res.get('error', ''):>12}")
+                print(f"{label:<22} {py_text:>18} {'n/a':>18} {res.get('error', ''):>12}")
     for result in node_sdk20.values():
         if "error" in result:
             print(f"node-ar-drone on navdata_full_sdk20.bin (12-byte tag 27): throws {result['error']!r}")
-    py_sdk20 = python_ns_per_call((VECTORS / "navdata_full_sdk20.bin").read_bytes(), args.n)
+    py_sdk20, _ = python_ns_per_call((VECTORS / "navdata_full_sdk20.bin").read_bytes(), args.n, args.window)
     print(f"python on navdata_full_sdk20.bin (12-byte tag 27): {py_sdk20:.0f} ns/call")
     return 0
 

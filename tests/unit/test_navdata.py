@@ -478,3 +478,148 @@ def test_demo_roundtrip_through_si_units(wire: tuple[Any, ...]) -> None:
     assert encode_navdata(nav.state, nav.sequence, [nav.demo], nav.vision_flag) == packet
     assert decode_navdata(encode_demo_packet(0, 1, nav.demo)).demo == nav.demo
     assert replace(nav.demo) == nav.demo  # a decoded Demo is also a valid constructed one
+
+
+# --- the checksum and the per-layout decoders ----------------------------------------------------
+
+
+def test_checksum_is_the_exact_byte_sum_beyond_adler32s_modulus() -> None:
+    # adler32's low half is a sum modulo 65521: the chunked method must not wrap. 3000 bytes of
+    # 0xFF sum to 765000 = 11 * 65521 + 44269; the packet's checksum option must carry that.
+    packet = encode_navdata(0, 1, [RawOption(4000, b"\xff" * 3000)])
+    body_sum = sum(packet[:-8])
+    assert body_sum > 11 * 65521
+    assert checksum_of(packet, len(packet) - 8) == body_sum
+    assert struct.unpack_from("<I", packet, len(packet) - 4)[0] == body_sum
+    nd._clear_layout_cache()
+    for _ in range(3):  # the walk, the walk that compiles the layout, the compiled decoder
+        nav = decode_navdata(packet)
+        assert nav.checksum == body_sum and nav.checksum_ok
+    assert len(packet) in nd._FAST_BY_LENGTH
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=3000), st.integers(0, 3000))
+def test_checksum_of_matches_sum(data: bytes, end: int) -> None:
+    end = min(end, len(data))
+    assert checksum_of(data, end) == sum(data[:end])
+    assert checksum_of(bytearray(data)) == checksum_of(memoryview(data)) == sum(data)
+
+
+def _decode_thrice(data: bytes | bytearray, verify: bool = True) -> list[object]:
+    """What the walk, the compiling walk and the compiled decoder make of ``data``."""
+    nd._clear_layout_cache()
+    out: list[object] = []
+    for _ in range(3):
+        try:
+            out.append(decode_navdata(data, verify_checksum=verify))
+        except NavdataError as exc:
+            out.append((type(exc), str(exc)))
+    return out
+
+
+def _same(results: list[object]) -> None:
+    first = results[0]
+    for other in results[1:]:
+        assert type(other) is type(first)
+        assert repr(other) == repr(first)  # NaN-safe, and sees dict order and option types
+        if isinstance(first, Navdata):
+            assert isinstance(other, Navdata)
+            for name, option in first.options.items():
+                again = other.options[name]
+                assert type(again) is type(option)
+                assert list(vars(again)) == [f.name for f in fields(again)]  # type: ignore[arg-type]
+            assert list(vars(other)) == [f.name for f in fields(Navdata)]
+
+
+def test_compiled_decoders_agree_with_the_walk_on_the_captures(
+    full: bytes, demo_pkt: bytes, boot: bytes
+) -> None:
+    for data in (full, demo_pkt, boot, boot + b"\x01\x02"):
+        results = _decode_thrice(data)
+        assert len(data) in nd._FAST_BY_LENGTH
+        _same(results)
+        assert results[0] == decode_navdata(data)
+
+
+def test_compiled_decoder_still_checks_magic_and_checksum(demo_pkt: bytes) -> None:
+    _decode_thrice(demo_pkt)
+    assert len(demo_pkt) in nd._FAST_BY_LENGTH
+    bad_sum = bytearray(demo_pkt)
+    bad_sum[100] ^= 0x40
+    with pytest.raises(ChecksumError, match="mismatch"):
+        decode_navdata(bad_sum)
+    nav = decode_navdata(bad_sum, verify_checksum=False)
+    assert not nav.checksum_ok and nav.checksum == 9187
+    bad_magic = bytearray(demo_pkt)
+    bad_magic[0] ^= 0x10  # (0x01 would make the valid differential magic)
+    with pytest.raises(NavdataError, match="magic"):
+        decode_navdata(bad_magic)
+    # Same length, other layout (vision_detect's tag rewritten to an unknown one): the walk decides.
+    other = bytearray(demo_pkt)
+    struct.pack_into("<H", other, 16 + 148, 5000)
+    other[-4:] = struct.pack("<I", sum(other[:-8]))
+    nav = decode_navdata(other)
+    assert nav.options == {"demo": decode_navdata(demo_pkt).options["demo"]}
+    assert nav.unknown_options == {5000: bytes(other[16 + 148 + 4 : 16 + 148 + 328])}
+    assert nav.short_options == 0
+    assert decode_navdata(demo_pkt).options["vision_detect"] == VisionDetect()
+
+
+def test_a_decoded_option_is_an_ordinary_instance(full: bytes) -> None:
+    import copy
+    import pickle
+
+    _decode_thrice(full)
+    nav = decode_navdata(full)  # compiled
+    for option in nav.options.values():
+        rebuilt = type(option)(**{f.name: getattr(option, f.name) for f in fields(option)})  # type: ignore[arg-type]
+        assert option == rebuilt and hash(option) == hash(rebuilt) and repr(option) == repr(rebuilt)
+        assert pickle.loads(pickle.dumps(option)) == option and copy.copy(option) == option
+        assert replace(option) == option  # type: ignore[type-var]
+        with pytest.raises(AttributeError):
+            option.x = 1  # type: ignore[attr-defined]
+    assert pickle.loads(pickle.dumps(nav)) == nav
+
+
+def test_layout_cache_is_bounded() -> None:
+    nd._clear_layout_cache()
+    for i in range(nd._MAX_COMPILED_LAYOUTS + 5):
+        packet = encode_navdata(0, 1, [RawOption(100 + i, bytes(i))])
+        decode_navdata(packet)
+        assert decode_navdata(packet).unknown_options == {100 + i: bytes(i)}
+        assert decode_navdata(packet).unknown_options == {100 + i: bytes(i)}
+    assert len(nd._FAST_BY_LAYOUT) <= nd._MAX_COMPILED_LAYOUTS
+    assert len(nd._FAST_BY_LENGTH) <= nd._MAX_COMPILED_LAYOUTS
+    for i in range(nd._MAX_SEEN_LAYOUTS + 5):
+        decode_navdata(encode_navdata(0, 1, [RawOption(200, bytes(i))]))
+    assert len(nd._SEEN_LAYOUTS) <= nd._MAX_SEEN_LAYOUTS
+
+
+_RAW = st.builds(RawOption, st.integers(30, 0xFFFE), st.binary(max_size=40))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(_ANY_OPTION, _TIME, _RAW), max_size=6), st.binary(max_size=6), st.booleans())
+def test_compiled_decoders_agree_with_the_walk(options: list[Any], trailing: bytes, corrupt: bool) -> None:
+    packet = bytearray(encode_navdata(0x4F8000D0, 7, options) + trailing)
+    if corrupt:
+        packet[16 if len(packet) == 24 + len(trailing) else 20] ^= 0x01
+    for verify in (True, False):
+        _same(_decode_thrice(packet, verify))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.sampled_from([o for o in (Pwm(motor1=3), Magneto(mx=2), WindSpeed(state_x1=1.5),
+                                            Gps(nbsat=4), Zimmu3000(vzfind=2.0), Time(seconds=3))]),
+                min_size=1, max_size=5),
+       st.lists(st.integers(0, 24), min_size=5, max_size=5))  # fmt: skip
+def test_compiled_decoders_agree_on_grown_and_short_options(options: list[Any], growth: list[int]) -> None:
+    body = struct.pack("<IIII", 0x55667788, 0, 5, 1)
+    for option, extra in zip(options, growth, strict=False):
+        encoded = encode_option(option)
+        if extra % 3 == 0 and len(encoded) > 8:  # cut short: kept raw
+            body += struct.pack("<HH", encoded[0], len(encoded) - 4) + encoded[4:-4]
+        else:
+            body += _grown(option, bytes(range(extra)))
+    _same(_decode_thrice(_with_checksum(body)))

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ardrone_proto import navdata as nd
 from ardrone_proto.errors import NavdataError
 from ardrone_proto.navdata import Navdata, decode_navdata, navdata_to_json
 
@@ -44,19 +45,23 @@ def _fix_checksum(data: bytearray) -> bytes:
     return bytes(data)
 
 
+def _outcome(data: bytes, verify: bool) -> object:
+    try:
+        nav = decode_navdata(data, verify_checksum=verify)
+    except NavdataError as exc:
+        return (type(exc), str(exc))
+    assert isinstance(nav, Navdata)
+    navdata_to_json(nav)  # and whatever decoded can be shown
+    return nav
+
+
 def _check(data: bytes) -> None:
-    try:
-        nav = decode_navdata(data)
-    except NavdataError:
-        pass
-    else:
-        assert isinstance(nav, Navdata)
-        navdata_to_json(nav)  # and whatever decoded can be shown
-    try:
-        nav = decode_navdata(data, verify_checksum=False)
-    except NavdataError:
-        return
-    navdata_to_json(nav)
+    # Three times each: the walk, the walk that compiles the layout (from its second sighting),
+    # then the compiled decoder; all must agree (repr is NaN-safe and sees option types and order).
+    nd._clear_layout_cache()
+    for verify in (True, False):
+        outcomes = [repr(_outcome(data, verify)) for _ in range(3)]
+        assert outcomes[1:] == outcomes[:2]
 
 
 @settings(max_examples=300, deadline=None)
