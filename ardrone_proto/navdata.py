@@ -15,7 +15,7 @@ are kept as raw bytes; a size below 4 or an option running past the end is a ``N
 walker always advances by at least 4 bytes, so it cannot loop.
 
 Speed: a drone repeats one option layout, so from its second sighting a layout gets a decoder
-generated for it (one struct for the whole packet, dataclasses built from the flat tuple), checked
+generated for it (one struct for the whole packet, dataclasses built from its values), checked
 against each packet's option headers before use; every call still decodes all of its bytes.
 
 Option dataclasses keep the wire values and the SDK field names (``alim3V3``, ``est_bias_PWM``...
@@ -1306,13 +1306,14 @@ def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
 # visits; everything else (header words, payloads, checksum) is read fresh from the bytes. So for
 # one (length, layout) the walk always takes the same path, and a decoder compiled for it can read
 # the whole packet with ONE struct (option headers included) and build every dataclass from the
-# flat tuple by index. Before trusting a compiled decoder for a packet of its length, the option
-# headers it unpacked are compared with the layout's: any difference falls back to the walk.
+# unpacked values (locals ``v0``, ``v1``...). Before a compiled decoder is trusted with a packet of
+# its length, the option headers it unpacked are compared with the layout's: any difference falls
+# back to the walk.
 # ---------------------------------------------------------------------------------------------
 
 _FastDecoder = Callable[[_Buffer, bool], "Navdata | None"]
-# How one field is read from the flat tuple ``v``: an index, a slice (an array), row slices (an
-# array of arrays) or a Python expression over ``v`` (the SI conversions of Demo, Time's bits).
+# How one field is read from the unpacked values ``v<i>``: an index, a slice (an array), row slices
+# (an array of arrays) or a Python expression over them (the SI conversions of Demo, Time's bits).
 _FieldRead = int | slice | tuple[slice, ...] | str
 _FieldReads = Callable[[int], list[tuple[str, _FieldRead]]]
 # (option name, known size, dataclass, struct codes of the known prefix, value count, field reads)
@@ -1388,7 +1389,7 @@ def _layout_reads(layout: _Layout) -> _FieldReads:
 
 
 def _demo_reads(base: int) -> list[tuple[str, _FieldRead]]:
-    """What :func:`_decode_demo` computes, on the flat tuple ``v`` from index ``base``."""
+    """What :func:`_decode_demo` computes, on the unpacked values from ``v<base>`` on."""
     to_rad = f"* {_MDEG_TO_RAD!r}"  # repr round-trips: the same float as the constant
 
     def at(k: int) -> str:
@@ -1431,7 +1432,7 @@ def _field_lines(reads: list[tuple[str, _FieldRead]], target: str) -> list[str]:
     """Statements setting the attributes of ``target`` in field order, from the locals ``v<i>``.
 
     Arrays are tuple displays of those locals: building a small tuple from locals costs a few
-    times less than slicing it out of the flat tuple.
+    times less than slicing it out of the unpacked tuple.
     """
     lines: list[str] = []
     for fname, read in reads:
@@ -1475,10 +1476,10 @@ if [(e[0], e[1]) for e in _FAST_TABLE] != [(e[0], e[1]) for e in _DECODE_TABLE]:
 def _layout_source(n: int, layout: tuple[tuple[int, int], ...]) -> tuple[str, dict[str, Any]]:
     """The source of the decoder of one (length, layout), mirroring :func:`_decode_walking` step by step.
 
-    The generated function unpacks the whole packet with one struct: header, then per option its
-    tag and size, the known prefix of its payload and a pad over any growth
-    (or the payload as ``Ns`` bytes when it is kept raw), then the checksum. It returns None when
-    the option headers of the packet are not those of ``layout``, so that the walk decides.
+    The generated function unpacks the whole packet with one struct into locals: header, then per
+    option its tag and size, the known prefix of its payload and a pad over any growth (or the
+    payload as ``Ns`` bytes when it is kept raw), then the checksum. It returns None when the option
+    headers of the packet are not those of ``layout``, so that the walk decides.
     """
     codes = ["<IIII"]
     header_indices: list[int] = []
@@ -1497,7 +1498,7 @@ def _layout_source(n: int, layout: tuple[tuple[int, int], ...]) -> tuple[str, di
         "ChecksumError": ChecksumError,
     }
     short = 0
-    index = 4  # next value in the flat tuple
+    index = 4  # next unpacked value
     pos = NAVDATA_HEADER_SIZE
     cks_index = -1
     cks_pos = -1
