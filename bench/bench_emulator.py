@@ -3,7 +3,9 @@
 Run: ``.venv/bin/python bench/bench_emulator.py [--seconds 20] [--model physical]``.
 Prints ratios against baselines measured in the same run (the bare physics loop, demo mode, and
 full navdata built by the codec, ``encode_navdata`` for every option of every packet, as the
-emulator did before its template-and-patch packet builder).
+emulator did before its template-and-patch packet builder). The bare loop steps the model with
+the very inputs the emulated flight gave it (take-off, then hover), recorded in an untimed run
+of the same script, so that both integrate the same flight and differ only by the emulator.
 Targets: lockstep full-navdata RTF >= 100x; real-time navdata period jitter p99 < 2 ms.
 """
 
@@ -52,9 +54,26 @@ class CodecPathEmulator(Emulator):
 
 
 def lockstep(
-    model: str, seconds: float, setup: list[bytes], cls: type[Emulator] = Emulator
+    model: str,
+    seconds: float,
+    setup: list[bytes],
+    cls: type[Emulator] = Emulator,
+    record: list[VehicleInput] | None = None,
 ) -> tuple[float, int]:
+    """The scripted flight in lockstep: its real-time factor and the packets sent.
+
+    With ``record``, every input the emulator gives its model is appended to it (for the bare
+    baseline; the recording costs time, so such a run's speed is not a measurement).
+    """
     emu = cls(EmulatorConfig(model=model))  # type: ignore[arg-type]
+    if record is not None:
+        step = emu.model.step
+
+        def recording_step(dt: float, vinput: VehicleInput) -> None:
+            record.append(vinput)
+            step(dt, vinput)
+
+        emu.model.step = recording_step  # type: ignore[method-assign]
     emu.start(0.0)
     emu.receive(5554, b"\x01", CLIENT, 0.0)
     for data in setup:
@@ -73,16 +92,22 @@ def lockstep(
     return seconds / (time.perf_counter() - t0), packets
 
 
-def bare_physics(model: str, seconds: float) -> float:
+def flight_inputs(model: str, seconds: float, setup: list[bytes]) -> list[VehicleInput]:
+    """The model inputs of :func:`lockstep`'s flight, one per 5 ms physics step."""
+    inputs: list[VehicleInput] = []
+    lockstep(model, seconds, setup, record=inputs)
+    return inputs
+
+
+def bare_physics(model: str, inputs: list[VehicleInput]) -> float:
+    """The model alone (step + sensor read at 200 Hz) flying ``inputs``: its real-time factor."""
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
     m = emu.model
-    vin = VehicleInput(0.0, 0.0, 0.5, 0.0, hover=False, motors_on=True)
-    steps = round(seconds / 0.005)
     t0 = time.perf_counter()
-    for _ in range(steps):
+    for vin in inputs:
         m.step(0.005, vin)
         m.sensors()
-    return seconds / (time.perf_counter() - t0)
+    return len(inputs) * 0.005 / (time.perf_counter() - t0)
 
 
 def realtime_jitter(model: str, seconds: float) -> tuple[list[float], int]:
@@ -135,12 +160,12 @@ def main() -> None:
     ap.add_argument("--model", default="physical", choices=("physical", "simplified"))
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket run")
     a = ap.parse_args()
-    bare = bare_physics(a.model, a.seconds)
+    bare = bare_physics(a.model, flight_inputs(a.model, a.seconds, FULL))
     demo, n_demo = lockstep(a.model, a.seconds, DEMO)
     full, n_full = lockstep(a.model, a.seconds, FULL)
     codec, _ = lockstep(a.model, a.seconds, FULL, CodecPathEmulator)
     print(f"model {a.model}, {a.seconds:.0f} s simulated per run")
-    print(f"bare physics loop (200 Hz)      RTF {bare:8.1f}x")
+    print(f"bare physics loop (200 Hz)      RTF {bare:8.1f}x  (same inputs as the emulated flight)")
     print(f"emulator, demo navdata 15 Hz    RTF {demo:8.1f}x  ({n_demo} packets)  {demo / bare:.2f} of bare")
     print(
         f"emulator, full navdata 200 Hz   RTF {full:8.1f}x  ({n_full} packets)  {full / bare:.2f} of bare,"

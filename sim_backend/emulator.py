@@ -43,7 +43,7 @@ from typing import Any, Literal
 from ardrone_proto import navdata as nav
 from ardrone_proto.constants import AT_PORT, NAVDATA_CKS_SIZE, NAVDATA_CKS_TAG, NAVDATA_PORT, NavdataTag
 from sim_backend.faults import FaultConfig, FaultyLink
-from sim_backend.firmware import Firmware, FirmwareConfig, NavdataMode, VehicleFeedback
+from sim_backend.firmware import Firmware, FirmwareConfig, NavdataMode
 from sim_backend.models.common import SensorReadings, TruthState, VehicleInput, VehicleLimits, VehicleModel
 from sim_backend.motive import FakeMotive, MotiveConfig, TruthPose
 
@@ -191,6 +191,11 @@ class Emulator:
         self.packets_built = 0
         self._packet_builder: NavdataPacketBuilder | None = None
         self._vin_memo: dict[VehicleInput, VehicleInput] = {}
+        self._last_wire: VehicleInput | None = None  # the last firmware input and its conversion
+        self._last_vin = self._vinput
+        # roll and pitch for the firmware without building a TruthState, if the model offers it.
+        attitude = getattr(model, "attitude", None)
+        self._attitude: Callable[[], tuple[float, float]] | None = attitude if callable(attitude) else None
 
     # --- time -----------------------------------------------------------------------------
 
@@ -242,34 +247,40 @@ class Emulator:
     def _do_tick(self, t: float) -> None:
         fw = self.firmware
         model = self.model
-        sensors = model.sensors()
-        truth = model.truth()
-        feedback = VehicleFeedback(
-            altitude_m=sensors.altitude_m,
-            landed=model.landed,
-            battery_percent=model.battery_percent,
-            roll_rad=truth.roll_rad,
-            pitch_rad=truth.pitch_rad,
-        )
-        wire = fw.step(t, feedback)
+        altitude_m = model.sensors().altitude_m
+        attitude = self._attitude
+        if attitude is None:
+            truth = model.truth()
+            roll_rad, pitch_rad = truth.roll_rad, truth.pitch_rad
+        else:
+            roll_rad, pitch_rad = attitude()
+        # Firmware.step(t, VehicleFeedback(...)) without building the feedback object.
+        wire = fw.step_values(t, altitude_m, model.landed, model.battery_percent, roll_rad, pitch_rad)
         limits = fw.take_limits_change()
         if limits is not None:
             _apply_limits(model, limits)
         # SDK senses -> model senses (module docstring). The firmware repeats the same input for
-        # long stretches, so the converted one is memoised (VehicleInput is frozen and hashable).
-        vin = self._vin_memo.get(wire)
-        if vin is None:
-            vin = VehicleInput(
-                roll=-wire.roll,
-                pitch=wire.pitch,
-                gaz=wire.gaz,
-                yaw=-wire.yaw,
-                hover=wire.hover,
-                motors_on=wire.motors_on,
-            )
-            if len(self._vin_memo) > 1024:
-                self._vin_memo.clear()
-            self._vin_memo[wire] = vin
+        # long stretches (and then hands out the same object), so the converted one is memoised
+        # (VehicleInput is frozen and hashable); the last one is kept apart, found by identity.
+        if wire is self._last_wire:
+            vin = self._last_vin
+        else:
+            memo = self._vin_memo.get(wire)
+            if memo is None:
+                memo = VehicleInput(
+                    roll=-wire.roll,
+                    pitch=wire.pitch,
+                    gaz=wire.gaz,
+                    yaw=-wire.yaw,
+                    hover=wire.hover,
+                    motors_on=wire.motors_on,
+                )
+                if len(self._vin_memo) > 1024:
+                    self._vin_memo.clear()
+                self._vin_memo[wire] = memo
+            vin = memo
+            self._last_wire = wire
+            self._last_vin = vin
         self._vinput = vin
         model.step(self._dt, vin)
         self._tick += 1
@@ -356,7 +367,7 @@ class Emulator:
         fw = self.firmware
         self._sequence += 1
         self.packets_built += 1
-        state = int(fw.state)
+        state = fw.state_word
         if fw.navdata_mode is NavdataMode.BOOTSTRAP:
             return nav.encode_bootstrap(state, self._sequence)
         mask = fw.navdata_options

@@ -86,6 +86,25 @@ _AIRBORNE = frozenset(
 _MOTORS_ON = _AIRBORNE | {CtrlState.TRANS_LANDING}
 _DEFAULT_IDS = "00000000"
 
+# The state word's bits as plain ints: :attr:`Firmware.state_word` runs for every navdata packet
+# and IntFlag arithmetic costs about a microsecond per operation.
+_S_IDLE = int(IDLE_STATE)
+_S_FLY = int(ArdroneState.FLY)
+_S_START = int(ArdroneState.USER_FEEDBACK_START)
+_S_COMMAND = int(ArdroneState.COMMAND)
+_S_BOOTSTRAP_SET = int(ArdroneState.NAVDATA_BOOTSTRAP | ArdroneState.NAVDATA_DEMO)
+_S_BOOTSTRAP_CLEAR = int(ArdroneState.CAMERA)
+_S_DEMO = int(ArdroneState.NAVDATA_DEMO)
+_S_COM_LOST = int(ArdroneState.COM_LOST)
+_S_VBAT_LOW = int(ArdroneState.VBAT_LOW)
+_S_ANGLES = int(ArdroneState.ANGLES_OUT_OF_RANGE)
+_S_WATCHDOG = int(ArdroneState.COM_WATCHDOG)
+_S_EMERGENCY = int(ArdroneState.EMERGENCY)
+
+# Keys of the memoised constant vehicle inputs (Firmware._vehicle_input).
+_VI_OFF, _VI_TAKEOFF, _VI_LANDING, _VI_CALIB, _VI_HOVER = range(5)
+_VI_PCMD_MEMO_MAX = 256
+
 
 @dataclass(frozen=True)
 class FirmwareConfig:
@@ -153,6 +172,8 @@ class ConfigStore:
         }
         for key, value in (overrides or {}).items():
             self._values[key] = self._canonical(key, value)
+        # Bumped by every change: values derived from the store are cached against it.
+        self.version = 0
 
     @staticmethod
     def _canonical(key: str, text: str) -> str:
@@ -181,6 +202,7 @@ class ConfigStore:
             self._values[key] = self._canonical(key, text)
         except (ConfigTextError, ValueError):
             return False
+        self.version += 1
         return True
 
     def dump(self) -> bytes:
@@ -234,6 +256,14 @@ class Firmware:
         self._ids_pending = False  # a CONFIG_IDS with the current ids just came
         self._control_out: list[bytes] = []
         self._limits_dirty = True
+        # Derived from the store, valid while store.version is the recorded one (-1: never).
+        self._limits_cache: VehicleLimits | None = None
+        self._limits_version = -1
+        self._options_cache = NAVDATA_OPTION_DEMO_MASK
+        self._options_version = -1
+        # Vehicle inputs repeat for long stretches: built once (validated) and handed out again.
+        self._vi_const: dict[int, VehicleInput] = {}
+        self._vi_pcmd: dict[tuple[str, bool], VehicleInput] = {}
         self._c = dict.fromkeys(
             (
                 "datagrams",
@@ -327,70 +357,125 @@ class Firmware:
 
     def step(self, now: float, feedback: VehicleFeedback) -> VehicleInput:
         """Advance timers and transitions to ``now`` given the vehicle's state; the model's input."""
+        return self.step_values(
+            now,
+            feedback.altitude_m,
+            feedback.landed,
+            feedback.battery_percent,
+            feedback.roll_rad,
+            feedback.pitch_rad,
+        )
+
+    def step_values(
+        self,
+        now: float,
+        altitude_m: float,
+        landed: bool,
+        battery_percent: float,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
+    ) -> VehicleInput:
+        """:meth:`step` with the :class:`VehicleFeedback` fields as arguments (the emulator's tick).
+
+        The returned input is shared while it stays the same (it is frozen).
+        """
         cfg = self.config
-        self._battery = feedback.battery_percent
-        idle = math.inf if self._last_at is None else now - self._last_at
-        if self._last_at is not None:
+        self._battery = battery_percent
+        last_at = self._last_at
+        if last_at is not None:
+            idle = now - last_at
             self._watchdog = idle > cfg.watchdog_s
-        if self._last_at is not None and idle > cfg.link_loss_s and not self._link_lost:
-            self._link_lost = True
-            self._c["link_losses"] += 1
-            self._last_seq = None  # "reset every time a client disconnects from the AT port"
-            self.streaming = False  # stops all communication until the client re-triggers
-            if self.major in (CtrlState.HOVERING, CtrlState.FLYING):
-                self._set_state(CtrlState.HOVERING, HoveringMinor.LOST_COM, now)
+            if idle > cfg.link_loss_s and not self._link_lost:
+                self._link_lost = True
+                self._c["link_losses"] += 1
+                self._last_seq = None  # "reset every time a client disconnects from the AT port"
+                self.streaming = False  # stops all communication until the client re-triggers
+                if self.major in (CtrlState.HOVERING, CtrlState.FLYING):
+                    self._set_state(CtrlState.HOVERING, HoveringMinor.LOST_COM, now)
         if self._watchdog and self.major == CtrlState.FLYING:
             self._pcmd = None
             self._set_state(CtrlState.HOVERING, HoveringMinor.OK, now)
-        angles_bad = max(abs(feedback.roll_rad), abs(feedback.pitch_rad)) > cfg.angles_out_of_range_rad
-        if angles_bad and self.major in _MOTORS_ON and not self.emergency:
-            self._angles_bad = True
-            self._enter_emergency(now)
-        elif not angles_bad:
+        # max(|roll|, |pitch|) with max()'s own rule (the first wins unless the second is larger).
+        a_roll = abs(roll_rad)
+        a_pitch = abs(pitch_rad)
+        angles_bad = (a_pitch if a_pitch > a_roll else a_roll) > cfg.angles_out_of_range_rad
+        if angles_bad:
+            if self.major in _MOTORS_ON and not self.emergency:
+                self._angles_bad = True
+                self._enter_emergency(now)
+        else:
             self._angles_bad = False
+        major = self.major
         if (
-            self.major in _AIRBORNE
-            and self._battery <= cfg.vbat_critical_percent
-            and self.major != CtrlState.TRANS_LANDING
+            major in _AIRBORNE
+            and battery_percent <= cfg.vbat_critical_percent
+            and major != CtrlState.TRANS_LANDING
         ):
             self._start_release_needed = True  # a held start bit must not take off again
             self._set_state(CtrlState.TRANS_LANDING, 0, now)
-        if self.major == CtrlState.TRANS_TAKEOFF:
-            if self.minor == TakeoffMinor.GROUND and not feedback.landed:
+            major = self.major
+        if major == CtrlState.TRANS_TAKEOFF:
+            if self.minor == TakeoffMinor.GROUND and not landed:
                 self.minor = TakeoffMinor.AUTO
-            reached = feedback.altitude_m >= cfg.takeoff_altitude_m
+            reached = altitude_m >= cfg.takeoff_altitude_m
             if reached or now - self._phase_start > cfg.takeoff_timeout_s:
                 self._set_state(CtrlState.HOVERING, HoveringMinor.OK, now)
-        elif self.major == CtrlState.TRANS_LANDING and feedback.landed:
+        elif major == CtrlState.TRANS_LANDING and landed:
             self._set_state(CtrlState.LANDED, 0, now)
         if self._calib_until is not None and now >= self._calib_until:
             self._calib_until = None
             if self.major == CtrlState.HOVERING and self.minor == HoveringMinor.MAGNETO_CALIB:
                 self.minor = HoveringMinor.OK
-        return self._vehicle_input(feedback)
+        return self._vehicle_input(altitude_m)
 
-    def _vehicle_input(self, feedback: VehicleFeedback) -> VehicleInput:
+    def _vehicle_input(self, altitude_m: float) -> VehicleInput:
         major = self.major
         if self.emergency or major not in _MOTORS_ON:
+            key = _VI_OFF
+        elif major == CtrlState.TRANS_TAKEOFF:
+            key = _VI_TAKEOFF
+        elif major == CtrlState.TRANS_LANDING:
+            key = _VI_LANDING
+        elif major == CtrlState.HOVERING:
+            key = _VI_CALIB if self.minor == HoveringMinor.MAGNETO_CALIB else _VI_HOVER
+        elif self._pcmd is None:
+            key = _VI_HOVER
+        else:
+            return self._pcmd_input(self._pcmd, altitude_m)
+        vi = self._vi_const.get(key)
+        if vi is None:
+            vi = self._vi_const[key] = self._constant_input(key)
+        return vi
+
+    def _constant_input(self, key: int) -> VehicleInput:
+        cfg = self.config
+        if key == _VI_OFF:
             return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=False, motors_on=False)
-        if major == CtrlState.TRANS_TAKEOFF:
-            return VehicleInput(0.0, 0.0, self.config.takeoff_gaz, 0.0, hover=False, motors_on=True)
-        if major == CtrlState.TRANS_LANDING:
-            return VehicleInput(0.0, 0.0, self.config.landing_gaz, 0.0, hover=False, motors_on=True)
-        if major == CtrlState.HOVERING:
-            if self.minor == HoveringMinor.MAGNETO_CALIB:
-                return VehicleInput(0.0, 0.0, 0.0, self.config.calib_yaw, hover=False, motors_on=True)
-            return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=True, motors_on=True)
-        pcmd = self._pcmd
-        if pcmd is None:
-            return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=True, motors_on=True)
-        gaz = pcmd.gaz
-        if gaz > 0 and feedback.altitude_m >= self.limits.altitude_max_m:
-            gaz = 0.0  # control:altitude_max caps the climb
-        yaw = pcmd.yaw
-        if pcmd.flag & PcmdFlag.COMBINED_YAW:
-            yaw = max(-1.0, min(1.0, yaw + pcmd.roll))  # roll also yaws, like an aeroplane
-        return VehicleInput(pcmd.roll, pcmd.pitch, gaz, yaw, hover=False, motors_on=True)
+        if key == _VI_TAKEOFF:
+            return VehicleInput(0.0, 0.0, cfg.takeoff_gaz, 0.0, hover=False, motors_on=True)
+        if key == _VI_LANDING:
+            return VehicleInput(0.0, 0.0, cfg.landing_gaz, 0.0, hover=False, motors_on=True)
+        if key == _VI_CALIB:
+            return VehicleInput(0.0, 0.0, 0.0, cfg.calib_yaw, hover=False, motors_on=True)
+        return VehicleInput(0.0, 0.0, 0.0, 0.0, hover=True, motors_on=True)
+
+    def _pcmd_input(self, pcmd: Pcmd, altitude_m: float) -> VehicleInput:
+        """The input of a progressive PCMD, memoised on its wire values and the altitude cap."""
+        capped = pcmd.gaz > 0 and altitude_m >= self.limits.altitude_max_m
+        # The wire text is the exact float32 bit patterns of flag and values (the sign of a zero
+        # included), which is all the input depends on besides the cap.
+        key = (pcmd.wire_args(), capped)
+        vi = self._vi_pcmd.get(key)
+        if vi is None:
+            gaz = 0.0 if capped else pcmd.gaz  # control:altitude_max caps the climb
+            yaw = pcmd.yaw
+            if pcmd.flag & PcmdFlag.COMBINED_YAW:
+                yaw = max(-1.0, min(1.0, yaw + pcmd.roll))  # roll also yaws, like an aeroplane
+            vi = VehicleInput(pcmd.roll, pcmd.pitch, gaz, yaw, hover=False, motors_on=True)
+            if len(self._vi_pcmd) >= _VI_PCMD_MEMO_MAX:
+                self._vi_pcmd.clear()
+            self._vi_pcmd[key] = vi
+        return vi
 
     def next_deadline(self) -> float:
         """When the watchdog or the link loss will fire if nothing comes (``inf`` if neither)."""
@@ -407,28 +492,34 @@ class Firmware:
     @property
     def state(self) -> ArdroneState:
         """The navdata header's state word, every bit derived from the current state."""
-        s = IDLE_STATE
-        if self.major in _MOTORS_ON and not self.emergency:
-            s |= ArdroneState.FLY
-        if self._start_seen:
-            s |= ArdroneState.USER_FEEDBACK_START
-        if self._ack:
-            s |= ArdroneState.COMMAND
-        if self.navdata_mode is NavdataMode.BOOTSTRAP:
-            # The real bootstrap word 0x4F800C10 carries the demo bit too, not yet camera-ready.
-            s = (s & ~ArdroneState.CAMERA) | ArdroneState.NAVDATA_BOOTSTRAP | ArdroneState.NAVDATA_DEMO
-        elif self.navdata_mode is NavdataMode.DEMO:
-            s |= ArdroneState.NAVDATA_DEMO
-        if self._link_lost:
-            s |= ArdroneState.COM_LOST
-        if self._battery < self.config.vbat_low_percent:
-            s |= ArdroneState.VBAT_LOW
-        if self._angles_bad:
-            s |= ArdroneState.ANGLES_OUT_OF_RANGE
-        if self._watchdog:
-            s |= ArdroneState.COM_WATCHDOG
+        return ArdroneState(self.state_word)
+
+    @property
+    def state_word(self) -> int:
+        """:attr:`state` as a plain int (what the navdata header carries; cheap, per packet)."""
+        s = _S_IDLE
         if self.emergency:
-            s |= ArdroneState.EMERGENCY
+            s |= _S_EMERGENCY
+        elif self.major in _MOTORS_ON:
+            s |= _S_FLY
+        if self._start_seen:
+            s |= _S_START
+        if self._ack:
+            s |= _S_COMMAND
+        mode = self.navdata_mode
+        if mode is NavdataMode.BOOTSTRAP:
+            # The real bootstrap word 0x4F800C10 carries the demo bit too, not yet camera-ready.
+            s = (s & ~_S_BOOTSTRAP_CLEAR) | _S_BOOTSTRAP_SET
+        elif mode is NavdataMode.DEMO:
+            s |= _S_DEMO
+        if self._link_lost:
+            s |= _S_COM_LOST
+        if self._battery < self.config.vbat_low_percent:
+            s |= _S_VBAT_LOW
+        if self._angles_bad:
+            s |= _S_ANGLES
+        if self._watchdog:
+            s |= _S_WATCHDOG
         return s
 
     @property
@@ -439,20 +530,31 @@ class Firmware:
     @property
     def navdata_options(self) -> int:
         """The ``general:navdata_options`` mask (which options a packet carries)."""
-        try:
-            return int(self.store.get("general:navdata_options"), 0)
-        except (KeyError, ValueError):
-            return NAVDATA_OPTION_DEMO_MASK
+        version = self.store.version
+        if version != self._options_version:
+            try:
+                self._options_cache = int(self.store.get("general:navdata_options"), 0)
+            except (KeyError, ValueError):
+                self._options_cache = NAVDATA_OPTION_DEMO_MASK
+            self._options_version = version
+        return self._options_cache
 
     @property
     def limits(self) -> VehicleLimits:
         """The configured control:* limits, in SI units, as the vehicle model takes them."""
-        return VehicleLimits(
-            euler_angle_max_rad=self._float("control:euler_angle_max"),
-            control_vz_max_mps=self._float("control:control_vz_max") / 1000.0,
-            control_yaw_radps=self._float("control:control_yaw"),
-            altitude_max_m=self._float("control:altitude_max") / 1000.0,
-        )
+        version = self.store.version
+        cached = self._limits_cache
+        if cached is None or version != self._limits_version:
+            # Built (and validated) again only after the store changed; raises like it always did.
+            cached = VehicleLimits(
+                euler_angle_max_rad=self._float("control:euler_angle_max"),
+                control_vz_max_mps=self._float("control:control_vz_max") / 1000.0,
+                control_yaw_radps=self._float("control:control_yaw"),
+                altitude_max_m=self._float("control:altitude_max") / 1000.0,
+            )
+            self._limits_cache = cached
+            self._limits_version = version
+        return cached
 
     def take_limits_change(self) -> VehicleLimits | None:
         """The new limits if a CONFIG changed them since the last call (for the model)."""

@@ -280,6 +280,8 @@ class PhysicalModel:
             params.gravity_mps2,
         )
         self._wind = (0.0, 0.0)
+        self._lag_dt = math.nan  # the step length of the cached motor-lag factor
+        self._lag_half = 0.0
         self.reset()
 
     # --- VehicleModel -------------------------------------------------------------------------
@@ -346,6 +348,11 @@ class PhysicalModel:
             r=s[_R],
         )
 
+    def attitude(self) -> tuple[float, float]:
+        """``(truth().roll_rad, truth().pitch_rad)`` without building the whole state (per tick)."""
+        s = self._s
+        return -s[_PHI], -s[_THETA]
+
     def sensors(self) -> SensorReadings:
         # Built on demand: the emulator reads navdata less often than it steps.
         if self._sensors is None:
@@ -358,33 +365,73 @@ class PhysicalModel:
         self._battery = drain_battery(self._battery, dt, vinput.motors_on, self.params.battery)
         w_cmd, lifting = self._control(dt, vinput)
         # Motor lag in closed form: w(t) = wc + (w0 - wc) exp(-t/tau), sampled at the RK4 nodes.
-        a_half = math.exp(-0.5 * dt / self.params.propulsion.motor_time_constant_s)
+        if dt != self._lag_dt:
+            self._lag_half = math.exp(-0.5 * dt / self.params.propulsion.motor_time_constant_s)
+            self._lag_dt = dt
+        a_half = self._lag_half
         a_full = a_half * a_half
-        w0 = self._w
+        w1, w2, w3, w4 = self._w
+        c1, c2, c3, c4 = w_cmd
         kt = self._kt
-        w_mid = [wc + (w - wc) * a_half for w, wc in zip(w0, w_cmd, strict=True)]
-        w_end = [wc + (w - wc) * a_full for w, wc in zip(w0, w_cmd, strict=True)]
-        t0 = [kt * w * w for w in w0]
-        tm = [kt * w * w for w in w_mid]
-        te = [kt * w * w for w in w_end]
-        self._w = w_end
+        # Unrolled over the four motors (same operations, in the same order, as element-wise lists).
+        m1 = c1 + (w1 - c1) * a_half
+        m2 = c2 + (w2 - c2) * a_half
+        m3 = c3 + (w3 - c3) * a_half
+        m4 = c4 + (w4 - c4) * a_half
+        e1 = c1 + (w1 - c1) * a_full
+        e2 = c2 + (w2 - c2) * a_full
+        e3 = c3 + (w3 - c3) * a_full
+        e4 = c4 + (w4 - c4) * a_full
+        self._w = [e1, e2, e3, e4]
 
         if self._on_ground and not lifting:
             self._pin_to_ground()
         else:
-            s = self._s
-            f = self._deriv
-            k1 = f(s, t0)
+            x, y, z, vx, vy, vz, phi, th, psi, p, q, r = self._s
+            f = self._accel
+            # RK4 over the 12 states; positions have the velocities as derivatives, which the
+            # stages carry anyway, so only the 9 others go through the derivative function.
+            tm1, tm2, tm3, tm4 = kt * m1 * m1, kt * m2 * m2, kt * m3 * m3, kt * m4 * m4
+            a1 = f(vx, vy, vz, phi, th, psi, p, q, r, kt * w1 * w1, kt * w2 * w2, kt * w3 * w3, kt * w4 * w4)
             h = 0.5 * dt
-            k2 = f([a + h * b for a, b in zip(s, k1, strict=True)], tm)
-            k3 = f([a + h * b for a, b in zip(s, k2, strict=True)], tm)
-            k4 = f([a + dt * b for a, b in zip(s, k3, strict=True)], te)
+            vx2, vy2, vz2 = vx + h * a1[0], vy + h * a1[1], vz + h * a1[2]
+            a2 = f(
+                vx2, vy2, vz2,
+                phi + h * a1[3], th + h * a1[4], psi + h * a1[5],
+                p + h * a1[6], q + h * a1[7], r + h * a1[8],
+                tm1, tm2, tm3, tm4,
+            )  # fmt: skip
+            vx3, vy3, vz3 = vx + h * a2[0], vy + h * a2[1], vz + h * a2[2]
+            a3 = f(
+                vx3, vy3, vz3,
+                phi + h * a2[3], th + h * a2[4], psi + h * a2[5],
+                p + h * a2[6], q + h * a2[7], r + h * a2[8],
+                tm1, tm2, tm3, tm4,
+            )  # fmt: skip
+            vx4, vy4, vz4 = vx + dt * a3[0], vy + dt * a3[1], vz + dt * a3[2]
+            a4 = f(
+                vx4, vy4, vz4,
+                phi + dt * a3[3], th + dt * a3[4], psi + dt * a3[5],
+                p + dt * a3[6], q + dt * a3[7], r + dt * a3[8],
+                kt * e1 * e1, kt * e2 * e2, kt * e3 * e3, kt * e4 * e4,
+            )  # fmt: skip
             d6 = dt / 6.0
+            z_new = z + d6 * (vz + 2.0 * (vz2 + vz3) + vz4)
             self._s = [
-                a + d6 * (b1 + 2.0 * (b2 + b3) + b4)
-                for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+                x + d6 * (vx + 2.0 * (vx2 + vx3) + vx4),
+                y + d6 * (vy + 2.0 * (vy2 + vy3) + vy4),
+                z_new,
+                vx + d6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0]),
+                vy + d6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1]),
+                vz + d6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2]),
+                phi + d6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3]),
+                th + d6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4]),
+                psi + d6 * (a1[5] + 2.0 * (a2[5] + a3[5]) + a4[5]),
+                p + d6 * (a1[6] + 2.0 * (a2[6] + a3[6]) + a4[6]),
+                q + d6 * (a1[7] + 2.0 * (a2[7] + a3[7]) + a4[7]),
+                r + d6 * (a1[8] + 2.0 * (a2[8] + a3[8]) + a4[8]),
             ]
-            if self._s[_Z] <= 0.0:
+            if z_new <= 0.0:
                 # Ground: no sinking; a touchdown stops the vehicle level (no bounce, no tipping).
                 self._pin_to_ground()
             else:
@@ -471,14 +518,17 @@ class PhysicalModel:
         tau_z = b.izz_kgm2 * alpha_z
         f4 = 0.25 * thrust
         yz = tau_z / (4.0 * self._km_over_kt)
-        thrusts = (
+        t_max, kt, sqrt = self._t_max, self._kt, math.sqrt
+        w_cmd = []
+        for t in (
             f4 - tau_y / l2 + yz,  # motor 1, +x
             f4 + tau_x / l2 - yz,  # motor 2, +y
             f4 + tau_y / l2 + yz,  # motor 3, -x
             f4 - tau_x / l2 - yz,  # motor 4, -y
-        )
-        t_max, kt = self._t_max, self._kt
-        w_cmd = [math.sqrt(min(t_max, max(0.0, t)) / kt) for t in thrusts]
+        ):
+            # min(t_max, max(0.0, t)) spelled out (the same value, NaN and signed zeros included).
+            t = t if t > 0.0 else 0.0
+            w_cmd.append(sqrt((t if t < t_max else t_max) / kt))
         return w_cmd, vz_ref > 0.0 or not self._on_ground
 
     def _reset_integrators(self) -> None:
@@ -487,11 +537,26 @@ class PhysicalModel:
         self._i_vz = 0.0
         self._i_hover = [0.0, 0.0]
 
-    def _deriv(self, s: list[float], thrusts: list[float]) -> list[float]:
-        """Eq. 1 (full Euler kinematics and Euler's equations) plus drag, for the RK4 stages."""
-        t1, t2, t3, t4 = thrusts
+    def _accel(
+        self,
+        vx: float,
+        vy: float,
+        vz: float,
+        phi: float,
+        theta: float,
+        psi: float,
+        p: float,
+        q: float,
+        r: float,
+        t1: float,
+        t2: float,
+        t3: float,
+        t4: float,
+    ) -> tuple[float, float, float, float, float, float, float, float, float]:
+        """Eq. 1 (full Euler kinematics and Euler's equations) plus drag: the derivatives of the
+        velocities, angles and rates for one RK4 stage (those of the positions are the velocities).
+        """
         m, ixx, iyy, izz, arm, km_over_kt, kx, ky, kz, g = self._consts
-        _x, _y, _z, vx, vy, vz, phi, theta, psi, p, q, r = s
         cos, sin = math.cos, math.sin
         cphi, sphi = cos(phi), sin(phi)
         cth, sth = cos(theta), sin(theta)
@@ -513,10 +578,7 @@ class PhysicalModel:
         fy += spsi * dhx + cpsi * dhy
         fz -= kz * speed * vz
         qs_rc = q * sphi + r * cphi
-        return [
-            vx,
-            vy,
-            vz,
+        return (
             fx / m,
             fy / m,
             fz / m - g,
@@ -526,7 +588,7 @@ class PhysicalModel:
             ((iyy - izz) * q * r + arm * (t2 - t4)) / ixx,
             ((izz - ixx) * p * r + arm * (t3 - t1)) / iyy,
             ((ixx - iyy) * p * q + km_over_kt * (t1 + t3 - t2 - t4)) / izz,
-        ]
+        )
 
     def _draw_sensors(self) -> None:
         noise = self.params.noise
