@@ -1,6 +1,8 @@
 # Controller profile "high_precision": smallest distance to the route
 # Schema: groundstation/control/controller.py (ControllerProfile). Tuned with the pure closed loop
-# (groundstation/control/closed_loop.py) on the design model configs/models/paper_fig6.yaml.
+# (groundstation/control/closed_loop.py); design model configs/models/paper_fig6.yaml.
+# Measured on cea2012 (simplified model, seeds 1/2/7): d_mean 0.020 m, d_max 0.086-0.089 m,
+# route 48.1 s (v_mean 1.18 m/s); square_short 0.021 / 0.085 m / 20.0 s.
 version: 1
 kind: controller
 name: high_precision

@@ -1,6 +1,8 @@
 # Controller profile "high_speed": shortest route time
 # Schema: groundstation/control/controller.py (ControllerProfile). Tuned with the pure closed loop
-# (groundstation/control/closed_loop.py) on the design model configs/models/paper_fig6.yaml.
+# (groundstation/control/closed_loop.py); design model configs/models/paper_fig6.yaml.
+# Measured on cea2012 (simplified model, seeds 1/2/7): d_mean 0.022 m, d_max 0.147-0.152 m,
+# route 41.0 s (v_mean 1.39 m/s); square_short 0.036 / 0.108 m / 16.4 s.
 version: 1
 kind: controller
 name: high_speed

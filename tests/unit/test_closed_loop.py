@@ -16,6 +16,7 @@ from groundstation.control.closed_loop import ClosedLoopConfig, ClosedLoopResult
 from groundstation.control.controller import MapKnots, TrajectoryController
 from groundstation.control.fsm import FsmState
 from groundstation.mission import REPO_ROOT, load_controller_profile, load_mission
+from sim_backend.models.physical import PhysicalModel, load_physical_params
 from sim_backend.models.simplified import load_simplified_params
 
 MODEL = load_simplified_params(REPO_ROOT / "configs" / "models" / "paper_fig6.yaml")
@@ -87,3 +88,13 @@ def test_profile_map_knots_override_the_design_map() -> None:
     assert ctrl.midlevel.map_x.inverse(2.0) == pytest.approx(-0.5)
     with pytest.raises(ValueError, match="increasing"):
         MapKnots((0.0, 0.0), (1.0, 2.0))
+
+
+def test_physical_profile_on_the_physical_model() -> None:
+    # The paper's third row: FSM and gains retuned for the physical model. Measured (seeds 1-3):
+    # 0.029 / 0.116-0.118 m / 38.5 s.
+    plant_params = load_physical_params(REPO_ROOT / "configs" / "drones" / "ardrone2_indoor.yaml")
+    profile = load_controller_profile("physical")
+    plant = PhysicalModel(plant_params, CEA.drone, seed=2)
+    result = fly(CEA, profile, MODEL, config=ClosedLoopConfig(seed=2, max_time_s=80.0), plant_model=plant)
+    _check(result, (0.035, 0.13, 39.5))
