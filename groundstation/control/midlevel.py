@@ -12,6 +12,11 @@ across the track is norm-limited to ``cross_speed_max_mps``, the along-track fee
 the planner allows, the sum clipped to the per-axis box limits); the map inverse works only on the
 monotonic (most linear) part of the map, scaled by ``linear_fraction``; the commands obey the 2D tilt
 saturation ``pitch^2 + roll^2 <= 1``; an optional first-order low-pass smooths them.
+
+Beyond Fig. 11: an acceleration feed-forward ``u += gain * T * a`` per body axis, with ``T`` the
+first-order equivalent lag of the axis's LTI block (``2 xi / wn - 1 / wz``) and ``a`` the FSM's
+planned (along-track or centripetal) acceleration, so both axes follow the plan together although
+the identified y axis is about four times slower than x (a diagonal leg would otherwise bend).
 """
 
 from __future__ import annotations
