@@ -7,6 +7,7 @@ once and a second key cuts the motors; Ctrl-C does the same; SIGTERM / SIGHUP la
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import sys
 from pathlib import Path
@@ -62,11 +63,26 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument(
+        "--navdata",
+        choices=("demo", "full"),
+        default="demo",
+        help="navdata mode: demo (15 Hz, the SDK default) or full (200 Hz)",
+    )
+    parser.add_argument(
+        "--no-log", action="store_true", help="do not write a flight log (default: out/flights/...)"
+    )
+    parser.add_argument(
         "--no-keys",
         action="store_true",
         help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
     )
     parser.set_defaults(func=run)
+
+
+def default_log_path(mission: Mission) -> Path:
+    """Every flight is logged: ``out/flights/<mission>-<UTC time>.mcap`` unless told otherwise."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
+    return Path("out") / "flights" / f"{mission.name}-{stamp}.mcap"
 
 
 def load_profile(path_or_name: str | Path) -> ControllerProfile:
@@ -78,7 +94,7 @@ def load_design_model(mission: Mission) -> SimplifiedParams:
     return load_simplified_params(mission.design_model_path())
 
 
-def sim_options_from_args(args: argparse.Namespace) -> SimOptions:
+def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = None) -> SimOptions:
     for name in ("loss", "delay_ms", "mocap_noise_m"):
         value = getattr(args, name)
         if not value >= 0:
@@ -86,9 +102,13 @@ def sim_options_from_args(args: argparse.Namespace) -> SimOptions:
     if args.loss >= 1:
         raise UserError(f"--loss: got {args.loss}, expected a rate below 1")
     faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
+    model_file = args.model_file
+    if model_file is None and args.model == "simplified" and mission is not None:
+        # Nominal case: the emulated drone is the mission's design model (the identified drone).
+        model_file = mission.design_model_path()
     return SimOptions(
         model=args.model,
-        model_file=args.model_file,
+        model_file=model_file,
         seed=args.seed,
         mocap_noise_std_m=args.mocap_noise_m,
         at_faults=faults,
@@ -101,11 +121,20 @@ def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     profile = load_profile(args.controller or mission.controller_path())
     design_model = load_design_model(mission)
-    backend = create_backend(args.backend, drone_ip=args.drone_ip, sim=sim_options_from_args(args))
+    backend = create_backend(
+        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
+    )
     operator = OperatorInput()
     mission_text = Path(args.mission).read_text(encoding="utf-8")
     progress = None if args.quiet else sys.stderr
-    log = FlightLogWriter(args.log, mission_text) if args.log else None
+    log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
+    log = None
+    if log_path is not None:
+        try:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            log = FlightLogWriter(log_path, mission_text)
+        except OSError as exc:
+            raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
     try:
         keys = KeyStop(operator, out=sys.stderr)
 
@@ -118,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
             design_model,
             backend,
             log=log,
-            options=RunnerOptions(),
+            options=RunnerOptions(navdata_mode=args.navdata),
             progress=progress,
             operator=operator,
             on_tick=None if args.no_keys else poll_keys,
@@ -151,4 +180,6 @@ def run(args: argparse.Namespace) -> int:
         )
     }
     print(json.dumps(summary, default=str))
+    if log_path is not None and progress is not None:
+        print(f"flight log: {log_path}", file=progress)
     return 0 if report["completed"] and report["failsafe"] is None else 1

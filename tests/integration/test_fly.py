@@ -96,6 +96,13 @@ def test_fly_cli_rejects_an_unknown_backend(capsys: pytest.CaptureFixture[str]) 
     assert len(err) == 1 and "moon" in err[0] and "lockstep" in err[0]
 
 
+def test_every_flight_is_logged_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["fly", str(MISSIONS / "line_short.yaml"), "--backend", "lockstep", "--quiet"]) == 0
+    logs = list((tmp_path / "out" / "flights").glob("line_short-*.mcap"))
+    assert len(logs) == 1 and read_flight_log_info(logs[0]).complete
+
+
 @pytest.mark.slow
 def test_sim_backend_flies_over_real_loopback_sockets(tmp_path: Path) -> None:
     report_path = tmp_path / "r.json"
@@ -108,6 +115,7 @@ def test_sim_backend_flies_over_real_loopback_sockets(tmp_path: Path) -> None:
             "--quiet",
             "--report",
             str(report_path),
+            "--no-log",
         ]
     )
     report = json.loads(report_path.read_text())
