@@ -408,7 +408,10 @@ class FlightRunner:
         )
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
         if self.log is not None:
-            self.log.log("/estimate", now, dataclasses.asdict(est))
+            # State, covariance and innovations: enough to replay or audit the filter offline.
+            record = dataclasses.asdict(est)
+            record["filter"] = dataclasses.asdict(estimator.output)
+            self.log.log("/estimate", now, record)
 
     def _start_mission(self, now: float) -> None:
         x0, y0 = self.mission.start
@@ -514,9 +517,13 @@ class FlightRunner:
             print(f"[{now:7.2f} s] {source}: {kind} - {detail}", file=self.progress)
 
     def _progress(self, now: float) -> None:
-        if self.progress is None or now < self._next_progress:
+        if now < self._next_progress:
             return
         self._next_progress = now + self.options.progress_period_s
+        if self.log is not None and self.link is not None:
+            self.log.log("/link", now, dataclasses.asdict(self.link.counters))
+        if self.progress is None:
+            return
         est = self._estimate
         where = (
             f"x {est.x_m:6.2f} y {est.y_m:6.2f} v {math.hypot(est.vx_mps, est.vy_mps):4.2f}" if est else ""

@@ -84,7 +84,18 @@ def test_fly_cli_writes_report_and_a_complete_log(tmp_path: Path) -> None:
     assert info.complete
     assert info.mission_yaml is not None and "line_short" in info.mission_yaml
     channels = {channel for channel, _, _ in read_flight_log(log_path)}
-    assert {"/navdata", "/mocap", "/estimate", "/references", "/commands", "/fsm", "/events"} <= channels
+    assert {
+        "/navdata",
+        "/mocap",
+        "/estimate",
+        "/references",
+        "/commands",
+        "/fsm",
+        "/events",
+        "/link",
+    } <= channels
+    estimate = next(p for c, _, p in read_flight_log(log_path) if c == "/estimate")
+    assert {"x_m", "y_m", "wind_x"} <= set(estimate) and len(estimate["filter"]["P"]) == 8
     raw = [p["raw"] for c, _, p in read_flight_log(log_path) if c == "/commands"]
     assert any("AT*REF=" in r and "AT*PCMD=" in r for r in raw)  # REF + PCMD in one datagram
 
