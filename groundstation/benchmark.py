@@ -85,12 +85,20 @@ TARGETS: Mapping[str, Mapping[str, float]] = {
 ROUTE_TIME_TARGET_RATIO = 1.2
 """Route time within 20 % of the computed lower bound."""
 
-TABLE2_ROWS: tuple[tuple[str, str, ModelName], ...] = (
-    ("high_speed", "high_speed", "simplified"),
-    ("high_precision", "high_precision", "simplified"),
-    ("physical", "physical", "physical"),
+FIG6_MODEL = "configs/models/paper_fig6.yaml"
+"""The paper's own Fig. 6 model: the plant and design model of the Table 2 reproduction rows."""
+
+TABLE2_ROWS: tuple[tuple[str, str, ModelName, str], ...] = (
+    # The mission's design model (configs/models/cea2013.yaml, identified from the organisers'
+    # flight data) as design model and plant: the rows the issue-6 targets are checked on.
+    ("high_speed", "high_speed", "simplified", "high_speed"),
+    ("high_precision", "high_precision", "simplified", "high_precision"),
+    # The paper's Table 2 on the paper's Fig. 6 model (profiles that name it as their design model).
+    ("high_speed (Fig. 6 model)", "high_speed_fig6", "simplified", "high_speed"),
+    ("high_precision (Fig. 6 model)", "high_precision_fig6", "simplified", "high_precision"),
+    ("physical", "physical", "physical", "physical"),
 )
-"""(row, controller profile, vehicle model) of the paper's Table 2."""
+"""(row, controller profile, vehicle model, the :data:`PAPER_TABLE2` row it compares with)."""
 
 Group = Literal["table2", "robustness"]
 
@@ -105,6 +113,12 @@ class EpisodeSpec:
     controller: str = "high_precision"  # a profile name (configs/controllers/<name>.yaml) or a path
     model: ModelName = "simplified"
     plant: PlantVariant | None = None  # replaces ``model`` with a perturbed simplified plant
+    # Model files (repo-relative or absolute). design_model None: the profile's, else the mission's.
+    # model_file None: a simplified plant is the design model (as ``groundstation fly`` does), a
+    # physical one the emulator's default drone.
+    design_model: str | None = None
+    model_file: str | None = None
+    paper_row: str | None = None  # the PAPER_TABLE2 row this case compares with
     mocap_noise_std_m: float = MOCAP_NOISE_STD_M
     link_delay_s: float = LINK_DELAY_S
     link_jitter_s: float = LINK_JITTER_S
@@ -131,11 +145,12 @@ class EpisodeSpec:
             return f"simplified, {self.plant.label()}"
         return self.model
 
-    def sim_options(self, seed: int) -> SimOptions:
+    def sim_options(self, seed: int, model_file: Path | None = None) -> SimOptions:
         at = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s)
         nav = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s, loss=self.navdata_loss)
         return SimOptions(
             model=self.model,
+            model_file=model_file,
             seed=seed,
             mocap_noise_std_m=self.mocap_noise_std_m,
             at_faults=at,
@@ -157,6 +172,25 @@ def resolve_profile(controller: str) -> tuple[ControllerProfile, str]:
     if "/" in controller or controller.endswith((".yaml", ".yml")):
         raise UserError(f"controller profile {controller!r}: no such file")
     return ControllerProfile(name=controller), "defaults"
+
+
+def repo_path(name: str) -> Path:
+    """A model file named in a profile or case: absolute, or relative to the repository root."""
+    path = Path(name)
+    return path if path.is_absolute() else REPO_ROOT / path
+
+
+def design_model_path(case: EpisodeSpec, profile: ControllerProfile, mission: Mission) -> Path:
+    """The case's design model, else the profile's, else the mission's."""
+    name = case.design_model or profile.design_model
+    return repo_path(name) if name else mission.design_model_path()
+
+
+def plant_path(case: EpisodeSpec, design: Path) -> Path | None:
+    """The plant's parameter file: the case's, else (simplified) the design model itself."""
+    if case.model_file:
+        return repo_path(case.model_file)
+    return design if case.model == "simplified" else None
 
 
 # --- one episode ------------------------------------------------------------------------------------
@@ -226,8 +260,10 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
     """Fly ``case`` once in lockstep with ``seed``; a JSON-able result (report, indices, trace)."""
     mission = load_mission(case.mission)
     profile, profile_source = resolve_profile(case.controller)
-    design_model = load_simplified_params(mission.design_model_path())
-    backend = LockstepBackend(case.sim_options(seed))
+    design_path = design_model_path(case, profile, mission)
+    design_model = load_simplified_params(design_path)
+    plant_file = plant_path(case, design_path)
+    backend = LockstepBackend(case.sim_options(seed, plant_file))
     targets = list(mission.checkpoints[1:])
     measured = _RecordingIndices(targets, mission.start, case.record_trace)
     truth = _RecordingIndices(targets, mission.start, case.record_trace)
@@ -273,7 +309,9 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         "seed": seed,
         "controller": profile.name,
         "profile_source": profile_source,
-        "plant": case.plant_label,
+        "plant": _plant_label(case, plant_file),
+        "design_model": _rel(design_path),
+        "paper_row": case.paper_row,
         "completed": completed,
         "waypoints_reached": report["waypoints_reached"],
         "waypoints_total": report["waypoints_total"],
@@ -296,6 +334,23 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         trace["truth"] = [list(r) for r in truth.rows]
         result["trace"] = trace
     return result
+
+
+def _rel(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
+
+
+def _plant_label(case: EpisodeSpec, plant_file: Path | None) -> str:
+    """``simplified (cea2013)``, ``simplified (paper_fig6), <variant>``, ``physical``."""
+    if case.plant is not None:
+        stem = Path(case.plant.params_file).stem if case.plant.params_file else "paper_fig6"
+        return f"simplified ({stem}), {case.plant.label()}"
+    if plant_file is not None and case.model == "simplified":
+        return f"simplified ({plant_file.stem})"
+    return case.plant_label
 
 
 # --- stability and statistics ----------------------------------------------------------------------
@@ -370,6 +425,8 @@ def aggregate(results: Sequence[Mapping[str, Any]], *, quirk: bool = False) -> d
         "controller": results[0]["controller"],
         "profile_source": results[0]["profile_source"],
         "plant": results[0]["plant"],
+        "design_model": results[0].get("design_model"),
+        "paper_row": results[0].get("paper_row"),
         "runs": len(results),
         "seeds": [r["seed"] for r in results],
         "completed": sum(1 for r in results if r["completed"]),
@@ -390,7 +447,7 @@ def aggregate(results: Sequence[Mapping[str, Any]], *, quirk: bool = False) -> d
 
 
 def table2_cases(mission: str = str(DEFAULT_MISSION), *, trace: bool = True) -> list[EpisodeSpec]:
-    """The three rows of the paper's Table 2, with sensor noise and the drone's link delay."""
+    """The rows of :data:`TABLE2_ROWS`, with sensor noise and the drone's link delay."""
     return [
         EpisodeSpec(
             case=row,
@@ -398,10 +455,11 @@ def table2_cases(mission: str = str(DEFAULT_MISSION), *, trace: bool = True) -> 
             mission=mission,
             controller=profile,
             model=model,
+            paper_row=paper,
             record_trace=trace,
-            description=f"Table 2 '{row}': profile {profile} on the {model} model",
+            description=f"Table 2 '{paper}': profile {profile} on the {model} model",
         )
-        for row, profile, model in TABLE2_ROWS
+        for row, profile, model, paper in TABLE2_ROWS
     ]
 
 
@@ -426,23 +484,31 @@ def robustness_cases(
     model. ``quick``: one combination, one fast-pole case and the three real-drone cases, for the
     first profile only.
     """
-    design = load_simplified_params(load_mission(mission).design_model_path())
-    combos = sample_sign_combinations(design, 1 if quick else combinations, seed)
+    loaded = load_mission(mission)
     poles = [FastPoles(5.0, 0.3)] if quick else [FastPoles(5.0, 0.3), FastPoles(10.0, 0.5)]
     cases: list[EpisodeSpec] = []
     for profile in profiles[:1] if quick else profiles:
+        # The perturbed plants are variants of the model the profile was designed on.
+        design_file = design_model_path(EpisodeSpec(case=profile), resolve_profile(profile)[0], loaded)
+        design = load_simplified_params(design_file)
+        combos = sample_sign_combinations(design, 1 if quick else combinations, seed)
+        params_file = str(design_file)
         case = functools.partial(_robust_case, mission, profile)
         for combo in combos:
             cases.append(
                 case(
                     f"LTI ±5 % {combo.label()}",
-                    plant=PlantVariant(perturbation=combo),
+                    plant=PlantVariant(params_file=params_file, perturbation=combo),
                     description="paper 4.2",
                 )
             )
         for p in poles:
             cases.append(
-                case(f"fast poles {p.label()}", plant=PlantVariant(fast_poles=p), description="paper 4.2")
+                case(
+                    f"fast poles {p.label()}",
+                    plant=PlantVariant(params_file=params_file, fast_poles=p),
+                    description="paper 4.2",
+                )
             )
         if not quick:
             cases.append(case("physical model", model="physical", description="paper 4.2"))
@@ -588,7 +654,7 @@ def format_table2_markdown(rows: Sequence[Mapping[str, Any]], bound_s: float | N
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
-        paper = PAPER_TABLE2.get(str(row["case"]))
+        paper = PAPER_TABLE2.get(str(row.get("paper_row") or row["case"]))
         paper_text = f"{paper[0]:.3f} / {paper[1]:.3f} / {paper[2]:.2f}" if paper else "–"
         t = row.get("route_time_s")
         ratio = f"{t['mean'] / bound_s:.2f}" if t and bound_s else "–"
@@ -596,6 +662,8 @@ def format_table2_markdown(rows: Sequence[Mapping[str, Any]], bound_s: float | N
         model = "physical" if str(row["plant"]).startswith("physical") else "simplified"
         runs = f"{row['runs']}" + (f" ({row['completed']} done)" if row["completed"] != row["runs"] else "")
         profile = str(row["controller"]) + (" (defaults)" if row.get("profile_source") == "defaults" else "")
+        if row.get("design_model"):
+            profile += f", design {Path(str(row['design_model'])).stem}"
         lines.append(
             f"| {row['case']} | {row['plant']} | {profile} | {runs} | {_fmt_spread(row['d_mean_m'], 3)} | "
             f"{_fmt_spread(row['d_max_m'], 3)} | {_fmt_spread(row['v_mean_mps'], 2)} | "
@@ -699,9 +767,8 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
         row["route_time_ratio"] = (
             {k: t[k] / bound.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
         )
-        row["paper"] = dict(
-            zip(("d_mean_m", "d_max_m", "v_mean_mps"), PAPER_TABLE2[row["case"]], strict=True)
-        )
+        paper = PAPER_TABLE2.get(str(row.get("paper_row") or row["case"]))
+        row["paper"] = dict(zip(("d_mean_m", "d_max_m", "v_mean_mps"), paper, strict=True)) if paper else None
     out = config.out_dir
     out.mkdir(parents=True, exist_ok=True)
     plots: list[str] = []

@@ -1,48 +1,35 @@
-# Controller profile "high_precision": smallest distance to the route
-# Schema: groundstation/control/controller.py (ControllerProfile). Tuned with the pure closed loop
-# (groundstation/control/closed_loop.py); design model configs/models/paper_fig6.yaml.
-# Measured on cea2012 (simplified model, seeds 1/2/7): d_mean 0.020 m, d_max 0.086-0.089 m,
-# route 48.1 s (v_mean 1.18 m/s); square_short 0.021 / 0.085 m / 20.0 s.
+# Controller profile "high_precision": smallest distance to the route (d_mean) at v_mean >= 1.5 m/s
+# Schema: groundstation/control/controller.py (ControllerProfile). Design model: the mission's,
+# configs/models/cea2013.yaml (the drone identified from the organisers' flight data, issue 5);
+# map_y is its piecewise-sine regressor (see high_speed.yaml for why), the filter as high_speed.
+# Tuned in the full protocol stack (groundstation.benchmark.run_episode, lockstep, 2 mm mocap noise,
+# 30 + [0, 10] ms on AT and navdata, 15 Hz demo navdata), cea2012 on cea2013, seed 1:
+#   d_mean 0.012 m, d_max 0.097 m, route 37.0 s (v_mean 1.54 m/s); speed_y.kp 3.4 and pos_kp 1.0
+#   (instead of 4.6 / 1.65, which gave 0.011 / 0.096 m) keep the 5x fast-pole plant (zeta 0.3) stable.
 version: 1
 kind: controller
 name: high_precision
-control_period_s: 0.03      # AT command period of the link (30 ms)
-arc_d_m: 0.042             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
-planner:
-  speed_fraction: 0.833      # of the direction-dependent box speed limit
-  accel_fraction: 0.79      # of the direction-dependent box acceleration limit
-  turn_accel_fraction: 0.873 # v_turn = sqrt(R * this * min(ax, ay))
-  model_accel: true
-  model_accel_fraction: 0.951 # of the design model's drive limits (u_max -/+ v) / T
-  speed_lag_s: 0.754         # brake earlier by this times the speed
-  min_arc_radius_m: 0.035   # sharper corners are pivots through the checkpoint
-  pivot_speed_mps: 0.32
-  min_turn_speed_mps: 0.1
-  start_speed_mps: 0.3
-  end_speed_mps: 0.866       # the run ends on entering the last circle
-fsm:
-  max_cross_track_m: 1.0
-  max_behind_m: 1.0
-  overshoot_m: 0.3
-  settle_radius_m: 0.05
-  settle_speed_mps: 0.3
+control_period_s: 0.03
+arc_d_m: 0.0484
+planner: {speed_fraction: 1.0, accel_fraction: 0.9708, turn_accel_fraction: 0.9576, min_arc_radius_m: 0.1022, min_turn_speed_mps: 0.1,
+  pivot_speed_mps: 0.3551, start_speed_mps: 0.3, end_speed_mps: 2.5, speed_lag_s: 0.5284, model_accel: true, model_accel_fraction: 0.9233}
+fsm: {max_cross_track_m: 1.0, max_behind_m: 1.0, overshoot_m: 0.3, settle_radius_m: 0.05, settle_speed_mps: 0.3}
 midlevel:
-  pos_kp: 0.886             # (m/s) per m of cross-track error
-  pos_kd: 0.288
+  pos_kp: 1.0
+  pos_kd: 0.0
   pos_ki: 0.0
-  cross_speed_max_mps: 1.199
+  pos_integral_max_mps: 0.3
+  cross_speed_max_mps: 0.6321
   hover_speed_max_mps: 1.0
-  speed_x: {kp: 0.706, ki: 0.635, kd: 0.0, integral_max_mps: 1.0}
-  speed_y: {kp: 12, ki: 0.257, kd: 0.0, integral_max_mps: 1.0}
+  speed_x: {kp: 4.0, ki: 0.0151, kd: 0.0, integral_max_mps: 1.0}
+  speed_y: {kp: 3.4, ki: 4.0, kd: 0.0, integral_max_mps: 1.0}
   derivative_tau_s: 0.1
-  linear_fraction: 1.0     # of the map's monotonic speed range
-  accel_ff_gain: 1.035       # u += gain * lag * planned acceleration
+  linear_fraction: 1.0
   command_tau_s: 0.0
   use_map_inverse: true
-estimator:
-  mocap_std_m: 0.005
-  velocity_std_mps: 0.1
-  input_std_mps: 0.3
-  wind_walk_mps_per_sqrt_s: 0.02
-  gate_chi2: 16.0
-  reacquire_after: 10
+  accel_ff_gain: 1.208
+  speed_fraction_of_limits: 1.0
+estimator: {mocap_std_m: 0.005, velocity_std_mps: 0.1, input_std_mps: 1.0, wind_walk_mps_per_sqrt_s: 0.02, position_walk_m_per_sqrt_s: 0.005,
+  initial_position_std_m: 0.2, initial_speed_std_mps: 0.3, initial_wind_std_mps: 0.3, gate_chi2: 25.0, reacquire_after: 10,
+  use_velocity: true}
+map_y: {amplitude_pos_mps: 2.0209, freq_pos_per_unit: 2.638, amplitude_neg_mps: 2.0349, freq_neg_per_unit: 2.869}

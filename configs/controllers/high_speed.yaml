@@ -1,48 +1,40 @@
 # Controller profile "high_speed": shortest route time
-# Schema: groundstation/control/controller.py (ControllerProfile). Tuned with the pure closed loop
-# (groundstation/control/closed_loop.py); design model configs/models/paper_fig6.yaml.
-# Measured on cea2012 (simplified model, seeds 1/2/7): d_mean 0.022 m, d_max 0.147-0.152 m,
-# route 41.0 s (v_mean 1.39 m/s); square_short 0.036 / 0.108 m / 16.4 s.
+# Schema: groundstation/control/controller.py (ControllerProfile). Design model: the mission's,
+# configs/models/cea2013.yaml (the drone identified from the organisers' flight data, issue 5).
+# map_y is the identified piecewise-sine regressor of cea2013 (the header of that file): the knot
+# map's monotonic branch through the origin ends at 1.63 m/s (it folds back at |u| = 0.3-0.4), which
+# capped the planner's y drive; the sine reaches 2.02 m/s. The filter trusts the model less than the
+# Fig. 6 profiles (input_std_mps 1.0, gate_chi2 25) so that on the physical plant it keeps accepting
+# the mocap fixes instead of drifting into the supervisor's jump gate.
+# Tuned in the full protocol stack (groundstation.benchmark.run_episode, lockstep, 2 mm mocap noise,
+# 30 + [0, 10] ms on AT and navdata, 15 Hz demo navdata), cea2012 on cea2013, seeds 1/2/3:
+#   d_mean 0.017-0.018 m, d_max 0.087-0.093 m, route 36.2-36.3 s (v_mean 1.57 m/s).
+# Harness (groundstation/control/closed_loop.py, no link delay), seeds 1/2/7: 0.015 / 0.082-0.088 m
+# / 36.1-36.2 s.
 version: 1
 kind: controller
 name: high_speed
-control_period_s: 0.03      # AT command period of the link (30 ms)
-arc_d_m: 0.069             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
-planner:
-  speed_fraction: 1.0      # of the direction-dependent box speed limit
-  accel_fraction: 1.0      # of the direction-dependent box acceleration limit
-  turn_accel_fraction: 1.0 # v_turn = sqrt(R * this * min(ax, ay))
-  model_accel: true
-  model_accel_fraction: 1.0 # of the design model's drive limits (u_max -/+ v) / T
-  speed_lag_s: 0.373         # brake earlier by this times the speed
-  min_arc_radius_m: 0.1   # sharper corners are pivots through the checkpoint
-  pivot_speed_mps: 0.26
-  min_turn_speed_mps: 0.1
-  start_speed_mps: 0.3
-  end_speed_mps: 1.601       # the run ends on entering the last circle
-fsm:
-  max_cross_track_m: 1.0
-  max_behind_m: 1.0
-  overshoot_m: 0.3
-  settle_radius_m: 0.05
-  settle_speed_mps: 0.3
+control_period_s: 0.03
+arc_d_m: 0.0464
+planner: {speed_fraction: 1.0, accel_fraction: 0.9708, turn_accel_fraction: 1.0, min_arc_radius_m: 0.1076, min_turn_speed_mps: 0.1,
+  pivot_speed_mps: 0.3692, start_speed_mps: 0.3, end_speed_mps: 2.5, speed_lag_s: 0.5284, model_accel: true, model_accel_fraction: 1.0}
+fsm: {max_cross_track_m: 1.0, max_behind_m: 1.0, overshoot_m: 0.3, settle_radius_m: 0.05, settle_speed_mps: 0.3}
 midlevel:
-  pos_kp: 1.332             # (m/s) per m of cross-track error
-  pos_kd: 0
+  pos_kp: 0.5
+  pos_kd: 0.0
   pos_ki: 0.0
-  cross_speed_max_mps: 0.941
+  pos_integral_max_mps: 0.3
+  cross_speed_max_mps: 0.6321
   hover_speed_max_mps: 1.0
-  speed_x: {kp: 4, ki: 1.425, kd: 0.0, integral_max_mps: 1.0}
-  speed_y: {kp: 4.681, ki: 4, kd: 0.0, integral_max_mps: 1.0}
+  speed_x: {kp: 4.0, ki: 0.8564, kd: 0.0, integral_max_mps: 1.0}
+  speed_y: {kp: 3.3862, ki: 4.0, kd: 0.0, integral_max_mps: 1.0}
   derivative_tau_s: 0.1
-  linear_fraction: 1.0     # of the map's monotonic speed range
-  accel_ff_gain: 0.715       # u += gain * lag * planned acceleration
+  linear_fraction: 1.0
   command_tau_s: 0.0
   use_map_inverse: true
-estimator:
-  mocap_std_m: 0.005
-  velocity_std_mps: 0.1
-  input_std_mps: 0.3
-  wind_walk_mps_per_sqrt_s: 0.02
-  gate_chi2: 16.0
-  reacquire_after: 10
+  accel_ff_gain: 0.6936
+  speed_fraction_of_limits: 1.0
+estimator: {mocap_std_m: 0.005, velocity_std_mps: 0.1, input_std_mps: 1.0, wind_walk_mps_per_sqrt_s: 0.02, position_walk_m_per_sqrt_s: 0.005,
+  initial_position_std_m: 0.2, initial_speed_std_mps: 0.3, initial_wind_std_mps: 0.3, gate_chi2: 25.0, reacquire_after: 10,
+  use_velocity: true}
+map_y: {amplitude_pos_mps: 2.0209, freq_pos_per_unit: 2.638, amplitude_neg_mps: 2.0349, freq_neg_per_unit: 2.869}

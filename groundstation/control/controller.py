@@ -15,6 +15,8 @@ no clock, no I/O. Controller profiles are versioned YAML files (``configs/contro
     estimator: {...}          # EstimatorConfig
     map_x / map_y: null       # optional SineMap (the paper's regressor) for the map inverse
     map_x_knots / map_y_knots: null   # optional piecewise-linear map, e.g. of another vehicle
+    design_model: null        # optional: the model file the profile was tuned on (repo-relative);
+                              # null: the mission's design_model. The benchmark honours it.
 """
 
 from __future__ import annotations
@@ -86,6 +88,9 @@ class ControllerProfile:
     map_y: SineMap | None = None
     map_x_knots: MapKnots | None = None
     map_y_knots: MapKnots | None = None
+    # A profile tuned on another plant than the mission's design model names it (the paper's Fig. 6
+    # rows of the benchmark); relative paths are relative to the repository root.
+    design_model: str | None = None
     kind: Literal["controller"] = "controller"
 
     def __post_init__(self) -> None:
@@ -95,6 +100,8 @@ class ControllerProfile:
             raise ValueError(f"control_period_s: got {self.control_period_s!r}, expected 0.005 ... 0.2 s")
         if not self.arc_d_m > 0.0:
             raise ValueError(f"arc_d_m: got {self.arc_d_m!r}, expected a positive number")
+        if self.design_model is not None and not self.design_model:
+            raise ValueError("design_model: got '', expected a model file path or null")
 
 
 @dataclasses.dataclass(frozen=True)

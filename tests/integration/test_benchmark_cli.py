@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from groundstation.benchmark import PAPER_TABLE2, EpisodeSpec, run_dask, run_episode
+from groundstation.benchmark import PAPER_TABLE2, TABLE2_ROWS, EpisodeSpec, run_dask, run_episode
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = str(ROOT / "configs" / "missions" / "square_short.yaml")  # 16 m: a fast episode
@@ -56,12 +56,14 @@ def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict
     # The physical limit (reference 4.2: ~31.2 s for the paper's box limits).
     assert 30.5 <= summary["bound"]["time_s"] <= 32.5
     rows = {row["case"]: row for row in summary["table2"]}
-    assert list(rows) == list(PAPER_TABLE2)
-    for name, row in rows.items():
+    assert list(rows) == [r[0] for r in TABLE2_ROWS]
+    for row in rows.values():
         assert row["runs"] == 1
-        assert row["paper"]["d_mean_m"] == PAPER_TABLE2[name][0]
+        assert row["paper"]["d_mean_m"] == PAPER_TABLE2[row["paper_row"]][0]
         assert row["d_mean_m"] is not None and row["d_mean_m"]["n"] == 1
-    for row in summary["table2"][:2]:  # the simplified-model rows complete with any sane profile
+    assert rows["high_speed"]["plant"] == "simplified (cea2013)"
+    assert rows["high_speed (Fig. 6 model)"]["plant"] == "simplified (paper_fig6)"
+    for row in summary["table2"][:4]:  # the simplified-model rows complete with any sane profile
         assert row["completed"] == 1
         assert 0.0 < row["d_mean_m"]["mean"] < row["d_max_m"]["mean"] < 1.0
         assert row["route_time_ratio"]["mean"] > 1.0  # nothing beats the physical limit
@@ -86,7 +88,7 @@ def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict
     assert "## Table 2" in md and "## Robustness" in md
     assert "0.016 / 0.187 / 1.33" in md and "competition result" in md
     assert md in stdout
-    assert len(summary["plots"]) == 3 * len(PAPER_TABLE2)
+    assert len(summary["plots"]) == 3 * len(TABLE2_ROWS)
     for name in summary["plots"]:
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000

@@ -15,22 +15,30 @@ import scipy.signal
 from groundstation.benchmark import (
     COMPETITION_RESULT,
     D_MAX_BOUND_M,
+    DEFAULT_MISSION,
+    FIG6_MODEL,
     PAPER_TABLE2,
+    REPO_ROOT,
+    TABLE2_ROWS,
     EpisodeSpec,
     _RecordingIndices,
     aggregate,
     classify_stability,
+    design_model_path,
     episode_seeds,
     format_robustness_markdown,
     format_table2_markdown,
     fsm_spans,
+    plant_path,
     resolve_profile,
     robustness_cases,
     spread,
     table2_cases,
 )
+from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.metrics import route_indices
+from groundstation.mission import load_mission
 from sim_backend.emulator import EmulatorConfig
 from sim_backend.models.common import VehicleInput, VehicleLimits
 from sim_backend.models.simplified import SimplifiedModel, SimplifiedParams, load_simplified_params
@@ -192,8 +200,10 @@ def test_plant_variant_is_a_picklable_model_factory() -> None:
 
 def test_table2_cases_are_the_paper_rows() -> None:
     cases = table2_cases()
-    assert [c.case for c in cases] == list(PAPER_TABLE2)
-    assert [c.model for c in cases] == ["simplified", "simplified", "physical"]
+    assert [c.case for c in cases] == [row[0] for row in TABLE2_ROWS]
+    # Every row compares with a row of the paper's Table 2, and every paper row is there.
+    assert {c.paper_row for c in cases} == set(PAPER_TABLE2)
+    assert [c.model for c in cases] == ["simplified"] * 4 + ["physical"]
     assert all(c.mocap_noise_std_m > 0 and c.link_delay_s > 0 for c in cases)
     spec = cases[0]
     assert pickle.loads(pickle.dumps(spec)) == spec
@@ -354,3 +364,40 @@ def test_fsm_spans() -> None:
     spans = fsm_spans([0.0, 1.0, 2.0, 3.0, 4.0], ["STRAIGHT", "STRAIGHT", "TURN", "TURN", "STRAIGHT"])
     assert spans == [(0.0, 2.0, "STRAIGHT"), (2.0, 4.0, "TURN"), (4.0, 4.0, "STRAIGHT")]
     assert fsm_spans([], []) == []
+
+
+def test_design_model_comes_from_the_case_then_the_profile_then_the_mission() -> None:
+    mission = load_mission(DEFAULT_MISSION)
+    plain = ControllerProfile(name="p")
+    named = ControllerProfile(name="q", design_model=FIG6_MODEL)
+    assert design_model_path(EpisodeSpec(case="x"), plain, mission) == mission.design_model_path()
+    assert design_model_path(EpisodeSpec(case="x"), named, mission) == REPO_ROOT / FIG6_MODEL
+    case = EpisodeSpec(case="x", design_model="configs/models/cea2013.yaml")
+    assert design_model_path(case, named, mission).name == "cea2013.yaml"
+    # The nominal simplified plant is the design model; a physical one the emulator's default.
+    design = REPO_ROOT / FIG6_MODEL
+    assert plant_path(EpisodeSpec(case="x"), design) == design
+    assert plant_path(EpisodeSpec(case="x", model="physical"), design) is None
+    other = EpisodeSpec(case="x", model_file="configs/models/cea2013.yaml")
+    assert plant_path(other, design) == REPO_ROOT / "configs" / "models" / "cea2013.yaml"
+    assert EpisodeSpec(case="x").sim_options(1, design).model_file == design
+
+
+def test_table2_profiles_exist_and_the_fig6_rows_name_their_model() -> None:
+    mission = load_mission(DEFAULT_MISSION)
+    assert mission.design_model_path().name == "cea2013.yaml"
+    for row, profile_name, _model, _paper in TABLE2_ROWS:
+        profile, source = resolve_profile(profile_name)
+        assert source != "defaults", row
+        if "Fig. 6" in row:
+            assert profile.design_model == FIG6_MODEL
+
+
+def test_robustness_plants_are_variants_of_the_profiles_design_model() -> None:
+    cases = robustness_cases(profiles=("high_speed", "high_speed_fig6"), combinations=2, seed=1)
+    files: dict[str, set[str]] = {}
+    for c in cases:
+        if c.plant is not None and c.plant.params_file is not None:
+            files.setdefault(c.controller, set()).add(Path(c.plant.params_file).name)
+    assert files["high_speed"] == {"cea2013.yaml"}
+    assert files["high_speed_fig6"] == {"paper_fig6.yaml"}
