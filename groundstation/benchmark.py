@@ -11,6 +11,12 @@ the mocap rate, with the true point-to-line distance; the kit's signed distance 
 ``quirk=True``. The route time is compared with the minimum route time of a double integrator with
 the mission's box limits (:func:`groundstation.bounds.minimum_route_time`, reference 4.2).
 
+Rows (:data:`TABLE2_ROWS`): the paper's two simplified-model profiles on the mission's design model
+(``configs/models/cea2013.yaml``, identified from the organisers' flight data; the plant of a
+simplified case is its design model unless the case names a ``model_file``), the same two on the
+paper's own Fig. 6 model (profiles ``*_fig6`` that name it as their ``design_model``), and the
+physical profile on the physical model. Robustness plants are variants of the profile's design model.
+
 Stable (for the robustness study) means: the mission completed, every waypoint was reached, no
 failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (1 m: the last edge of the
 benchmark's ``d_max`` preference row, beyond which a run is "out of all consideration").

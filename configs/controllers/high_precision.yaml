@@ -3,9 +3,11 @@
 # configs/models/cea2013.yaml (the drone identified from the organisers' flight data, issue 5);
 # map_y is its piecewise-sine regressor (see high_speed.yaml for why), the filter as high_speed.
 # Tuned in the full protocol stack (groundstation.benchmark.run_episode, lockstep, 2 mm mocap noise,
-# 30 + [0, 10] ms on AT and navdata, 15 Hz demo navdata), cea2012 on cea2013, seed 1:
-#   d_mean 0.012 m, d_max 0.097 m, route 37.0 s (v_mean 1.54 m/s); speed_y.kp 3.4 and pos_kp 1.0
-#   (instead of 4.6 / 1.65, which gave 0.011 / 0.096 m) keep the 5x fast-pole plant (zeta 0.3) stable.
+# 30 + [0, 10] ms on AT and navdata, 15 Hz demo navdata), cea2012 on cea2013; the benchmark's
+# 5 runs: d_mean 0.011-0.012 m, d_max 0.095-0.098 m, route 37.0 s (v_mean 1.54 m/s); all 22
+# robustness cases stable. speed_y.kp 3.4 and pos_kp 1.0 (the search's 4.6 / 1.65 gave 0.011 /
+# 0.096 m) keep the 5x fast-pole plant (zeta 0.3) stable: with them it circled checkpoint 4.
+# With 200 Hz full navdata (RunnerOptions(navdata_mode="full")) d_max rises to 0.100-0.101 m.
 version: 1
 kind: controller
 name: high_precision

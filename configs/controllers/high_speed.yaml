@@ -7,8 +7,9 @@
 # Fig. 6 profiles (input_std_mps 1.0, gate_chi2 25) so that on the physical plant it keeps accepting
 # the mocap fixes instead of drifting into the supervisor's jump gate.
 # Tuned in the full protocol stack (groundstation.benchmark.run_episode, lockstep, 2 mm mocap noise,
-# 30 + [0, 10] ms on AT and navdata, 15 Hz demo navdata), cea2012 on cea2013, seeds 1/2/3:
-#   d_mean 0.017-0.018 m, d_max 0.087-0.093 m, route 36.2-36.3 s (v_mean 1.57 m/s).
+# 30 + [0, 10] ms on AT and navdata, 15 Hz demo navdata), cea2012 on cea2013; the benchmark's
+# 5 runs (`groundstation benchmark --runs 5`): d_mean 0.016-0.018 m, d_max 0.093-0.098 m, route
+# 36.3 s (v_mean 1.57 m/s); all 22 robustness cases stable (fast poles 5x zeta 0.3: d_max 0.41 m).
 # Harness (groundstation/control/closed_loop.py, no link delay), seeds 1/2/7: 0.015 / 0.082-0.088 m
 # / 36.1-36.2 s.
 version: 1

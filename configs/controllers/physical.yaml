@@ -5,8 +5,8 @@
 # below: its map is weaker than the simplified one, quadratic drag), as the paper's Sect. 5 says.
 # The filter trusts its design model less (input_std_mps 4.0: with 1.0 the mocap gate rejected
 # good fixes). Tuned in the full protocol stack (groundstation.benchmark.run_episode, lockstep,
-# 2 mm mocap noise, 30 + [0, 10] ms on AT and navdata), seeds 1/2:
-#   cea2012 physical model: d_mean 0.026-0.027 m, d_max 0.093-0.094 m, v_mean 1.58-1.59 m/s (35.9 s).
+# 2 mm mocap noise, 30 + [0, 10] ms on AT and navdata); the benchmark's 5 runs on the physical
+# model: d_mean 0.025-0.028 m, d_max 0.092-0.097 m, route 36.1-36.2 s (v_mean 1.57-1.58 m/s).
 version: 1
 kind: controller
 name: physical
