@@ -25,7 +25,8 @@ MISSIONS = ROOT / "configs" / "missions"
 def _fly_lockstep(mission_name: str, model: str, seed: int = 0) -> dict[str, object]:
     mission = load_mission(MISSIONS / f"{mission_name}.yaml")
     profile = load_profile("physical" if model == "physical" else mission.controller_path())
-    backend = LockstepBackend(SimOptions(model=model, seed=seed))  # type: ignore[arg-type]
+    plant = mission.design_model_path() if model == "simplified" else None  # nominal: plant = design model
+    backend = LockstepBackend(SimOptions(model=model, model_file=plant, seed=seed))  # type: ignore[arg-type]
     return FlightRunner(mission, profile, load_design_model(mission), backend).run()
 
 
@@ -134,3 +135,22 @@ def test_sim_backend_flies_over_real_loopback_sockets(tmp_path: Path) -> None:
     assert report["completed"] is True and report["backend"] == "sim"
     assert report["mocap"]["poses"] > 100
     assert report["d_max_m"] < 0.6  # real-time on a shared machine: lockstep flies it within 0.4 m
+
+
+# Bounds measured with the shipped profiles (cea2012, lockstep, nominal plant = design model), with a
+# margin for seeds: high_precision on cea2013 0.009 / 0.098 m at 1.54 m/s, physical 0.024 / 0.092 m
+# at 1.58 m/s (README "Results"). The competition's "highly desirable" zone is d_mean <= 0.05,
+# d_max <= 0.10 and v_mean >= 1.5 m/s.
+@pytest.mark.parametrize(
+    ("model", "d_mean_max", "d_max_max", "v_mean_min"),
+    [("simplified", 0.02, 0.12, 1.5), ("physical", 0.04, 0.15, 1.5)],
+)
+def test_cea2012_through_the_whole_stack(
+    model: str, d_mean_max: float, d_max_max: float, v_mean_min: float
+) -> None:
+    report = _fly_lockstep("cea2012", model, seed=5)
+    assert report["completed"] is True and report["failsafe"] is None
+    assert report["waypoints_reached"] == report["waypoints_total"] == 6
+    assert report["d_mean_m"] <= d_mean_max  # type: ignore[operator]
+    assert report["d_max_m"] <= d_max_max  # type: ignore[operator]
+    assert report["v_mean_mps"] >= v_mean_min  # type: ignore[operator]
