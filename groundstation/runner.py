@@ -361,7 +361,11 @@ class FlightRunner:
             return
 
         decision = self.supervisor.update(now, health)
-        self._update_estimate(now, use_mocap=not decision.predict_only)
+        # Every fresh valid pose goes to the filter, even one the supervisor found implausible: the
+        # filter's own innovation gate rejects outliers and re-acquires after a run of rejections.
+        # Withholding poses here would deadlock once the estimate has drifted (the supervisor's
+        # jump gate compares poses with that very estimate, so it would never clear).
+        self._update_estimate(now)
         self._apply_decision(now, decision)
 
         if self.phase is Phase.TAKEOFF:
@@ -389,12 +393,12 @@ class FlightRunner:
                 self._set_phase(Phase.DONE, now, "landing not confirmed")
         self._progress(now)
 
-    def _update_estimate(self, now: float, *, use_mocap: bool = True) -> None:
+    def _update_estimate(self, now: float) -> None:
         estimator = self.estimator
         if estimator is None:
             return
         pose = self._pose
-        fresh = use_mocap and self._pose_fresh and pose is not None and pose.valid
+        fresh = self._pose_fresh and pose is not None and pose.valid
         mocap_xy = (pose.x_m, pose.y_m) if fresh and pose is not None else None
         velocity = None
         link = self.link

@@ -41,7 +41,7 @@ def test_cea2012_is_the_benchmark_route() -> None:
         # Contained with room to spare for overshoot.
         assert fence.x_min_m + 1 <= x <= fence.x_max_m - 1 and fence.y_min_m + 1 <= y <= fence.y_max_m - 1
     assert mission.controller_path() == REPO_ROOT / "configs" / "controllers" / "high_precision.yaml"
-    assert mission.design_model_path() == REPO_ROOT / "configs" / "models" / "paper_fig6.yaml"
+    assert mission.design_model_path() == REPO_ROOT / "configs" / "models" / "cea2013.yaml"
 
 
 def test_square_short_is_a_4m_square() -> None:
