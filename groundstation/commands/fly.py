@@ -23,6 +23,7 @@ from groundstation.operator import KeyStop, operator_signals
 from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
 from sim_backend.configfile import load_config
 from sim_backend.faults import FaultConfig
+from sim_backend.models.physical import load_physical_params
 from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
 
 
@@ -103,6 +104,12 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
         raise UserError(f"--loss: got {args.loss}, expected a rate below 1")
     faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
     model_file = args.model_file
+    if model_file is not None:
+        # Checked now, before a flight log is opened: a bad file is the user's mistake (exit 2).
+        if args.model == "simplified":
+            load_simplified_params(model_file)
+        else:
+            load_physical_params(model_file)
     if model_file is None and args.model == "simplified" and mission is not None:
         # Nominal case: the emulated drone is the mission's design model (the identified drone).
         model_file = mission.design_model_path()
