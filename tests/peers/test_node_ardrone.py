@@ -5,8 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import threading
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -21,18 +20,8 @@ MODULES = HERE.parent.parent / ".peers" / "node" / "node_modules"
 
 
 @pytest.fixture
-def server() -> Iterator[EmulatorServer]:
-    srv = EmulatorServer(
-        Emulator(EmulatorConfig(model="physical", seed=1)), navdata_port=0, at_port=0, control_port=0
-    )
-    srv.open()
-    stop = threading.Event()
-    thread = threading.Thread(target=srv.serve_forever, kwargs={"stop_event": stop}, daemon=True)
-    thread.start()
-    yield srv
-    stop.set()
-    thread.join(timeout=5)
-    srv.close()
+def server(serve_emulator: Callable[..., EmulatorServer]) -> EmulatorServer:
+    return serve_emulator(Emulator(EmulatorConfig(model="physical", seed=1)))
 
 
 def test_node_ar_drone_takes_off_flies_hovers_and_lands(server: EmulatorServer) -> None:

@@ -6,8 +6,7 @@ import base64
 import json
 import shutil
 import subprocess
-import threading
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -35,23 +34,12 @@ def _node() -> str:
 
 
 @pytest.fixture(params=[68, 64], ids=["header68", "header64"])
-def server(request: pytest.FixtureRequest) -> Iterator[EmulatorServer]:
-    srv = EmulatorServer(
+def server(request: pytest.FixtureRequest, serve_emulator: Callable[..., EmulatorServer]) -> EmulatorServer:
+    return serve_emulator(
         Emulator(EmulatorConfig(model="simplified", seed=1)),
-        navdata_port=0,
-        at_port=0,
-        control_port=0,
         video_port=0,
         video_config=VideoConfig(header_size=request.param),
     )
-    srv.open()
-    stop = threading.Event()
-    thread = threading.Thread(target=srv.serve_forever, kwargs={"stop_event": stop}, daemon=True)
-    thread.start()
-    yield srv
-    stop.set()
-    thread.join(timeout=5)
-    srv.close()
 
 
 def test_node_ar_drone_parses_the_frames_as_sent(server: EmulatorServer) -> None:

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
 
@@ -23,18 +22,8 @@ class Drone(pyardrone.HelperMixin, pyardrone.ARDroneBase):  # type: ignore[misc,
 
 
 @pytest.fixture
-def server() -> Iterator[EmulatorServer]:
-    srv = EmulatorServer(
-        Emulator(EmulatorConfig(model="simplified", seed=2)), navdata_port=0, at_port=0, control_port=0
-    )
-    srv.open()
-    stop = threading.Event()
-    thread = threading.Thread(target=srv.serve_forever, kwargs={"stop_event": stop}, daemon=True)
-    thread.start()
-    yield srv
-    stop.set()
-    thread.join(timeout=5)
-    srv.close()
+def server(serve_emulator: Callable[..., EmulatorServer]) -> EmulatorServer:
+    return serve_emulator(Emulator(EmulatorConfig(model="simplified", seed=2)))
 
 
 def _wait(cond: Callable[[], bool], timeout: float, every: Callable[[], None] | None = None) -> bool:
