@@ -253,9 +253,13 @@ def read_flight_log_record(path: str | Path, sample_time_s: float = 0.06) -> Fli
                     )
                     mocap.append((t, float(payload["x_m"]), float(payload["y_m"]), yaw))
             elif channel == "/navdata":
-                if "vx_mps" in payload and "vy_mps" in payload:
-                    nav.append((t, float(payload["vx_mps"]), float(payload["vy_mps"])))
+                # Bootstrap / option-less packets carry no velocity (logged as null): skipped.
+                # Navdata is logged in the SDK's senses (vy > 0 to the right); the model's y is left.
+                if payload.get("vx_mps") is not None and payload.get("vy_mps") is not None:
+                    nav.append((t, float(payload["vx_mps"]), -float(payload["vy_mps"])))
             elif channel == "/commands":
+                if "pitch" not in payload:
+                    continue  # a raw AT datagram; the command records carry the values
                 hover = int(payload.get("flag", 1)) == 0
                 pitch = 0.0 if hover else float(payload.get("pitch", 0.0))
                 roll = 0.0 if hover else float(payload.get("roll", 0.0))

@@ -26,9 +26,9 @@ import dataclasses
 import enum
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Literal, TextIO
+from typing import Any, Literal, Protocol, TextIO
 
 from ardrone_proto.at import Pcmd
 from ardrone_proto.constants import ArdroneState, CtrlState
@@ -98,8 +98,23 @@ class OperatorInput:
         self.requests += 1
 
 
+class MissionController(Protocol):
+    """What flies the MISSION phase: the paper's FSM, or a step experiment's open-loop schedule."""
+
+    @property
+    def done(self) -> bool: ...
+
+    def reset(self, now: float) -> None: ...
+
+    def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput: ...
+
+
 class FlightRunner:
-    """Fly ``mission`` through ``backend``; :meth:`run` returns the JSON-able report."""
+    """Fly ``mission`` through ``backend``; :meth:`run` returns the JSON-able report.
+
+    ``controller`` replaces the trajectory controller (a step experiment), and ``targets`` the
+    mission's checkpoints; with no targets the mission ends when the controller is done.
+    """
 
     def __init__(
         self,
@@ -113,6 +128,8 @@ class FlightRunner:
         progress: TextIO | None = None,
         operator: OperatorInput | None = None,
         on_tick: Callable[[FlightRunner, float], None] | None = None,
+        controller: MissionController | None = None,
+        targets: Sequence[tuple[float, float]] | None = None,
     ) -> None:
         self.mission = mission
         self.profile = profile
@@ -128,10 +145,13 @@ class FlightRunner:
         self.link: DroneLink | None = None
         self.supervisor = Supervisor(mission.safety)
         self.estimator: Estimator | None = None
-        self.controller: TrajectoryController | None = None
-        self.targets = mission.checkpoints[1:]
-        self.indices = RouteIndexAccumulator(self.targets, start=mission.start)
-        self.truth_indices = RouteIndexAccumulator(self.targets, start=mission.start)
+        self._controller_override = controller
+        self.controller: MissionController | None = None
+        self.targets = tuple(mission.checkpoints[1:] if targets is None else targets)
+        # The competition's indices need a route; a step experiment has none to measure against.
+        route = self.targets or mission.checkpoints[1:]
+        self.indices = RouteIndexAccumulator(route, start=mission.start)
+        self.truth_indices = RouteIndexAccumulator(route, start=mission.start)
         self.target_index = 0
         self.mission_start_s: float | None = None
         self.mission_end_s: float | None = None
@@ -149,6 +169,7 @@ class FlightRunner:
         self._operator_seen = 0
         self._emergency_sent = False
         self._config_failures: list[str] = []
+        self._logged_pcmd: Pcmd | None = None
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -369,7 +390,7 @@ class FlightRunner:
         self._apply_decision(now, decision)
 
         if self.phase is Phase.TAKEOFF:
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
             at_height = self._altitude() >= 0.7 * self.mission.altitude_m
             state = navdata.demo.flight_state if navdata is not None and navdata.demo else None
             if flying and state in (CtrlState.HOVERING, CtrlState.FLYING) and at_height:
@@ -379,7 +400,7 @@ class FlightRunner:
         elif self.phase is Phase.MISSION:
             self._fly(now, decision)
         elif self.phase is Phase.LANDING:
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
             if navdata is not None and navdata.has(ArdroneState.EMERGENCY) and not flying:
                 self._set_phase(Phase.DONE, now, "motors cut (emergency)")
             elif (
@@ -425,7 +446,9 @@ class FlightRunner:
         self.estimator = Estimator(
             self.design_model, self.profile.estimator, self.profile.control_period_s, x0, y0
         )
-        self.controller = TrajectoryController(self.mission, self.profile, self.design_model)
+        self.controller = self._controller_override or TrajectoryController(
+            self.mission, self.profile, self.design_model
+        )
         self.controller.reset(now)
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")
@@ -435,7 +458,7 @@ class FlightRunner:
         link, controller, est = self.link, self.controller, self._estimate
         assert link is not None and controller is not None and est is not None
         if self.mission_end_s is not None:
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
             link.land()
             self._set_phase(Phase.LANDING, now, "mission complete")
             return
@@ -444,6 +467,9 @@ class FlightRunner:
             return
         out = controller.step(now, est, self._yaw())
         self._last_output = out
+        if not self.targets and controller.done:
+            self.mission_end_s = now
+            self._event(now, "mission", "complete", "the controller finished its schedule")
         if out.fsm_state is not self._fsm_state:
             if self._fsm_state is not None:
                 self.stats.fsm_transitions += 1
@@ -456,12 +482,34 @@ class FlightRunner:
             self._fsm_state = out.fsm_state
         if self.log is not None:
             self.log.log("/references", now, dataclasses.asdict(out))
-        if decision.action is Action.CONTINUE:
+        if decision.action is Action.CONTINUE and out.hover:
+            self._set_pcmd(now, Pcmd.hover())
+        elif decision.action is Action.CONTINUE:
             gaz = self._gaz()
-            link.set_pcmd(Pcmd.progressive(roll=-out.roll, pitch=out.pitch, gaz=gaz, yaw=0.0))
+            self._set_pcmd(now, Pcmd.progressive(roll=-out.roll, pitch=out.pitch, gaz=gaz, yaw=0.0))
         else:
             self.stats.hold_ticks += 1
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
+
+    def _set_pcmd(self, now: float, pcmd: Pcmd) -> None:
+        """Set the command repeated every AT tick; log it when it changes, in the world's senses
+        (roll > 0 towards +y) beside the raw AT datagrams, so ``identify`` can read it back."""
+        link = self.link
+        assert link is not None
+        link.set_pcmd(pcmd)
+        if self.log is not None and pcmd != self._logged_pcmd:
+            self._logged_pcmd = pcmd
+            self.log.log(
+                "/commands",
+                now,
+                {
+                    "flag": pcmd.flag,
+                    "pitch": pcmd.pitch,
+                    "roll": -pcmd.roll,
+                    "gaz": pcmd.gaz,
+                    "yaw": -pcmd.yaw,
+                },
+            )
 
     def _gaz(self) -> float:
         error = self.mission.altitude_m - self._altitude()
@@ -478,9 +526,9 @@ class FlightRunner:
                 self.failsafe = {"time_s": now, "action": action.name, "reasons": list(decision.reasons)}
             self._last_action = action
         if action is Action.HOLD:
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
         elif action is Action.LAND:
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
             if self.phase is not Phase.LANDING:
                 link.land()
                 self._set_phase(Phase.LANDING, now, "failsafe: " + "; ".join(decision.reasons))
@@ -497,7 +545,7 @@ class FlightRunner:
         self._event(now, where, "abort", reason)
         link = self.link
         if land and link is not None:
-            link.set_pcmd(Pcmd.hover())
+            self._set_pcmd(now, Pcmd.hover())
             link.land()
             self._set_phase(Phase.LANDING, now, f"abort: {reason}")
         else:
@@ -544,7 +592,7 @@ class FlightRunner:
     def report(self, now: float) -> dict[str, Any]:
         link = self.link
         counters = link.counters if link is not None else None
-        completed = self.target_index == len(self.targets)
+        completed = self.mission_end_s is not None
         indices = self.indices.result() if self.indices.samples else None
         report: dict[str, Any] = {
             "mission": self.mission.name,

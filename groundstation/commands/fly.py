@@ -17,11 +17,14 @@ from ardrone_proto.constants import DRONE_DEFAULT_IP
 from groundstation.backends import BACKENDS, SimOptions, create_backend
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
+from groundstation.experiment import StepExperimentController, experiment_mission
+from groundstation.experiment import design_model_path as experiment_design_model
 from groundstation.flightlog import FlightLogWriter
+from groundstation.identify import load_step_experiment
 from groundstation.mission import Mission, load_mission, resolve_controller_path
 from groundstation.operator import KeyStop, operator_signals
-from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
-from sim_backend.configfile import load_config
+from groundstation.runner import FlightRunner, MissionController, OperatorInput, RunnerOptions, write_report
+from sim_backend.configfile import load_config, read_yaml
 from sim_backend.faults import FaultConfig
 from sim_backend.models.physical import load_physical_params
 from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
@@ -124,10 +127,28 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
     )
 
 
+def _is_step_experiment(path: Path) -> bool:
+    data = read_yaml(path)
+    return isinstance(data, dict) and data.get("kind") == "step_experiment"
+
+
 def run(args: argparse.Namespace) -> int:
-    mission = load_mission(args.mission)
-    profile = load_profile(args.controller or mission.controller_path())
-    design_model = load_design_model(mission)
+    controller: MissionController | None = None
+    targets: tuple[tuple[float, float], ...] | None = None
+    if _is_step_experiment(args.mission):
+        # A step experiment: the open-loop schedule flies the MISSION phase; its room is the fence.
+        experiment = load_step_experiment(args.mission)
+        mission = experiment_mission(experiment)
+        object.__setattr__(mission, "source", Path(args.mission).resolve())
+        controller, targets = StepExperimentController(experiment), ()
+        profile = load_profile(args.controller or "high_precision")
+        design_model = load_simplified_params(
+            experiment_design_model(experiment, Path(args.mission).resolve().parent)
+        )
+    else:
+        mission = load_mission(args.mission)
+        profile = load_profile(args.controller or mission.controller_path())
+        design_model = load_design_model(mission)
     backend = create_backend(
         args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
     )
@@ -158,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
             operator=operator,
             on_tick=None if args.no_keys else poll_keys,
+            controller=controller,
+            targets=targets,
         )
         with operator_signals(operator, sys.stderr):
             if args.no_keys:

@@ -118,6 +118,7 @@ class ControlOutput:
     vx_plan: float = 0.0  # the FSM's feed-forward speed (world, m/s)
     vy_plan: float = 0.0
     segment_index: int = 0
+    hover: bool = False  # send PCMD flag 0 (the drone's own hover) instead of pitch/roll
 
 
 class TrajectoryController:

@@ -97,7 +97,10 @@ def test_fly_cli_writes_report_and_a_complete_log(tmp_path: Path) -> None:
     } <= channels
     estimate = next(p for c, _, p in read_flight_log(log_path) if c == "/estimate")
     assert {"x_m", "y_m", "wind_x"} <= set(estimate) and len(estimate["filter"]["P"]) == 8
-    raw = [p["raw"] for c, _, p in read_flight_log(log_path) if c == "/commands"]
+    commands = [p for c, _, p in read_flight_log(log_path) if c == "/commands"]
+    raw = [p["raw"] for p in commands if "raw" in p]
+    setpoints = [p for p in commands if "pitch" in p]
+    assert setpoints and all({"flag", "pitch", "roll", "gaz", "yaw"} <= set(p) for p in setpoints)
     assert any("AT*REF=" in r and "AT*PCMD=" in r for r in raw)  # REF + PCMD in one datagram
 
 
