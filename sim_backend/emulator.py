@@ -42,6 +42,7 @@ from typing import Any, Literal
 
 from ardrone_proto import navdata as nav
 from ardrone_proto.constants import AT_PORT, NAVDATA_CKS_SIZE, NAVDATA_CKS_TAG, NAVDATA_PORT, NavdataTag
+from ardrone_proto.natnet import DEFAULT_MULTICAST_GROUP
 from sim_backend.faults import FaultConfig, FaultyLink
 from sim_backend.firmware import Firmware, FirmwareConfig, NavdataMode
 from sim_backend.models.common import SensorReadings, TruthState, VehicleInput, VehicleLimits, VehicleModel
@@ -89,6 +90,12 @@ class EmulatorConfig:
     mocap: Literal["none", "natnet"] = "none"
     natnet_version: str = "3.0"
     mocap_rate_hz: float = 100.0
+    # How the built-in fake Motive delivers frames. Unicast (to each client after MODELDEF) is the
+    # default here, which in-process callers with ephemeral ports rely on; real Motive's default,
+    # multicast to ``mocap_multicast_group:DataPort`` (kept on the host by the server), is what
+    # ``groundstation emulate`` serves by default.
+    mocap_delivery: Literal["multicast", "unicast", "both"] = "unicast"
+    mocap_multicast_group: str = DEFAULT_MULTICAST_GROUP
     record_inputs: bool = False
     gps_tag27: bool = False  # full mode: tag 27 as fw 2.4.8's 216-byte GPS block, not zimmu_3000
 
@@ -112,6 +119,14 @@ class EmulatorConfig:
                 raise ValueError(
                     f"mocap_rate_hz: a {rate} Hz period is not a whole number of {dt} s physics steps"
                 )
+            if self.mocap_delivery not in ("multicast", "unicast", "both"):
+                raise ValueError(
+                    f"mocap_delivery: got {self.mocap_delivery!r}, expected 'multicast', 'unicast' or 'both'"
+                )
+            try:
+                MotiveConfig(multicast_group=self.mocap_multicast_group)  # its validation, not a copy
+            except ValueError as exc:
+                raise ValueError(f"mocap_{exc}") from None
         if self.initial_battery_percent is not None and not 0 <= self.initial_battery_percent <= 100:
             raise ValueError("initial_battery_percent: expected 0..100")
 
@@ -179,7 +194,8 @@ class Emulator:
                     natnet_version="4.1" if cfg.natnet_version == "4.1" else "3.0",
                     rate_hz=cfg.mocap_rate_hz,
                     seed=cfg.seed,
-                    delivery="unicast",  # never multicast: loopback only
+                    delivery=cfg.mocap_delivery,
+                    multicast_group=cfg.mocap_multicast_group,
                 )
             )
         self.motive: FakeMotive | None = motive
@@ -322,7 +338,8 @@ class Emulator:
             self._mocap_dest.append(dest)
 
     def datagrams_to_send(self, now: float) -> list[Outgoing]:
-        """Everything due by ``now``: navdata (from 5554 to the trigger's source) and mocap frames."""
+        """Everything due by ``now``: navdata (from 5554 to the trigger's source) and mocap frames
+        (to ``group:DataPort`` when the fake Motive multicasts, and to its unicast clients)."""
         self.advance(now)
         rel = self._rel(now)
         out: list[Outgoing] = []
@@ -335,7 +352,9 @@ class Emulator:
         mocap = self.mocap_link.deliver(rel)
         if mocap and self.motive is not None:
             port = self.motive.config.data_port
-            targets = [*self.motive.unicast_targets(), *self._mocap_dest]
+            mcfg = self.motive.config
+            group: list[Address] = [] if mcfg.delivery == "unicast" else [(mcfg.multicast_group, port)]
+            targets = [*group, *self.motive.unicast_targets(), *self._mocap_dest]
             for data in mocap:
                 out.extend(Outgoing(port, d, data) for d in dict.fromkeys(targets))
         return out

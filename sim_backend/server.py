@@ -9,6 +9,12 @@ Navdata is sent **from the navdata socket** (port 5554 + offset) to whoever trig
 pyardrone drops navdata from any other source. Loopback by default; several drones can run side by
 side with ``port_offset`` (each port + offset) or explicit ports (0 = any free port, for tests).
 
+The fake Motive (``emulator.motive``) answers on its command socket; frames leave from its data
+socket, to each unicast client and/or, when its delivery is multicast or both (Motive's default),
+to ``group:DataPort``. That data socket then sends multicast on the loopback interface only
+(IP_MULTICAST_IF 127.0.0.1, TTL 0, loop on), as :class:`sim_backend.motive.MotiveServer` does, and
+the fake Motive is told the bound data port, so SERVERINFO and the group destination carry it.
+
 Video (:mod:`sim_backend.video`) and FTP (:mod:`sim_backend.ftp`) are served on 5555 and 5551
 (+ offset) by a server on the standard ports; a server whose navdata port is given explicitly
 (tests, the ``sim`` backend) serves them only when their ports are given too (or ``video=True`` /
@@ -22,6 +28,7 @@ connections are non-blocking too; replies after a RETR wait until its data has g
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import selectors
 import socket
@@ -40,6 +47,14 @@ Clock = Callable[[], float]
 
 _MAX_UDP = 65535
 _IDLE_WAKE_S = 0.05  # how often a serve loop with nothing due checks its stop condition
+_MULTICAST_INTERFACE = "127.0.0.1"  # multicast never leaves the host
+
+
+def _multicast_on_loopback(sock: socket.socket) -> None:
+    """Send ``sock``'s multicast on loopback only and loop it back to local members."""
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(_MULTICAST_INTERFACE))
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
 
 
 @dataclass(frozen=True)
@@ -128,6 +143,7 @@ class EmulatorServer:
         }
         motive = emulator.motive
         self._mocap_ports: tuple[int, int] | None = None
+        self._multicast = motive is not None and motive.config.delivery != "unicast"
         if motive is not None:
             self._mocap_ports = (
                 motive.config.command_port + port_offset
@@ -170,6 +186,8 @@ class EmulatorServer:
             if self._mocap_ports is not None:
                 self._mocap_cmd = self._udp(self._mocap_ports[0])
                 self._mocap_data = self._udp(self._mocap_ports[1])
+                if self._multicast:
+                    _multicast_on_loopback(self._mocap_data)
             if self._video_want is not None:
                 self._video_listen = self._tcp(self._video_want)
             for port in (self._ftp_want, self._ftp_media_want):
@@ -189,6 +207,19 @@ class EmulatorServer:
         for listener in self._ftp_listeners:
             sel.register(listener, selectors.EVENT_READ, "ftp-listen")
         self._sel = sel
+        motive = self.emulator.motive
+        if self._multicast and motive is not None and self._mocap_data is not None:
+            # The group destination and SERVERINFO's DataPort must be the port actually bound. The
+            # emulator's other ports are logical (5554, 5556, the command port) and route datagrams
+            # by number, so the data port must not take one of them.
+            data_port = self._mocap_data.getsockname()[1]
+            if data_port in (NAVDATA_PORT, AT_PORT, motive.config.command_port):
+                self.close()
+                raise ValueError(
+                    f"mocap data port {data_port} clashes with the emulator's navdata, AT or "
+                    "NatNet command port; choose another --mocap-data-port or --port-offset"
+                )
+            motive.config = dataclasses.replace(motive.config, data_port=data_port)
         ftp_ports = [s.getsockname()[1] for s in self._ftp_listeners]
         self._ports = ServerPorts(
             navdata=self._nav_sock.getsockname()[1],

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ardrone_proto.natnet import DEFAULT_MULTICAST_GROUP
 from groundstation.errors import UserError
 from sim_backend.emulator import Emulator, EmulatorConfig
 from sim_backend.faults import Blackout, FaultConfig
@@ -23,6 +24,15 @@ def _blackout(text: str) -> Blackout:
         raise argparse.ArgumentTypeError(f"expected START:END seconds, got {text!r} ({exc})") from None
 
 
+def _delivery(emulator: Emulator) -> str:
+    motive = emulator.motive
+    if motive is None:
+        return "no mocap"
+    cfg = motive.config
+    group = f"multicast {cfg.multicast_group}:{cfg.data_port} on loopback"
+    return {"multicast": group, "unicast": "unicast", "both": f"{group} and unicast"}[cfg.delivery]
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "emulate",
@@ -34,6 +44,18 @@ def register(subparsers: Any) -> None:
     p.add_argument("--model-file", type=Path, help="model parameters YAML (configs/drones or configs/models)")
     p.add_argument("--mocap", choices=("natnet", "none"), default="none")
     p.add_argument("--natnet-version", choices=("3.0", "4.1"), default="3.0")
+    p.add_argument(
+        "--mocap-delivery",
+        choices=("multicast", "unicast", "both"),
+        default="multicast",
+        help="how NatNet frames are sent: multicast to the group (Motive's default; loopback only, TTL 0), "
+        "unicast to each client after its MODELDEF request, or both",
+    )
+    p.add_argument(
+        "--mocap-multicast-group",
+        default=DEFAULT_MULTICAST_GROUP,
+        help=f"NatNet multicast group (default {DEFAULT_MULTICAST_GROUP})",
+    )
     p.add_argument("--port-offset", type=int, default=0, help="add N to every port (several drones)")
     p.add_argument("--navdata-port", type=int)
     p.add_argument("--at-port", type=int)
@@ -81,6 +103,8 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
             mocap_faults=faults,
             mocap=args.mocap,
             natnet_version=args.natnet_version,
+            mocap_delivery=args.mocap_delivery,
+            mocap_multicast_group=args.mocap_multicast_group,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -120,7 +144,11 @@ def run(args: argparse.Namespace) -> int:
         + (f", video {ports.video}" if ports.video is not None else ", no video")
         + (f", FTP {ports.ftp}" if ports.ftp is not None else ", no FTP")
         + (f" and {ports.ftp_media}" if ports.ftp_media is not None else "")
-        + (f", NatNet command {ports.mocap_command} data {ports.mocap_data}" if ports.mocap_command else ""),
+        + (
+            f", NatNet command {ports.mocap_command} data {ports.mocap_data} ({_delivery(emulator)})"
+            if ports.mocap_command
+            else ""
+        ),
         file=sys.stderr,
         flush=True,
     )
