@@ -38,26 +38,56 @@ __all__ = [
     "VehicleInput",
     "VehicleLimits",
     "VehicleModel",
+    "VehicleStateMixin",
+    "check_finite",
+    "check_non_negative",
+    "check_positive",
     "drain_battery",
     "saturate_tilt",
 ]
 
 
-def _check_finite(name: str, value: float) -> None:
+def check_finite(name: str, value: float) -> None:
+    """``__post_init__`` validation in the ``"field: message"`` form the config loader reports."""
     if not math.isfinite(value):
         raise ValueError(f"{name}: got {value!r}, expected a finite number")
 
 
-def _check_positive(name: str, value: float) -> None:
-    _check_finite(name, value)
+def check_positive(name: str, value: float) -> None:
+    check_finite(name, value)
     if value <= 0.0:
         raise ValueError(f"{name}: got {value!r}, expected a positive number")
 
 
-def _check_non_negative(name: str, value: float) -> None:
-    _check_finite(name, value)
+def check_non_negative(name: str, value: float) -> None:
+    check_finite(name, value)
     if value < 0.0:
         raise ValueError(f"{name}: got {value!r}, expected a number >= 0")
+
+
+class VehicleStateMixin:
+    """The state every model keeps the same way: wind, ground contact, battery."""
+
+    _wind: tuple[float, float]
+    _on_ground: bool
+    _battery: float
+
+    def set_wind(self, wx_mps: float, wy_mps: float) -> None:
+        check_finite("wx_mps", wx_mps)
+        check_finite("wy_mps", wy_mps)
+        self._wind = (float(wx_mps), float(wy_mps))
+
+    @property
+    def on_ground(self) -> bool:
+        return self._on_ground
+
+    @property
+    def landed(self) -> bool:
+        return self._on_ground
+
+    @property
+    def battery_percent(self) -> float:
+        return self._battery
 
 
 @dataclass(frozen=True)
@@ -79,7 +109,7 @@ class VehicleInput:
     def __post_init__(self) -> None:
         for name in ("roll", "pitch", "gaz", "yaw"):
             value = getattr(self, name)
-            _check_finite(name, value)
+            check_finite(name, value)
             object.__setattr__(self, name, min(1.0, max(-1.0, float(value))))
 
 
@@ -93,14 +123,14 @@ class VehicleLimits:
     altitude_max_m: float = 3.0  # control:altitude_max = 3000 mm
 
     def __post_init__(self) -> None:
-        _check_positive("euler_angle_max_rad", self.euler_angle_max_rad)
+        check_positive("euler_angle_max_rad", self.euler_angle_max_rad)
         if self.euler_angle_max_rad > 0.53:
             raise ValueError(
                 f"euler_angle_max_rad: got {self.euler_angle_max_rad}, expected at most 0.52 (30 deg)"
             )
-        _check_positive("control_vz_max_mps", self.control_vz_max_mps)
-        _check_positive("control_yaw_radps", self.control_yaw_radps)
-        _check_positive("altitude_max_m", self.altitude_max_m)
+        check_positive("control_vz_max_mps", self.control_vz_max_mps)
+        check_positive("control_yaw_radps", self.control_yaw_radps)
+        check_positive("altitude_max_m", self.altitude_max_m)
 
 
 @dataclass(frozen=True)
@@ -157,7 +187,7 @@ class SensorNoise:
 
     def __post_init__(self) -> None:
         for name in ("speed_std_mps", "altitude_std_m", "attitude_std_rad", "yaw_std_rad"):
-            _check_non_negative(name, getattr(self, name))
+            check_non_negative(name, getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -169,11 +199,11 @@ class BatteryParams:
     idle_pct_per_s: float = 0.005  # electronics only, landed with motors off
 
     def __post_init__(self) -> None:
-        _check_non_negative("initial_percent", self.initial_percent)
+        check_non_negative("initial_percent", self.initial_percent)
         if self.initial_percent > 100.0:
             raise ValueError(f"initial_percent: got {self.initial_percent}, expected at most 100")
-        _check_non_negative("flying_pct_per_s", self.flying_pct_per_s)
-        _check_non_negative("idle_pct_per_s", self.idle_pct_per_s)
+        check_non_negative("flying_pct_per_s", self.flying_pct_per_s)
+        check_non_negative("idle_pct_per_s", self.idle_pct_per_s)
 
 
 def drain_battery(percent: float, dt: float, motors_on: bool, params: BatteryParams) -> float:

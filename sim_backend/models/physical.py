@@ -33,6 +33,10 @@ from sim_backend.models.common import (
     TruthState,
     VehicleInput,
     VehicleLimits,
+    VehicleStateMixin,
+    check_finite,
+    check_non_negative,
+    check_positive,
     drain_battery,
     saturate_tilt,
 )
@@ -55,23 +59,6 @@ __all__ = [
 Vector3 = tuple[float, float, float]
 
 
-def _finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: got {value!r}, expected a finite number")
-
-
-def _positive(name: str, value: float) -> None:
-    _finite(name, value)
-    if value <= 0.0:
-        raise ValueError(f"{name}: got {value!r}, expected a positive number")
-
-
-def _non_negative(name: str, value: float) -> None:
-    _finite(name, value)
-    if value < 0.0:
-        raise ValueError(f"{name}: got {value!r}, expected a number >= 0")
-
-
 @dataclass(frozen=True)
 class MassDistribution:
     """The paper's Fig. 4 estimate: point-mass motors, box body and battery, four hull rings."""
@@ -87,11 +74,11 @@ class MassDistribution:
 
     def __post_init__(self) -> None:
         for name in ("motor_kg", "arm_m", "body_kg", "battery_kg", "hull_ring_radius_m"):
-            _positive(name, getattr(self, name))
-        _non_negative("hull_kg", self.hull_kg)
+            check_positive(name, getattr(self, name))
+        check_non_negative("hull_kg", self.hull_kg)
         for name in ("body_size_m", "battery_size_m"):
             for i, v in enumerate(getattr(self, name)):
-                _positive(f"{name}[{i}]", v)
+                check_positive(f"{name}[{i}]", v)
 
 
 @dataclass(frozen=True)
@@ -109,8 +96,8 @@ class PropulsionParams:
             "motor_time_constant_s",
             "motor_speed_max_radps",
         ):
-            _positive(name, getattr(self, name))
-        _non_negative("motor_speed_idle_radps", self.motor_speed_idle_radps)
+            check_positive(name, getattr(self, name))
+        check_non_negative("motor_speed_idle_radps", self.motor_speed_idle_radps)
         if self.motor_speed_idle_radps >= self.motor_speed_max_radps:
             raise ValueError(
                 f"motor_speed_idle_radps: got {self.motor_speed_idle_radps}, expected below "
@@ -128,7 +115,7 @@ class DragParams:
 
     def __post_init__(self) -> None:
         for name in ("kx_n_s2_per_m2", "ky_n_s2_per_m2", "kz_n_s2_per_m2"):
-            _non_negative(name, getattr(self, name))
+            check_non_negative(name, getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -141,10 +128,10 @@ class AttitudeGains:
     integral_limit_rad_s: float
 
     def __post_init__(self) -> None:
-        _positive("kp", self.kp)
-        _non_negative("ki", self.ki)
-        _non_negative("kd", self.kd)
-        _non_negative("integral_limit_rad_s", self.integral_limit_rad_s)
+        check_positive("kp", self.kp)
+        check_non_negative("ki", self.ki)
+        check_non_negative("kd", self.kd)
+        check_non_negative("integral_limit_rad_s", self.integral_limit_rad_s)
 
 
 @dataclass(frozen=True)
@@ -156,9 +143,9 @@ class RateGains:
     integral_limit: float
 
     def __post_init__(self) -> None:
-        _positive("kp", self.kp)
-        _non_negative("ki", self.ki)
-        _non_negative("integral_limit", self.integral_limit)
+        check_positive("kp", self.kp)
+        check_non_negative("ki", self.ki)
+        check_non_negative("integral_limit", self.integral_limit)
 
 
 @dataclass(frozen=True)
@@ -169,8 +156,8 @@ class HoverGains:
     ki_rad_per_m: float
 
     def __post_init__(self) -> None:
-        _non_negative("kp_rad_per_mps", self.kp_rad_per_mps)
-        _non_negative("ki_rad_per_m", self.ki_rad_per_m)
+        check_non_negative("kp_rad_per_mps", self.kp_rad_per_mps)
+        check_non_negative("ki_rad_per_m", self.ki_rad_per_m)
 
 
 @dataclass(frozen=True)
@@ -182,7 +169,7 @@ class ControllerParams:
     altitude_cap_gain_per_s: float  # vz limited to this gain * (altitude_max - z)
 
     def __post_init__(self) -> None:
-        _positive("altitude_cap_gain_per_s", self.altitude_cap_gain_per_s)
+        check_positive("altitude_cap_gain_per_s", self.altitude_cap_gain_per_s)
 
 
 @dataclass(frozen=True)
@@ -200,7 +187,7 @@ class PhysicalParams:
     version: int = 1  # the file's top-level version, checked by the loader
 
     def __post_init__(self) -> None:
-        _positive("gravity_mps2", self.gravity_mps2)
+        check_positive("gravity_mps2", self.gravity_mps2)
         body = rigid_body(self.mass)
         max_thrust = (
             4.0 * self.propulsion.thrust_coeff_n_per_radps2 * self.propulsion.motor_speed_max_radps**2
@@ -249,7 +236,7 @@ def load_physical_params(path: str | Path) -> PhysicalParams:
 _X, _Y, _Z, _VX, _VY, _VZ, _PHI, _THETA, _PSI, _P, _Q, _R = range(12)
 
 
-class PhysicalModel:
+class PhysicalModel(VehicleStateMixin):
     """Eq. 1 with the low-level controllers, as a :class:`~sim_backend.models.common.VehicleModel`."""
 
     _sensors: SensorReadings | None
@@ -287,7 +274,7 @@ class PhysicalModel:
     # --- VehicleModel -------------------------------------------------------------------------
     def reset(self, x_m: float = 0.0, y_m: float = 0.0, z_m: float = 0.0, yaw_rad: float = 0.0) -> None:
         for name, value in (("x_m", x_m), ("y_m", y_m), ("z_m", z_m), ("yaw_rad", yaw_rad)):
-            _finite(name, value)
+            check_finite(name, value)
         if z_m < 0.0:
             raise ValueError(f"z_m: got {z_m}, expected >= 0")
         self._noise_src = GaussianSource(self._seed, 7)
@@ -303,23 +290,6 @@ class PhysicalModel:
         self._i_hover = [0.0, 0.0]
         self._battery = self.params.battery.initial_percent
         self._draw_sensors()
-
-    def set_wind(self, wx_mps: float, wy_mps: float) -> None:
-        _finite("wx_mps", wx_mps)
-        _finite("wy_mps", wy_mps)
-        self._wind = (float(wx_mps), float(wy_mps))
-
-    @property
-    def on_ground(self) -> bool:
-        return self._on_ground
-
-    @property
-    def landed(self) -> bool:
-        return self._on_ground
-
-    @property
-    def battery_percent(self) -> float:
-        return self._battery
 
     @property
     def motor_speeds_radps(self) -> tuple[float, float, float, float]:

@@ -61,6 +61,9 @@ from sim_backend.models.common import (
     TruthState,
     VehicleInput,
     VehicleLimits,
+    VehicleStateMixin,
+    check_finite,
+    check_positive,
     drain_battery,
     saturate_tilt,
 )
@@ -78,17 +81,6 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 GRAVITY_MPS2 = 9.81
-
-
-def _finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: got {value!r}, expected a finite number")
-
-
-def _positive(name: str, value: float) -> None:
-    _finite(name, value)
-    if value <= 0.0:
-        raise ValueError(f"{name}: got {value!r}, expected a positive number")
 
 
 @dataclass(frozen=True)
@@ -113,8 +105,8 @@ class AxisParams:
                 f"({len(self.map_command)})"
             )
         for i, (u, v) in enumerate(zip(self.map_command, self.map_speed_mps, strict=True)):
-            _finite(f"map_command[{i}]", u)
-            _finite(f"map_speed_mps[{i}]", v)
+            check_finite(f"map_command[{i}]", u)
+            check_finite(f"map_speed_mps[{i}]", v)
             if not -1.0 <= u <= 1.0:
                 raise ValueError(f"map_command: knot {i} is {u}, expected within [-1, 1]")
         for i in range(1, len(self.map_command)):
@@ -122,11 +114,11 @@ class AxisParams:
                 raise ValueError(
                     f"map_command: knot {i} ({self.map_command[i]}) is not above the previous one"
                 )
-        _positive("K", self.K)
-        _positive("xi", self.xi)
-        _positive("wn_radps", self.wn_radps)
+        check_positive("K", self.K)
+        check_positive("xi", self.xi)
+        check_positive("wn_radps", self.wn_radps)
         if self.wz_radps is not None:
-            _positive("wz_radps", self.wz_radps)
+            check_positive("wz_radps", self.wz_radps)
 
     def static_speed(self, command: float) -> float:
         """The map: steady-state LTI input for a constant command (clamped beyond the end knots)."""
@@ -161,10 +153,10 @@ class SimplifiedParams:
     version: int = 1  # the file's top-level version, checked by the loader
 
     def __post_init__(self) -> None:
-        _positive("vz_time_constant_s", self.vz_time_constant_s)
-        _positive("yaw_rate_time_constant_s", self.yaw_rate_time_constant_s)
-        _positive("attitude_time_constant_s", self.attitude_time_constant_s)
-        _finite("hover_gain_per_mps", self.hover_gain_per_mps)
+        check_positive("vz_time_constant_s", self.vz_time_constant_s)
+        check_positive("yaw_rate_time_constant_s", self.yaw_rate_time_constant_s)
+        check_positive("attitude_time_constant_s", self.attitude_time_constant_s)
+        check_finite("hover_gain_per_mps", self.hover_gain_per_mps)
         if self.hover_gain_per_mps < 0.0:
             raise ValueError(f"hover_gain_per_mps: got {self.hover_gain_per_mps}, expected >= 0")
 
@@ -208,7 +200,7 @@ class AxisDiscretisation:
 
 def discretise_axis(axis: AxisParams, dt: float) -> AxisDiscretisation:
     """Exact zero-order-hold discretisation of G(s) and of its integral over ``dt``."""
-    _positive("dt", dt)
+    check_positive("dt", dt)
     wn, xi, k = axis.wn_radps, axis.xi, axis.K
     # G(s) = K wn^2 (1 + s/wz) / (s^2 + 2 xi wn s + wn^2) in controllable canonical form.
     c2 = 0.0 if axis.wz_radps is None else 1.0 / axis.wz_radps
@@ -361,7 +353,7 @@ def _simulate_loop(
     return v, p
 
 
-class SimplifiedModel:
+class SimplifiedModel(VehicleStateMixin):
     """The Fig. 3 model as a :class:`~sim_backend.models.common.VehicleModel`."""
 
     _sensors: SensorReadings | None
@@ -381,7 +373,7 @@ class SimplifiedModel:
     # --- VehicleModel -------------------------------------------------------------------------
     def reset(self, x_m: float = 0.0, y_m: float = 0.0, z_m: float = 0.0, yaw_rad: float = 0.0) -> None:
         for name, value in (("x_m", x_m), ("y_m", y_m), ("z_m", z_m), ("yaw_rad", yaw_rad)):
-            _finite(name, value)
+            check_finite(name, value)
         if z_m < 0.0:
             raise ValueError(f"z_m: got {z_m}, expected >= 0")
         self._noise_src = GaussianSource(self._seed, 7)
@@ -396,23 +388,6 @@ class SimplifiedModel:
         self._on_ground = z_m <= 0.0
         self._battery = self.params.battery.initial_percent
         self._draw_sensors()
-
-    def set_wind(self, wx_mps: float, wy_mps: float) -> None:
-        _finite("wx_mps", wx_mps)
-        _finite("wy_mps", wy_mps)
-        self._wind = (float(wx_mps), float(wy_mps))
-
-    @property
-    def on_ground(self) -> bool:
-        return self._on_ground
-
-    @property
-    def landed(self) -> bool:
-        return self._on_ground
-
-    @property
-    def battery_percent(self) -> float:
-        return self._battery
 
     def truth(self) -> TruthState:
         vbx, vby = self._body_speed()
@@ -440,7 +415,7 @@ class SimplifiedModel:
         return self._sensors
 
     def step(self, dt: float, vinput: VehicleInput) -> None:
-        _positive("dt", dt)
+        check_positive("dt", dt)
         lim = self.limits
         self._battery = drain_battery(self._battery, dt, vinput.motors_on, self.params.battery)
         if vinput.hover:

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.linalg
 
 from sim_backend.emulator import DEFAULT_SIMPLIFIED_PARAMS, EmulatorConfig
-from sim_backend.models.common import VehicleLimits, VehicleModel
+from sim_backend.models.common import VehicleLimits, VehicleModel, check_finite
 from sim_backend.models.simplified import (
     AxisParams,
     SimplifiedModel,
@@ -57,11 +57,6 @@ LTI_PARAMETERS: tuple[str, ...] = ("K", "xi", "wn_radps", "wz_radps")
 """The LTI parameters the paper perturbs, in the order of :class:`AxisPerturbation`."""
 
 
-def _finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"{name}: got {value!r}, expected a finite number")
-
-
 @dataclass(frozen=True)
 class AxisPerturbation:
     """Relative changes of one axis' LTI parameters (``0.05`` = +5 %)."""
@@ -74,7 +69,7 @@ class AxisPerturbation:
     def __post_init__(self) -> None:
         for name in LTI_PARAMETERS:
             value = getattr(self, name)
-            _finite(name, value)
+            check_finite(name, value)
             if value <= -1.0:
                 raise ValueError(f"{name}: got {value}, expected a relative change above -1")
 
@@ -187,8 +182,8 @@ class FastPoles:
     zeta: float = 0.4
 
     def __post_init__(self) -> None:
-        _finite("ratio", self.ratio)
-        _finite("zeta", self.zeta)
+        check_finite("ratio", self.ratio)
+        check_finite("zeta", self.zeta)
         if self.ratio <= 1.0:
             raise ValueError(f"ratio: got {self.ratio}, expected a pole pair faster than wn (> 1)")
         if not 0.0 < self.zeta < 1.0:
