@@ -19,10 +19,8 @@ import statistics
 import threading
 import time
 
-from ardrone_proto import navdata as nav
-from sim_backend.emulator import Emulator, EmulatorConfig, demo_of, encode_options
-from sim_backend.firmware import NavdataMode
-from sim_backend.models.common import SensorReadings, VehicleInput
+from sim_backend.emulator import CodecPathEmulator, Emulator, EmulatorConfig
+from sim_backend.models.common import VehicleInput
 from sim_backend.server import EmulatorServer
 
 CLIENT = ("127.0.0.1", 40999)
@@ -31,26 +29,6 @@ FULL = [
     b'AT*CONFIG=2,"general:navdata_options","268435455"\r',
 ]
 DEMO = [b'AT*CONFIG=1,"general:navdata_demo","TRUE"\r']
-
-
-class CodecPathEmulator(Emulator):
-    """Every packet through encode_options / encode_navdata (the baseline of the fast builder)."""
-
-    def _build_navdata(self, sensors: SensorReadings) -> bytes:
-        fw = self.firmware
-        self._sequence += 1
-        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
-            return nav.encode_bootstrap(int(fw.state), self._sequence)
-        return encode_options(
-            int(fw.state),
-            self._sequence,
-            fw.navdata_options,
-            demo=demo_of(sensors, int(fw.major), int(fw.minor)),
-            sensors=sensors,
-            time_s=self.time_s,
-            vinput=self._vinput,
-            gps_tag27=self.config.gps_tag27,
-        )
 
 
 def lockstep(

@@ -692,6 +692,27 @@ class NavdataPacketBuilder:
         return b"".join(parts) + _CKS.pack(NAVDATA_CKS_TAG, NAVDATA_CKS_SIZE, cks)
 
 
+class CodecPathEmulator(Emulator):
+    """The emulator with every packet built by :func:`encode_options` (``encode_navdata``): the
+    reference the fast packet builder must equal byte for byte, and the benchmark's baseline."""
+
+    def _build_navdata(self, sensors: SensorReadings) -> bytes:
+        fw = self.firmware
+        self._sequence += 1
+        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+            return nav.encode_bootstrap(int(fw.state), self._sequence)
+        return encode_options(
+            int(fw.state),
+            self._sequence,
+            fw.navdata_options,
+            demo=demo_of(sensors, int(fw.major), int(fw.minor)),
+            sensors=sensors,
+            time_s=self.time_s,
+            vinput=self._vinput,
+            gps_tag27=self.config.gps_tag27,
+        )
+
+
 def replay(
     config: EmulatorConfig,
     events: Iterable[InputEvent],

@@ -10,6 +10,7 @@ import pytest
 from ardrone_proto import navdata as nav
 from ardrone_proto.navdata import decode_navdata
 from sim_backend.emulator import (
+    CodecPathEmulator,
     Emulator,
     EmulatorConfig,
     InputEvent,
@@ -19,7 +20,6 @@ from sim_backend.emulator import (
     replay,
 )
 from sim_backend.faults import FaultConfig
-from sim_backend.firmware import NavdataMode
 from sim_backend.models.common import SensorReadings, VehicleInput
 
 CLIENT = ("127.0.0.1", 40002)
@@ -181,26 +181,6 @@ def test_fast_packet_builder_equals_the_codec_on_random_states(gps_tag27: bool) 
     assert checked == len(masks) * 40
 
 
-class _CodecPathEmulator(Emulator):
-    """The emulator with every packet built by encode_options (encode_navdata), the slow path."""
-
-    def _build_navdata(self, sensors: SensorReadings) -> bytes:
-        fw = self.firmware
-        self._sequence += 1
-        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
-            return nav.encode_bootstrap(int(fw.state), self._sequence)
-        return encode_options(
-            int(fw.state),
-            self._sequence,
-            fw.navdata_options,
-            demo=demo_of(sensors, int(fw.major), int(fw.minor)),
-            sensors=sensors,
-            time_s=self.time_s,
-            vinput=self._vinput,
-            gps_tag27=self.config.gps_tag27,
-        )
-
-
 def _session(emu: Emulator, events: list[InputEvent], until_s: float) -> list[bytes]:
     emu.start(0.0)
     out: list[bytes] = []
@@ -237,7 +217,7 @@ def test_full_mode_session_bytes_equal_the_codec_path(gps_tag27: bool) -> None:
             )
             seq += 1
     fast = _session(Emulator(cfg), events, 2.6)
-    slow = _session(_CodecPathEmulator(cfg), events, 2.6)
+    slow = _session(CodecPathEmulator(cfg), events, 2.6)
     assert fast == slow
     sizes = {len(p) for p in fast}
     # full, then 16 + demo 148 + time 8 + pwm 76 + altitude 56 + cks 8 after the mask change
