@@ -24,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+from sim_backend.shipped import shipped_file
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -36,7 +38,7 @@ from sim_backend.emulator import Emulator, EmulatorConfig  # noqa: E402
 from sim_backend.models.common import VehicleInput  # noqa: E402
 from sim_backend.models.simplified import load_simplified_params  # noqa: E402
 
-MISSION = ROOT / "configs" / "missions" / "cea2012.yaml"
+MISSION = shipped_file("missions", "cea2012")
 
 
 class FullNavdataRunner(FlightRunner):

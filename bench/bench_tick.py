@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from sim_backend.shipped import shipped_file
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -36,7 +38,7 @@ from groundstation.safety import Action, Health, Supervisor  # noqa: E402
 from sim_backend.models.common import VehicleInput  # noqa: E402
 from sim_backend.models.simplified import SimplifiedModel, load_simplified_params  # noqa: E402
 
-MISSION = ROOT / "configs" / "missions" / "cea2012.yaml"
+MISSION = shipped_file("missions", "cea2012")
 PHYSICS_DT = 0.005
 # CPU time of this thread: on a shared machine, wall time per tick mostly measures preemption by
 # the neighbours (a 30 us tick "taking" 8 ms). ``--wall`` measures wall time instead.

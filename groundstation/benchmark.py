@@ -53,9 +53,9 @@ from sim_backend.configfile import load_config
 from sim_backend.faults import FaultConfig
 from sim_backend.models.simplified import load_simplified_params
 from sim_backend.models.variants import FastPoles, PlantVariant, sample_sign_combinations
+from sim_backend.shipped import resolve_config, shipped_dir
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_MISSION = REPO_ROOT / "configs" / "missions" / "cea2012.yaml"
+DEFAULT_MISSION = "cea2012"
 
 D_MAX_BOUND_M = 1.0
 """``d_max`` above this is unstable (the last edge of the kit's d_max preference row)."""
@@ -91,11 +91,11 @@ TARGETS: Mapping[str, Mapping[str, float]] = {
 ROUTE_TIME_TARGET_RATIO = 1.2
 """Route time within 20 % of the computed lower bound."""
 
-FIG6_MODEL = "configs/models/paper_fig6.yaml"
+FIG6_MODEL = "paper_fig6"
 """The paper's own Fig. 6 model: the plant and design model of the Table 2 reproduction rows."""
 
 TABLE2_ROWS: tuple[tuple[str, str, ModelName, str], ...] = (
-    # The mission's design model (configs/models/cea2013.yaml, identified from the organisers'
+    # The mission's design model (the shipped cea2013, identified from the organisers'
     # flight data) as design model and plant: the rows the issue-6 targets are checked on.
     ("high_speed", "high_speed", "simplified", "high_speed"),
     ("high_precision", "high_precision", "simplified", "high_precision"),
@@ -181,9 +181,8 @@ def resolve_profile(controller: str) -> tuple[ControllerProfile, str]:
 
 
 def repo_path(name: str) -> Path:
-    """A model file named in a profile or case: absolute, or relative to the repository root."""
-    path = Path(name)
-    return path if path.is_absolute() else REPO_ROOT / path
+    """A model file named in a profile or case: a shipped model's name, or a path."""
+    return resolve_config("models", name)
 
 
 def design_model_path(case: EpisodeSpec, profile: ControllerProfile, mission: Mission) -> Path:
@@ -343,10 +342,11 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
 
 
 def _rel(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(REPO_ROOT))
-    except ValueError:
-        return str(path)
+    """A shipped file by its name, a user's by its path."""
+    for kind in ("models", "drones", "missions", "controllers"):
+        if path.resolve().parent == shipped_dir(kind).resolve():
+            return path.stem
+    return str(path)
 
 
 def _plant_label(case: EpisodeSpec, plant_file: Path | None) -> str:
@@ -706,7 +706,7 @@ def format_robustness_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 @dataclass(frozen=True)
 class BenchmarkConfig:
     out_dir: Path
-    mission: Path = DEFAULT_MISSION
+    mission: str | Path = DEFAULT_MISSION
     runs: int = 5
     robust_runs: int = 1
     quick: bool = False

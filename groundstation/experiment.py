@@ -14,8 +14,9 @@ from groundstation.control.controller import ControlOutput
 from groundstation.control.fsm import FsmState
 from groundstation.estimation import StateEstimate
 from groundstation.identify import StepExperiment
-from groundstation.mission import REPO_ROOT, Mission
+from groundstation.mission import Mission
 from groundstation.safety import Geofence, SafetyConfig
+from sim_backend.shipped import resolve_config
 
 
 class StepExperimentController:
@@ -76,9 +77,4 @@ def experiment_mission(experiment: StepExperiment, start: tuple[float, float] = 
 
 
 def design_model_path(experiment: StepExperiment, base: Path | None = None) -> Path:
-    path = Path(experiment.design_model)
-    if path.is_absolute():
-        return path
-    if base is not None and (base / path).exists():
-        return base / path
-    return REPO_ROOT / path
+    return resolve_config("models", experiment.design_model, base=base)

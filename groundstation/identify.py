@@ -1114,7 +1114,7 @@ class StepExperiment:
     sample_period_s: float = 0.06  # command and log period of the experiment (the CEA data's)
     min_step_s: float = 4.0  # every non-zero step must last this long (steady-state window)
     room: RoomBox | None = None
-    design_model: str = "configs/models/paper_fig6.yaml"  # predicts the excursion for the room check
+    design_model: str = "paper_fig6"  # predicts the excursion for the room check
     kind: Literal["step_experiment"] = "step_experiment"
 
     def __post_init__(self) -> None:

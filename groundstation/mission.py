@@ -1,6 +1,6 @@
 """Mission files: a versioned YAML route (checkpoints), limits, fence and the controller to fly it.
 
-A mission file looks like ``configs/missions/cea2012.yaml``::
+A mission file looks like the shipped ``cea2012`` (``groundstation/configs/missions/cea2012.yaml``)::
 
     version: 1
     kind: mission            # optional; lets ``groundstation validate`` tell file kinds apart
@@ -9,15 +9,15 @@ A mission file looks like ``configs/missions/cea2012.yaml``::
     checkpoint_radius_m: 0.1
     altitude_m: 1.0
     limits: {vx_max_mps: 3.3, vy_max_mps: 2.2, ax_max_mps2: 2.0, ay_max_mps2: 0.9}
-    controller: high_precision            # configs/controllers/<name>.yaml, or a path
-    design_model: configs/models/paper_fig6.yaml
+    controller: high_precision            # a shipped profile's name, or a path
+    design_model: paper_fig6              # a shipped model's name, or a path
     drone: {euler_angle_max_rad: 0.21, ...}
     mocap: {...}                           # groundstation.mocap.MocapConfig
     safety: {..., geofence: {x_min_m: ..., margin_m: 0.5}}   # groundstation.safety.SafetyConfig
 
-Relative paths (``controller`` given as a path, ``design_model``) are resolved against the mission
-file's directory first and then against the repository root, so both the shipped files (which name
-``configs/...``) and a user's files next to their mission work.
+A bare name (``high_precision``, ``cea2013``) is a shipped file, read as package data; a relative
+path is resolved against the mission file's directory first, then the working directory
+(:func:`sim_backend.shipped.resolve_config`).
 
 The geofence is the ``safety.geofence`` box (one fence, read by the supervisor and checked here).
 Cross-field checks happen at load time: at least two checkpoints, no two consecutive identical ones,
@@ -35,13 +35,12 @@ from groundstation.mocap import MocapConfig
 from groundstation.safety import Geofence, SafetyConfig
 from sim_backend.configfile import ConfigFileError, config_from_mapping, load_config, read_yaml
 from sim_backend.models.common import VehicleLimits
+from sim_backend.shipped import resolve_config, shipped_names
 
 if TYPE_CHECKING:
     from groundstation.control.controller import ControllerProfile
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-CONTROLLERS_DIR = REPO_ROOT / "configs" / "controllers"
-DEFAULT_DESIGN_MODEL = "configs/models/paper_fig6.yaml"
+DEFAULT_DESIGN_MODEL = "paper_fig6"
 
 Point = tuple[float, float]
 
@@ -138,31 +137,25 @@ class Mission:
         return resolve_controller_path(self.controller, base=self._base())
 
     def design_model_path(self) -> Path:
-        return _resolve_path(self.design_model, base=self._base())
+        return resolve_config("models", self.design_model, base=self._base())
 
     def _base(self) -> Path | None:
         return self.source.parent if self.source is not None else None
 
 
-def _resolve_path(name: str, base: Path | None) -> Path:
-    path = Path(name)
-    if path.is_absolute():
-        return path
-    if base is not None and (base / path).exists():
-        return base / path
-    return REPO_ROOT / path
-
-
 def resolve_controller_path(path_or_name: str | Path, base: Path | None = None) -> Path:
-    """A bare name (no directory, no suffix) is ``configs/controllers/<name>.yaml``; else a path."""
-    text = str(path_or_name)
-    if isinstance(path_or_name, str) and "/" not in text and not text.endswith((".yaml", ".yml")):
-        return CONTROLLERS_DIR / f"{text}.yaml"
-    return _resolve_path(text, base)
+    """A bare name is the shipped ``controllers/<name>.yaml``; else a path (:mod:`sim_backend.shipped`)."""
+    return resolve_config("controllers", path_or_name, base=base)
+
+
+def resolve_mission_path(path_or_name: str | Path) -> Path:
+    """A bare name is the shipped ``missions/<name>.yaml`` (``cea2012``); else a path."""
+    return resolve_config("missions", path_or_name)
 
 
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file; raises :class:`ConfigFileError` naming file and key path."""
+    path = resolve_mission_path(path)
     file = str(path)
     data = read_yaml(path)
     mission = config_from_mapping(data, Mission, file=file)
@@ -177,6 +170,6 @@ def load_controller_profile(path_or_name: str | Path) -> ControllerProfile:
 
     path = resolve_controller_path(path_or_name)
     if not path.exists():
-        available = sorted(p.stem for p in CONTROLLERS_DIR.glob("*.yaml"))
-        raise ConfigFileError(str(path), "", f"no such controller profile; available: {available}")
+        available = shipped_names("controllers")
+        raise ConfigFileError(str(path), "", f"no such controller profile; shipped: {available}")
     return load_config(path, ControllerProfile)

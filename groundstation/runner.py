@@ -47,10 +47,10 @@ from groundstation.backends import Backend
 from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
 from groundstation.control.fsm import FsmState
 from groundstation.estimation import Estimator, StateEstimate
-from groundstation.flightlog import FlightLogWriter
 from groundstation.metrics import RouteIndexAccumulator
 from groundstation.mission import Mission
 from groundstation.mocap import Pose
+from groundstation.observers import RecordSink
 from groundstation.safety import Action, Decision, Health, Supervisor
 from sim_backend.models.simplified import SimplifiedParams
 
@@ -123,7 +123,7 @@ class FlightRunner:
         design_model: SimplifiedParams,
         backend: Backend,
         *,
-        log: FlightLogWriter | None = None,
+        log: RecordSink | None = None,
         options: RunnerOptions | None = None,
         progress: TextIO | None = None,
         operator: OperatorInput | None = None,

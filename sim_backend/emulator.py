@@ -47,6 +47,7 @@ from sim_backend.faults import FaultConfig, FaultyLink
 from sim_backend.firmware import Firmware, FirmwareConfig, NavdataMode
 from sim_backend.models.common import SensorReadings, TruthState, VehicleInput, VehicleLimits, VehicleModel
 from sim_backend.motive import FakeMotive, MotiveConfig, TruthPose
+from sim_backend.shipped import shipped_dir
 
 Address = tuple[str, int]
 
@@ -133,9 +134,8 @@ class EmulatorConfig:
 
 ModelFactory = Callable[[EmulatorConfig, VehicleLimits], VehicleModel]
 
-_REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_SIMPLIFIED_PARAMS = _REPO_ROOT / "configs" / "models" / "paper_fig6.yaml"
-DEFAULT_PHYSICAL_PARAMS = _REPO_ROOT / "configs" / "drones" / "ardrone2_indoor.yaml"
+DEFAULT_SIMPLIFIED_PARAMS = shipped_dir("models") / "paper_fig6.yaml"
+DEFAULT_PHYSICAL_PARAMS = shipped_dir("drones") / "ardrone2_indoor.yaml"
 
 
 def _with_battery(params: Any, percent: float | None) -> Any:

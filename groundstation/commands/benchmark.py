@@ -28,7 +28,7 @@ def register(subparsers: Any) -> None:
         ),
     )
     parser.add_argument(
-        "--mission", type=Path, default=DEFAULT_MISSION, help="mission YAML (default cea2012)"
+        "--mission", default=DEFAULT_MISSION, help="mission: a shipped name or a YAML path (default cea2012)"
     )
     parser.add_argument("--runs", type=int, default=5, help="seeded runs per Table 2 row (default 5)")
     parser.add_argument("--robust-runs", type=int, default=1, help="seeded runs per robustness case")

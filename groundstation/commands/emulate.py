@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from ardrone_proto.natnet import DEFAULT_MULTICAST_GROUP
@@ -13,6 +12,7 @@ from groundstation.errors import UserError
 from sim_backend.emulator import Emulator, EmulatorConfig
 from sim_backend.faults import Blackout, FaultConfig
 from sim_backend.server import EmulatorServer
+from sim_backend.shipped import resolve_config
 from sim_backend.video import VideoConfig
 
 
@@ -41,7 +41,10 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
     p.add_argument("--model", choices=("physical", "simplified"), default="physical")
-    p.add_argument("--model-file", type=Path, help="model parameters YAML (configs/drones or configs/models)")
+    p.add_argument(
+        "--model-file",
+        help="model parameters: a shipped model or drone name (cea2013, ardrone2_indoor) or a YAML path",
+    )
     p.add_argument("--mocap", choices=("natnet", "none"), default="none")
     p.add_argument("--natnet-version", choices=("3.0", "4.1"), default="3.0")
     p.add_argument(
@@ -95,7 +98,9 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
         )
         return EmulatorConfig(
             model=args.model,
-            model_file=args.model_file,
+            model_file=None
+            if args.model_file is None
+            else resolve_config("models" if args.model == "simplified" else "drones", args.model_file),
             seed=args.seed,
             initial_battery_percent=args.battery,
             at_faults=faults,

@@ -21,13 +21,14 @@ from groundstation.experiment import StepExperimentController, experiment_missio
 from groundstation.experiment import design_model_path as experiment_design_model
 from groundstation.flightlog import FlightLogWriter
 from groundstation.identify import load_step_experiment
-from groundstation.mission import Mission, load_mission, resolve_controller_path
+from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
 from groundstation.operator import KeyStop, operator_signals
 from groundstation.runner import FlightRunner, MissionController, OperatorInput, RunnerOptions, write_report
 from sim_backend.configfile import load_config, read_yaml
 from sim_backend.faults import FaultConfig
 from sim_backend.models.physical import load_physical_params
 from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
+from sim_backend.shipped import resolve_config
 
 
 def register(subparsers: Any) -> None:
@@ -36,7 +37,7 @@ def register(subparsers: Any) -> None:
         help="fly a mission (real drone, loopback emulator, or lockstep simulation)",
         description="Take off, fly the mission's checkpoints with the paper's FSM controller, land.",
     )
-    parser.add_argument("mission", type=Path, help="mission YAML (configs/missions/...)")
+    parser.add_argument("mission", help="mission: a shipped mission's name (cea2012) or a YAML path")
     parser.add_argument(
         "--backend", default="sim", help=f"one of: {', '.join(sorted(BACKENDS))} (default sim)"
     )
@@ -52,7 +53,9 @@ def register(subparsers: Any) -> None:
         default="simplified",
         help="vehicle model of the emulated drone (sim, lockstep)",
     )
-    parser.add_argument("--model-file", type=Path, help="parameter file of the emulated drone's model")
+    parser.add_argument(
+        "--model-file", help="the emulated drone's model: a shipped model's name (cea2013) or a YAML path"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the emulated drone's noise")
     parser.add_argument("--mocap-noise-m", type=float, default=0.0, help="fake Motive position noise (m)")
     parser.add_argument("--delay-ms", type=float, default=0.0, help="emulated Wi-Fi delay on AT and navdata")
@@ -108,6 +111,7 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
     faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
     model_file = args.model_file
     if model_file is not None:
+        model_file = resolve_config("models" if args.model == "simplified" else "drones", model_file)
         # Checked now, before a flight log is opened: a bad file is the user's mistake (exit 2).
         if args.model == "simplified":
             load_simplified_params(model_file)
@@ -135,6 +139,7 @@ def _is_step_experiment(path: Path) -> bool:
 def run(args: argparse.Namespace) -> int:
     controller: MissionController | None = None
     targets: tuple[tuple[float, float], ...] | None = None
+    args.mission = resolve_mission_path(args.mission)
     if _is_step_experiment(args.mission):
         # A step experiment: the open-loop schedule flies the MISSION phase; its room is the fence.
         experiment = load_step_experiment(args.mission)

@@ -27,9 +27,9 @@ from groundstation.identify import (
     to_plain,
 )
 from sim_backend.models.simplified import SimplifiedParams, load_simplified_params, params_to_mapping
+from sim_backend.shipped import resolve_config
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_PAPER_MODEL = REPO_ROOT / "configs" / "models" / "paper_fig6.yaml"
+DEFAULT_PAPER_MODEL = "paper_fig6"
 PAPER_TABLE1 = {
     "set1": {"dx_mean_m": 0.41, "dy_mean_m": 0.40, "dx_max_m": 1.61, "dy_max_m": 1.73},
     "set2": {"dx_mean_m": 0.17, "dy_mean_m": 0.33, "dx_max_m": 0.73, "dy_max_m": 1.35},
@@ -64,7 +64,6 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--base",
         metavar="MODEL.yaml",
-        type=Path,
         default=DEFAULT_PAPER_MODEL,
         help="model whose non-planar parts (vertical/yaw loops, noise, battery) are kept, and that is "
         "scored side by side (default: the paper's Fig. 6 model)",
@@ -104,7 +103,7 @@ def regenerate_command(args: argparse.Namespace) -> str:
     for name, default in (("min_run_s", 4.0), ("window_s", 1.5), ("max_nfev", 40), ("sample_time_s", 0.06)):
         if getattr(args, name) != default:
             parts += ["--" + name.replace("_", "-"), str(getattr(args, name))]
-    if Path(args.base).resolve() != DEFAULT_PAPER_MODEL.resolve():
+    if str(args.base) != DEFAULT_PAPER_MODEL:
         parts += ["--base", str(args.base)]
     return shlex.join(parts)
 
@@ -249,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{data}: no such file")
     options = _options(args)
     record = read_record(data, args.format, args.sample_time_s)
-    base: SimplifiedParams = load_simplified_params(args.base)
+    base: SimplifiedParams = load_simplified_params(resolve_config("models", args.base))
     command = regenerate_command(args)
     from groundstation.identify import identify
 
@@ -258,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
         options,
         base=base,
         source=f"identified from {data.name} by groundstation identify",
-        reference_models={"paper_fig6" if args.base == DEFAULT_PAPER_MODEL else "base": base},
+        reference_models={"paper_fig6" if str(args.base) == DEFAULT_PAPER_MODEL else "base": base},
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(model_yaml(result, command), encoding="utf-8")

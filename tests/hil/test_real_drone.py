@@ -14,6 +14,7 @@ from ardrone_proto.constants import CONTROL_PORT, ArdroneState, CtrlMode
 from ardrone_proto.link import DroneLink, LinkConfig
 from groundstation.backends import DroneBackend
 from groundstation.mocap import MocapConfig
+from sim_backend.shipped import shipped_file
 
 DRONE_IP = os.environ.get("GROUNDSTATION_HIL_DRONE_IP", "")
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,7 +66,7 @@ def test_fly_the_short_mission(tmp_path: Path) -> None:
     from groundstation.cli import main
 
     mission = os.environ.get(
-        "GROUNDSTATION_HIL_MISSION", str(ROOT / "configs" / "missions" / "line_short.yaml")
+        "GROUNDSTATION_HIL_MISSION", str(shipped_file("missions", "line_short"))
     )
     code = main(
         [

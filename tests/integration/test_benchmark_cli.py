@@ -17,9 +17,10 @@ from typing import Any
 import pytest
 
 from groundstation.benchmark import PAPER_TABLE2, TABLE2_ROWS, EpisodeSpec, run_dask, run_episode
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
-SHORT = str(ROOT / "configs" / "missions" / "square_short.yaml")  # 16 m: a fast episode
+SHORT = str(shipped_file("missions", "square_short"))  # 16 m: a fast episode
 HAVE_DASK = (
     importlib.util.find_spec("dask") is not None and importlib.util.find_spec("distributed") is not None
 )

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from sim_backend.shipped import shipped_file
+
 ROOT = Path(__file__).resolve().parents[2]
 PORTS_UDP = (5554, 5556, 1510)  # 1511 is shared (SO_REUSEADDR) by multicast receivers
 
@@ -31,13 +33,12 @@ def _ports_free() -> bool:
 def test_drone_backend_flies_a_separate_emulator_process(tmp_path: Path) -> None:
     if not _ports_free():
         pytest.skip("the standard AR.Drone/NatNet ports of 127.0.0.1 are in use")
-    mission = (ROOT / "configs" / "missions" / "line_short.yaml").read_text(encoding="utf-8")
-    mission = mission.replace("design_model: configs/", f"design_model: {ROOT}/configs/")
+    mission = (shipped_file("missions", "line_short")).read_text(encoding="utf-8")
     # No mocap section: the defaults of a lab with Motive (NatNet multicast 239.255.42.99, body
     # "ardrone", Y-up), which is also what `groundstation emulate --mocap natnet` serves.
     mission_path = tmp_path / "line_drone.yaml"
     mission_path.write_text(mission, encoding="utf-8")
-    model = ROOT / "configs" / "models" / "paper_fig6.yaml"
+    model = shipped_file("models", "paper_fig6")
     emulator = subprocess.Popen(
         [
             sys.executable,

@@ -1,6 +1,6 @@
 """Fault injection through the whole stack: lockstep flights of a short mission with faults.
 
-Each test flies ``configs/missions/square_short.yaml`` in the lockstep backend (simulated clock, so
+Each test flies the shipped ``square_short`` mission in the lockstep backend (simulated clock, so
 deadlines are exact and nothing waits in real time), injects one fault at a known simulated time
 and asserts what an observer on the wire would see: the AT commands actually sent (PCMD flag 0 =
 hover, REF without bit 9 = land, REF with bit 8 = emergency), within a deadline derived from the
@@ -36,9 +36,10 @@ from groundstation.safety import SafetyConfig
 from sim_backend.faults import Blackout, FaultConfig
 from sim_backend.models.common import TruthState
 from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
+from sim_backend.shipped import shipped_file
 
 REPO = Path(__file__).resolve().parents[2]
-MISSION_FILE = REPO / "configs" / "missions" / "square_short.yaml"
+MISSION_FILE = shipped_file("missions", "square_short")
 SAFETY = SafetyConfig()
 CONTROL_PERIOD_S = 0.03
 AT_PERIOD_S = 0.03

@@ -17,9 +17,10 @@ from groundstation.commands.fly import load_design_model, load_profile
 from groundstation.flightlog import read_flight_log, read_flight_log_info
 from groundstation.mission import load_mission
 from groundstation.runner import FlightRunner
+from sim_backend.shipped import shipped_dir
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = ROOT / "configs" / "missions"
+MISSIONS = shipped_dir("missions")
 
 
 def _fly_lockstep(mission_name: str, model: str, seed: int = 0) -> dict[str, object]:

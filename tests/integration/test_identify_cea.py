@@ -1,6 +1,6 @@
 """Identification on the real CEA 2013 data, end to end through the CLI (skipped without ../shared).
 
-The numbers checked are those recorded in configs/models/cea2013.yaml's header (whole record, the
+The numbers checked are those recorded in sim_backend/configs/models/cea2013.yaml's header (whole record, the
 shipped model), with a small margin: they must beat the paper's Table 1 set1 (GPP 4.87).
 """
 
@@ -18,6 +18,7 @@ from groundstation.cli import main
 from groundstation.metrics import identification_gpp
 from sim_backend.models.common import VehicleInput
 from sim_backend.models.simplified import SimplifiedModel, load_simplified_params
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
 RECORDED = {"dx_mean_m": 0.473, "dy_mean_m": 0.352, "dx_max_m": 1.279, "dy_max_m": 1.362}
@@ -72,7 +73,7 @@ def test_identify_cli_on_cea_data(cea_data: Path, tmp_path: Path) -> None:
 
 
 def test_shipped_cea2013_model_loads_and_says_how_to_regenerate() -> None:
-    path = ROOT / "configs" / "models" / "cea2013.yaml"
+    path = shipped_file("models", "cea2013")
     text = path.read_text()
     assert "groundstation identify ../shared/data/cea2013/exp_ini_fase1_b.txt" in text
     load_simplified_params(path)

@@ -13,6 +13,7 @@ import pytest
 
 from groundstation.cli import main
 from sim_backend.models.simplified import load_simplified_params
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -20,8 +21,8 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.slow
 def test_step_experiment_flight_identifies_the_plant(tmp_path: Path) -> None:
     log, report = tmp_path / "steps.mcap", tmp_path / "steps.json"
-    mission = ROOT / "configs" / "missions" / "identification_steps.yaml"
-    plant = ROOT / "configs" / "models" / "paper_fig6.yaml"
+    mission = shipped_file("missions", "identification_steps")
+    plant = shipped_file("models", "paper_fig6")
     code = main(
         [
             "fly",

@@ -38,11 +38,12 @@ from groundstation.mission import load_mission
 from groundstation.mocap import JsonUdpReceiver, MocapConfig, NatNetReceiver, Pose
 from groundstation.runner import FlightRunner
 from sim_backend.models.simplified import load_simplified_params
+from sim_backend.shipped import shipped_file
 
 REPO = Path(__file__).resolve().parents[2]
-MISSION_FILE = REPO / "configs" / "missions" / "square_short.yaml"
-MODEL_FILE = REPO / "configs" / "models" / "paper_fig6.yaml"
-DRONE_FILE = REPO / "configs" / "drones" / "ardrone2_indoor.yaml"
+MISSION_FILE = shipped_file("missions", "square_short")
+MODEL_FILE = shipped_file("models", "paper_fig6")
+DRONE_FILE = shipped_file("drones", "ardrone2_indoor")
 SERVER = ("127.0.0.1", 1511)
 FOREIGN = ("192.168.1.66", 1511)
 

@@ -18,7 +18,6 @@ from groundstation.benchmark import (
     DEFAULT_MISSION,
     FIG6_MODEL,
     PAPER_TABLE2,
-    REPO_ROOT,
     TABLE2_ROWS,
     EpisodeSpec,
     _RecordingIndices,
@@ -52,9 +51,10 @@ from sim_backend.models.variants import (
     sample_sign_combinations,
     sign_combinations,
 )
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
-PARAMS_FILE = ROOT / "configs" / "models" / "paper_fig6.yaml"
+PARAMS_FILE = shipped_file("models", "paper_fig6")
 
 
 @pytest.fixture(scope="module")
@@ -283,7 +283,7 @@ def _result(**kw: Any) -> dict[str, Any]:
         "group": "table2",
         "seed": 1,
         "controller": "high_speed",
-        "profile_source": "configs/controllers/high_speed.yaml",
+        "profile_source": "groundstation/configs/controllers/high_speed.yaml",
         "plant": "simplified",
         "completed": True,
         "waypoints_reached": 6,
@@ -371,15 +371,15 @@ def test_design_model_comes_from_the_case_then_the_profile_then_the_mission() ->
     plain = ControllerProfile(name="p")
     named = ControllerProfile(name="q", design_model=FIG6_MODEL)
     assert design_model_path(EpisodeSpec(case="x"), plain, mission) == mission.design_model_path()
-    assert design_model_path(EpisodeSpec(case="x"), named, mission) == REPO_ROOT / FIG6_MODEL
-    case = EpisodeSpec(case="x", design_model="configs/models/cea2013.yaml")
+    assert design_model_path(EpisodeSpec(case="x"), named, mission) == shipped_file("models", FIG6_MODEL)
+    case = EpisodeSpec(case="x", design_model="cea2013")
     assert design_model_path(case, named, mission).name == "cea2013.yaml"
     # The nominal simplified plant is the design model; a physical one the emulator's default.
-    design = REPO_ROOT / FIG6_MODEL
+    design = shipped_file("models", FIG6_MODEL)
     assert plant_path(EpisodeSpec(case="x"), design) == design
     assert plant_path(EpisodeSpec(case="x", model="physical"), design) is None
-    other = EpisodeSpec(case="x", model_file="configs/models/cea2013.yaml")
-    assert plant_path(other, design) == REPO_ROOT / "configs" / "models" / "cea2013.yaml"
+    other = EpisodeSpec(case="x", model_file="cea2013")
+    assert plant_path(other, design) == shipped_file("models", "cea2013")
     assert EpisodeSpec(case="x").sim_options(1, design).model_file == design
 
 

@@ -8,13 +8,13 @@ import pytest
 
 from groundstation.cli import main
 from groundstation.commands.validate import detect_kind
-from groundstation.mission import REPO_ROOT
 from sim_backend.configfile import ConfigFileError
+from sim_backend.shipped import shipped_dir
 
 SHIPPED = sorted(
     p
     for sub in ("missions", "controllers", "models", "drones")
-    for p in (REPO_ROOT / "configs" / sub).glob("*.yaml")
+    for p in shipped_dir(sub).glob("*.yaml")
 )
 
 MISSION = """\

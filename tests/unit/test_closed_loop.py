@@ -15,13 +15,14 @@ import pytest
 from groundstation.control.closed_loop import ClosedLoopConfig, ClosedLoopResult, fly
 from groundstation.control.controller import MapKnots, TrajectoryController
 from groundstation.control.fsm import FsmState
-from groundstation.mission import REPO_ROOT, load_controller_profile, load_mission
+from groundstation.mission import load_controller_profile, load_mission
 from sim_backend.models.physical import PhysicalModel, load_physical_params
 from sim_backend.models.simplified import load_simplified_params
+from sim_backend.shipped import shipped_file
 
-MODEL = load_simplified_params(REPO_ROOT / "configs" / "models" / "paper_fig6.yaml")
-CEA2013 = load_simplified_params(REPO_ROOT / "configs" / "models" / "cea2013.yaml")
-CEA = load_mission(REPO_ROOT / "configs" / "missions" / "cea2012.yaml")
+MODEL = load_simplified_params(shipped_file("models", "paper_fig6"))
+CEA2013 = load_simplified_params(shipped_file("models", "cea2013"))
+CEA = load_mission("cea2012")
 
 # profile: (design model and plant, (d_mean max, d_max max, route time max)) measured + margin.
 # Measured (seeds 1, 2, 7) on the mission's design model cea2013: high_speed 0.015 / 0.082-0.088 m /
@@ -83,7 +84,7 @@ def test_constant_wind_is_estimated_and_rejected() -> None:
 
 
 def test_short_square_mission() -> None:
-    mission = load_mission(REPO_ROOT / "configs" / "missions" / "square_short.yaml")
+    mission = load_mission(shipped_file("missions", "square_short"))
     profile = load_controller_profile(mission.controller)
     result = fly(mission, profile, MODEL, config=ClosedLoopConfig(seed=3, max_time_s=60.0))
     assert result.completed and result.reached == 4
@@ -110,9 +111,9 @@ def test_profile_map_knots_override_the_design_map() -> None:
 def test_physical_profile_on_the_physical_model() -> None:
     # The paper's third row: FSM and gains retuned for the physical model, design model cea2013 (the
     # profile names it). Measured (seeds 1-3): 0.024-0.025 / 0.080-0.082 m / 35.9-36.0 s.
-    plant_params = load_physical_params(REPO_ROOT / "configs" / "drones" / "ardrone2_indoor.yaml")
+    plant_params = load_physical_params(shipped_file("drones", "ardrone2_indoor"))
     profile = load_controller_profile("physical")
-    assert profile.design_model == "configs/models/cea2013.yaml"
+    assert profile.design_model == "cea2013"
     plant = PhysicalModel(plant_params, CEA.drone, seed=2)
     result = fly(CEA, profile, CEA2013, config=ClosedLoopConfig(seed=2, max_time_s=80.0), plant_model=plant)
     _check(result, (0.03, 0.09, 37.0))

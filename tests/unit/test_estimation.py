@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from groundstation.estimation import Estimator, EstimatorConfig
-from groundstation.mission import REPO_ROOT
 from sim_backend.models.common import VehicleInput
 from sim_backend.models.simplified import SimplifiedModel, load_simplified_params
+from sim_backend.shipped import shipped_file
 
-MODEL = load_simplified_params(REPO_ROOT / "configs" / "models" / "paper_fig6.yaml")
+MODEL = load_simplified_params(shipped_file("models", "paper_fig6"))
 DT = 0.03
 
 

@@ -29,9 +29,10 @@ from sim_backend.models.simplified import (
     load_simplified_params,
     simulate_open_loop,
 )
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSION = ROOT / "configs" / "missions" / "identification_steps.yaml"
+MISSION = shipped_file("missions", "identification_steps")
 
 LEVELS = (0.1, 0.2, 0.3, 0.5, 0.8)
 STEP_S = 8.0  # steps and pauses; long enough for the overdamped y axis to settle within 0.5 %

@@ -13,10 +13,11 @@ from groundstation.control.midlevel import (
     PidGains,
     SineMap,
 )
-from groundstation.mission import REPO_ROOT, KinematicLimits
+from groundstation.mission import KinematicLimits
 from sim_backend.models.simplified import load_simplified_params
+from sim_backend.shipped import shipped_file
 
-MODEL = load_simplified_params(REPO_ROOT / "configs" / "models" / "paper_fig6.yaml")
+MODEL = load_simplified_params(shipped_file("models", "paper_fig6"))
 MAP_X = FrictionMap.from_axis(MODEL.x)
 MAP_Y = FrictionMap.from_axis(MODEL.y)
 

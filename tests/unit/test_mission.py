@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.mission import REPO_ROOT, Mission, load_mission, resolve_controller_path
+from groundstation.mission import Mission, load_mission, resolve_controller_path
 from sim_backend.configfile import ConfigFileError
+from sim_backend.shipped import shipped_dir, shipped_file
 
-MISSIONS = REPO_ROOT / "configs" / "missions"
+MISSIONS = shipped_dir("missions")
 
 VALID = """\
 version: 1
@@ -40,8 +41,8 @@ def test_cea2012_is_the_benchmark_route() -> None:
     for x, y in mission.checkpoints:
         # Contained with room to spare for overshoot.
         assert fence.x_min_m + 1 <= x <= fence.x_max_m - 1 and fence.y_min_m + 1 <= y <= fence.y_max_m - 1
-    assert mission.controller_path() == REPO_ROOT / "configs" / "controllers" / "high_precision.yaml"
-    assert mission.design_model_path() == REPO_ROOT / "configs" / "models" / "cea2013.yaml"
+    assert mission.controller_path() == shipped_file("controllers", "high_precision")
+    assert mission.design_model_path() == shipped_file("models", "cea2013")
 
 
 def test_square_short_is_a_4m_square() -> None:
@@ -91,7 +92,7 @@ def test_malformed_missions(tmp_path: Path, old: str, new: str, key: str, fragme
 
 
 def test_controller_names_and_paths(tmp_path: Path) -> None:
-    assert resolve_controller_path("high_speed") == REPO_ROOT / "configs" / "controllers" / "high_speed.yaml"
+    assert resolve_controller_path("high_speed") == shipped_file("controllers", "high_speed")
     own = tmp_path / "mine.yaml"
     own.write_text("", encoding="utf-8")
     assert resolve_controller_path(str(own)) == own

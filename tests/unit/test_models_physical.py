@@ -23,9 +23,10 @@ from sim_backend.models import (
     load_physical_params,
 )
 from sim_backend.models.physical import rigid_body
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
-INDOOR = ROOT / "configs" / "drones" / "ardrone2_indoor.yaml"
+INDOOR = shipped_file("drones", "ardrone2_indoor")
 DT = 0.005  # the emulator's 200 Hz step
 LIM = VehicleLimits()
 

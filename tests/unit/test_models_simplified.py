@@ -24,9 +24,10 @@ from sim_backend.models import (
     simulate_open_loop,
 )
 from sim_backend.models.simplified import discretise_axis, params_to_mapping
+from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
-FIG6 = ROOT / "configs" / "models" / "paper_fig6.yaml"
+FIG6 = shipped_file("models", "paper_fig6")
 QUIET = SensorNoise(0.0, 0.0, 0.0, 0.0)
 
 

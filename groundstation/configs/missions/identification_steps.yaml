@@ -14,7 +14,7 @@
 #                                #   steady state the map is built from
 #   room: {x_min_m, x_max_m, y_min_m, y_max_m}   # optional free space around the start point; the
 #                                #   design model's predicted path must stay inside it
-#   design_model: configs/models/paper_fig6.yaml # predicts the path for the room check
+#   design_model: paper_fig6 # predicts the path for the room check
 #   steps:                       # flown in order, then the drone hovers and lands
 #     - pitch: 0.1               # PCMD fractions in [-1, 1], pitch^2 + roll^2 <= 1;
 #       roll: 0.0                #   pitch < 0 = nose down = forward (+x); signs as in the CEA
@@ -35,7 +35,7 @@ settle_s: 5.0
 sample_period_s: 0.06
 min_step_s: 4.0
 room: {x_min_m: -15.0, x_max_m: 15.0, y_min_m: -15.0, y_max_m: 15.0}
-design_model: configs/models/paper_fig6.yaml
+design_model: paper_fig6
 steps:
   # pitch -> vx
   - {pitch: 0.05, roll: 0.0, duration_s: 5.0, pause_s: 6.0, pause: zero}

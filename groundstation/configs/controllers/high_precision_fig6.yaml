@@ -7,7 +7,7 @@
 version: 1
 kind: controller
 name: high_precision_fig6
-design_model: configs/models/paper_fig6.yaml  # tuned on the paper's Fig. 6 model (Table 2 reproduction)
+design_model: paper_fig6  # tuned on the paper's Fig. 6 model (Table 2 reproduction)
 control_period_s: 0.03      # AT command period of the link (30 ms)
 arc_d_m: 0.042             # corner arcs pass this far from the checkpoint (< 0.1 m radius)
 planner:

@@ -20,7 +20,7 @@ limits:
   ay_max_mps2: 0.9
 controller: high_precision
 # The drone identified from the organisers' flight data (issue 5); paper_fig6 is the paper's model.
-design_model: configs/models/cea2013.yaml
+design_model: cea2013
 drone:
   euler_angle_max_rad: 0.2094
   control_vz_max_mps: 0.7

@@ -11,7 +11,7 @@ checkpoints:
 checkpoint_radius_m: 0.1
 altitude_m: 1.0
 controller: high_precision
-design_model: configs/models/paper_fig6.yaml
+design_model: paper_fig6
 safety:
   geofence:
     x_min_m: -2.0
