@@ -594,6 +594,7 @@ def _experiment_data(
     knots: tuple[tuple[float, ...], tuple[float, ...]],
     experiments: Sequence[tuple[int, int]],
     lead_s: float,
+    delay_samples: int = 0,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Concatenated experiments on one time base with zero-input pads: (t, u_lti, v_meas, mask)."""
     dt = record.sample_time_s
@@ -604,6 +605,8 @@ def _experiment_data(
     for a, b in experiments:
         cmd = record.command(axis)[a:b]
         u = np.interp(cmd, knots[0], knots[1])
+        if delay_samples > 0:  # the input reaches G(s) delay_samples later (held at its first value)
+            u = np.concatenate((np.full(delay_samples, u[0]), u[:-delay_samples]))[: u.size]
         v = record.speed(axis)[a:b]
         # The offsets are those before the experiment's first command change.
         changes = np.flatnonzero(cmd != cmd[0])
@@ -620,7 +623,7 @@ def _experiment_data(
 
 
 def fit_lti(
-    record: FlightRecord,
+    record: FlightRecord | Sequence[FlightRecord],
     axis: Axis,
     knots: tuple[tuple[float, ...], tuple[float, ...]],
     *,
@@ -629,12 +632,31 @@ def fit_lti(
     lead_s: float = 1.0,
     tail_s: float = 4.5,
     stop: int | None = None,
+    delay_samples: int = 0,
+    start: LtiFit | None = None,
 ) -> LtiFit:
-    """Output-error fit of ``K, xi, wn`` (and ``wz`` when it lowers the cost by ``zero_gain``)."""
-    experiments = lti_experiments(record, axis, lead_s=lead_s, tail_s=tail_s, stop=stop)
-    if not experiments:
+    """Output-error fit of ``K, xi, wn`` (and ``wz`` when it lowers the cost by ``zero_gain``).
+
+    ``record`` may be several records (the contiguous segments of a cross-validation fold): their
+    experiments are pooled. ``delay_samples`` delays the LTI input by whole samples (an input
+    delay candidate). ``start``: one search from that fit's parameters and structure (zero or
+    not) instead of the multi-start search (a cheap re-fit, e.g. over candidate delays)."""
+    records = [record] if isinstance(record, FlightRecord) else list(record)
+    parts: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
+    n_experiments = 0
+    for rec in records:
+        experiments = lti_experiments(
+            rec, axis, lead_s=lead_s, tail_s=tail_s, stop=stop if len(records) == 1 else None
+        )
+        if experiments:
+            n_experiments += len(experiments)
+            parts.append(_experiment_data(rec, axis, knots, experiments, lead_s, delay_samples))
+    if not parts:
         raise UserError(f"axis {axis}: no non-zero command in the data, nothing to identify")
-    t, u, v, mask = _experiment_data(record, axis, knots, experiments, lead_s)
+    u = np.concatenate([p[1] for p in parts])
+    v = np.concatenate([p[2] for p in parts])
+    mask = np.concatenate([p[3] for p in parts])
+    t = records[0].sample_time_s * np.arange(u.size, dtype=float)
     keep = mask > 0.0
     n = int(np.count_nonzero(keep))
 
@@ -646,6 +668,17 @@ def fit_lti(
 
     lo = [0.2, _XI_MIN, _WN_MIN, _WZ_MIN]
     hi = [5.0, _XI_MAX, _WN_MAX, _WZ_MAX]
+    if start is not None:
+        with_zero = start.wz_radps is not None
+        x0 = [start.K, start.xi, start.wn_radps] + ([start.wz_radps] if start.wz_radps is not None else [])
+        x0 = [min(max(v_, l_ * 1.0001), h_ * 0.9999) for v_, l_, h_ in zip(x0, lo, hi, strict=False)]
+        m = len(x0)
+        sol = scipy.optimize.least_squares(
+            residual, x0=x0, bounds=(lo[:m], hi[:m]), args=(with_zero,), x_scale="jac"
+        )
+        rms1 = math.sqrt(2.0 * sol.cost / n)
+        wz1 = float(sol.x[3]) if with_zero else None
+        return LtiFit(float(sol.x[0]), float(sol.x[1]), float(sol.x[2]), wz1, rms1, rms1, n_experiments, n)
     best_nz = None
     for xi0, wn0 in ((0.8, 2.0), (1.5, 1.0), (0.5, 4.0)):
         sol = scipy.optimize.least_squares(
@@ -676,7 +709,7 @@ def fit_lti(
         if rms_z * rms_z < (1.0 - zero_gain) * rms_nz * rms_nz and not at_bound:
             chosen = (float(best_z.x[0]), float(best_z.x[1]), float(best_z.x[2]), float(best_z.x[3]))
             rms = rms_z
-    return LtiFit(chosen[0], chosen[1], chosen[2], chosen[3], rms, rms_nz, len(experiments), n)
+    return LtiFit(chosen[0], chosen[1], chosen[2], chosen[3], rms, rms_nz, n_experiments, n)
 
 
 # --- scoring --------------------------------------------------------------------------------------
