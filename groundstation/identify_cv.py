@@ -250,16 +250,23 @@ def _two_step_axis(
 
 
 def _refit_delayed(
-    parts: Sequence[FlightRecord], ident: AxisIdentification, options: IdentificationOptions, delay: int
+    parts: Sequence[FlightRecord],
+    ident: AxisIdentification,
+    options: IdentificationOptions,
+    delay: int,
+    *,
+    warm: bool,
 ) -> AxisIdentification:
     lti = fit_lti(
         parts,
         ident.axis,
         (ident.knots_command, ident.knots_speed_mps),
+        allow_zero=options.zero_x if ident.axis == "x" else options.zero_y,
+        zero_gain=options.zero_gain,
         lead_s=options.lead_s,
         tail_s=options.tail_s,
         delay_samples=delay,
-        start=ident.lti,
+        start=ident.lti if warm else None,
     )
     return dataclasses.replace(ident, lti=lti)
 
@@ -279,21 +286,34 @@ class TwoStep:
 def two_step_segments(
     record: FlightRecord, segments: Segments, options: IdentificationOptions, max_delay: int = 0
 ) -> TwoStep:
-    """Steps 1 + 2 pooled over the segments; the delay is the one (0 ... ``max_delay`` samples)
-    with the lowest summed relative speed error of the two axes' LTI fits."""
+    """Steps 1 + 2 pooled over the segments, and the input delay (0 ... ``max_delay`` samples).
+
+    Each axis' LTI fit is re-run (warm start) at every delay; the delay is the one of the axis whose
+    speed error drops most (relative; an axis with a zero can mimic part of a delay by phase lag
+    and shows it less), and both axes are then fitted afresh (multi-start) at that delay.
+    """
     parts = _slices(record, segments)
     ix = _two_step_axis(parts, "x", options)
     iy = _two_step_axis(parts, "y", options)
-    fits = [(ix, iy)]
+    rms = [(ix.lti.rms_mps, iy.lti.rms_mps)]
     for d in range(1, max_delay + 1):
-        fits.append((_refit_delayed(parts, ix, options, d), _refit_delayed(parts, iy, options, d)))
-    rms = tuple((fx.lti.rms_mps, fy.lti.rms_mps) for fx, fy in fits)
-    cost = [rx / rms[0][0] + ry / rms[0][1] for rx, ry in rms]
-    best = 0
-    for d in range(1, len(fits)):
-        if cost[d] < cost[best] - 2e-3:  # a delay must earn its place
-            best = d
-    return TwoStep(ix, iy, fits[best][0], fits[best][1], best, rms)
+        rms.append(
+            (
+                _refit_delayed(parts, ix, options, d, warm=True).lti.rms_mps,
+                _refit_delayed(parts, iy, options, d, warm=True).lti.rms_mps,
+            )
+        )
+    best, gain = 0, 2e-3  # a delay must cut the speed error by more than 0.2 %
+    for axis_k in (0, 1):
+        for d in range(1, len(rms)):
+            g = 1.0 - rms[d][axis_k] / rms[0][axis_k]
+            if g > gain:
+                best, gain = d, g
+    if best == 0:
+        return TwoStep(ix, iy, ix, iy, 0, tuple(rms))
+    dx = _refit_delayed(parts, ix, options, best, warm=False)
+    dy = _refit_delayed(parts, iy, options, best, warm=False)
+    return TwoStep(ix, iy, dx, dy, best, tuple(rms))
 
 
 # --- the slowly varying drift ----------------------------------------------------------------------

@@ -4,6 +4,7 @@ and the step-experiment mission schema."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from sim_backend.models.simplified import (
     load_simplified_params,
     simulate_open_loop,
 )
-from sim_backend.shipped import shipped_file
+from sim_backend.shipped import resolve_config, shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSION = shipped_file("missions", "identification_steps")
@@ -259,7 +260,7 @@ def test_shipped_step_experiment_validates_and_fits_its_room() -> None:
     assert set(np.unique(pitch)) >= {0.1, -0.1, 0.3}
     assert not np.any((pitch != 0.0) & (roll != 0.0))  # pure steps only
     assert hover.any() and not hover[pitch != 0.0].any()
-    design = load_simplified_params(ROOT / exp.design_model)
+    design = load_simplified_params(resolve_config("models", exp.design_model))
     exp.check_room(design)  # raises if the predicted path leaves the room
     p, r, h = exp.command_at(0.5)
     assert (p, r, h) == (exp.steps[0].pitch, exp.steps[0].roll, False)
@@ -297,4 +298,175 @@ def test_room_check_catches_a_too_small_room(tmp_path: Path) -> None:
     exp = load_step_experiment(MISSION)
     small = dataclasses.replace(exp, room=dataclasses.replace(exp.room, x_min_m=-2.0))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="room"):
-        small.check_room(load_simplified_params(ROOT / exp.design_model))
+        small.check_room(load_simplified_params(resolve_config("models", exp.design_model)))
+
+
+# --- cross-validation (groundstation.identify_cv) --------------------------------------------------
+
+
+def test_blocked_folds_are_contiguous_disjoint_and_cover_the_record() -> None:
+    from groundstation.identify_cv import blocked_folds
+
+    n = 1003
+    folds = blocked_folds(n, 5)
+    names = [f.name for f in folds]
+    assert names[:3] == ["first_70->last_30", "first_half->second_half", "second_half->first_half"]
+    assert len(folds) == 8 and len(blocked_folds(n, 5, quick=True)) == 3
+    for fold in folds:
+        covered = np.zeros(n, dtype=int)
+        for a, b in (*fold.fit, *fold.test):
+            assert 0 <= a < b <= n
+            covered[a:b] += 1
+        assert np.all(covered == 1), fold.name  # every sample fitted or held out, never both
+        assert len(fold.test) == 1  # one contiguous held-out part
+    assert folds[0].fit == ((0, 702),) and folds[0].test == ((702, n),)
+    with pytest.raises(UserError):
+        blocked_folds(50)
+
+
+def test_segment_indices_match_the_kit_scoring_from_the_start() -> None:
+    from groundstation.identify_cv import segment_indices
+
+    record = _synthetic_record(seed=3)
+    full = identification_indices(TRUE, record)
+    ours = segment_indices(TRUE, record, 0, len(record))
+    assert ours.dx_mean_m == pytest.approx(full.dx_mean_m, rel=1e-12)
+    assert ours.gpp == pytest.approx(full.gpp, rel=1e-12)
+    # Mid-record: the same as the kit's held-out scoring (measured position and speed there).
+    mid = len(record) // 3
+    assert segment_indices(TRUE, record, mid, len(record)).dy_max_m == pytest.approx(
+        identification_indices(TRUE, record, mid, len(record)).dy_max_m, rel=1e-12
+    )
+
+
+def test_linear_design_reproduces_the_simulator() -> None:
+    """The map fit's linear model (position = affine + matrix @ knot speeds) is the simulator."""
+    from groundstation.identify_cv import _design
+
+    record = _synthetic_record(seed=4)
+    a, b = 700, 1500  # starts mid-record, at the measured speed
+    for axis, ax in (("x", TRUE.x), ("y", TRUE.y)):
+        d = _design(record, axis, ax, ax.map_command, ((a, b),), 0)
+        pos = d.pos @ np.array(ax.map_speed_mps)
+        _, _, x, y = simulate_open_loop(
+            TRUE,
+            record.t_s[a:b],
+            record.pitch[a:b],
+            record.roll[a:b],
+            vx0_mps=float(record.vx_mps[a]),
+            vy0_mps=float(record.vy_mps[a]),
+        )
+        sim = x if axis == "x" else y
+        meas = record.position(axis)[a:b] - record.position(axis)[a]
+        # b_pos = measured - affine part, so measured - b_pos + pos is the simulated position.
+        np.testing.assert_allclose(meas - d.b_pos + pos, sim, atol=1e-9)
+
+
+def test_cross_validated_candidate_recovers_a_known_model_within_5_percent() -> None:
+    """Parameter recovery through the CV pipeline: the odd constrained map on an emulated step
+    experiment of a known (odd) plant gives back its steady speeds and dynamics within 5 %."""
+    from groundstation.identify_cv import CvOptions, fit_on, spec_by_name
+
+    record = _synthetic_record(seed=5)
+    n = len(record)
+    for name in ("odd[lam=3]", "odd_disturbance[lam=1]", "paper_method"):
+        fitted, _ = fit_on(
+            record, ((0, n),), spec_by_name(name), TRUE, TRUE, cv=CvOptions(max_delay_samples=0)
+        )
+        for got, true in ((fitted.params.x, TRUE.x), (fitted.params.y, TRUE.y)):
+            assert _close(got.xi, true.xi) and _close(got.wn_radps, true.wn_radps), (name, got)
+            for u in sorted({*LEVELS, *(-v for v in LEVELS)}):
+                assert _close(got.K * got.static_speed(u), true.K * true.static_speed(u)), (name, u)
+
+
+def test_step_two_identifies_an_input_delay() -> None:
+    from groundstation.identify_cv import two_step_segments
+
+    t, pitch, roll = _step_sequence()
+    late = 3  # the plant sees every command 3 samples (0.18 s) late
+    dp = np.concatenate((np.zeros(late), pitch[:-late]))
+    dr = np.concatenate((np.zeros(late), roll[:-late]))
+    vx, vy, x, y = simulate_open_loop(TRUE, t, dp, dr)
+    rng = np.random.default_rng(6)
+    record = FlightRecord(
+        t, x, vx + 0.01 * rng.standard_normal(t.size), y, vy + 0.01 * rng.standard_normal(t.size), pitch, roll
+    )
+    ts = two_step_segments(record, ((0, len(record)),), IdentificationOptions(), max_delay=4)
+    assert ts.delay_samples == late
+    undelayed = _synthetic_record(seed=6)
+    assert (
+        two_step_segments(
+            undelayed, ((0, len(undelayed)),), IdentificationOptions(), max_delay=4
+        ).delay_samples
+        == 0
+    )
+
+
+def test_drift_characterisation_finds_a_speed_bias_sinusoid() -> None:
+    from groundstation.identify_cv import characterise_drift
+
+    record = _synthetic_record(seed=7)
+    period, amp = 78.0, 0.9
+    w = 2.0 * np.pi / period
+    # The logged speed misses a slowly varying part of the motion: x - integral(vx) is a sinusoid.
+    biased = dataclasses.replace(record, x_m=record.x_m + amp * np.sin(w * record.t_s + 0.4))
+    drift = characterise_drift(biased, "x")
+    assert drift.period_s == pytest.approx(period, abs=1.0)
+    assert drift.amplitude_m == pytest.approx(amp, rel=0.05)
+    assert drift.explained > 0.9
+    assert drift.speed_bias_amplitude_mps == pytest.approx(amp * w, rel=0.05)
+    assert characterise_drift(record, "x").amplitude_m < 0.05  # none without it
+
+
+def test_disturbance_model_keeps_the_map_from_following_the_drift() -> None:
+    """With a 0.9 m sinusoidal disturbance on x, the map fitted with the disturbance model is
+    closer to the true one than the same fit without it."""
+    from groundstation.identify_cv import CvOptions, fit_on, spec_by_name
+
+    record = _synthetic_record(seed=8)
+    w = 2.0 * np.pi / 78.0
+    disturbed = dataclasses.replace(record, x_m=record.x_m + 0.9 * np.sin(w * record.t_s + 1.0))
+    n = len(record)
+    errors = {}
+    for name in ("odd[lam=0.3]", "odd_disturbance[lam=0.3]"):
+        fitted, _ = fit_on(
+            disturbed, ((0, n),), spec_by_name(name), TRUE, TRUE, cv=CvOptions(max_delay_samples=0)
+        )
+        got = fitted.params.x
+        errors[name] = max(
+            abs(got.K * got.static_speed(u) - TRUE.x.K * TRUE.x.static_speed(u))
+            for u in (-0.5, -0.2, 0.1, 0.3)
+        )
+    assert errors["odd_disturbance[lam=0.3]"] < errors["odd[lam=0.3]"]
+    assert errors["odd_disturbance[lam=0.3]"] < 0.05
+
+
+@pytest.mark.timeout(600)
+def test_quick_cross_validation_scores_every_candidate_on_every_fold() -> None:
+    from groundstation.identify_cv import CvOptions, candidate_specs, cross_validate
+
+    # A longer synthetic record (the step sequence twice) so that every fold has every level.
+    t, pitch, roll = _step_sequence()
+    pitch, roll = np.concatenate((pitch, pitch)), np.concatenate((roll, roll))
+    t = 0.06 * np.arange(pitch.size)
+    vx, vy, x, y = simulate_open_loop(TRUE, t, pitch, roll)
+    rng = np.random.default_rng(9)
+    record = FlightRecord(
+        t, x, vx + 0.01 * rng.standard_normal(t.size), y, vy + 0.01 * rng.standard_normal(t.size), pitch, roll
+    )
+    result = cross_validate(record, TRUE, TRUE, cv=CvOptions(quick=True, max_delay_samples=1))
+    assert [f.name for f in result.folds] == [
+        "first_70->last_30",
+        "first_half->second_half",
+        "second_half->first_half",
+    ]
+    assert [s.spec.name for s in result.scores] == [s.name for s in candidate_specs(quick=True)]
+    for sc in result.scores:
+        assert len(sc.folds) == 3
+        for f in sc.folds:
+            assert math.isfinite(f.fit.gpp) and math.isfinite(f.test.gpp)
+    assert result.winner.kind != "reference"
+    winner = next(s for s in result.scores if s.spec.name == result.winner.name)
+    # The reference here is the true plant: nothing fitted can beat it by much, and the winner is close.
+    reference = next(s for s in result.scores if s.spec.name == "paper_fig6")
+    assert winner.geo_mean_test_gpp < 10.0 * max(reference.geo_mean_test_gpp, 0.1)
