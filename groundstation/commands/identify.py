@@ -225,7 +225,8 @@ def model_yaml(outcome: Outcome, command: str) -> str:
             if sc.spec.name in chosen:
                 folds = " ".join(f"{f.test.gpp:.4g}" for f in sc.folds)
                 header.append(
-                    f"#   {sc.spec.name:26s} {folds} | geo {sc.geo_mean_test_gpp:.4g} mean {sc.mean_test_gpp:.4g}"
+                    f"#   {sc.spec.name:26s} {folds} | geo {sc.geo_mean_test_gpp:.4g} "
+                    f"mean {sc.mean_test_gpp:.4g}"
                 )
     for name, ind in outcome.whole.items():
         header.append(f"#   {name:26s} fitted on all, scored on all: {_indices_line(ind)}")

@@ -1,52 +1,50 @@
 """Identification on the real CEA 2013 data, end to end through the CLI (skipped without ../shared).
 
-The numbers checked are those recorded in sim_backend/configs/models/cea2013.yaml's header (whole record, the
-shipped model), with a small margin: they must beat the paper's Table 1 set1 (GPP 4.87).
+What is checked is what the cross-validation is for: the model the tool picks wins on data it was
+not fitted on (the first 70 % -> last 30 % split and both half splits) against the paper's two-step
+method and the paper's Fig. 6 parameters, and regenerating the shipped files with the command in
+their headers reproduces them.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from groundstation.cli import main
-from groundstation.metrics import identification_gpp
 from sim_backend.models.common import VehicleInput
 from sim_backend.models.simplified import SimplifiedModel, load_simplified_params
 from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
-RECORDED = {"dx_mean_m": 0.473, "dy_mean_m": 0.352, "dx_max_m": 1.279, "dy_max_m": 1.362}
-MARGIN = 1.05
+# One BLAS thread: the fits make many small matrix products, which thread contention on a shared
+# machine slows down a hundredfold (and one thread keeps the floating-point order fixed).
+ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+SPLITS = ("first_70->last_30", "first_half->second_half", "second_half->first_half")
+BASELINES = ("paper_method", "paper_fig6")
 
 
-def test_identify_cli_on_cea_data(cea_data: Path, tmp_path: Path) -> None:
+def _identify(args: list[str], timeout_s: float) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "groundstation", "identify", *args]
+    return subprocess.run(
+        cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_quick_cv_on_cea_data_picks_a_model_that_wins_held_out(cea_data: Path, tmp_path: Path) -> None:
     data = cea_data / "exp_ini_fase1_b.txt"
     out, report, plot = tmp_path / "m.yaml", tmp_path / "r.json", tmp_path / "p.png"
-    # One BLAS thread: the fit makes thousands of tiny matrix exponentials, which thread contention
-    # on a shared machine slows down a hundredfold.
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    cmd = [
-        sys.executable,
-        "-m",
-        "groundstation",
-        "identify",
-        str(data),
-        "--format",
-        "cea",
-        "--out",
-        str(out),
-        "--report",
-        str(report),
-        "--plot",
-        str(plot),
-    ]
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120, check=False)
+    args = [str(data), "--format", "cea", "--cv", "quick", "--out", str(out), "--report", str(report)]
+    proc = _identify([*args, "--plot", str(plot)], 1100)
     assert proc.returncode == 0, proc.stderr
     assert out.is_file() and plot.stat().st_size > 10_000
     params = load_simplified_params(out)
@@ -56,14 +54,25 @@ def test_identify_cli_on_cea_data(cea_data: Path, tmp_path: Path) -> None:
         model.step(0.03, VehicleInput(0.0, -0.2, 0.0, 0.0, False, True))
     assert model.truth().vx_mps > 1.0  # nose down flies forward
     rep = json.loads(report.read_text())
-    shipped = rep["indices_whole_record"][rep["shipped"]]
-    for key, value in RECORDED.items():
-        assert shipped[key] <= value * MARGIN, (key, shipped[key], value)
-    set1 = identification_gpp(0.41, 0.40, 1.61, 1.73).total
-    assert shipped["gpp"] < set1
-    # The paper's Fig. 6 parameters are scored side by side, on the same record, and do worse.
-    fig6 = rep["indices_whole_record"]["paper_fig6"]
-    assert fig6["gpp"] > shipped["gpp"]
+    cv = rep["cross_validation"]
+    assert [f["name"] for f in cv["folds"]] == list(SPLITS)
+    winner = cv["candidates"][cv["winner"]]
+    assert rep["shipped"] == cv["winner"]
+    for name, cand in cv["candidates"].items():
+        for fold in SPLITS:  # every candidate scored on its fitted part and on the held-out part
+            assert set(cand["folds"][fold]) == {"fitted_part", "held_out_part"}, name
+    # The target: held-out GPP on the last 30 % <= 100, and the winner beats the paper's two-step
+    # method and the Fig. 6 parameters on that split and on both half splits.
+    assert winner["folds"][SPLITS[0]]["held_out_part"]["gpp"] <= 100.0
+    for fold in SPLITS:
+        mine = winner["folds"][fold]["held_out_part"]["gpp"]
+        for base in BASELINES:
+            assert mine < cv["candidates"][base]["folds"][fold]["held_out_part"]["gpp"], (fold, base)
+    # The drift characterised in the report: a ~0.9 m, ~78 s sinusoid in x - integral(vx).
+    drift_x = cv["drift"][0]
+    assert drift_x["axis"] == "x"
+    assert 75.0 < drift_x["period_s"] < 82.0 and 0.8 < drift_x["amplitude_m"] < 1.0
+    assert drift_x["explained"] > 0.9
     for axis in ("x", "y"):
         a = rep["axes"][axis]
         assert a["decoupling"]["decoupled"]
@@ -72,11 +81,62 @@ def test_identify_cli_on_cea_data(cea_data: Path, tmp_path: Path) -> None:
     assert 2.0 < rep["axes"]["y"]["saturation"]["positive_command_measured_mps"] < 2.3
 
 
-def test_shipped_cea2013_model_loads_and_says_how_to_regenerate() -> None:
-    path = shipped_file("models", "cea2013")
-    text = path.read_text()
-    assert "groundstation identify ../shared/data/cea2013/exp_ini_fase1_b.txt" in text
-    load_simplified_params(path)
+def _split_header(text: str) -> tuple[list[str], object]:
+    """Header lines (the command line, which names the output path, dropped) and the parsed body."""
+    header = [ln for ln in text.splitlines() if ln.startswith("#") and "groundstation identify" not in ln]
+    return header, yaml.safe_load(text)
+
+
+def _close(a: object, b: object, rel: float) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return abs(a - b) <= rel * max(abs(a), abs(b), 1e-9)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k], rel) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y, rel) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+@pytest.mark.parametrize("name", ["cea2013", "cea2013_alt"])
+def test_regenerating_the_shipped_model_reproduces_it(cea_data: Path, tmp_path: Path, name: str) -> None:
+    shipped = shipped_file("models", name)
+    text = shipped.read_text()
+    match = re.search(r"^#   (groundstation identify .*)$", text, flags=re.MULTILINE)
+    assert match is not None, "the header must say how to regenerate the file"
+    argv = match.group(1).split()[2:]
+    assert argv[0] == "../shared/data/cea2013/exp_ini_fase1_b.txt"
+    argv[0] = str(cea_data / "exp_ini_fase1_b.txt")
+    out_at = argv.index("--out") + 1
+    assert argv[out_at] == f"sim_backend/configs/models/{name}.yaml"
+    argv[out_at] = str(tmp_path / f"{name}.yaml")
+    proc = _identify([*argv, "--quiet"], 3500)
+    assert proc.returncode == 0, proc.stderr
+    again = (tmp_path / f"{name}.yaml").read_text()
+    h_shipped, body_shipped = _split_header(text)
+    h_again, body_again = _split_header(again)
+    # Values are written to 5 significant digits; allow one unit of the last digit.
+    assert _close(body_again, body_shipped, 2e-4), "regenerated model differs from the shipped one"
+    assert len(h_again) == len(h_shipped)
+    number = re.compile(r"-?\d+\.?\d*(?:e[-+]?\d+)?")
+    for a, b in zip(h_again, h_shipped, strict=True):
+        assert number.sub("#", a) == number.sub("#", b)  # the same candidates, folds and words
+
+
+def test_shipped_models_load_and_say_how_to_regenerate() -> None:
+    for name, extra in (("cea2013", ""), ("cea2013_alt", " --fit-range 0:0.5")):
+        path = shipped_file("models", name)
+        text = path.read_text()
+        assert (
+            "groundstation identify ../shared/data/cea2013/exp_ini_fase1_b.txt --format cea "
+            f"--out sim_backend/configs/models/{name}.yaml{extra}" in text
+        )
+        assert "Chosen by blocked cross-validation" in text
+        load_simplified_params(path)
+    main_model = load_simplified_params(shipped_file("models", "cea2013"))
+    alt = load_simplified_params(shipped_file("models", "cea2013_alt"))
+    assert main_model.x.map_speed_mps != alt.x.map_speed_mps  # fitted on different data
 
 
 def test_identify_rejects_a_non_data_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -89,3 +149,22 @@ def test_identify_rejects_a_non_data_file(tmp_path: Path, capsys: pytest.Capture
     binary = tmp_path / "blob.bin"
     binary.write_bytes(bytes(range(256)))
     assert main(["identify", str(binary), "--out", str(tmp_path / "m.yaml")]) == 2
+
+
+@pytest.mark.parametrize(
+    ("option", "needle"),
+    [
+        (["--fit-range", "0.5:0.2"], "--fit-range"),
+        (["--fit-range", "abc"], "--fit-range"),
+        (["--folds", "1"], "--folds"),
+        (["--cv", "none", "--candidate", "nope"], "--candidate"),
+    ],
+)
+def test_identify_rejects_bad_options_before_any_work(
+    cea_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], option: list[str], needle: str
+) -> None:
+    out = tmp_path / "m.yaml"
+    assert main(["identify", str(cea_data / "exp_ini_fase1_b.txt"), "--out", str(out), *option]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not out.exists()

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)
 def test_step_experiment_flight_identifies_the_plant(tmp_path: Path) -> None:
     log, report = tmp_path / "steps.mcap", tmp_path / "steps.json"
     mission = shipped_file("missions", "identification_steps")
@@ -43,9 +44,25 @@ def test_step_experiment_flight_identifies_the_plant(tmp_path: Path) -> None:
     assert code == 0 and flight["completed"] is True and flight["failsafe"] is None
     model, ident = tmp_path / "mine.yaml", tmp_path / "mine.json"
     assert (
-        main(["identify", str(log), "--format", "flightlog", "--out", str(model), "--report", str(ident)])
+        main(
+            [
+                "identify",
+                str(log),
+                "--format",
+                "flightlog",
+                "--cv",
+                "quick",
+                "--quiet",
+                "--out",
+                str(model),
+                "--report",
+                str(ident),
+            ]
+        )
         == 0
     )
+    rep = json.loads(ident.read_text())
+    assert rep["shipped"] == rep["cross_validation"]["winner"]  # chosen on held-out folds
     mine = load_simplified_params(model)
     truth = load_simplified_params(plant)
     # The x axis: gain and natural frequency of the LTI block as the plant's, and the steady-state
