@@ -49,7 +49,7 @@ from groundstation.flightlog import FlightLogWriter, read_flight_log
 from groundstation.metrics import RouteIndexAccumulator, controller_preferences, gpp_detail
 from groundstation.mission import Mission, load_mission, resolve_controller_path
 from groundstation.runner import FlightRunner, RunnerOptions
-from sim_backend.configfile import load_config
+from sim_backend.configfile import ConfigFileError, load_config
 from sim_backend.faults import FaultConfig
 from sim_backend.models.simplified import load_simplified_params
 from sim_backend.models.variants import FastPoles, PlantVariant, sample_sign_combinations
@@ -170,14 +170,15 @@ class EpisodeSpec:
 
 
 def resolve_profile(controller: str) -> tuple[ControllerProfile, str]:
-    """The profile and where it came from; an absent ``configs/controllers/<name>.yaml`` falls back
-    to the built-in defaults of :class:`ControllerProfile` (reported as ``"defaults"``)."""
-    path = resolve_controller_path(controller)
-    if path.exists():
-        return load_config(path, ControllerProfile), str(path)
-    if "/" in controller or controller.endswith((".yaml", ".yml")):
+    """The profile and where it came from: a shipped profile's name or a path; an unknown name is an
+    error listing the shipped ones (never a silent fall-back to defaults)."""
+    try:
+        path = resolve_controller_path(controller)
+    except ConfigFileError as exc:
+        raise UserError(f"controller profile {controller!r}: {exc.detail}") from None
+    if not path.exists():
         raise UserError(f"controller profile {controller!r}: no such file")
-    return ControllerProfile(name=controller), "defaults"
+    return load_config(path, ControllerProfile), _rel(path)
 
 
 def repo_path(name: str) -> Path:

@@ -213,7 +213,7 @@ def test_table2_cases_are_the_paper_rows() -> None:
 
 
 def test_robustness_cases_cover_section_4_2_and_the_real_drone() -> None:
-    full = robustness_cases(profiles=("a", "b"), combinations=4, seed=1)
+    full = robustness_cases(profiles=("high_speed", "high_precision"), combinations=4, seed=1)
     names = [c.case for c in full]
     assert len(set(names)) == len(names)
     per_profile = 4 + 2 + 1 + 3  # combinations, fast poles x2, physical, delay/wind/loss
@@ -223,8 +223,8 @@ def test_robustness_cases_cover_section_4_2_and_the_real_drone() -> None:
     assert any(c.navdata_loss == pytest.approx(0.10) for c in full)
     assert max(c.link_delay_s + c.link_jitter_s for c in full) == pytest.approx(0.10)
     assert all(c.plant is None or c.model == "simplified" for c in full)
-    quick = robustness_cases(profiles=("a", "b"), quick=True)
-    assert {c.controller for c in quick} == {"a"}
+    quick = robustness_cases(profiles=("high_speed", "high_precision"), quick=True)
+    assert {c.controller for c in quick} == {"high_speed"}
     assert len(quick) < per_profile
 
 
@@ -245,9 +245,11 @@ def test_episode_spec_rejects_bad_values() -> None:
         EpisodeSpec(case="x", link_delay_s=-0.01)
 
 
-def test_resolve_profile_falls_back_to_defaults_for_a_missing_name() -> None:
-    profile, source = resolve_profile("no_such_profile_h11")
-    assert source == "defaults" and profile.name == "no_such_profile_h11"
+def test_resolve_profile_refuses_an_unknown_name() -> None:
+    with pytest.raises(UserError, match="shipped"):
+        resolve_profile("no_such_profile_h11")
+    profile, source = resolve_profile("high_speed")
+    assert source == "high_speed" and profile.name == "high_speed"
     with pytest.raises(UserError, match="no such file"):
         resolve_profile("/nonexistent/profile.yaml")
 
