@@ -29,7 +29,7 @@ from sim_backend.models.simplified import (
     load_simplified_params,
     simulate_open_loop,
 )
-from sim_backend.shipped import shipped_file
+from sim_backend.shipped import resolve_config, shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSION = shipped_file("missions", "identification_steps")
@@ -259,7 +259,7 @@ def test_shipped_step_experiment_validates_and_fits_its_room() -> None:
     assert set(np.unique(pitch)) >= {0.1, -0.1, 0.3}
     assert not np.any((pitch != 0.0) & (roll != 0.0))  # pure steps only
     assert hover.any() and not hover[pitch != 0.0].any()
-    design = load_simplified_params(ROOT / exp.design_model)
+    design = load_simplified_params(resolve_config("models", exp.design_model))
     exp.check_room(design)  # raises if the predicted path leaves the room
     p, r, h = exp.command_at(0.5)
     assert (p, r, h) == (exp.steps[0].pitch, exp.steps[0].roll, False)
@@ -297,4 +297,4 @@ def test_room_check_catches_a_too_small_room(tmp_path: Path) -> None:
     exp = load_step_experiment(MISSION)
     small = dataclasses.replace(exp, room=dataclasses.replace(exp.room, x_min_m=-2.0))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="room"):
-        small.check_room(load_simplified_params(ROOT / exp.design_model))
+        small.check_room(load_simplified_params(resolve_config("models", exp.design_model)))
