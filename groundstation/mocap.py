@@ -86,7 +86,7 @@ def _is_ipv4(text: str) -> bool:
 class MocapConfig:
     """Where motion capture comes from and how to read it. Staleness thresholds live in safety."""
 
-    source: Literal["natnet", "json_udp", "none"] = "natnet"
+    source: Literal["natnet", "json_udp", "motioncapture", "qtm", "none"] = "natnet"
     server_ip: str = "127.0.0.1"  # datagrams from any other host are ignored ("0.0.0.0": any)
     local_ip: str = "127.0.0.1"  # interface to bind / join multicast on
     command_port: int = DEFAULT_COMMAND_PORT
@@ -100,6 +100,10 @@ class MocapConfig:
     natnet_version: str | None = None  # None: learn it from SERVERINFO (frames before are ignored)
     keepalive_period_s: float = 1.0
     retry_period_s: float = 1.0  # resend CONNECT / REQUEST_MODELDEF until answered
+    # source motioncapture / qtm (groundstation.mocap_sources): the libmotioncapture system and the
+    # server's host name or address (None: server_ip); command_port is its command/base port.
+    system: Literal["vicon", "qualisys", "vrpn", "optitrack", "mock"] | None = None
+    host: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("server_ip", "local_ip", "multicast_group"):
@@ -121,6 +125,8 @@ class MocapConfig:
                 raise ValueError(f"natnet_version: {exc}") from None
             if version.major < 3:
                 raise ValueError(f"natnet_version: 3.0 or later is supported, got {self.natnet_version}")
+        if self.source == "motioncapture" and self.system is None:
+            raise ValueError("system: source motioncapture needs one of vicon, qualisys, vrpn, optitrack")
         for name in ("keepalive_period_s", "retry_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -506,4 +512,10 @@ def open_mocap(config: MocapConfig) -> MocapClient | None:
         return NatNetClient(config)
     if config.source == "json_udp":
         return JsonUdpClient(config)
+    if config.source in ("motioncapture", "qtm"):
+        from groundstation import mocap_sources  # imports this module: resolved at call time
+
+        if config.source == "qtm":
+            return mocap_sources.QtmSource(config)
+        return mocap_sources.MotionCaptureSource(config)
     return None
