@@ -354,9 +354,13 @@ class Emulator:
             port = self.motive.config.data_port
             mcfg = self.motive.config
             group: list[Address] = [] if mcfg.delivery == "unicast" else [(mcfg.multicast_group, port)]
-            targets = [*group, *self.motive.unicast_targets(), *self._mocap_dest]
+            self.motive.expire_clients(rel)
+            deliveries = [(d, None) for d in group] + list(self.motive.unicast_deliveries())
+            deliveries += [(d, None) for d in self._mocap_dest if d not in {t for t, _c in deliveries}]
             for data in mocap:
-                out.extend(Outgoing(port, d, data) for d in dict.fromkeys(targets))
+                for dest, client in deliveries:
+                    payload = data if client is None else self.motive.frame_for(client, data)
+                    out.append(Outgoing(port, dest, payload))
         return out
 
     def take_control_output(self) -> list[bytes]:

@@ -7,9 +7,16 @@ Two layers (sans-I/O core, thin socket shell), following ``shared/reference/natn
 - ``handle_command(data, source, now) -> list[bytes]``: replies to send back to ``source`` (a
   client's command socket). NAT_CONNECT (any payload: empty, 264-byte sSender, "Ping...") ->
   SERVERINFO; NAT_REQUEST_MODELDEF -> MODELDEF (one rigid body, zero markers, offset 0, because
-  libmotioncapture adds the offset to the position); NAT_REQUEST (``Bitstream,X.Y``,
-  ``TimelinePlay`` ...) -> NAT_RESPONSE code 0, the stream version is kept; NAT_KEEPALIVE ->
-  nothing; NAT_DISCONNECT -> forgets the client; unknown ids -> NAT_UNRECOGNIZED_REQUEST.
+  libmotioncapture adds the offset to the position); NAT_REQUEST ``Bitstream,X.Y`` -> honoured
+  per client (its unicast frames are encoded in X.Y, code 0) when the server streams NatNet >= 4
+  and X.Y is 3.0 or 4.1 and the client is unicast; refused with code 1 otherwise (a multicast
+  stream is shared, so one client cannot change it); ``FrameRate`` -> the rate as a float32;
+  other requests (``TimelinePlay`` ...) -> code 0; NAT_KEEPALIVE -> nothing; NAT_DISCONNECT ->
+  forgets the client; unknown ids -> NAT_UNRECOGNIZED_REQUEST. A client that has sent nothing for
+  ``client_timeout_s`` is expired and gets no more unicast frames.
+- Delivery ``both``: multicast to the group for everyone, and unicast only to clients that keep a
+  unicast subscription alive (sent NAT_KEEPALIVE), at their command address only: a multicast
+  client that asked for MODELDEF is not sent every frame a second time.
 - ``step(now, truth) -> list[bytes]``: frame datagrams due at ``now``. ``truth`` is the world pose
   ``(t, x, y, z, qx, qy, qz, qw)`` (a :class:`TruthPose` or any 8-sequence; from Euler angles
   with ``TruthPose.from_euler(t, x, y, z, roll, pitch, yaw)``) sampled at ``now``;
@@ -42,6 +49,7 @@ import math
 import random
 import select
 import socket
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -134,6 +142,9 @@ class MotiveConfig:
     data_port: int = DEFAULT_DATA_PORT
     high_res_clock_hz: int = 10_000_000
     app_name: str = "Motive"
+    # Unicast clients that sent nothing for this long are dropped. Motive's exact period is not
+    # documented publicly; NatNet clients keep alive every 1 s (ours) to 3 s (new-natnet-client).
+    client_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.rigid_body_id < 2**31:
@@ -157,6 +168,8 @@ class MotiveConfig:
             port = getattr(self, name)
             if not 0 <= port <= 65535:
                 raise ValueError(f"{name}: must be in 0..65535, got {port}")
+        if not (math.isfinite(self.client_timeout_s) and self.client_timeout_s > 0):
+            raise ValueError(f"client_timeout_s: must be > 0, got {self.client_timeout_s}")
         if self.high_res_clock_hz <= 0:
             raise ValueError(f"high_res_clock_hz: must be > 0, got {self.high_res_clock_hz}")
         parts = self.multicast_group.split(".")
@@ -180,12 +193,21 @@ class MotiveCounters:
     frames_dropped: int = 0
     frames_invalid: int = 0
     frames_emitted: int = 0
+    bitstream_switches: int = 0
+    bitstream_refused: int = 0
+    clients_expired: int = 0
 
 
 @dataclass
 class _Client:
     got_modeldef: bool = False
     last_seen: float = 0.0
+    keeps_alive: bool = False  # sent NAT_KEEPALIVE: a unicast subscriber
+    version: NatNetVersion | None = None  # a Bitstream switch; None = the server's version
+
+
+# Stream versions a client may switch to (the layouts the codec writes and peers were tested on).
+_SWITCHABLE = ("3.0", "4.1")
 
 
 @dataclass
@@ -204,6 +226,7 @@ class FakeMotive:
         self._frame_number = 0
         self._pending: list[tuple[float, bytes]] = []  # (release time, datagram), in order
         self._last_frame: bytes | None = None
+        self._reencoded: dict[tuple[bytes, NatNetVersion], bytes] = {}
         self.clients: dict[Address, _Client] = {}
 
     # --- command channel ---------------------------------------------------------------------
@@ -244,10 +267,12 @@ class FakeMotive:
             self.clients.setdefault(source, _Client(last_seen=now)).got_modeldef = True
             return [self.modeldef()]
         if isinstance(message, natnet.Request):
-            return [natnet.encode_response(0)]
+            return [self._request(message.command, source, now)]
         if isinstance(message, natnet.RequestFrameOfData):
             return [self._last_frame] if self._last_frame is not None else []
         if isinstance(message, natnet.KeepAlive):
+            if client is not None:
+                client.keeps_alive = True
             return []
         if isinstance(message, natnet.Disconnect):
             self.clients.pop(source, None)
@@ -256,22 +281,76 @@ class FakeMotive:
             return [natnet.encode_packet(MessageId.NAT_UNRECOGNIZED_REQUEST)]
         return []  # server-to-client messages sent to us: nothing to say
 
-    def unicast_targets(self, own_data_address: Address | None = None) -> list[Address]:
-        """Each client that got MODELDEF, at ``client_ip:DataPort`` and at its command address.
+    def _request(self, command: str, source: Address, now: float) -> bytes:
+        name, _sep, arg = command.partition(",")
+        key = name.strip().lower()
+        if key == "framerate":
+            return natnet.encode_packet(MessageId.NAT_RESPONSE, struct.pack("<f", self.config.rate_hz))
+        if key == "bitstream":
+            wanted = arg.strip()
+            client = self.clients.setdefault(source, _Client(last_seen=now))
+            unicast = self.config.delivery != "multicast"
+            if self._version.major >= 4 and unicast and wanted in _SWITCHABLE:
+                version = NatNetVersion.parse(wanted)
+                client.version = None if version == self._version else version
+                self.counters.bitstream_switches += 1
+                return natnet.encode_response(0)
+            self.counters.bitstream_refused += 1
+            return natnet.encode_response(1)
+        return natnet.encode_response(0)
+
+    def expire_clients(self, now: float) -> int:
+        """Forget clients silent for ``client_timeout_s``; returns how many were dropped."""
+        limit = now - self.config.client_timeout_s
+        gone = [a for a, c in self.clients.items() if c.last_seen < limit]
+        for address in gone:
+            del self.clients[address]
+        self.counters.clients_expired += len(gone)
+        return len(gone)
+
+    def unicast_deliveries(self, own_data_address: Address | None = None) -> list[tuple[Address, Address]]:
+        """``(target, client)`` pairs for the unicast frames: in ``unicast`` each client that got
+        MODELDEF at ``client_ip:DataPort`` and at its command address; in ``both`` only clients that
+        keep alive, at their command address (everyone else reads the multicast group).
 
         ``own_data_address`` (the server's data socket) is left out: on a single host
         ``client_ip:DataPort`` is that socket, and sending to it would only loop back to ourselves.
         """
         if self.config.delivery == "multicast":
             return []
-        targets: list[Address] = []
+        both = self.config.delivery == "both"
+        out: list[tuple[Address, Address]] = []
+        seen: set[Address] = set()
         for address, client in self.clients.items():
-            if not client.got_modeldef:
+            if not client.got_modeldef or (both and not client.keeps_alive):
                 continue
-            for target in ((address[0], self.config.data_port), address):
-                if target != own_data_address and target not in targets:
-                    targets.append(target)
-        return targets
+            candidates = (address,) if both else ((address[0], self.config.data_port), address)
+            for target in candidates:
+                if target != own_data_address and target not in seen:
+                    seen.add(target)
+                    out.append((target, address))
+        return out
+
+    def unicast_targets(self, own_data_address: Address | None = None) -> list[Address]:
+        """The targets of :meth:`unicast_deliveries`."""
+        return [target for target, _client in self.unicast_deliveries(own_data_address)]
+
+    def frame_for(self, client: Address, datagram: bytes) -> bytes:
+        """``datagram`` (a frame in the server's version) as ``client`` asked for it (Bitstream)."""
+        state = self.clients.get(client)
+        if state is None or state.version is None:
+            return datagram
+        cache = self._reencoded
+        key = (datagram, state.version)
+        out = cache.get(key)
+        if out is None:
+            frame = natnet.decode_packet(datagram, self._version)
+            assert isinstance(frame, FrameOfData)
+            out = natnet.encode_frame(frame, state.version)
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = out
+        return out
 
     # --- data channel ------------------------------------------------------------------------
 
@@ -444,13 +523,14 @@ class MotiveServer:
             except OSError:
                 break
         frames = self.motive.step(now, truth)
-        targets = self.motive.unicast_targets(self.data_address)
+        self.motive.expire_clients(now)
+        deliveries = self.motive.unicast_deliveries(self.data_address)
         group: Address = (self.config.multicast_group, self.config.data_port)
         for frame in frames:
             if self.config.delivery != "unicast":
                 self._send(data, frame, group)
-            for target in targets:
-                self._send(data, frame, target)
+            for target, client in deliveries:
+                self._send(data, self.motive.frame_for(client, frame), target)
         return len(frames)
 
     def get_timer(self) -> float | None:
