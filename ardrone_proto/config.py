@@ -237,10 +237,35 @@ _KEYS: tuple[ConfigKey, ...] = (
     _k("general:video_enable", "bool", True, "common"),
     _k("general:vision_enable", "bool", True, "common"),
     _k("general:vbat_min", "int", 9000, "common", "mV", "ro"),
+    # fw 2.4.x additions (reference section 4, "edrone inventory"; cvdrone's parser)
+    _k("general:gps_soft", "str", "", "common", access="ro"),
+    _k("general:gps_hard", "str", "", "common", access="ro"),
+    _k("general:localtime", "int", 0, "common", "s"),
+    _k("general:timezone", "str", "", "common"),
+    _k("general:localtime_zone", "int", 0, "common"),
+    _k("general:battery_type", "int", 1, "common", access="ro"),
     # control
     _k("control:accs_offset", "vector", (0.0, 0.0, 0.0), "common", access="ro", description="calibration"),
+    _k(
+        "control:accs_gains",
+        "vector",
+        (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        "common",
+        access="ro",
+        description="calibration (3x3, one line)",
+    ),
     _k("control:gyros_offset", "vector", (0.0, 0.0, 0.0), "common", access="ro", description="calibration"),
+    _k("control:gyros_gains", "vector", (1.0, 1.0, 1.0), "common", access="ro", description="calibration"),
+    _k("control:gyros110_offset", "vector", (0.0, 0.0), "common", access="ro", description="calibration"),
+    _k("control:gyros110_gains", "vector", (1.0, 1.0), "common", access="ro", description="calibration"),
     _k("control:magneto_offset", "vector", (0.0, 0.0, 0.0), "common", access="ro", description="calibration"),
+    _k("control:magneto_radius", "float", 0.0, "common", access="ro", description="calibration"),
+    _k("control:gyro_offset_thr_x", "float", 4.0, "common", access="ro"),
+    _k("control:gyro_offset_thr_y", "float", 4.0, "common", access="ro"),
+    _k("control:gyro_offset_thr_z", "float", 0.5, "common", access="ro"),
+    _k("control:pwm_ref_gyros", "int", 500, "common", access="ro"),
+    _k("control:osctun_value", "int", 63, "common", access="ro"),
+    _k("control:osctun_test", "bool", True, "common", access="ro"),
     _k("control:altitude_max", "int", 3000, "common", "mm", description="100000 is about unlimited"),
     _k("control:altitude_min", "int", 50, "common", "mm"),
     _k("control:control_level", "int", 0, "appli", "bits", description="bit 1 (value 2): combined yaw"),
@@ -261,14 +286,23 @@ _KEYS: tuple[ConfigKey, ...] = (
     _k("control:flying_mode", "int", 0, "session", description="0 free, 1 roundel, 2 oriented roundel"),
     _k("control:hovering_range", "int", 1000, "session", "mm"),
     _k("control:flight_anim", "str", "0,0", "common", description="anim,duration_ms"),
+    _k("control:flying_camera_mode", "str", "1,0,0,0,0,0,0,0,0,0", "session"),
+    _k("control:flying_camera_enable", "bool", False, "common"),
     # network
     _k("network:ssid_single_player", "str", "", "common", description="per drone; applied on reboot"),
+    _k("network:ssid_multi_player", "str", "", "common", description="per drone; applied on reboot"),
     _k("network:wifi_mode", "int", 0, "common", description="0 AP, 1 ad-hoc, 2 station"),
+    _k("network:wifi_rate", "int", 0, "common"),
     _k("network:owner_mac", "str", "00:00:00:00:00:00", "common", description="00:..:00 = unpaired"),
     # pic
     _k("pic:ultrasound_freq", "int", 8, "common", description="7 = 22.22 Hz, 8 = 25 Hz"),
+    _k("pic:ultrasound_watchdog", "int", 3, "common"),
+    _k("pic:pic_version", "int", 0x00040030, "common", access="ro"),
+    _k("video:camif_fps", "int", 30, "common", "fps", "ro"),
     # video
     _k("video:codec_fps", "int", 30, "session", "fps", "custom"),
+    _k("video:camif_buffers", "int", 2, "common", access="ro"),
+    _k("video:num_trackers", "int", 12, "common", access="ro"),
     _k("video:video_codec", "int", 0x81, "session", access="custom", description="0x81 H.264 360p"),
     _k("video:video_slices", "int", 0, "session", access="custom"),
     _k("video:video_live_socket", "int", 0, "session", access="custom"),
@@ -283,8 +317,13 @@ _KEYS: tuple[ConfigKey, ...] = (
         description="0 off, 1 dynamic, 2 manual",
     ),
     _k("video:bitrate_storage", "int", 4000, "appli", "kbit/s", "custom"),
+    _k("video:video_storage_space", "int", 15360, "common", "kB", "ro"),
     _k("video:video_channel", "int", 0, "session", description="0 front, 1 bottom"),
     _k("video:video_on_usb", "bool", True, "common"),
+    _k("video:video_file_index", "int", 1, "common"),
+    _k("video:exposure_mode", "str", "0,0,0,0", "session"),
+    _k("video:saturation_mode", "int", 0, "session"),
+    _k("video:whitebalance_mode", "str", "0,0", "session"),
     # leds
     _k("leds:leds_anim", "str", "0,0,0", "common", description="anim,freq_float_bits,duration_s"),
     # detect
@@ -295,12 +334,17 @@ _KEYS: tuple[ConfigKey, ...] = (
     _k("detect:detections_select_h", "int", 0, "session", "tag type mask"),
     _k("detect:detections_select_v_hsync", "int", 0, "session", "tag type mask"),
     _k("detect:detections_select_v", "int", 0, "session", "tag type mask"),
+    # syslog
+    _k("syslog:output", "int", 7, "common", description="UART | WIFI | FLASH"),
+    _k("syslog:max_size", "int", 102400, "common", "bytes"),
+    _k("syslog:nb_files", "int", 5, "common"),
     # userbox
     _k("userbox:userbox_cmd", "str", "0", "session"),
     # gps (500 means invalid)
     _k("gps:latitude", "float", 500.0, "session", "deg"),
     _k("gps:longitude", "float", 500.0, "session", "deg"),
     _k("gps:altitude", "float", 500.0, "session", "m"),
+    _k("gps:accuracy", "float", 0.0, "session", "m"),
     # custom (multiconfiguration)
     _k("custom:application_id", "str", "00000000", "session"),
     _k("custom:application_desc", "str", "Default application configuration", "appli"),
@@ -308,6 +352,34 @@ _KEYS: tuple[ConfigKey, ...] = (
     _k("custom:profile_desc", "str", "Default profile configuration", "user"),
     _k("custom:session_id", "str", "00000000", "session"),
     _k("custom:session_desc", "str", "Default session configuration", "session"),
+    # flightplan (AR.FlightPlan / Director in fw 2.4) and rescue
+    _k("flightplan:default_validation_radius", "float", 3.0, "common", "m"),
+    _k("flightplan:default_validation_time", "float", 2.0, "common", "s"),
+    _k("flightplan:max_distance_from_takeoff", "int", 5000, "common", "m"),
+    _k("flightplan:gcs_ip", "int", 0, "common"),
+    _k("flightplan:video_stop_delay", "int", 0, "common", "s"),
+    _k("flightplan:low_battery_go_home", "bool", True, "common"),
+    _k("flightplan:automatic_heading", "bool", False, "common"),
+    _k("flightplan:com_lost_action_delay", "int", 5, "common", "s"),
+    _k("flightplan:altitude_go_home", "int", 5000, "common", "mm"),
+    *(
+        _k(f"flightplan:mavlink_js_{name}", "str", str(button), "common")
+        for name, button in (
+            ("roll_left", "0"),
+            ("roll_right", "1"),
+            ("pitch_front", "2"),
+            ("pitch_back", "3"),
+            ("yaw_left", "4"),
+            ("yaw_right", "5"),
+            ("go_up", "6"),
+            ("go_down", "7"),
+            ("inc_gains", "8"),
+            ("dec_gains", "9"),
+            ("select", "10"),
+            ("start", "11"),
+        )
+    ),
+    _k("rescue:rescue", "int", 0, "common"),
 )
 
 CONFIG_KEYS: Mapping[str, ConfigKey] = MappingProxyType({k.key: k for k in _KEYS})

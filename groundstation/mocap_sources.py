@@ -35,8 +35,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import dataclasses
 import ctypes
+import dataclasses
 import json
 import logging
 import math
@@ -141,7 +141,7 @@ class MotionCaptureSource:
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=None,  # the worker's diagnostics go to our stderr
-            preexec_fn=_set_parent_death_signal,  # noqa: PLW1509 - only prctl, no locks taken
+            preexec_fn=_set_parent_death_signal,
         )
         assert self._proc.stdout is not None
         os.set_blocking(self._proc.stdout.fileno(), False)
@@ -281,7 +281,9 @@ class QtmSource:
         if not self.config.rigid_body_name:
             raise ValueError("rigid_body_name: QTM names bodies; give rigid_body_name")
         self._frame = dataclasses.replace(self.config, units="mm")  # QTM streams millimetres
-        self._queue: deque[tuple[float, float, tuple[float, ...], tuple[float, ...]]] = deque(maxlen=4096)
+        self._queue: deque[tuple[float, float, tuple[float, float, float], tuple[float, ...]]] = deque(
+            maxlen=4096
+        )
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._connected = threading.Event()
@@ -308,7 +310,7 @@ class QtmSource:
         self._loop = loop
         try:
             loop.run_until_complete(self._main())
-        except Exception as exc:  # noqa: BLE001 - reported to open() / logged, never lost
+        except Exception as exc:
             self.error = self.error or f"{type(exc).__name__}: {exc}"
             LOG.error("qtm-rt thread failed: %s", self.error)
         finally:
@@ -377,7 +379,9 @@ class QtmSource:
             self.counters.poses += 1
             if not all(math.isfinite(v) for v in (*position, *matrix)):
                 self.counters.invalid += 1  # QTM sends NaN for a body it does not track
-                poses.append(convert_pose(self._frame, t_rx + offset, (0, 0, 0), (0, 0, 0, 1), False, source_time))
+                poses.append(
+                    convert_pose(self._frame, t_rx + offset, (0, 0, 0), (0, 0, 0, 1), False, source_time)
+                )
                 continue
             quaternion = rotation_matrix_to_quaternion(matrix)
             poses.append(convert_pose(self._frame, t_rx + offset, position, quaternion, True, source_time))
@@ -385,7 +389,9 @@ class QtmSource:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="groundstation.mocap_sources", description="libmotioncapture worker")
+    parser = argparse.ArgumentParser(
+        prog="groundstation.mocap_sources", description="libmotioncapture worker"
+    )
     parser.add_argument("--system", required=True, choices=LIBMOTIONCAPTURE_SYSTEMS)
     parser.add_argument("--cfg", required=True, help="JSON object of motioncapture.connect options")
     parser.add_argument("--body", required=True)

@@ -393,7 +393,7 @@ class Emulator:
         state = fw.state_word
         if fw.navdata_mode is NavdataMode.BOOTSTRAP:
             return nav.encode_bootstrap(state, self._sequence)
-        mask = fw.navdata_options
+        mask = fw.navdata_mask
         builder = self._packet_builder
         if builder is None or builder.mask != mask:
             # Re-planned only when general:navdata_options changes (gps_tag27 is fixed per emulator).
@@ -547,6 +547,18 @@ def encode_options(
                 raw = nav.encode_option(nav.Pwm(motor1=level, motor2=level, motor3=level, motor4=level))
                 pwm = _PWM_CACHE[level] = nav.RawOption(NavdataTag.PWM, raw[4:])
             options.append(pwm)
+        elif tag == NavdataTag.MAGNETO:
+            # The compass heading follows psi (degrees; the capture's heading_fusion_unwrapped is
+            # psi / 1000 of the demo option), calibrated.
+            psi_deg = math.degrees(demo.psi_rad)
+            options.append(
+                nav.Magneto(
+                    heading_unwrapped=psi_deg,
+                    heading_gyro_unwrapped=psi_deg,
+                    heading_fusion_unwrapped=psi_deg,
+                    magneto_calibration_ok=1,
+                )
+            )
         elif tag == NavdataTag.ALTITUDE:
             mm = round(demo.altitude_m * 1000.0)
             options.append(
@@ -565,6 +577,7 @@ _HEADER_STATE_SEQ = struct.Struct("<II")  # state and sequence, @4 of the navdat
 _DEMO_DYNAMIC = struct.Struct("<IIfffifff")  # ctrl_state .. vz, @4 of navdata_demo_t
 _EULER = struct.Struct("<ff")
 _PWM_MOTORS = struct.Struct("<BBBB")
+_MAG_HEADINGS = struct.Struct("<fff")
 _ALTITUDE_DYNAMIC = struct.Struct("<ifi")  # altitude_vision, altitude_vz, altitude_ref (kept 0)
 _RAD_TO_MDEG = 180000.0 / math.pi  # the demo codec's unit conversion, applied in the same order
 _ZERO_SENSORS = SensorReadings(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -609,6 +622,7 @@ class NavdataPacketBuilder:
         self._has_euler = NavdataTag.EULER_ANGLES in offsets
         self._has_pwm = NavdataTag.PWM in offsets
         self._has_alt = NavdataTag.ALTITUDE in offsets
+        self._has_mag = NavdataTag.MAGNETO in offsets
         # (offset, length) of every dynamic field, in wire order (tag order = offset order).
         regions: list[tuple[int, int]] = [(4, _HEADER_STATE_SEQ.size)]
         for tag, rel, size in (
@@ -620,6 +634,7 @@ class NavdataPacketBuilder:
             (NavdataTag.PWM, 4, _PWM_MOTORS.size),
             (NavdataTag.ALTITUDE, 4, _ALTITUDE_DYNAMIC.size),
             (NavdataTag.ALTITUDE, 16, 4),  # altitude_raw
+            (NavdataTag.MAGNETO, 46, _MAG_HEADINGS.size),  # heading, gyro and fusion headings
         ):
             if tag in offsets:
                 regions.append((offsets[tag] + rel, size))
@@ -688,9 +703,12 @@ class NavdataPacketBuilder:
             mm = round(altitude_m * 1000.0)
             dyn.append(_ALTITUDE_DYNAMIC.pack(mm, vz * 1000.0, 0))
             dyn.append(_I32.pack(mm))
+        if self._has_mag:
+            psi_deg = math.degrees(-s.psi_rad)
+            dyn.append(_MAG_HEADINGS.pack(psi_deg, psi_deg, psi_deg))
         parts = self._parts
         parts[1::2] = dyn
-        # The fields are at most 84 bytes: adler32's first half (started at 0) is their exact
+        # The fields are at most 96 bytes: adler32's first half (started at 0) is their exact
         # byte sum below 257 bytes (checksum_of's own trick, in one call).
         cks = (self._static_sum + (zlib.adler32(b"".join(dyn), 0) & 0xFFFF)) & 0xFFFFFFFF
         return b"".join(parts) + _CKS.pack(NAVDATA_CKS_TAG, NAVDATA_CKS_SIZE, cks)
@@ -708,7 +726,7 @@ class CodecPathEmulator(Emulator):
         return encode_options(
             int(fw.state),
             self._sequence,
-            fw.navdata_options,
+            fw.navdata_mask,
             demo=demo_of(sensors, int(fw.major), int(fw.minor)),
             sensors=sensors,
             time_s=self.time_s,

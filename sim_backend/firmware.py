@@ -40,6 +40,7 @@ from ardrone_proto.constants import (
     CtrlState,
     PcmdFlag,
 )
+from ardrone_proto.constants import NAVDATA_OPTION_FULL_MASK as NAVDATA_FULL_MASK
 from ardrone_proto.errors import ConfigTextError
 from sim_backend.models.common import VehicleInput, VehicleLimits
 
@@ -104,6 +105,8 @@ _S_EMERGENCY = int(ArdroneState.EMERGENCY)
 # Keys of the memoised constant vehicle inputs (Firmware._vehicle_input).
 _VI_OFF, _VI_TAKEOFF, _VI_LANDING, _VI_CALIB, _VI_HOVER = range(5)
 _VI_PCMD_MEMO_MAX = 256
+AT_MAX_DATAGRAM_BYTES = 1024  # the firmware's AT datagram limit (reference section 2.1)
+_COMBINED_YAW_LEVEL = 1 << 1  # control:control_level bit CONTROL_LEVEL_COMBINED_YAW (= 1, shifted)
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,7 @@ class FirmwareCounters:
     link_losses: int
     ftrims: int
     calibrations: int
+    oversize: int = 0
 
 
 def _is_true(text: str) -> bool:
@@ -263,7 +267,7 @@ class Firmware:
         self._options_version = -1
         # Vehicle inputs repeat for long stretches: built once (validated) and handed out again.
         self._vi_const: dict[int, VehicleInput] = {}
-        self._vi_pcmd: dict[tuple[str, bool], VehicleInput] = {}
+        self._vi_pcmd: dict[tuple[str, bool, bool], VehicleInput] = {}
         self._c = dict.fromkeys(
             (
                 "datagrams",
@@ -277,16 +281,27 @@ class Firmware:
                 "link_losses",
                 "ftrims",
                 "calibrations",
+                "oversize",
             ),
             0,
         )
+        self._level_cache = 0
+        self._level_version = -1
+        self._options_written = False  # general:navdata_options set by a client
 
     # --- inputs ---------------------------------------------------------------------------
 
     def receive_at(self, data: bytes, now: float) -> AtDatagram:
-        """One datagram received on UDP 5556 at ``now``; returns what was decoded."""
-        dgram = decode_datagram(data)
+        """One datagram received on UDP 5556 at ``now``; returns what was decoded.
+
+        A datagram over 1024 bytes is rejected entirely, as the firmware does (Developer Guide:
+        max 1024 bytes per AT datagram, a longer one is dropped), and counted in ``oversize``.
+        """
         self._c["datagrams"] += 1
+        if len(data) > AT_MAX_DATAGRAM_BYTES:
+            self._c["oversize"] += 1
+            return decode_datagram(b"")
+        dgram = decode_datagram(data)
         self._c["decode_errors"] += len(dgram.errors)
         self._c["unknown"] += len(dgram.unknown)
         if dgram.commands or dgram.unknown:
@@ -464,12 +479,12 @@ class Firmware:
         capped = pcmd.gaz > 0 and altitude_m >= self.limits.altitude_max_m
         # The wire text is the exact float32 bit patterns of flag and values (the sign of a zero
         # included), which is all the input depends on besides the cap.
-        key = (pcmd.wire_args(), capped)
+        key = (pcmd.wire_args(), capped, self.control_level & _COMBINED_YAW_LEVEL != 0)
         vi = self._vi_pcmd.get(key)
         if vi is None:
             gaz = 0.0 if capped else pcmd.gaz  # control:altitude_max caps the climb
             yaw = pcmd.yaw
-            if pcmd.flag & PcmdFlag.COMBINED_YAW:
+            if self._combined_yaw(pcmd):
                 yaw = max(-1.0, min(1.0, yaw + pcmd.roll))  # roll also yaws, like an aeroplane
             vi = VehicleInput(pcmd.roll, pcmd.pitch, gaz, yaw, hover=False, motors_on=True)
             if len(self._vi_pcmd) >= _VI_PCMD_MEMO_MAX:
@@ -538,6 +553,34 @@ class Firmware:
                 self._options_cache = NAVDATA_OPTION_DEMO_MASK
             self._options_version = version
         return self._options_cache
+
+    @property
+    def control_level(self) -> int:
+        """``control:control_level`` as an int (0 if unreadable)."""
+        version = self.store.version
+        if version != self._level_version:
+            try:
+                self._level_cache = int(self.store.get("control:control_level"), 0)
+            except (KeyError, ValueError):
+                self._level_cache = 0
+            self._level_version = version
+        return self._level_cache
+
+    def _combined_yaw(self, pcmd: Pcmd) -> bool:
+        """The SDK's rule: PCMD flag bit 1 asks for combined yaw, and it applies only when
+        ``control:control_level`` has the CONTROL_LEVEL_COMBINED_YAW bit (value 2) set. FreeFlight
+        sets the flag only when that level bit is on; a client sending flag 3 (PS-Drone's move())
+        on a drone left at control_level 0 gets plain roll, no yaw."""
+        return bool(pcmd.flag & PcmdFlag.COMBINED_YAW) and bool(self.control_level & _COMBINED_YAW_LEVEL)
+
+    @property
+    def navdata_mask(self) -> int:
+        """The options the next packet carries: ``general:navdata_options`` in demo mode; in full
+        mode every SDK tag (0..27, as in the real full-mode captures) unless a client wrote the
+        mask itself (ardrone_autonomy and pyardrone do; then it is honoured)."""
+        if self.navdata_mode is NavdataMode.FULL and not self._options_written:
+            return NAVDATA_FULL_MASK
+        return self.navdata_options
 
     @property
     def limits(self) -> VehicleLimits:
@@ -639,7 +682,7 @@ class Firmware:
             return
         if pcmd.flag & PcmdFlag.PROGRESSIVE:
             self._pcmd = pcmd
-            minor = FlyingMinor.COMBINED_YAW if pcmd.flag & PcmdFlag.COMBINED_YAW else FlyingMinor.OK
+            minor = FlyingMinor.COMBINED_YAW if self._combined_yaw(pcmd) else FlyingMinor.OK
             self.major, self.minor = CtrlState.FLYING, int(minor)
         else:
             self._pcmd = None
@@ -668,6 +711,8 @@ class Firmware:
         if not self.store.set(key, value):
             self._c["configs_ignored"] += 1
             return
+        if key == "general:navdata_options":
+            self._options_written = True
         if key == "control:outdoor":
             self._apply_outdoor()
         elif key.startswith("control:") and key.split(":", 1)[1] in _LIMIT_NAMES:

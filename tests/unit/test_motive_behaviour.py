@@ -17,7 +17,9 @@ B = ("127.0.0.1", 40002)
 TRUTH = TruthPose(0.0, 1.0, 2.0, 0.5)
 
 
-def _subscribe(motive: FakeMotive, client: tuple[str, int], now: float = 0.0, keepalive: bool = False) -> None:
+def _subscribe(
+    motive: FakeMotive, client: tuple[str, int], now: float = 0.0, keepalive: bool = False
+) -> None:
     motive.handle_command(natnet.encode_connect(), client, now)
     motive.handle_command(natnet.encode_request(MessageId.NAT_REQUEST_MODELDEF), client, now)
     if keepalive:

@@ -160,66 +160,69 @@ def fly(sc: Scenario) -> tuple[str, str, int]:
 
 
 # Produced by the unchanged code (see the module docstring): name -> (navdata sha256, aux sha256).
+# Regenerated (h16) for the intended firmware changes: full mode carries every tag unless the
+# client wrote the mask, magneto headings follow psi, combined yaw needs control:control_level
+# bit 1, and the CTRL 4 dump holds the fw 2.4.8 key set.
 GOLDEN: dict[str, tuple[str, str]] = {
     "physical-full-s0": (
-        "d1a9f3ba7cec72fcc39e00a789f3caa0e3d21287b6f7b1c318c6f07957fdd388",
-        "ff00cf73d8e107fdc787b6c760f6050697e4ae46c6bb6cae93c365613f046c3d",
+        "2f72d9bb4d874486b5c74d5b1bf46364c5e141111bad6427fd5b77a3db272a9f",
+        "a3081f76c805dfaf02a4935032435ada10654594c43dc7f73881ef8b56a2add1",
     ),  # 3949 packets
     "physical-full-s1": (
-        "32753cce673159a9e0af683f291fca2eff4aeeec8de4b80943df73d77accb133",
-        "157b2f1a3c0784b669c6e558208dcc483a88b364c7bff9ddb96327e029bbe8f5",
+        "d2d992fd690671410890febe641c727c25b354ffe53b0ecdf13514d4dd72f183",
+        "55130ff8f6bfa59d63d8755dc0cec9a88b1a314635cca64966b0d23e9d5d2aeb",
     ),  # 3949 packets
     "physical-full-s7": (
-        "4b5878d7ba1e5171604b9c5b4ed663e6c139e5733e8f3762808e89ba01d69c2a",
-        "3b54b7c346c2c8a808d07771dee5226834b8bd4cbd190bb496b9817db5d9d109",
+        "0d92ce867a5e6c30c1c4e6cf9289fe8a09a5eeb562f5cedd303d5d89e73c3573",
+        "a5df10de7c8dd9bf8382990b36870585db9a044ff8865ed691eae9566feb42f5",
     ),  # 3949 packets
     "physical-demo-s0": (
-        "01e99f97ad33f6d63b17f9f1949cfcb3bec3122b8c0877f8cc2e8627ad477c45",
-        "749c10cc6400120dd8ad52dcecf4acfb80732442be2860c0ff2633fb356cc02e",
+        "99c9896f71e705c1b43b6d301ac78b03e9781cd0c62a380626602e0c3e169d6e",
+        "364510fd82bb1dc11e82d6a341c92aa4e55402b6c134c938d624551b86962879",
     ),  # 306 packets
     "physical-demo-s1": (
-        "ad93c684f7f30f895c790eecc27fe05dd2f40444ad43b4a2ff03479a6b6fae90",
-        "096de2aee703455edccb07e2d470cf2b8a787351e173953dbecd0177d3cfa7c4",
+        "e345ed81115286a39866953b1db2b8e4c16a50755eabc755ff83e93c60233a18",
+        "e98e69594b7982864d42794ea768830da7b10fb2ec2649e8ede9f44ddc7632c6",
     ),  # 306 packets
     "physical-demo-s7": (
-        "041d72d521de908d79a36249fd5a3fcbd9a6061bd362623ef844f78cb48f08ba",
-        "d9315b6a6d3e009b531bea052a0358295661b34d8e6c02ca1034c3a7096b968a",
+        "5c8563e08c576b1bc29f5fb07e47244d74212f5e92bcf5e1cadc824df57ed4ec",
+        "a0fdebda9bbdcb5c0d2f948c88ab45398010e301b14a0e8d24cfaf1c8538c146",
     ),  # 306 packets
     "simplified-full-s0": (
-        "cdba515ae74f995bdb7e7cdf343b6cec3bde23210947b6eeddf8b10b211d0ed0",
-        "41822de7402fcb346dadd1a1e0cf54ce8c7c57690c3c2a06a982e428adf5b115",
+        "c1f0ffeac41390f4b8c2b7e1f28ff4069233ba21dc0635b93d1a881b7148ed8c",
+        "2ffb98b3581f7bc4ad11e4f4aab49eef82cb1ee9e55d20845fa2ee0aa72fefba",
     ),  # 3949 packets
     "simplified-full-s1": (
-        "a802d738569cf66d249da1e9cceca3a93475af92cbd5607aa11f2fb1d8737814",
-        "5325b7d5ea8e51c49af68f081f593614bf5a85e591f61bb74656983f1f715026",
+        "0b5bf013d8fcc4ba82601c3e4b6d20ab9d93b133602906e0ac5714e1fa078cb4",
+        "63d3720cf4a959f3dee7e8aea49f31f13ce2778eb83c53f39c5a49e745791437",
     ),  # 3949 packets
     "simplified-full-s7": (
-        "f5013e8064dac4c3e2e8dba330a5d1370906c662caedc7d1410d11a5c22f4e37",
-        "f612e6b1d64c7daaeab567634b4d86eb9a6fed8100fdc6ab752b592a062c63fb",
+        "dafbabe7042e4e8dd754fda240c8ac79a6c6ddc48d8ef57f6c3e4852f9ecb4e0",
+        "745cb4b93d85769eeeba54416932e86204f87e248534c33c9cad2e8f2029d47c",
     ),  # 3949 packets
     "simplified-demo-s0": (
-        "9a4fa399216973db9360998c2e23e69a13cb0a7e5e01e9f3b6cbd62764f6aaa7",
-        "2bb3b917613f5d056b190306bac3326512049c419f0ec9d6db75245f0a01f08e",
+        "91ca71c49dff8a43c5678acdd748497c77f479a5aee6a34638444f2a8c275279",
+        "622885e50a2ffc4df29c1bfe7dec502cd8ab375069b3aae05a1a58d24c4e57d1",
     ),  # 306 packets
     "simplified-demo-s1": (
-        "d2a4721948bf49f33d06845c936e34c98226442bdf7f47780612c1d38f816a2e",
-        "bf9757fa3661f7e975f840bdf273efaa113d3f5ca0f30df8d2029896848666cb",
+        "59aa9c854917e29671c5285e477f90536ddec8414597137546fb686604252b6c",
+        "bb1e3236d8c396ef065d0bb42e0295a65f4c91aae117b1e8c6c39d2cd29c804a",
     ),  # 306 packets
     "simplified-demo-s7": (
-        "004c4ad93782879716da6e6f447518c302ad56e2b3f27c9c2b1c8b29d0566217",
-        "6bf3f4911f482948b61de7348505783a49186f42b1c05425d133fd100596a336",
+        "77092d0b917b1396ca59db9fb5fcd50042655a4352ba39f628c4cb0e26765df5",
+        "dac00bb2b201d7eb0f2937161d383a6f3ed3da6ae9da261d413efdd4e4dc5a08",
     ),  # 306 packets
     "physical-full-s3-dt0.0025": (
-        "c67a6e4a3446ae900250b12220a9a34d54748dafa4ef0f486e85707905a7c31b",
-        "598ae5968c2c7d3d9bd7cb26468ad928e287cc5eb795a57f62a265fc7f11d3a5",
+        "b49720af812f4091892bcf5d8b0396f11e44de50e108aefc7316839e03dddc6d",
+        "3fdfb906d41fe3587daac65ab70fcd26aaed99767fd0b3fe97200e5a0904e1a3",
     ),  # 3949 packets
     "physical-full-s5-bat20.4": (
-        "17f5076e4b6704763e189c98961d4446c524df0867fd86bed8e2ee5da91dd01e",
-        "90907e7703345e7dc447b5f81033521e76b4c076f02db358d5e8753084a073e0",
+        "66de78dfcc33fc1ea99a13cd65d2e5e7920264faedb1f74fd948dab1e357f67b",
+        "f9d03ae2963c1b225e4d8d955ba8817a952de0ce216c69163a936eca3503df04",
     ),  # 3949 packets
     "simplified-demo-s5-bat20.4": (
-        "12796a26b0f52c6174121084f8711e7f65fb382c63c35ccd45a215b9334577cb",
-        "714be37f2efff6bd908cd9bb7e1f4081170f7a33ab2ad95c00b2c50473619e01",
+        "0e1df5e1a6cbd63a4c4de515bbf5480ba59277ac6f1aa401d272952f85e6a6ef",
+        "2ec71393bb2801397c60073adc03bb7858c97fce25e320d7f84a531160aaec83",
     ),  # 306 packets
 }
 
