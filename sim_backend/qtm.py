@@ -195,16 +195,18 @@ def parameters_xml(config: QtmConfig, version: tuple[int, int], parts: Sequence[
         for name in config.body_names:
             if version >= (1, 21):
                 out.append(
-                    f"<Body><Name>{name}</Name><Enabled>true</Enabled><Color R=\"255\" G=\"0\" B=\"0\"/>"
+                    f'<Body><Name>{name}</Name><Enabled>true</Enabled><Color R="255" G="0" B="0"/>'
                     "<MaximumResidual>10</MaximumResidual><MinimumMarkersInBody>3</MinimumMarkersInBody>"
-                    "<BoneLengthTolerance>5</BoneLengthTolerance><Filter Preset=\"No filter\"/>"
+                    '<BoneLengthTolerance>5</BoneLengthTolerance><Filter Preset="No filter"/>'
                     "<Points></Points><Data_origin>0</Data_origin><Data_orientation>0</Data_orientation>"
                     "</Body>"
                 )
             else:
                 out.append(f"<Body><Name>{name}</Name><RGBColor>255</RGBColor></Body>")
         if version < (1, 21):
-            out.append("<Euler><Enabled>true</Enabled><First>X</First><Second>Y</Second><Third>Z</Third></Euler>")
+            out.append(
+                "<Euler><Enabled>true</Enabled><First>X</First><Second>Y</Second><Third>Z</Third></Euler>"
+            )
         out.append("</The_6D>")
     out.append(f"</{tag}>")
     return "".join(out)
