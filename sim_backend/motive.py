@@ -53,7 +53,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, TypeAlias
 
 from ardrone_proto import natnet
 from ardrone_proto.errors import NatNetError
@@ -115,6 +115,10 @@ class TruthPose:
         return cls(*(float(v) for v in value))
 
 
+# One body's pose (a TruthPose or an 8-sequence), or one pose / None per body with extra_bodies.
+TruthInput: TypeAlias = "TruthPose | Sequence[float] | Sequence[TruthPose | None] | None"
+
+
 def world_to_motive(pose: TruthPose, z_up: bool) -> tuple[float, float, float, float, float, float, float]:
     """World (z up) -> streamed (x, y, z, qx, qy, qz, qw); see the module docstring."""
     if z_up:
@@ -129,6 +133,9 @@ class MotiveConfig:
     natnet_version: Literal["3.0", "4.1"] = "3.0"
     rigid_body_id: int = 1
     rigid_body_name: str = "ardrone"
+    # More rigid bodies (id, name) after the first, e.g. one per drone of a multi-drone emulator;
+    # step() then takes one truth pose (or None: not tracked) per body, first body first.
+    extra_bodies: tuple[tuple[int, str], ...] = ()
     rate_hz: float = 100.0
     position_noise_std_m: float = 0.0
     latency_s: float = 0.0
@@ -151,6 +158,13 @@ class MotiveConfig:
             raise ValueError(f"rigid_body_id: must be in 0..2**31-1, got {self.rigid_body_id}")
         if not self.rigid_body_name or "\0" in self.rigid_body_name:
             raise ValueError("rigid_body_name: must be a non-empty name without NUL")
+        for body_id, name in self.extra_bodies:
+            if not 0 <= body_id < 2**31 or not name or "\0" in name:
+                raise ValueError(f"extra_bodies: bad (id, name) {(body_id, name)!r}")
+        ids = [b for b, _n in self.bodies]
+        names = [n for _b, n in self.bodies]
+        if len(set(ids)) != len(ids) or len(set(names)) != len(names):
+            raise ValueError("extra_bodies: rigid body ids and names must be unique")
         if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1000):
             raise ValueError(f"rate_hz: must be in (0, 1000], got {self.rate_hz}")
         if not (math.isfinite(self.position_noise_std_m) and self.position_noise_std_m >= 0):
@@ -183,6 +197,11 @@ class MotiveConfig:
     @property
     def version(self) -> NatNetVersion:
         return NatNetVersion.parse(self.natnet_version)
+
+    @property
+    def bodies(self) -> tuple[tuple[int, str], ...]:
+        """Every streamed rigid body as (id, name), the configured one first."""
+        return ((self.rigid_body_id, self.rigid_body_name), *self.extra_bodies)
 
 
 @dataclass
@@ -244,8 +263,8 @@ class FakeMotive:
         )
 
     def modeldef(self) -> bytes:
-        body = RigidBodyDescription(self.config.rigid_body_name, self.config.rigid_body_id)
-        return natnet.encode_modeldef([body], self._version)
+        bodies = [RigidBodyDescription(name, body_id) for body_id, name in self.config.bodies]
+        return natnet.encode_modeldef(bodies, self._version)
 
     def handle_command(self, data: bytes, source: Address, now: float) -> list[bytes]:
         """Replies for one datagram received on the command port from ``source``."""
@@ -357,26 +376,47 @@ class FakeMotive:
     def _invalid_at(self, now: float) -> bool:
         return any(start <= now < end for start, end in self.config.invalid_windows)
 
-    def _sample(self, now: float, truth: TruthPose) -> None:
-        self._frame_number += 1
-        self.counters.frames_sampled += 1
+    def _body(self, body_id: int, now: float, truth: TruthPose | None) -> RigidBody:
+        valid = truth is not None and not self._invalid_at(now)
+        if truth is None or not valid:
+            # Motive keeps streaming the body with the valid bit clear; its numbers mean nothing.
+            self.counters.frames_invalid += 1
+            return RigidBody(body_id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, False)
         x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
         std = self.config.position_noise_std_m
         if std > 0:
             x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
-        valid = not self._invalid_at(now)
-        if not valid:
-            # Motive keeps streaming the body with the valid bit clear; its numbers mean nothing.
-            self.counters.frames_invalid += 1
-            x = y = z = qx = qy = qz = 0.0
-            qw = 1.0
+        return RigidBody(body_id, x, y, z, qx, qy, qz, qw, 0.0, True)
+
+    def _sample(self, now: float, truths: Sequence[TruthPose | None]) -> None:
+        self._frame_number += 1
+        self.counters.frames_sampled += 1
+        if len(truths) == 1 and truths[0] is not None:
+            # One body: noise is drawn before the validity check, as it always was (same seeds).
+            truth = truths[0]
+            x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
+            std = self.config.position_noise_std_m
+            if std > 0:
+                x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
+            valid = not self._invalid_at(now)
+            if not valid:
+                self.counters.frames_invalid += 1
+                x = y = z = qx = qy = qz = 0.0
+                qw = 1.0
+            bodies: tuple[RigidBody, ...] = (
+                RigidBody(self.config.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),
+            )
+        else:
+            pairs = zip(self.config.bodies, truths, strict=True)
+            bodies = tuple(self._body(body_id, now, t) for (body_id, _name), t in pairs)
+        stamp = next((t.t for t in truths if t is not None), now)
         clock = self.config.high_res_clock_hz
-        exposure = max(0, round(truth.t * clock))
+        exposure = max(0, round(stamp * clock))
         transmit = exposure + round(self.config.latency_s * clock)
         frame = FrameOfData(
             frame_number=self._frame_number,
-            rigid_bodies=(RigidBody(self.config.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),),
-            timestamp_s=truth.t,
+            rigid_bodies=bodies,
+            timestamp_s=stamp,
             cam_mid_exposure=exposure,
             cam_data_received=transmit,
             transmit=transmit,
@@ -390,16 +430,25 @@ class FakeMotive:
             return
         self._pending.append((now + self.config.latency_s, datagram))
 
-    def step(self, now: float, truth: TruthPose | Sequence[float] | None) -> list[bytes]:
-        """Sample a frame if one is due at ``now`` and return the frames whose latency has passed."""
+    def step(self, now: float, truth: TruthInput) -> list[bytes]:
+        """Sample a frame if one is due at ``now`` and return the frames whose latency has passed.
+
+        ``truth``: the pose of the one body; with ``extra_bodies``, a sequence of poses (None = not
+        tracked), one per body in :attr:`MotiveConfig.bodies` order."""
         if truth is not None:
-            pose = TruthPose.of(truth)
+            poses: Sequence[TruthPose | None]
+            if self.config.extra_bodies:
+                poses = [None if t is None else TruthPose.of(t) for t in truth]  # type: ignore[union-attr, arg-type]
+                if len(poses) != len(self.config.bodies):
+                    raise ValueError(f"truth: expected {len(self.config.bodies)} poses, got {len(poses)}")
+            else:
+                poses = [TruthPose.of(truth)]  # type: ignore[arg-type]
             if self._grid_start is None:
                 self._grid_start = now
             # Grid times are start + k * period (no accumulated rounding); a nanosecond of slack
             # lets a caller stepping at exactly the period hit every sample.
             if now >= self._sample_time(self._grid_index) - 1e-9:
-                self._sample(now, pose)
+                self._sample(now, poses)
                 self._grid_index += 1
                 if self._sample_time(self._grid_index) <= now:
                     # After a long gap resume from now instead of bursting the missed frames.
@@ -503,7 +552,7 @@ class MotiveServer:
             # ICMP "port unreachable" from a vanished unicast client surfaces here; count, go on.
             self.send_errors += 1
 
-    def poll(self, now: float, truth: TruthPose | Sequence[float] | None = None) -> int:
+    def poll(self, now: float, truth: TruthInput = None) -> int:
         """Answer pending commands, then send the frames due at ``now``; never blocks.
         Returns the number of frame datagrams handed to the network."""
         command, data = self._sockets()
@@ -539,7 +588,7 @@ class MotiveServer:
     def serve_for(
         self,
         duration_s: float,
-        truth_fn: Callable[[float], TruthPose | Sequence[float] | None],
+        truth_fn: Callable[[float], TruthInput],
         clock: Callable[[], float] = time.monotonic,
     ) -> int:
         """Serve in real time for ``duration_s``, asking ``truth_fn(now)`` for the pose each tick.

@@ -82,7 +82,72 @@ def register(subparsers: Any) -> None:
     p.add_argument("--corrupt", type=float, default=0.0)
     p.add_argument("--blackout", type=_blackout, action="append", default=[], metavar="START:END")
     p.add_argument("--duration", type=float, help="serve for S seconds, then exit 0")
+    # Several drones (sim_backend.multidrone): one fake Motive with a rigid body per drone.
+    p.add_argument("--drones", type=int, default=1, help="emulate N drones (rigid bodies ardrone1..N)")
+    p.add_argument(
+        "--drone-hosts",
+        help="comma-separated address per drone (e.g. 127.0.0.2,127.0.0.3), standard ports on each; "
+        "default: all on --bind, ports shifted by --port-offset + i * --drone-port-stride",
+    )
+    p.add_argument("--drone-port-stride", type=int, default=10, help="port shift between drones (default 10)")
+    p.add_argument("--drone-spacing", type=float, default=1.0, help="start positions apart along x (m)")
     p.set_defaults(func=run)
+
+
+def _run_multi(args: argparse.Namespace) -> int:
+    """Several drones and one fake Motive (``--drones N`` or ``--drone-hosts``)."""
+    from sim_backend.motive import MotiveConfig
+    from sim_backend.multidrone import MultiDroneConfig, MultiDroneServer, body_name
+
+    hosts = tuple(h.strip() for h in args.drone_hosts.split(",")) if args.drone_hosts else ()
+    count = len(hosts) if hosts and args.drones == 1 else args.drones
+    try:
+        motive = MotiveConfig(
+            natnet_version=args.natnet_version,
+            delivery=args.mocap_delivery,
+            multicast_group=args.mocap_multicast_group,
+            command_port=1510 + args.port_offset
+            if args.mocap_command_port is None
+            else args.mocap_command_port,
+            data_port=1511 + args.port_offset if args.mocap_data_port is None else args.mocap_data_port,
+        )
+        config = MultiDroneConfig(
+            count=count,
+            emulator=build_config(args),
+            motive=motive,
+            bind=args.bind,
+            hosts=hosts,
+            base_offset=args.port_offset,
+            port_stride=args.drone_port_stride,
+            spacing_m=args.drone_spacing,
+            video=not args.no_video,
+            ftp=not args.no_ftp,
+        )
+        multi = MultiDroneServer(config)
+        ports = multi.open()
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    except OSError as exc:
+        raise UserError(f"cannot bind the emulators' sockets: {exc}") from None
+    for i, p in enumerate(ports):
+        print(
+            f"drone {i + 1} ({body_name(i)}) on {config.host(i)}: navdata {p.navdata}, AT {p.at}, "
+            f"control {p.control}",
+            file=sys.stderr,
+        )
+    print(
+        f"NatNet command {multi.motive.config.command_port} data {multi.motive.config.data_port} "
+        f"({motive.delivery}), {count} rigid bodies",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        multi.serve(None if args.duration is None else time.monotonic() + args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        multi.close()
+    return 0
 
 
 def build_config(args: argparse.Namespace) -> EmulatorConfig:
@@ -118,6 +183,10 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration: must be > 0, got {args.duration}")
+    if args.drones != 1 or args.drone_hosts:
+        if args.mocap != "natnet":
+            raise UserError("--drones: several drones are served with --mocap natnet (one body each)")
+        return _run_multi(args)
     try:
         video_config = VideoConfig(fps=args.video_fps, header_size=args.video_header_size)
     except ValueError as exc:
