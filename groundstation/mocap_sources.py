@@ -37,6 +37,7 @@ import asyncio
 import contextlib
 import ctypes
 import dataclasses
+import importlib.util
 import json
 import logging
 import math
@@ -52,6 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from groundstation.errors import UserError
 from groundstation.mocap import MocapConfig, MocapCounters, Pose, convert_pose
 
 __all__ = [
@@ -92,6 +94,11 @@ def libmotioncapture_config(config: MocapConfig) -> tuple[str, dict[str, str]]:
     return system, cfg
 
 
+def _require(module: str, package: str) -> None:
+    if importlib.util.find_spec(module) is None:
+        raise UserError(f"mocap.source: needs the Python package {package!r} (pip install {package})")
+
+
 def _set_parent_death_signal() -> None:
     """In the child, before exec: die with the parent (Linux ``prctl(PR_SET_PDEATHSIG)``)."""
     with contextlib.suppress(OSError, AttributeError):
@@ -120,6 +127,7 @@ class MotionCaptureSource:
     def open(self) -> None:
         if self._proc is not None:
             return
+        _require("motioncapture", "motioncapture")
         args = [
             self.python,
             "-m",
@@ -294,13 +302,15 @@ class QtmSource:
     def open(self) -> None:
         if self._thread is not None:
             return
+        _require("qtm_rt", "qtm-rt")
         self._connected.clear()
         self._thread = threading.Thread(target=self._run, name="qtm-rt", daemon=True)
         self._thread.start()
         if not self._connected.wait(self.connect_timeout_s + 1.0) or self.error is not None:
             reason = self.error or "no answer"
             self.close()
-            raise OSError(f"qtm: cannot stream 6D from {self._host()}:{self.config.command_port}: {reason}")
+            where = f"{self._host()}:{self.config.command_port}"
+            raise UserError(f"mocap.host: cannot stream 6D from QTM at {where} ({reason})")
 
     def _host(self) -> str:
         return self.config.host or self.config.server_ip

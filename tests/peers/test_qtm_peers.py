@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -115,3 +116,15 @@ def test_libmotioncapture_qualisys_reads_the_fake_qtm() -> None:
     # coming without our body, and no pose is stamped after the loss (plus queueing slack).
     assert source.counters.ignored > 0
     assert all(p.valid and p.t_rx < lost_after + 0.2 for p in after_loss)
+
+
+def test_qtm_source_refuses_clearly_when_nothing_listens() -> None:
+    pytest.importorskip("qtm_rt")
+    from groundstation.errors import UserError
+
+    with socket.socket() as probe:  # a port that was free a moment ago: nothing listens there
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    source = QtmSource(MocapConfig(source="qtm", command_port=port), connect_timeout_s=1.0)
+    with pytest.raises(UserError, match="mocap.host"):
+        source.open()

@@ -259,7 +259,8 @@ def test_motive_commands() -> None:
     (reply,) = motive.handle_command(
         natnet.encode_request(MessageId.NAT_REQUEST, "Bitstream,4.1"), CLIENT, 0.0
     )
-    assert natnet.decode_packet(reply) == natnet.Response(code=0)
+    # A NatNet 3.0 multicast stream cannot be switched: refused, as Motive does (h16).
+    assert natnet.decode_packet(reply) == natnet.Response(code=1)
     assert motive.handle_command(natnet.encode_request(MessageId.NAT_KEEPALIVE), CLIENT, 0.0) == []
     (reply,) = motive.handle_command(natnet.encode_packet(55), CLIENT, 0.0)
     assert natnet.packet_header(reply) == (MessageId.NAT_UNRECOGNIZED_REQUEST, 0)
