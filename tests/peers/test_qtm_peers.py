@@ -126,5 +126,5 @@ def test_qtm_source_refuses_clearly_when_nothing_listens() -> None:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     source = QtmSource(MocapConfig(source="qtm", command_port=port), connect_timeout_s=1.0)
-    with pytest.raises(UserError, match="mocap.host"):
+    with pytest.raises(UserError, match=r"mocap\.host"):
         source.open()
