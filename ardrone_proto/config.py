@@ -188,6 +188,10 @@ def format_value(key: str, value: ConfigValue) -> str:
 
 
 # --- the registry (reference section 6; config_keys.h order) -----------------------------------
+# The fw 2.4.8 key set: the SDK's config_keys.h (ARDroneLib) plus the keys firmware 2.4 adds that
+# clients parse from real dumps (cvdrone's config parser: general:gps_*, localtime, battery_type,
+# control:flying_camera_*, video:exposure/saturation/whitebalance_mode, syslog:*, flightplan:*,
+# rescue:rescue). 137 keys, a ~4.5 KB dump as afParrotSdk2 reports for a real 2.0.
 
 
 def _k(

@@ -102,7 +102,7 @@ class MocapConfig:
     retry_period_s: float = 1.0  # resend CONNECT / REQUEST_MODELDEF until answered
     # source motioncapture / qtm (groundstation.mocap_sources): the libmotioncapture system and the
     # server's host name or address (None: server_ip); command_port is its command/base port.
-    system: Literal["vicon", "qualisys", "vrpn", "optitrack", "mock"] | None = None
+    system: Literal["vicon", "qualisys", "vrpn", "optitrack"] | None = None
     host: str | None = None
 
     def __post_init__(self) -> None:
@@ -127,6 +127,8 @@ class MocapConfig:
                 raise ValueError(f"natnet_version: 3.0 or later is supported, got {self.natnet_version}")
         if self.source == "motioncapture" and self.system is None:
             raise ValueError("system: source motioncapture needs one of vicon, qualisys, vrpn, optitrack")
+        if self.source in ("motioncapture", "qtm") and not self.rigid_body_name:
+            raise ValueError(f"rigid_body_name: source {self.source} finds bodies by name; give one")
         for name in ("keepalive_period_s", "retry_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

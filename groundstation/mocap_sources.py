@@ -66,7 +66,7 @@ __all__ = [
 
 LOG = logging.getLogger(__name__)
 
-LIBMOTIONCAPTURE_SYSTEMS = ("vicon", "qualisys", "vrpn", "optitrack", "mock")
+LIBMOTIONCAPTURE_SYSTEMS = ("vicon", "qualisys", "vrpn", "optitrack")
 
 # One frame of the tracked body from the worker: receipt time (CLOCK_MONOTONIC, s), frame count,
 # position (x, y, z, m), rotation (qx, qy, qz, qw).
@@ -89,8 +89,6 @@ def libmotioncapture_config(config: MocapConfig) -> tuple[str, dict[str, str]]:
         cfg["interface_ip"] = config.local_ip
     elif system == "qualisys":
         cfg["port"] = str(config.command_port)  # the QTM base port (22222); it connects to base+1
-    elif system == "mock":
-        cfg = {}
     return system, cfg
 
 
