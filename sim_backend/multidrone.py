@@ -6,7 +6,9 @@ address (``hosts``: 127.0.0.2, 127.0.0.3, ... as a lab's drones each have their 
 every client can keep the default ports) or on ``bind`` with ports shifted by ``base_offset + i *
 port_stride`` (one address, free ports). The drones start ``spacing_m`` apart along x. One
 :class:`~sim_backend.motive.MotiveServer` streams rigid body ``i + 1`` named ``ardrone<i+1>`` per
-drone (ids and names a Motive operator would create), sampled from each emulator's true state.
+drone (ids and names a Motive operator would create), sampled from each emulator's true state; or, with
+``mocap="qtm"``, one fake QTM (:mod:`sim_backend.qtm`) streams the same bodies as 6D (one drone:
+the body is ``ardrone``).
 
 Each emulator server runs in its own thread (their loops never wait on each other); the Motive
 thread reads ``emulator.truth()`` between physics steps, which is a consistent snapshot (a frozen
@@ -20,17 +22,19 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 from sim_backend.emulator import Emulator, EmulatorConfig, _truth_pose
 from sim_backend.motive import MotiveConfig, MotiveServer, TruthPose
+from sim_backend.qtm import DEFAULT_LITTLE_ENDIAN_PORT, QtmConfig, QtmServer
 from sim_backend.server import EmulatorServer, ServerPorts
 
 __all__ = ["MultiDroneConfig", "MultiDroneServer", "body_name"]
 
 
-def body_name(index: int) -> str:
-    """The rigid body name of drone ``index`` (0-based)."""
-    return f"ardrone{index + 1}"
+def body_name(index: int, count: int = 2) -> str:
+    """The rigid body name of drone ``index`` (0-based): ``ardrone`` alone, else ``ardrone<i+1>``."""
+    return "ardrone" if count == 1 else f"ardrone{index + 1}"
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,8 @@ class MultiDroneConfig:
     spacing_m: float = 1.0
     video: bool = False
     ftp: bool = False
+    mocap: Literal["natnet", "qtm"] = "natnet"  # one fake Motive, or one fake QTM (sim_backend.qtm)
+    qtm_port: int = DEFAULT_LITTLE_ENDIAN_PORT
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 64:
@@ -75,7 +81,7 @@ class MultiDroneServer:
             emulator = Emulator(dataclasses.replace(emu_cfg, seed=emu_cfg.seed + i))
             emulator.model.reset(x_m=i * config.spacing_m)
             self.emulators.append(emulator)
-        bodies = [(i + 1, body_name(i)) for i in range(config.count)]
+        bodies = [(i + 1, body_name(i, config.count)) for i in range(config.count)]
         self.motive_config = dataclasses.replace(
             config.motive,
             rigid_body_id=bodies[0][0],
@@ -93,6 +99,12 @@ class MultiDroneServer:
             for i, e in enumerate(self.emulators)
         ]
         self.motive = MotiveServer(self.motive_config, host=config.bind)
+        self.qtm: QtmServer | None = None
+        if config.mocap == "qtm":
+            qtm_config = QtmConfig(
+                body_names=tuple(n for _i, n in bodies), rate_hz=config.motive.rate_hz, port=config.qtm_port
+            )
+            self.qtm = QtmServer(qtm_config, host=config.bind)
         self.ports: list[ServerPorts] = []
         self._threads: list[threading.Thread] = []
         self._stop = threading.Event()
@@ -100,7 +112,10 @@ class MultiDroneServer:
     def open(self) -> list[ServerPorts]:
         try:
             self.ports = [server.open() for server in self.servers]
-            self.motive.open()
+            if self.qtm is not None:
+                self.qtm.open()
+            else:
+                self.motive.open()
         except (OSError, ValueError):
             self.close()
             raise
@@ -128,7 +143,10 @@ class MultiDroneServer:
 
     def _serve_motive(self) -> None:
         while not self._stop.is_set():
-            self.motive.serve_for(0.05, self.truths)
+            if self.qtm is not None:
+                self.qtm.serve_for(0.05, self.truths)
+            else:
+                self.motive.serve_for(0.05, self.truths)
 
     def serve(self, deadline: float | None = None) -> None:
         """Serve in background threads until ``deadline`` (monotonic) or Ctrl-C in this thread."""
@@ -150,6 +168,8 @@ class MultiDroneServer:
         for server in self.servers:
             server.close()
         self.motive.close()
+        if self.qtm is not None:
+            self.qtm.close()
 
     def __enter__(self) -> MultiDroneServer:
         self.open()

@@ -45,7 +45,7 @@ def register(subparsers: Any) -> None:
         "--model-file",
         help="model parameters: a shipped model or drone name (cea2013, ardrone2_indoor) or a YAML path",
     )
-    p.add_argument("--mocap", choices=("natnet", "none"), default="none")
+    p.add_argument("--mocap", choices=("natnet", "qtm", "none"), default="none")
     p.add_argument("--natnet-version", choices=("3.0", "4.1"), default="3.0")
     p.add_argument(
         "--mocap-delivery",
@@ -91,6 +91,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--drone-port-stride", type=int, default=10, help="port shift between drones (default 10)")
     p.add_argument("--drone-spacing", type=float, default=1.0, help="start positions apart along x (m)")
+    p.add_argument("--qtm-port", type=int, help="--mocap qtm: the fake QTM's RT port (22223 + offset)")
     p.set_defaults(func=run)
 
 
@@ -113,7 +114,7 @@ def _run_multi(args: argparse.Namespace) -> int:
         )
         config = MultiDroneConfig(
             count=count,
-            emulator=build_config(args),
+            emulator=build_config(argparse.Namespace(**{**vars(args), "mocap": "none"})),  # one shared
             motive=motive,
             bind=args.bind,
             hosts=hosts,
@@ -122,6 +123,8 @@ def _run_multi(args: argparse.Namespace) -> int:
             spacing_m=args.drone_spacing,
             video=not args.no_video,
             ftp=not args.no_ftp,
+            mocap="qtm" if args.mocap == "qtm" else "natnet",
+            qtm_port=22223 + args.port_offset if args.qtm_port is None else args.qtm_port,
         )
         multi = MultiDroneServer(config)
         ports = multi.open()
@@ -131,16 +134,17 @@ def _run_multi(args: argparse.Namespace) -> int:
         raise UserError(f"cannot bind the emulators' sockets: {exc}") from None
     for i, p in enumerate(ports):
         print(
-            f"drone {i + 1} ({body_name(i)}) on {config.host(i)}: navdata {p.navdata}, AT {p.at}, "
+            f"drone {i + 1} ({body_name(i, count)}) on {config.host(i)}: navdata {p.navdata}, AT {p.at}, "
             f"control {p.control}",
             file=sys.stderr,
         )
-    print(
-        f"NatNet command {multi.motive.config.command_port} data {multi.motive.config.data_port} "
-        f"({motive.delivery}), {count} rigid bodies",
-        file=sys.stderr,
-        flush=True,
+    mocap = (
+        f"QTM RT port {multi.qtm.port}"
+        if multi.qtm is not None
+        else f"NatNet command {multi.motive.config.command_port} data {multi.motive.config.data_port} "
+        f"({motive.delivery})"
     )
+    print(f"{mocap}, {count} rigid bodies", file=sys.stderr, flush=True)
     try:
         multi.serve(None if args.duration is None else time.monotonic() + args.duration)
     except KeyboardInterrupt:
@@ -183,9 +187,9 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
 def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration: must be > 0, got {args.duration}")
-    if args.drones != 1 or args.drone_hosts:
-        if args.mocap != "natnet":
-            raise UserError("--drones: several drones are served with --mocap natnet (one body each)")
+    if args.drones != 1 or args.drone_hosts or args.mocap == "qtm":
+        if args.mocap == "none":
+            raise UserError("--drones: several drones are served with --mocap natnet or qtm (one body each)")
         return _run_multi(args)
     try:
         video_config = VideoConfig(fps=args.video_fps, header_size=args.video_header_size)

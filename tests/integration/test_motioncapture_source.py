@@ -1,9 +1,12 @@
-"""``mocap: source: motioncapture`` (libmotioncapture, crazyswarm2's library) as the flight's mocap input.
+"""``mocap: source: motioncapture`` (libmotioncapture, crazyswarm2's library) and ``source: qtm``
+(qtm-rt) as the flight's mocap input.
 
 The mission's pose comes from the real ``motioncapture`` wheel (its own NatNet client, ``system:
 optitrack``) reading the fake Motive of a separate ``groundstation emulate --mocap natnet`` process;
-navdata and AT go to the same process over loopback UDP. Free ports everywhere (a port offset for the
-drone, ephemeral NatNet ports, a random multicast group), so runs can share the machine.
+navdata and AT go to the same process over loopback UDP. The same mission also flies with
+``source: qtm`` against ``groundstation emulate --mocap qtm`` (the fake QTM, ``sim_backend.qtm``).
+Free ports everywhere (a port offset for the drone, ephemeral NatNet/QTM ports, a random multicast
+group), so runs can share the machine.
 """
 
 from __future__ import annotations
@@ -166,6 +169,76 @@ def test_mission_flies_with_motioncapture_optitrack_against_emulate(tmp_path: Pa
             command_port=command_port,
             rigid_body_name="ardrone",
             axis_convention="y_up",
+        )
+        mission = dataclasses.replace(mission, mocap=mocap)
+        backend = _SocketBackend("127.0.0.1", 5554 + offset, 5556 + offset, mission.mocap)
+        profile = load_profile(mission.controller_path())
+        report = FlightRunner(mission, profile, load_design_model(mission), backend).run()
+        assert report["completed"] is True, report.get("failsafe")
+        assert report["waypoints_reached"] == report["waypoints_total"]
+        assert report["mocap"]["poses"] > 300 and report["mocap"]["invalid"] == 0
+    finally:
+        emulate.terminate()
+        try:
+            emulate.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emulate.kill()
+            emulate.wait(timeout=5)
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_mission_flies_with_qtm_against_emulate_mocap_qtm() -> None:
+    pytest.importorskip("qtm_rt")
+    rng = random.Random()
+    offset = _free_offset(rng)
+    qtm_port = _free_tcp_port()
+    emulate = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "emulate",
+            "--model",
+            "simplified",
+            "--model-file",
+            str(shipped_file("models", "paper_fig6")),
+            "--mocap",
+            "qtm",
+            "--qtm-port",
+            str(qtm_port),
+            "--port-offset",
+            str(offset),
+            "--no-video",
+            "--no-ftp",
+            "--duration",
+            "150",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline:
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", qtm_port)) == 0:
+                    break
+            time.sleep(0.1)
+        mission = load_mission(shipped_file("missions", "line_short"))
+        mocap = MocapConfig(
+            source="qtm",
+            host="127.0.0.1",
+            command_port=qtm_port,
+            rigid_body_name="ardrone",
+            axis_convention="z_up",
         )
         mission = dataclasses.replace(mission, mocap=mocap)
         backend = _SocketBackend("127.0.0.1", 5554 + offset, 5556 + offset, mission.mocap)

@@ -100,4 +100,4 @@ def test_two_drones_one_motive_each_body_follows_its_drone() -> None:
 
 def test_several_drones_need_natnet(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["emulate", "--drones", "2", "--duration", "1"]) == 2
-    assert "--mocap natnet" in capsys.readouterr().err
+    assert "--mocap natnet or qtm" in capsys.readouterr().err
