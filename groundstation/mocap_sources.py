@@ -97,11 +97,15 @@ def _require(module: str, package: str) -> None:
         raise UserError(f"mocap.source: needs the Python package {package!r} (pip install {package})")
 
 
-def _set_parent_death_signal() -> None:
-    """In the child, before exec: die with the parent (Linux ``prctl(PR_SET_PDEATHSIG)``)."""
+def _die_with_parent(parent: int) -> None:
+    """In the worker: get SIGTERM when the ground station dies (Linux ``prctl(PR_SET_PDEATHSIG)``),
+    set here rather than in a ``preexec_fn`` (unsafe in a threaded parent); a parent that died
+    before the call is caught by the ``getppid`` check."""
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    if os.getppid() != parent:
+        raise SystemExit(0)
 
 
 @dataclass
@@ -136,6 +140,8 @@ class MotionCaptureSource:
             json.dumps(self.connect_cfg),
             "--body",
             str(self.config.rigid_body_name),
+            "--parent",
+            str(os.getpid()),
         ]
         # The child imports this very package (a checkout or an installed copy), not another one.
         root = str(Path(__file__).resolve().parent.parent)
@@ -147,7 +153,6 @@ class MotionCaptureSource:
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=None,  # the worker's diagnostics go to our stderr
-            preexec_fn=_set_parent_death_signal,
         )
         assert self._proc.stdout is not None
         os.set_blocking(self._proc.stdout.fileno(), False)
@@ -403,7 +408,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--system", required=True, choices=LIBMOTIONCAPTURE_SYSTEMS)
     parser.add_argument("--cfg", required=True, help="JSON object of motioncapture.connect options")
     parser.add_argument("--body", required=True)
+    parser.add_argument("--parent", type=int, help="the ground station's pid: exit when it dies")
     args = parser.parse_args(argv)
+    if args.parent is not None:
+        _die_with_parent(args.parent)
     cfg = json.loads(args.cfg)
     if not isinstance(cfg, dict):
         parser.error("--cfg: expected a JSON object")

@@ -11,6 +11,7 @@ group), so runs can share the machine.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import random
 import socket
@@ -254,3 +255,52 @@ def test_mission_flies_with_qtm_against_emulate_mocap_qtm() -> None:
         except subprocess.TimeoutExpired:
             emulate.kill()
             emulate.wait(timeout=5)
+
+
+PARENT = """
+import sys, time
+from groundstation.mocap import MocapConfig
+from groundstation.mocap_sources import MotionCaptureSource
+config = MocapConfig(source="motioncapture", system="optitrack", command_port=int(sys.argv[1]))
+source = MotionCaptureSource(config)
+source.open()
+print(source._proc.pid, flush=True)
+time.sleep(60)
+"""
+
+
+@pytest.mark.timeout(60)
+def test_worker_dies_with_a_killed_ground_station() -> None:
+    pytest.importorskip("motioncapture")
+    import os
+    import signal
+
+    port = _free_udp_port()  # nothing answers there: the worker blocks in libmotioncapture for good
+    parent = subprocess.Popen(
+        [sys.executable, "-c", PARENT, str(port)], cwd=ROOT, stdout=subprocess.PIPE, text=True
+    )
+    worker = -1
+    try:
+        assert parent.stdout is not None
+        worker = int(parent.stdout.readline())
+        time.sleep(1.0)  # let it get into the blocking call
+        os.kill(parent.pid, signal.SIGKILL)  # no close(), no finally: only the death signal is left
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 10.0
+        alive = True
+        while alive and time.monotonic() < deadline:
+            try:
+                os.kill(worker, 0)
+                with open(f"/proc/{worker}/stat") as stat:
+                    alive = stat.read().split()[2] != "Z"  # a zombie has already exited
+            except (ProcessLookupError, FileNotFoundError):
+                alive = False
+            time.sleep(0.05)
+        assert not alive, "the libmotioncapture worker outlived the ground station"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait(timeout=5)
+        if worker > 0:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(worker, signal.SIGKILL)
