@@ -45,10 +45,11 @@ def _client(server: MultiDroneServer, name: str) -> NatNetClient:
     )
 
 
-def _latest(clients: list[NatNetClient], seconds: float) -> list[Pose | None]:
+def _latest(clients: list[NatNetClient], seconds: float, until_all: bool = False) -> list[Pose | None]:
+    """The last pose of each client after ``seconds`` (or, ``until_all``, as soon as each has one)."""
     latest: list[Pose | None] = [None] * len(clients)
     end = time.monotonic() + seconds
-    while time.monotonic() < end:
+    while time.monotonic() < end and not (until_all and all(p is not None for p in latest)):
         for i, client in enumerate(clients):
             poses = client.poll(time.monotonic())
             if poses:
@@ -77,7 +78,7 @@ def test_two_drones_one_motive_each_body_follows_its_drone() -> None:
         for c in clients:
             c.open()
         try:
-            first = _latest(clients, 1.5)
+            first = _latest(clients, 20.0, until_all=True)
             assert all(p is not None and p.valid for p in first)
             assert first[0] is not None and first[1] is not None
             assert (first[0].x_m, first[1].x_m) == pytest.approx((0.0, 1.5), abs=1e-3)

@@ -57,11 +57,15 @@ def _check(pose: Pose) -> None:
     assert dot == pytest.approx(1.0, abs=1e-5)  # the same rotation (q and -q are equal)
 
 
+def _tracked_for(server: QtmServer, frames: int) -> Callable[[float], Sequence[TruthPose | None]]:
+    """The body is tracked for the first ``frames`` frames streamed to clients, then lost (NaN)."""
+    return lambda now: [TRUTH if server.frames_sent < frames else None]
+
+
 def test_qtm_rt_streams_6d_with_qtm_timestamps_and_nan_as_lost() -> None:
     pytest.importorskip("qtm_rt")
-    lost_after = time.monotonic() + 1.5
     with QtmServer(QtmConfig(port=0)) as server:
-        gen = _serve(server, lambda now: [TRUTH if now < lost_after else None])
+        gen = _serve(server, _tracked_for(server, 120))
         next(gen)
         source = QtmSource(MocapConfig(source="qtm", command_port=server.port, axis_convention="z_up"))
         try:
@@ -78,7 +82,7 @@ def test_qtm_rt_streams_6d_with_qtm_timestamps_and_nan_as_lost() -> None:
     assert len(poses) >= 250, source.counters
     valid = [p for p in poses if p.valid]
     lost = [p for p in poses if not p.valid]
-    assert valid and lost, "the run must see the body tracked, then lost"
+    assert 0 < len(valid) <= 120 and lost, "the run must see the body tracked, then lost"
     _check(valid[-1])
     assert all(math.isnan(p.x_m) for p in lost)  # a NaN body is "no measurement", never a zero pose
     # QTM's own timestamps (the server's monotonic microseconds) come through, before receipt.
@@ -89,9 +93,8 @@ def test_qtm_rt_streams_6d_with_qtm_timestamps_and_nan_as_lost() -> None:
 
 def test_libmotioncapture_qualisys_reads_the_fake_qtm() -> None:
     pytest.importorskip("motioncapture")
-    lost_after = time.monotonic() + 2.0
     with QtmServer(QtmConfig(port=0)) as server:
-        gen = _serve(server, lambda now: [TRUTH if now < lost_after else None])
+        gen = _serve(server, _tracked_for(server, 100))
         next(gen)
         # libmotioncapture takes QTM's base port and connects to base + 1 (little endian).
         config = MocapConfig(
@@ -101,8 +104,10 @@ def test_libmotioncapture_qualisys_reads_the_fake_qtm() -> None:
         try:
             source.open()
             poses = _collect(source, 50)
-            time.sleep(max(0.0, lost_after + 0.5 - time.monotonic()))
-            after_loss = source.poll(time.monotonic())
+            deadline = time.monotonic() + 20.0
+            while source.counters.ignored < 50 and time.monotonic() < deadline:
+                poses.extend(source.poll(time.monotonic()))  # frames keep coming, without the body
+                time.sleep(0.01)
         finally:
             source.close()
             next(gen, None)
@@ -112,10 +117,10 @@ def test_libmotioncapture_qualisys_reads_the_fake_qtm() -> None:
     assert len(poses) >= 50, source.counters
     _check(poses[-1])
     assert all(p.source_time_s is None for p in poses)  # libmotioncapture exposes no timestamp
-    # No tracking flag: a lost body produces no pose at all (loss is staleness only): frames keep
-    # coming without our body, and no pose is stamped after the loss (plus queueing slack).
-    assert source.counters.ignored > 0
-    assert all(p.valid and p.t_rx < lost_after + 0.2 for p in after_loss)
+    # No tracking flag: a lost body produces no pose at all (loss is staleness only): 50 frames
+    # without it arrived, and every pose is one of the (at most 100) frames that had it.
+    assert source.counters.ignored >= 50
+    assert all(p.valid for p in poses) and len(poses) <= 100
 
 
 def test_qtm_source_refuses_clearly_when_nothing_listens() -> None:
