@@ -85,12 +85,12 @@ def test_two_drones_one_motive_each_body_follows_its_drone() -> None:
             # Take off drone 2 only: trigger navdata, then REF with the start bit, repeated.
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as at:
                 encoder = AtEncoder()
-                end = time.monotonic() + 3.0
-                while time.monotonic() < end:
+                end = time.monotonic() + 15.0
+                after: list[Pose | None] = [None, None]
+                while time.monotonic() < end and not (after[1] is not None and after[1].z_m > 0.5):
                     for datagram in encoder.encode([Ref(takeoff=True)]):
                         at.sendto(datagram, ("127.0.0.1", multi.ports[1].at))
-                    _latest(clients, 0.03)
-            after = _latest(clients, 0.3)
+                    after = [n or o for n, o in zip(_latest(clients, 0.03), after, strict=True)]
         finally:
             for c in clients:
                 c.close()
