@@ -8,7 +8,8 @@ Two layers (sans-I/O core, thin socket shell), following ``shared/reference/natn
   client's command socket). NAT_CONNECT (any payload: empty, 264-byte sSender, "Ping...") ->
   SERVERINFO; NAT_REQUEST_MODELDEF -> MODELDEF (one rigid body, zero markers, offset 0, because
   libmotioncapture adds the offset to the position); NAT_REQUEST ``Bitstream,X.Y`` -> honoured
-  per client (its unicast frames are encoded in X.Y, code 0) when the server streams NatNet >= 4
+  per client (its unicast frames are encoded in X.Y, code 0; a bare ``Bitstream`` is answered
+  ``Bitstream,X.Y``, the client's current version) when the server streams NatNet >= 4
   and X.Y is 3.0 or 4.1 and the client is unicast; refused with code 1 otherwise (a multicast
   stream is shared, so one client cannot change it); ``FrameRate`` -> the rate as a float32;
   other requests (``TimelinePlay`` ...) -> code 0; NAT_KEEPALIVE -> nothing; NAT_DISCONNECT ->
@@ -308,6 +309,11 @@ class FakeMotive:
         if key == "bitstream":
             wanted = arg.strip()
             client = self.clients.setdefault(source, _Client(last_seen=now))
+            if not wanted:
+                # A bare "Bitstream" asks for the current stream version (natnetsdk's
+                # refresh_configuration): the string "Bitstream,X.Y" this client is sent.
+                current = client.version or self._version
+                return natnet.encode_response(text=f"Bitstream,{current.major}.{current.minor}")
             unicast = self.config.delivery != "multicast"
             if self._version.major >= 4 and unicast and wanted in _SWITCHABLE:
                 version = NatNetVersion.parse(wanted)
