@@ -104,3 +104,11 @@ def test_unicast_still_reaches_data_port_and_command_address() -> None:
     motive = FakeMotive(MotiveConfig(delivery="unicast", data_port=1511))
     _subscribe(motive, A)
     assert motive.unicast_targets() == [("127.0.0.1", 1511), A]
+
+
+def test_bare_bitstream_query_reports_the_clients_version() -> None:
+    motive = FakeMotive(MotiveConfig(natnet_version="4.1", delivery="unicast"))
+    _subscribe(motive, A)
+    assert _request(motive, A, "Bitstream") == b"Bitstream,4.1\0"
+    _request(motive, A, "Bitstream,3.0")
+    assert _request(motive, A, "Bitstream") == b"Bitstream,3.0\0"
