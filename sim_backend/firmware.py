@@ -287,7 +287,8 @@ class Firmware:
         )
         self._level_cache = 0
         self._level_version = -1
-        self._options_written = False  # general:navdata_options set by a client
+        # general:navdata_options set by a client (or given in the initial configuration)
+        self._options_written = "general:navdata_options" in (drone_config or {})
 
     # --- inputs ---------------------------------------------------------------------------
 
