@@ -7,9 +7,17 @@ Two layers (sans-I/O core, thin socket shell), following ``shared/reference/natn
 - ``handle_command(data, source, now) -> list[bytes]``: replies to send back to ``source`` (a
   client's command socket). NAT_CONNECT (any payload: empty, 264-byte sSender, "Ping...") ->
   SERVERINFO; NAT_REQUEST_MODELDEF -> MODELDEF (one rigid body, zero markers, offset 0, because
-  libmotioncapture adds the offset to the position); NAT_REQUEST (``Bitstream,X.Y``,
-  ``TimelinePlay`` ...) -> NAT_RESPONSE code 0, the stream version is kept; NAT_KEEPALIVE ->
-  nothing; NAT_DISCONNECT -> forgets the client; unknown ids -> NAT_UNRECOGNIZED_REQUEST.
+  libmotioncapture adds the offset to the position); NAT_REQUEST ``Bitstream,X.Y`` -> honoured
+  per client (its unicast frames are encoded in X.Y, code 0; a bare ``Bitstream`` is answered
+  ``Bitstream,X.Y``, the client's current version) when the server streams NatNet >= 4
+  and X.Y is 3.0 or 4.1 and the client is unicast; refused with code 1 otherwise (a multicast
+  stream is shared, so one client cannot change it); ``FrameRate`` -> the rate as a float32;
+  other requests (``TimelinePlay`` ...) -> code 0; NAT_KEEPALIVE -> nothing; NAT_DISCONNECT ->
+  forgets the client; unknown ids -> NAT_UNRECOGNIZED_REQUEST. A client that has sent nothing for
+  ``client_timeout_s`` is expired and gets no more unicast frames.
+- Delivery ``both``: multicast to the group for everyone, and unicast only to clients that keep a
+  unicast subscription alive (sent NAT_KEEPALIVE), at their command address only: a multicast
+  client that asked for MODELDEF is not sent every frame a second time.
 - ``step(now, truth) -> list[bytes]``: frame datagrams due at ``now``. ``truth`` is the world pose
   ``(t, x, y, z, qx, qy, qz, qw)`` (a :class:`TruthPose` or any 8-sequence; from Euler angles
   with ``TruthPose.from_euler(t, x, y, z, roll, pitch, yaw)``) sampled at ``now``;
@@ -42,10 +50,11 @@ import math
 import random
 import select
 import socket
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, TypeAlias
 
 from ardrone_proto import natnet
 from ardrone_proto.errors import NatNetError
@@ -107,6 +116,10 @@ class TruthPose:
         return cls(*(float(v) for v in value))
 
 
+# One body's pose (a TruthPose or an 8-sequence), or one pose / None per body with extra_bodies.
+TruthInput: TypeAlias = "TruthPose | Sequence[float] | Sequence[TruthPose | None] | None"
+
+
 def world_to_motive(pose: TruthPose, z_up: bool) -> tuple[float, float, float, float, float, float, float]:
     """World (z up) -> streamed (x, y, z, qx, qy, qz, qw); see the module docstring."""
     if z_up:
@@ -121,6 +134,9 @@ class MotiveConfig:
     natnet_version: Literal["3.0", "4.1"] = "3.0"
     rigid_body_id: int = 1
     rigid_body_name: str = "ardrone"
+    # More rigid bodies (id, name) after the first, e.g. one per drone of a multi-drone emulator;
+    # step() then takes one truth pose (or None: not tracked) per body, first body first.
+    extra_bodies: tuple[tuple[int, str], ...] = ()
     rate_hz: float = 100.0
     position_noise_std_m: float = 0.0
     latency_s: float = 0.0
@@ -134,12 +150,22 @@ class MotiveConfig:
     data_port: int = DEFAULT_DATA_PORT
     high_res_clock_hz: int = 10_000_000
     app_name: str = "Motive"
+    # Unicast clients that sent nothing for this long are dropped. Motive's exact period is not
+    # documented publicly; NatNet clients keep alive every 1 s (ours) to 3 s (new-natnet-client).
+    client_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.rigid_body_id < 2**31:
             raise ValueError(f"rigid_body_id: must be in 0..2**31-1, got {self.rigid_body_id}")
         if not self.rigid_body_name or "\0" in self.rigid_body_name:
             raise ValueError("rigid_body_name: must be a non-empty name without NUL")
+        for body_id, name in self.extra_bodies:
+            if not 0 <= body_id < 2**31 or not name or "\0" in name:
+                raise ValueError(f"extra_bodies: bad (id, name) {(body_id, name)!r}")
+        ids = [b for b, _n in self.bodies]
+        names = [n for _b, n in self.bodies]
+        if len(set(ids)) != len(ids) or len(set(names)) != len(names):
+            raise ValueError("extra_bodies: rigid body ids and names must be unique")
         if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1000):
             raise ValueError(f"rate_hz: must be in (0, 1000], got {self.rate_hz}")
         if not (math.isfinite(self.position_noise_std_m) and self.position_noise_std_m >= 0):
@@ -157,6 +183,8 @@ class MotiveConfig:
             port = getattr(self, name)
             if not 0 <= port <= 65535:
                 raise ValueError(f"{name}: must be in 0..65535, got {port}")
+        if not (math.isfinite(self.client_timeout_s) and self.client_timeout_s > 0):
+            raise ValueError(f"client_timeout_s: must be > 0, got {self.client_timeout_s}")
         if self.high_res_clock_hz <= 0:
             raise ValueError(f"high_res_clock_hz: must be > 0, got {self.high_res_clock_hz}")
         parts = self.multicast_group.split(".")
@@ -171,6 +199,11 @@ class MotiveConfig:
     def version(self) -> NatNetVersion:
         return NatNetVersion.parse(self.natnet_version)
 
+    @property
+    def bodies(self) -> tuple[tuple[int, str], ...]:
+        """Every streamed rigid body as (id, name), the configured one first."""
+        return ((self.rigid_body_id, self.rigid_body_name), *self.extra_bodies)
+
 
 @dataclass
 class MotiveCounters:
@@ -180,12 +213,21 @@ class MotiveCounters:
     frames_dropped: int = 0
     frames_invalid: int = 0
     frames_emitted: int = 0
+    bitstream_switches: int = 0
+    bitstream_refused: int = 0
+    clients_expired: int = 0
 
 
 @dataclass
 class _Client:
     got_modeldef: bool = False
     last_seen: float = 0.0
+    keeps_alive: bool = False  # sent NAT_KEEPALIVE: a unicast subscriber
+    version: NatNetVersion | None = None  # a Bitstream switch; None = the server's version
+
+
+# Stream versions a client may switch to (the layouts the codec writes and peers were tested on).
+_SWITCHABLE = ("3.0", "4.1")
 
 
 @dataclass
@@ -204,6 +246,7 @@ class FakeMotive:
         self._frame_number = 0
         self._pending: list[tuple[float, bytes]] = []  # (release time, datagram), in order
         self._last_frame: bytes | None = None
+        self._reencoded: dict[tuple[bytes, NatNetVersion], bytes] = {}
         self.clients: dict[Address, _Client] = {}
 
     # --- command channel ---------------------------------------------------------------------
@@ -221,8 +264,8 @@ class FakeMotive:
         )
 
     def modeldef(self) -> bytes:
-        body = RigidBodyDescription(self.config.rigid_body_name, self.config.rigid_body_id)
-        return natnet.encode_modeldef([body], self._version)
+        bodies = [RigidBodyDescription(name, body_id) for body_id, name in self.config.bodies]
+        return natnet.encode_modeldef(bodies, self._version)
 
     def handle_command(self, data: bytes, source: Address, now: float) -> list[bytes]:
         """Replies for one datagram received on the command port from ``source``."""
@@ -244,10 +287,12 @@ class FakeMotive:
             self.clients.setdefault(source, _Client(last_seen=now)).got_modeldef = True
             return [self.modeldef()]
         if isinstance(message, natnet.Request):
-            return [natnet.encode_response(0)]
+            return [self._request(message.command, source, now)]
         if isinstance(message, natnet.RequestFrameOfData):
             return [self._last_frame] if self._last_frame is not None else []
         if isinstance(message, natnet.KeepAlive):
+            if client is not None:
+                client.keeps_alive = True
             return []
         if isinstance(message, natnet.Disconnect):
             self.clients.pop(source, None)
@@ -256,48 +301,128 @@ class FakeMotive:
             return [natnet.encode_packet(MessageId.NAT_UNRECOGNIZED_REQUEST)]
         return []  # server-to-client messages sent to us: nothing to say
 
-    def unicast_targets(self, own_data_address: Address | None = None) -> list[Address]:
-        """Each client that got MODELDEF, at ``client_ip:DataPort`` and at its command address.
+    def _request(self, command: str, source: Address, now: float) -> bytes:
+        name, _sep, arg = command.partition(",")
+        key = name.strip().lower()
+        if key == "framerate":
+            return natnet.encode_packet(MessageId.NAT_RESPONSE, struct.pack("<f", self.config.rate_hz))
+        if key == "bitstream":
+            wanted = arg.strip()
+            client = self.clients.setdefault(source, _Client(last_seen=now))
+            if not wanted:
+                # A bare "Bitstream" asks for the current stream version (natnetsdk's
+                # refresh_configuration): the string "Bitstream,X.Y" this client is sent.
+                current = client.version or self._version
+                return natnet.encode_response(text=f"Bitstream,{current.major}.{current.minor}")
+            unicast = self.config.delivery != "multicast"
+            if self._version.major >= 4 and unicast and wanted in _SWITCHABLE:
+                version = NatNetVersion.parse(wanted)
+                client.version = None if version == self._version else version
+                self.counters.bitstream_switches += 1
+                return natnet.encode_response(0)
+            self.counters.bitstream_refused += 1
+            return natnet.encode_response(1)
+        return natnet.encode_response(0)
+
+    def expire_clients(self, now: float) -> int:
+        """Forget clients silent for ``client_timeout_s``; returns how many were dropped."""
+        limit = now - self.config.client_timeout_s
+        gone = [a for a, c in self.clients.items() if c.last_seen < limit]
+        for address in gone:
+            del self.clients[address]
+        self.counters.clients_expired += len(gone)
+        return len(gone)
+
+    def unicast_deliveries(self, own_data_address: Address | None = None) -> list[tuple[Address, Address]]:
+        """``(target, client)`` pairs for the unicast frames: in ``unicast`` each client that got
+        MODELDEF at ``client_ip:DataPort`` and at its command address; in ``both`` only clients that
+        keep alive, at their command address (everyone else reads the multicast group).
 
         ``own_data_address`` (the server's data socket) is left out: on a single host
         ``client_ip:DataPort`` is that socket, and sending to it would only loop back to ourselves.
         """
         if self.config.delivery == "multicast":
             return []
-        targets: list[Address] = []
+        both = self.config.delivery == "both"
+        out: list[tuple[Address, Address]] = []
+        seen: set[Address] = set()
         for address, client in self.clients.items():
-            if not client.got_modeldef:
+            if not client.got_modeldef or (both and not client.keeps_alive):
                 continue
-            for target in ((address[0], self.config.data_port), address):
-                if target != own_data_address and target not in targets:
-                    targets.append(target)
-        return targets
+            candidates = (address,) if both else ((address[0], self.config.data_port), address)
+            for target in candidates:
+                if target != own_data_address and target not in seen:
+                    seen.add(target)
+                    out.append((target, address))
+        return out
+
+    def unicast_targets(self, own_data_address: Address | None = None) -> list[Address]:
+        """The targets of :meth:`unicast_deliveries`."""
+        return [target for target, _client in self.unicast_deliveries(own_data_address)]
+
+    def frame_for(self, client: Address, datagram: bytes) -> bytes:
+        """``datagram`` (a frame in the server's version) as ``client`` asked for it (Bitstream)."""
+        state = self.clients.get(client)
+        if state is None or state.version is None:
+            return datagram
+        cache = self._reencoded
+        key = (datagram, state.version)
+        out = cache.get(key)
+        if out is None:
+            frame = natnet.decode_packet(datagram, self._version)
+            assert isinstance(frame, FrameOfData)
+            out = natnet.encode_frame(frame, state.version)
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = out
+        return out
 
     # --- data channel ------------------------------------------------------------------------
 
     def _invalid_at(self, now: float) -> bool:
         return any(start <= now < end for start, end in self.config.invalid_windows)
 
-    def _sample(self, now: float, truth: TruthPose) -> None:
-        self._frame_number += 1
-        self.counters.frames_sampled += 1
+    def _body(self, body_id: int, now: float, truth: TruthPose | None) -> RigidBody:
+        valid = truth is not None and not self._invalid_at(now)
+        if truth is None or not valid:
+            # Motive keeps streaming the body with the valid bit clear; its numbers mean nothing.
+            self.counters.frames_invalid += 1
+            return RigidBody(body_id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, False)
         x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
         std = self.config.position_noise_std_m
         if std > 0:
             x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
-        valid = not self._invalid_at(now)
-        if not valid:
-            # Motive keeps streaming the body with the valid bit clear; its numbers mean nothing.
-            self.counters.frames_invalid += 1
-            x = y = z = qx = qy = qz = 0.0
-            qw = 1.0
+        return RigidBody(body_id, x, y, z, qx, qy, qz, qw, 0.0, True)
+
+    def _sample(self, now: float, truths: Sequence[TruthPose | None]) -> None:
+        self._frame_number += 1
+        self.counters.frames_sampled += 1
+        if len(truths) == 1 and truths[0] is not None:
+            # One body: noise is drawn before the validity check, as it always was (same seeds).
+            truth = truths[0]
+            x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
+            std = self.config.position_noise_std_m
+            if std > 0:
+                x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
+            valid = not self._invalid_at(now)
+            if not valid:
+                self.counters.frames_invalid += 1
+                x = y = z = qx = qy = qz = 0.0
+                qw = 1.0
+            bodies: tuple[RigidBody, ...] = (
+                RigidBody(self.config.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),
+            )
+        else:
+            pairs = zip(self.config.bodies, truths, strict=True)
+            bodies = tuple(self._body(body_id, now, t) for (body_id, _name), t in pairs)
+        stamp = next((t.t for t in truths if t is not None), now)
         clock = self.config.high_res_clock_hz
-        exposure = max(0, round(truth.t * clock))
+        exposure = max(0, round(stamp * clock))
         transmit = exposure + round(self.config.latency_s * clock)
         frame = FrameOfData(
             frame_number=self._frame_number,
-            rigid_bodies=(RigidBody(self.config.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),),
-            timestamp_s=truth.t,
+            rigid_bodies=bodies,
+            timestamp_s=stamp,
             cam_mid_exposure=exposure,
             cam_data_received=transmit,
             transmit=transmit,
@@ -311,16 +436,25 @@ class FakeMotive:
             return
         self._pending.append((now + self.config.latency_s, datagram))
 
-    def step(self, now: float, truth: TruthPose | Sequence[float] | None) -> list[bytes]:
-        """Sample a frame if one is due at ``now`` and return the frames whose latency has passed."""
+    def step(self, now: float, truth: TruthInput) -> list[bytes]:
+        """Sample a frame if one is due at ``now`` and return the frames whose latency has passed.
+
+        ``truth``: the pose of the one body; with ``extra_bodies``, a sequence of poses (None = not
+        tracked), one per body in :attr:`MotiveConfig.bodies` order."""
         if truth is not None:
-            pose = TruthPose.of(truth)
+            poses: Sequence[TruthPose | None]
+            if self.config.extra_bodies:
+                poses = [None if t is None else TruthPose.of(t) for t in truth]  # type: ignore[union-attr, arg-type]
+                if len(poses) != len(self.config.bodies):
+                    raise ValueError(f"truth: expected {len(self.config.bodies)} poses, got {len(poses)}")
+            else:
+                poses = [TruthPose.of(truth)]  # type: ignore[arg-type]
             if self._grid_start is None:
                 self._grid_start = now
             # Grid times are start + k * period (no accumulated rounding); a nanosecond of slack
             # lets a caller stepping at exactly the period hit every sample.
             if now >= self._sample_time(self._grid_index) - 1e-9:
-                self._sample(now, pose)
+                self._sample(now, poses)
                 self._grid_index += 1
                 if self._sample_time(self._grid_index) <= now:
                     # After a long gap resume from now instead of bursting the missed frames.
@@ -424,7 +558,7 @@ class MotiveServer:
             # ICMP "port unreachable" from a vanished unicast client surfaces here; count, go on.
             self.send_errors += 1
 
-    def poll(self, now: float, truth: TruthPose | Sequence[float] | None = None) -> int:
+    def poll(self, now: float, truth: TruthInput = None) -> int:
         """Answer pending commands, then send the frames due at ``now``; never blocks.
         Returns the number of frame datagrams handed to the network."""
         command, data = self._sockets()
@@ -444,13 +578,14 @@ class MotiveServer:
             except OSError:
                 break
         frames = self.motive.step(now, truth)
-        targets = self.motive.unicast_targets(self.data_address)
+        self.motive.expire_clients(now)
+        deliveries = self.motive.unicast_deliveries(self.data_address)
         group: Address = (self.config.multicast_group, self.config.data_port)
         for frame in frames:
             if self.config.delivery != "unicast":
                 self._send(data, frame, group)
-            for target in targets:
-                self._send(data, frame, target)
+            for target, client in deliveries:
+                self._send(data, self.motive.frame_for(client, frame), target)
         return len(frames)
 
     def get_timer(self) -> float | None:
@@ -459,7 +594,7 @@ class MotiveServer:
     def serve_for(
         self,
         duration_s: float,
-        truth_fn: Callable[[float], TruthPose | Sequence[float] | None],
+        truth_fn: Callable[[float], TruthInput],
         clock: Callable[[], float] = time.monotonic,
     ) -> int:
         """Serve in real time for ``duration_s``, asking ``truth_fn(now)`` for the pose each tick.
