@@ -2,10 +2,10 @@
 
 Channels (``CHANNELS``): ``/navdata``, ``/mocap`` (and ``/mocap/<body>``), ``/estimate``,
 ``/references``, ``/commands`` (with the raw AT strings), ``/fsm`` (transitions), ``/events``
-(warnings, failsafes), ``/link`` (counters). ``log_time`` is the caller's ``now`` in integer
-nanoseconds, kept monotonic (a ``now`` older than the previous one is logged at the previous time;
-the value given is kept as ``publish_time``). The mission YAML is stored as the attachment
-``mission.yaml``; free-form metadata as the metadata record ``groundstation``.
+(warnings, failsafes), ``/link`` (counters), ``/operator`` (console state). ``log_time`` is the
+caller's ``now`` in integer nanoseconds, kept monotonic (a ``now`` older than the previous one is
+logged at the previous time; the value given is kept as ``publish_time``). The mission YAML is
+stored as the attachment ``mission.yaml``; free-form metadata as the metadata record ``groundstation``.
 
 A log stays readable whatever ends the flight: the writer is a context manager that records an
 exception as an ``/events`` message and finishes the file, and it flushes a complete chunk at least
@@ -99,6 +99,8 @@ CHANNEL_SCHEMAS: Mapping[str, dict[str, Any]] = {
     "/fsm": _schema("groundstation.FsmTransition", {"from": _STR, "to": _STR, "reason": _STR}),
     "/events": _schema("groundstation.Event", {"level": _STR, "action": _STR, "reason": _STR}),
     "/link": _schema("groundstation.LinkCounters", {"counters": _OBJ}),
+    # The operator console's view of the tick (mode, sticks, dead-man, truth), 25 Hz with a console.
+    "/operator": _schema("groundstation.Operator", {"mode": _STR, "phase": _STR, "deadman": _BOOL}),
 }
 CHANNELS: tuple[str, ...] = tuple(CHANNEL_SCHEMAS)
 

@@ -11,13 +11,16 @@
 * **Ctrl-Z** (SIGTSTP) is ignored while flying: a stopped ground station sends nothing, and the drone
   would hover on its own watchdog until the battery is low.
 
-Every request goes through :meth:`groundstation.runner.OperatorInput.press`; the supervisor turns the
+Every stop request goes through :meth:`groundstation.runner.OperatorInput.press`; the supervisor turns the
 first into LAND and the second into EMERGENCY_STOP (``groundstation/safety.py``).
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
+import dataclasses
+import math
 import os
 import select
 import signal
@@ -30,6 +33,9 @@ from contextlib import contextmanager
 from types import FrameType, TracebackType
 from typing import IO, Any
 
+from groundstation.control.controller import ControlOutput
+from groundstation.control.fsm import FsmState
+from groundstation.estimation import StateEstimate
 from groundstation.runner import OperatorInput
 
 REPEAT_GUARD_S = 0.2
@@ -197,3 +203,246 @@ def operator_signals(operator: OperatorInput, out: IO[str] | None = None) -> Ite
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+
+
+# --- operator requests from the console (or any other thread) ----------------------------------
+
+ACTIONS: tuple[str, ...] = ("takeoff", "land", "hover", "pause", "resume", "emergency", "manual")
+"""What an operator may ask for (``POST /api/command {"action": ...}``)."""
+
+AXES: tuple[str, ...] = ("pitch", "roll", "gaz", "yaw")
+"""Teleop axes of a ``manual`` request: AT*PCMD fractions in the SDK's senses (pitch < 0 = nose down =
+forward, roll > 0 = right, gaz > 0 = up, yaw > 0 = clockwise), each in [-1, 1] of the drone limit the
+mission configured (``control:euler_angle_max``, ``control_vz_max``, ``control_yaw``)."""
+
+DEADMAN_S = 0.25
+"""Manual control with no fresh teleop request for this long hovers (PCMD flag 0)."""
+
+QUEUE_MAXLEN = 1024
+
+
+class CommandError(ValueError):
+    """A request that is not one of ours (HTTP 400): nothing was changed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class OperatorRequest:
+    """One timestamped operator request. ``time_s`` is the submitter's monotonic clock (for the log);
+    the tick judges freshness by when it drained the request, on the runner's own clock."""
+
+    action: str
+    time_s: float
+    client: str = "api"
+    pitch: float = 0.0
+    roll: float = 0.0
+    gaz: float = 0.0
+    yaw: float = 0.0
+    source: str = "console"
+
+    def __post_init__(self) -> None:
+        if self.action not in ACTIONS:
+            raise CommandError(f"action: got {self.action!r}, expected one of {', '.join(ACTIONS)}")
+        for axis in AXES:
+            value = getattr(self, axis)
+            if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
+                raise CommandError(f"{axis}: got {value!r}, expected a number in [-1, 1]")
+            if not -1.0 <= value <= 1.0:
+                raise CommandError(f"{axis}: got {value!r}, expected a number in [-1, 1]")
+
+    @property
+    def sticks(self) -> tuple[float, float, float, float]:
+        return (float(self.pitch), float(self.roll), float(self.gaz), float(self.yaw))
+
+
+_COMMAND_KEYS = frozenset((*AXES, "action", "client", "token"))
+
+
+def parse_command(payload: object, *, client: str, time_s: float) -> OperatorRequest:
+    """A request from a decoded JSON body; :class:`CommandError` names what is wrong."""
+    if not isinstance(payload, dict):
+        raise CommandError(f"body: got {type(payload).__name__}, expected a JSON object")
+    unknown = sorted(set(payload) - _COMMAND_KEYS)
+    if unknown:
+        raise CommandError(f"{unknown[0]}: unknown key, expected only {', '.join(sorted(_COMMAND_KEYS))}")
+    action = payload.get("action")
+    if not isinstance(action, str):
+        raise CommandError(f"action: got {action!r}, expected one of {', '.join(ACTIONS)}")
+    axes = {axis: payload[axis] for axis in AXES if axis in payload}
+    if axes and action != "manual":
+        raise CommandError(f"{next(iter(axes))}: teleop axes only go with action 'manual'")
+    return OperatorRequest(action=action, time_s=time_s, client=client, **axes)
+
+
+def refusal(action: str, phase: str, mode: str, waiting_for_takeoff: bool) -> str | None:
+    """Why ``action`` cannot be done in ``phase`` / ``mode`` (None: it can). One rule table for the
+    console's up-front check (HTTP 409) and the tick's own check when it drains the request."""
+    if action == "emergency":
+        return f"nothing to cut in phase {phase}" if phase in ("connect", "done") else None
+    if action == "land":
+        return f"already {phase}" if phase in ("landing", "done") else None
+    if action == "takeoff":
+        if phase not in ("connect", "preflight") or not waiting_for_takeoff:
+            return f"take-off is not waiting for the operator (phase {phase})"
+        return None
+    if phase != "mission":
+        return f"{action} needs the drone airborne in the mission phase (phase {phase})"
+    if action == "resume" and mode == "mission":
+        return "the mission is not paused"
+    return None
+
+
+class OperatorControl:
+    """The operator's requests as one queue the tick drains, and the tick-side state they build.
+
+    :meth:`submit` is the only method for other threads (the console's web thread): it appends to a
+    bounded, locked deque. Everything else runs in the tick: :meth:`drain` empties the queue and
+    :meth:`apply` turns one request into a mode change (mission / paused / manual), a take-off
+    permission or a stop. The supervisor keeps the last word: the runner flies the operator's sticks
+    only while its decision is CONTINUE.
+    """
+
+    def __init__(self, *, wait_for_takeoff: bool = False, deadman_s: float = DEADMAN_S) -> None:
+        if not deadman_s > 0.0:
+            raise ValueError(f"deadman_s: must be > 0, got {deadman_s!r}")
+        self.deadman_s = deadman_s
+        self.wait_for_takeoff = wait_for_takeoff
+        self.takeoff_requested = False
+        self.mode = "mission"  # "mission" | "paused" | "manual"
+        self.land_requested = False
+        self.cut_requested = False
+        self.sticks = (0.0, 0.0, 0.0, 0.0)
+        self.last_teleop_s: float | None = None
+        self.holder: str | None = None
+        self.dropped = 0
+        self._queue: collections.deque[OperatorRequest] = collections.deque()
+        self._lock = threading.Lock()
+
+    # --- any thread -----------------------------------------------------------------------------
+
+    def submit(self, request: OperatorRequest) -> None:
+        with self._lock:
+            if len(self._queue) >= QUEUE_MAXLEN:
+                self._queue.popleft()
+                self.dropped += 1
+            self._queue.append(request)
+
+    # --- the tick -------------------------------------------------------------------------------
+
+    def drain(self) -> list[OperatorRequest]:
+        with self._lock:
+            requests = list(self._queue)
+            self._queue.clear()
+        return requests
+
+    @property
+    def overrides_mission(self) -> bool:
+        return self.mode != "mission"
+
+    def holds_on_ground(self) -> bool:
+        """Whether the runner must wait in PREFLIGHT for the operator's take-off."""
+        return self.wait_for_takeoff and not self.takeoff_requested
+
+    def apply(self, request: OperatorRequest, now: float, phase: str) -> tuple[bool, str]:
+        """Apply one request in ``phase`` (a :class:`~groundstation.runner.Phase` value).
+
+        Returns (accepted, what happened); a refused request changes nothing.
+        """
+        action = request.action
+        why_not = refusal(action, phase, self.mode, self.holds_on_ground())
+        if why_not is not None:
+            return False, why_not
+        if action == "emergency":
+            self.cut_requested = True
+            return True, "cut the motors"
+        if action == "land":
+            self.land_requested = True
+            return True, "land now" if phase in ("takeoff", "mission") else "stop before take-off"
+        if action == "takeoff":
+            self.takeoff_requested = True
+            return True, "take off once the take-off gate passes"
+        if action in ("pause", "hover"):
+            if action == "hover" and self.mode == "manual":
+                self._teleop(now, (0.0, 0.0, 0.0, 0.0))
+                return True, "manual: sticks centred, hover"
+            self.mode = "paused"
+            self.holder = request.client
+            return True, "mission paused, hover"
+        if action == "resume":
+            self.mode = "mission"
+            self.sticks = (0.0, 0.0, 0.0, 0.0)
+            self.last_teleop_s = None
+            return True, "mission resumed"
+        # manual
+        entering = self.mode != "manual"
+        self.mode = "manual"
+        self.holder = request.client
+        self._teleop(now, request.sticks)
+        return True, "manual control taken, mission paused" if entering else "teleop"
+
+    def _teleop(self, now: float, sticks: tuple[float, float, float, float]) -> None:
+        self.sticks = sticks
+        self.last_teleop_s = now
+
+    def deadman(self, now: float) -> bool:
+        """Manual control whose last teleop request is older than :attr:`deadman_s`."""
+        return self.mode == "manual" and (
+            self.last_teleop_s is None or now - self.last_teleop_s > self.deadman_s
+        )
+
+    def command(
+        self, now: float, altitude_m: float, altitude_max_m: float
+    ) -> tuple[float, float, float, float] | None:
+        """The sticks to fly now (SDK senses), or None for hover (paused, dead-man, sticks centred).
+
+        Each axis is clamped to [-1, 1] (the fraction of the mission's configured drone limit), and
+        climbing is refused at or above the mission's ``altitude_max_m``.
+        """
+        if self.mode != "manual" or self.deadman(now):
+            return None
+        pitch, roll, gaz, yaw = (max(-1.0, min(1.0, v)) for v in self.sticks)
+        if altitude_m >= altitude_max_m:
+            gaz = min(gaz, 0.0)
+        if pitch == roll == gaz == yaw == 0.0:
+            return None
+        return (pitch, roll, gaz, yaw)
+
+    def status(self, now: float) -> dict[str, Any]:
+        """Compact JSON-able state for the console (published on ``/operator``)."""
+        return {
+            "mode": self.mode,
+            "holder": self.holder,
+            "sticks": list(self.sticks),
+            "deadman": self.deadman(now),
+            "waiting_for_takeoff": self.holds_on_ground(),
+            "land_requested": self.land_requested,
+            "cut_requested": self.cut_requested,
+            "dropped": self.dropped,
+        }
+
+
+class ManualController:
+    """The MISSION phase of a manual flight (``groundstation console``): hover until the operator flies.
+
+    It is never done, so the flight lasts until the operator lands (or a failsafe does).
+    """
+
+    @property
+    def done(self) -> bool:
+        return False
+
+    def reset(self, now: float) -> None:
+        return None
+
+    def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
+        return ControlOutput(
+            pitch=0.0,
+            roll=0.0,
+            fsm_state=FsmState.HOVER,
+            dx_ref=0.0,
+            dy_ref=0.0,
+            vx_ref=0.0,
+            vy_ref=0.0,
+            target_index=0,
+            done=False,
+            hover=True,
+        )

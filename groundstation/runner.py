@@ -28,7 +28,7 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Literal, Protocol, TextIO
+from typing import TYPE_CHECKING, Any, Literal, Protocol, TextIO
 
 from ardrone_proto.at import Pcmd
 from ardrone_proto.constants import ArdroneState, CtrlState
@@ -53,6 +53,9 @@ from groundstation.mocap import Pose
 from groundstation.observers import RecordSink
 from groundstation.safety import Action, Decision, Health, Supervisor
 from sim_backend.models.simplified import SimplifiedParams
+
+if TYPE_CHECKING:
+    from groundstation.operator import OperatorControl
 
 
 class Phase(enum.Enum):
@@ -130,6 +133,7 @@ class FlightRunner:
         on_tick: Callable[[FlightRunner, float], None] | None = None,
         controller: MissionController | None = None,
         targets: Sequence[tuple[float, float]] | None = None,
+        control: OperatorControl | None = None,
     ) -> None:
         self.mission = mission
         self.profile = profile
@@ -170,6 +174,8 @@ class FlightRunner:
         self._emergency_sent = False
         self._config_failures: list[str] = []
         self._logged_pcmd: Pcmd | None = None
+        self.control = control  # console / API requests, drained by the tick
+        self._next_operator_status = 0.0
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -320,7 +326,7 @@ class FlightRunner:
             mocap_pose=self._pose,
             position_m=position,
             operator_requests=self.operator.requests,
-            operator_cut=False,
+            operator_cut=self.control is not None and self.control.cut_requested,
         )
 
     def _altitude(self) -> float:
@@ -347,6 +353,8 @@ class FlightRunner:
         link = self.link
         assert link is not None
         self.stats.control_ticks += 1
+        if self.control is not None:
+            self._drain_operator_requests(now)
         navdata = link.navdata
         flying = navdata is not None and navdata.has(ArdroneState.FLY)
         elapsed = now - self.phase_since
@@ -369,7 +377,9 @@ class FlightRunner:
                 self._abort(now, "operator", "operator stop before take-off")
                 return
             allowed, reason = self.supervisor.takeoff_allowed(now, health)
-            if allowed:
+            if self.control is not None and self.control.holds_on_ground():
+                self.phase_since = now  # a manual flight waits for the operator's take-off
+            elif allowed:
                 link.ftrim()
                 link.takeoff()
                 self._set_phase(Phase.TAKEOFF, now, "take-off gate passed")
@@ -465,6 +475,9 @@ class FlightRunner:
         if now - (self.mission_start_s or now) > self.options.mission_timeout_s:
             self._abort(now, "mission", "mission timeout", land=True)
             return
+        if self.control is not None and self.control.overrides_mission:
+            self._fly_operator(now, decision)
+            return
         out = controller.step(now, est, self._yaw())
         self._last_output = out
         if not self.targets and controller.done:
@@ -490,6 +503,60 @@ class FlightRunner:
         else:
             self.stats.hold_ticks += 1
             self._set_pcmd(now, Pcmd.hover())
+
+    def _drain_operator_requests(self, now: float) -> None:
+        """Apply the operator's queued requests (console, API) here in the tick; log each as an event,
+        and publish the operator's state on ``/operator`` at 25 Hz."""
+        control = self.control
+        assert control is not None
+        for request in control.drain():
+            accepted, detail = control.apply(request, now, self.phase.value)
+            if accepted and detail == "teleop":
+                continue  # a stick refresh is not an event; the commands it gives are logged
+            kind = request.action if accepted else f"{request.action} refused"
+            self._event(now, "operator", kind, f"{detail} (by {request.client}, {request.source})")
+            if accepted and request.action == "land" and self.operator.requests == 0:
+                self.operator.press()  # the supervisor lands, as for the stop key
+        if self.log is not None and now >= self._next_operator_status:
+            self._next_operator_status = now + 0.04
+            status = control.status(now)
+            truth = self.backend.truth()
+            status.update(
+                phase=self.phase.value,
+                fsm_state=self._fsm_state.value if self._fsm_state is not None else None,
+                target_index=self.target_index,
+                truth=[truth.x_m, truth.y_m, truth.z_m] if truth is not None else None,
+            )
+            self.log.log("/operator", now, status)
+
+    def _fly_operator(self, now: float, decision: Decision) -> None:
+        """Paused or manual: hover, or the operator's clamped sticks while the supervisor allows."""
+        control = self.control
+        assert control is not None
+        sticks = control.command(now, self._altitude(), self.mission.drone.altitude_max_m)
+        if decision.action is not Action.CONTINUE:
+            self.stats.hold_ticks += 1
+            sticks = None
+        if sticks is None:
+            self._set_pcmd(now, Pcmd.hover())
+            pitch = roll = 0.0
+        else:
+            pitch, wire_roll, gaz, yaw = sticks
+            self._set_pcmd(now, Pcmd.progressive(roll=wire_roll, pitch=pitch, gaz=gaz, yaw=yaw))
+            roll = -wire_roll
+        # The filter predicts with what is flown (world senses: roll > 0 towards +y).
+        self._last_output = ControlOutput(
+            pitch,
+            roll,
+            self._fsm_state or FsmState.HOVER,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            self.target_index,
+            False,
+            hover=sticks is None,
+        )
 
     def _set_pcmd(self, now: float, pcmd: Pcmd) -> None:
         """Set the command repeated every AT tick; log it when it changes, in the world's senses

@@ -15,6 +15,7 @@ from typing import Any
 
 from ardrone_proto.constants import DRONE_DEFAULT_IP
 from groundstation.backends import BACKENDS, SimOptions, create_backend
+from groundstation.console import add_console_options, open_console
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.experiment import StepExperimentController, experiment_mission
@@ -22,7 +23,7 @@ from groundstation.experiment import design_model_path as experiment_design_mode
 from groundstation.flightlog import FlightLogWriter
 from groundstation.identify import load_step_experiment
 from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
-from groundstation.operator import KeyStop, operator_signals
+from groundstation.operator import KeyStop, OperatorControl, operator_signals
 from groundstation.runner import FlightRunner, MissionController, OperatorInput, RunnerOptions, write_report
 from sim_backend.configfile import load_config, read_yaml
 from sim_backend.faults import FaultConfig
@@ -83,6 +84,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
     )
+    add_console_options(parser, switch=True)
     parser.set_defaults(func=run)
 
 
@@ -168,7 +170,13 @@ def run(args: argparse.Namespace) -> int:
             log = FlightLogWriter(log_path, mission_text)
         except OSError as exc:
             raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
+    control = OperatorControl() if args.console else None
+    console = None
     try:
+        if control is not None:
+            console = open_console(
+                control, mission, port=args.console_port, bind=args.console_bind, out=sys.stderr
+            )
         keys = KeyStop(operator, out=sys.stderr)
 
         def poll_keys(runner: FlightRunner, now: float) -> None:
@@ -179,13 +187,14 @@ def run(args: argparse.Namespace) -> int:
             profile,
             design_model,
             backend,
-            log=log,
+            log=console.attach(log) if console is not None else log,
             options=RunnerOptions(navdata_mode=args.navdata),
             progress=progress,
             operator=operator,
             on_tick=None if args.no_keys else poll_keys,
             controller=controller,
             targets=targets,
+            control=control,
         )
         with operator_signals(operator, sys.stderr):
             if args.no_keys:
@@ -196,6 +205,8 @@ def run(args: argparse.Namespace) -> int:
                         print("press any key to land, a second key to cut the motors", file=progress)
                     report = runner.run()
     finally:
+        if console is not None:
+            console.close()
         if log is not None:
             log.close()
     if args.report:

@@ -1,0 +1,142 @@
+"""``groundstation console --drone-ip IP``: manual flight from the browser console, no mission route.
+
+The drone waits on the ground until the operator presses Take off; then it hovers until flown with
+the keys (or the buttons), and the flight ends when it lands. The room (geofence), the drone limits,
+the mocap settings and the failsafe thresholds come from ``--mission`` (default cea2012); its route
+is not flown. ``--backend sim`` tries it on the loopback emulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from ardrone_proto.constants import DRONE_DEFAULT_IP
+from groundstation.backends import BACKENDS, DroneBackend, create_backend
+from groundstation.commands.fly import (
+    default_log_path,
+    load_design_model,
+    load_profile,
+    sim_options_from_args,
+)
+from groundstation.console import add_console_options, open_console
+from groundstation.errors import UserError
+from groundstation.flightlog import FlightLogWriter
+from groundstation.mission import load_mission, resolve_mission_path
+from groundstation.operator import KeyStop, ManualController, OperatorControl, operator_signals
+from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
+
+MANUAL_FLIGHT_LIMIT_S = 3600.0  # the battery ends a manual flight long before this
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "console",
+        help="fly by hand from the browser console (no mission route)",
+        description="Serve the operator console and fly manually: take off, teleop, land.",
+    )
+    parser.add_argument("--drone-ip", default=DRONE_DEFAULT_IP, help="address of the drone")
+    parser.add_argument(
+        "--port-offset",
+        type=int,
+        default=0,
+        help="add N to the drone's AT and navdata ports (emulate --port-offset)",
+    )
+    parser.add_argument(
+        "--backend", default="drone", help=f"one of: {', '.join(sorted(BACKENDS))} (default drone)"
+    )
+    parser.add_argument(
+        "--mission", default="cea2012", help="room, limits and failsafes from this mission (route not flown)"
+    )
+    parser.add_argument("--report", type=Path, help="write the JSON report here")
+    parser.add_argument("--log", type=Path, help="write the MCAP flight log here")
+    parser.add_argument("--no-log", action="store_true", help="do not write a flight log")
+    parser.add_argument("--no-keys", action="store_true", help="do not watch the terminal for stop keys")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    # The emulated drone of --backend sim/lockstep (same meaning as for fly).
+    parser.add_argument(
+        "--model", choices=("simplified", "physical"), default="simplified", help=argparse.SUPPRESS
+    )
+    parser.add_argument("--model-file", help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--mocap-noise-m", type=float, default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument("--delay-ms", type=float, default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument("--loss", type=float, default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument("--wind", type=float, nargs=2, default=(0.0, 0.0), help=argparse.SUPPRESS)
+    add_console_options(parser, switch=False)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 0 <= args.port_offset <= 60000:
+        raise UserError(f"--port-offset: got {args.port_offset}, expected 0 to 60000")
+    mission_path = resolve_mission_path(args.mission)
+    mission = load_mission(mission_path)
+    profile = load_profile(mission.controller_path())
+    design_model = load_design_model(mission)
+    backend = create_backend(
+        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
+    )
+    if isinstance(backend, DroneBackend) and args.port_offset:
+        backend.navdata_port += args.port_offset
+        backend.at_port += args.port_offset
+    operator = OperatorInput()
+    control = OperatorControl(wait_for_takeoff=True)
+    progress = None if args.quiet else sys.stderr
+    log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
+    log = None
+    if log_path is not None:
+        try:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            log = FlightLogWriter(log_path, mission_path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
+    console = None
+    try:
+        console = open_console(
+            control,
+            mission,
+            port=args.console_port,
+            bind=args.console_bind,
+            out=sys.stderr,
+            manual_flight=True,
+        )
+        keys = KeyStop(operator, out=sys.stderr)
+
+        def poll_keys(runner: FlightRunner, now: float) -> None:
+            keys.poll(now)
+
+        runner = FlightRunner(
+            mission,
+            profile,
+            design_model,
+            backend,
+            log=console.attach(log),
+            options=RunnerOptions(mission_timeout_s=MANUAL_FLIGHT_LIMIT_S),
+            progress=progress,
+            operator=operator,
+            on_tick=None if args.no_keys else poll_keys,
+            controller=ManualController(),
+            targets=(),
+            control=control,
+        )
+        with operator_signals(operator, sys.stderr):
+            if args.no_keys:
+                report = runner.run()
+            else:
+                with keys:
+                    report = runner.run()
+    finally:
+        if console is not None:
+            console.close()
+        if log is not None:
+            log.close()
+    if args.report:
+        write_report(report, args.report)
+    print(json.dumps({k: report[k] for k in ("duration_s", "failsafe", "control_ticks")}, default=str))
+    if log_path is not None and progress is not None:
+        print(f"flight log: {log_path}", file=progress)
+    return 0 if report["failsafe"] is None or report["failsafe"].get("reasons") == ["operator: land"] else 1
