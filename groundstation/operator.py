@@ -36,6 +36,7 @@ from typing import IO, Any
 from groundstation.control.controller import ControlOutput
 from groundstation.control.fsm import FsmState
 from groundstation.estimation import StateEstimate
+from groundstation.mission import Mission
 from groundstation.runner import OperatorInput
 
 REPEAT_GUARD_S = 0.2
@@ -277,7 +278,9 @@ def refusal(action: str, phase: str, mode: str, waiting_for_takeoff: bool) -> st
     """Why ``action`` cannot be done in ``phase`` / ``mode`` (None: it can). One rule table for the
     console's up-front check (HTTP 409) and the tick's own check when it drains the request."""
     if action == "emergency":
-        return f"nothing to cut in phase {phase}" if phase in ("connect", "done") else None
+        if phase in ("connect", "preflight", "done"):
+            return f"nothing to cut: the motors are not running (phase {phase}); Land stops before take-off"
+        return None
     if action == "land":
         return f"already {phase}" if phase in ("landing", "done") else None
     if action == "takeoff":
@@ -390,19 +393,29 @@ class OperatorControl:
         )
 
     def command(
-        self, now: float, altitude_m: float, altitude_max_m: float
+        self,
+        now: float,
+        altitude_m: float,
+        mission: Mission,
+        estimate: StateEstimate | None = None,
+        yaw_rad: float = 0.0,
     ) -> tuple[float, float, float, float] | None:
         """The sticks to fly now (SDK senses), or None for hover (paused, dead-man, sticks centred).
 
-        Each axis is clamped to [-1, 1] (the fraction of the mission's configured drone limit), and
-        climbing is refused at or above the mission's ``altitude_max_m``.
+        Clamped to the mission's drone limits: each axis to [-1, 1] (the fraction of the configured
+        ``control:euler_angle_max`` / ``control_vz_max`` / ``control_yaw``); no climb at or above
+        ``altitude_max_m``; and a workspace limit (crazyswarm's teleop limits): when the drone's
+        braking point is outside the geofence, sticks that push further out give hover instead, so
+        the drone brakes before the supervisor's breach margin. Sticks pointing back in still fly.
         """
         if self.mode != "manual" or self.deadman(now):
             return None
         pitch, roll, gaz, yaw = (max(-1.0, min(1.0, v)) for v in self.sticks)
-        if altitude_m >= altitude_max_m:
+        if altitude_m >= mission.drone.altitude_max_m or altitude_m >= mission.geofence.z_max_m:
             gaz = min(gaz, 0.0)
         if pitch == roll == gaz == yaw == 0.0:
+            return None
+        if estimate is not None and _pushes_out(pitch, roll, estimate, yaw_rad, mission):
             return None
         return (pitch, roll, gaz, yaw)
 
@@ -418,6 +431,30 @@ class OperatorControl:
             "cut_requested": self.cut_requested,
             "dropped": self.dropped,
         }
+
+
+BRAKE_FRACTION = 0.15
+"""Braking deceleration assumed for the workspace limit, as a fraction of g * tan(euler_angle_max).
+The drone's own hover (PCMD flag 0) brakes gently: the emulated line_short drone slowed from
+0.94 to 0.26 m/s in 1.8 s (0.38 m/s^2, 0.18 g tan 12 deg); 0.15 keeps a margin below that."""
+
+
+def _pushes_out(pitch: float, roll: float, est: StateEstimate, yaw_rad: float, mission: Mission) -> bool:
+    """Whether the braking point is outside the fence and the sticks accelerate further out."""
+    brake = BRAKE_FRACTION * 9.81 * math.tan(mission.drone.euler_angle_max_rad)
+    reach = math.hypot(est.vx_mps, est.vy_mps) / (2.0 * brake)  # v^2 / (2 a), per unit of velocity
+    px, py = est.x_m + est.vx_mps * reach, est.y_m + est.vy_mps * reach
+    # Body acceleration (x forward, y left) from the SDK-sense sticks, turned into the world.
+    ax_b, ay_b = -pitch, -roll
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    ax, ay = c * ax_b - s * ay_b, s * ax_b + c * ay_b
+    fence = mission.geofence
+    return (
+        (px > fence.x_max_m and ax > 0.0)
+        or (px < fence.x_min_m and ax < 0.0)
+        or (py > fence.y_max_m and ay > 0.0)
+        or (py < fence.y_min_m and ay < 0.0)
+    )
 
 
 class ManualController:

@@ -533,7 +533,7 @@ class FlightRunner:
         """Paused or manual: hover, or the operator's clamped sticks while the supervisor allows."""
         control = self.control
         assert control is not None
-        sticks = control.command(now, self._altitude(), self.mission.drone.altitude_max_m)
+        sticks = control.command(now, self._altitude(), self.mission, self._estimate, self._yaw())
         if decision.action is not Action.CONTINUE:
             self.stats.hold_ticks += 1
             sticks = None

@@ -27,6 +27,7 @@ import logging
 import secrets
 import threading
 import time
+import urllib.parse
 from typing import Any
 
 from aiohttp import WSMsgType, web
@@ -95,7 +96,9 @@ def mission_view(mission: Mission) -> dict[str, Any]:
     }
 
 
-class _HttpError(Exception):
+class RequestRefused(Exception):
+    """A request refused with an HTTP status and a message; nothing was changed."""
+
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
         self.status = status
@@ -246,28 +249,28 @@ class ConsoleServer:
         if self.token is None:
             return
         if not isinstance(given, str) or not hmac.compare_digest(given.encode(), self.token.encode()):
-            raise _HttpError(
+            raise RequestRefused(
                 401, "token: missing or wrong; use the token printed on the ground station's terminal"
             )
 
     def handle_command(
         self, payload: object, *, client: str | None = None, source: str = "api"
     ) -> dict[str, Any]:
-        """Validate, authorize and queue one command; raises :class:`_HttpError` (nothing changed)."""
+        """Validate, authorize and queue one command; raises :class:`RequestRefused` (nothing changed)."""
         if not isinstance(payload, dict):
-            raise _HttpError(400, f"body: got {type(payload).__name__}, expected a JSON object")
+            raise RequestRefused(400, f"body: got {type(payload).__name__}, expected a JSON object")
         self._check_token(payload.get("token"))
         who = client if client is not None else payload.get("client", "api")
         if not isinstance(who, str) or not who or len(who) > 64:
-            raise _HttpError(400, f"client: got {who!r}, expected a name of 1 to 64 characters")
+            raise RequestRefused(400, f"client: got {who!r}, expected a name of 1 to 64 characters")
         now = time.monotonic()
         try:
             request = parse_command(payload, client=who, time_s=now)
         except CommandError as exc:
-            raise _HttpError(400, str(exc)) from None
+            raise RequestRefused(400, str(exc)) from None
         snap = self.model.snapshot(events_after=1 << 62)
         if snap["ended"]:
-            raise _HttpError(409, "the flight is over")
+            raise RequestRefused(409, "the flight is over")
         operator = snap["operator"]
         why_not = refusal(
             request.action,
@@ -276,20 +279,27 @@ class ConsoleServer:
             bool(operator.get("waiting_for_takeoff")),
         )
         if why_not is not None:
-            raise _HttpError(409, why_not)
+            raise RequestRefused(409, why_not)
         with self._lock:
             try:
                 self.arbiter.authorize(who, request.action, now)
             except ControlDenied as exc:
-                raise _HttpError(409, str(exc)) from None
+                raise RequestRefused(409, str(exc)) from None
         self.control.submit(dataclasses.replace(request, source=source))
         return {"accepted": True, "action": request.action, "client": who, "queued_at_s": now}
 
     async def _json_body(self, request: web.Request) -> Any:
+        _check_origin(request)
+        if request.content_type != "application/json":
+            # A cross-site page can only send "simple" bodies without a CORS preflight we never
+            # answer; insisting on application/json keeps other sites' scripts from flying the drone.
+            raise RequestRefused(
+                415, f"Content-Type: got {request.content_type!r}, expected application/json"
+            )
         try:
             return await request.json()
         except (json.JSONDecodeError, UnicodeDecodeError):
-            raise _HttpError(400, "body: not valid JSON") from None
+            raise RequestRefused(400, "body: not valid JSON") from None
 
     async def _command(self, request: web.Request) -> web.Response:
         try:
@@ -297,30 +307,30 @@ class ConsoleServer:
             if isinstance(payload, dict) and "token" not in payload and "X-Console-Token" in request.headers:
                 payload["token"] = request.headers["X-Console-Token"]
             body = self.handle_command(payload)
-        except _HttpError as exc:
+        except RequestRefused as exc:
             return web.json_response({"error": exc.message}, status=exc.status)
         return web.json_response(body, status=202)
 
     def handle_control(self, payload: object) -> dict[str, Any]:
         if not isinstance(payload, dict):
-            raise _HttpError(400, f"body: got {type(payload).__name__}, expected a JSON object")
+            raise RequestRefused(400, f"body: got {type(payload).__name__}, expected a JSON object")
         self._check_token(payload.get("token"))
         op, who = payload.get("op"), payload.get("client")
         if not isinstance(who, str) or not who or len(who) > 64:
-            raise _HttpError(400, f"client: got {who!r}, expected a name of 1 to 64 characters")
+            raise RequestRefused(400, f"client: got {who!r}, expected a name of 1 to 64 characters")
         now = time.monotonic()
         with self._lock:
             if op == "take":
                 try:
                     self.arbiter.take(who, now)
                 except ControlDenied as exc:
-                    raise _HttpError(409, str(exc)) from None
+                    raise RequestRefused(409, str(exc)) from None
             elif op == "release":
                 if not self.arbiter.release(who):
-                    raise _HttpError(409, f"{who} does not hold control")
+                    raise RequestRefused(409, f"{who} does not hold control")
                 self._hover_if_manual(who, "released control")
             else:
-                raise _HttpError(400, f"op: got {op!r}, expected 'take' or 'release'")
+                raise RequestRefused(400, f"op: got {op!r}, expected 'take' or 'release'")
             holder = self.arbiter.holder(now)
         return {"control_holder": holder}
 
@@ -336,7 +346,7 @@ class ConsoleServer:
             if isinstance(payload, dict) and "token" not in payload and "X-Console-Token" in request.headers:
                 payload["token"] = request.headers["X-Console-Token"]
             body = self.handle_control(payload)
-        except _HttpError as exc:
+        except RequestRefused as exc:
             return web.json_response({"error": exc.message}, status=exc.status)
         return web.json_response(body)
 
@@ -370,6 +380,10 @@ class ConsoleServer:
         client = request.query.get("client", "")
         if not client or len(client) > 64:
             raise web.HTTPBadRequest(text="client: expected ?client=ID (1 to 64 characters)")
+        try:
+            _check_origin(request)
+        except RequestRefused as exc:
+            raise web.HTTPForbidden(text=exc.message) from None
         ws = web.WebSocketResponse(heartbeat=5.0)
         await ws.prepare(request)
         with self._lock:
@@ -405,10 +419,10 @@ class ConsoleServer:
                 payload["client"] = client
                 return {"type": "reply", "status": 200, **self.handle_control(payload)}
             if kind != "command":
-                raise _HttpError(400, f"type: got {kind!r}, expected 'command' or 'control'")
+                raise RequestRefused(400, f"type: got {kind!r}, expected 'command' or 'control'")
             payload.pop("client", None)
             body = self.handle_command(payload, client=client, source="console")
-        except _HttpError as exc:
+        except RequestRefused as exc:
             return {
                 "type": "reply",
                 "status": exc.status,
@@ -442,3 +456,12 @@ class ConsoleServer:
 async def _send(ws: web.WebSocketResponse, text: str) -> None:
     with contextlib.suppress(ConnectionError, RuntimeError):  # the page went away mid-frame
         await ws.send_str(text)
+
+
+def _check_origin(request: web.Request) -> None:
+    """A browser request from another site's page (its ``Origin`` is not this server) is refused."""
+    origin = request.headers.get("Origin")
+    if origin is None:
+        return  # not a browser (a script, curl): the token rule applies as usual
+    if urllib.parse.urlsplit(origin).netloc != request.host:
+        raise RequestRefused(403, f"Origin: {origin} is not this console ({request.host})")
