@@ -63,9 +63,10 @@ class LiveConsole:
         hub.add(self.sink)
         return hub
 
-    def close(self) -> None:
+    def close(self, linger_s: float = 1.0) -> None:
+        """Deliver what is queued, show the pages the flight's end for ``linger_s``, stop serving."""
         self.sink.close()
-        self.server.close()
+        self.server.close(linger_s)
 
 
 def open_console(

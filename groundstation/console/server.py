@@ -434,9 +434,16 @@ class ConsoleServer:
         return {"type": "reply", "status": 202, **body}
 
     async def _push_loop(self) -> None:
+        # Deadline-based, so a busy machine's late wake-ups do not lower the average rate.
+        loop = asyncio.get_running_loop()
+        next_push = loop.time()
         while True:
             await self._push_once()
-            await asyncio.sleep(PUSH_PERIOD_S)
+            next_push += PUSH_PERIOD_S
+            now = loop.time()
+            if next_push < now - PUSH_PERIOD_S:
+                next_push = now  # far behind (a stall): no burst of frames
+            await asyncio.sleep(max(0.0, next_push - now))
 
     async def _push_once(self) -> None:
         if not self._sockets:
