@@ -165,9 +165,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=15.0, help="MISSION seconds per flight")
     parser.add_argument("--rounds", type=int, default=2, help="rounds of the three flights")
     args = parser.parse_args()
-    total: dict[str, Samples] = {
-        m: {"iteration_wall": [], "iteration_cpu": [], "tick_wall": []} for m in MODES
-    }
+    total: dict[str, Samples] = {m: {k: [] for k in KEYS} for m in MODES}
     rates: list[float] = []
     for i in range(args.rounds):
         for mode in MODES:
