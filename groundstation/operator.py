@@ -1,4 +1,5 @@
-"""The operator's stop controls for ``groundstation fly``: any key, Ctrl-C, and the signals.
+"""The operator's controls: the stop keys and signals of ``groundstation fly``, and the request
+queue of the browser console (:class:`OperatorControl`, ``docs/console.md``).
 
 * **Any key** (when stdin is a terminal): the first press lands at once, the second cuts the motors.
   :class:`KeyStop` puts the terminal in cbreak mode (no line buffering, no echo, Ctrl-C still a
@@ -10,6 +11,10 @@
   their stop key (or asked the program to end), so the drone must not stay in the air.
 * **Ctrl-Z** (SIGTSTP) is ignored while flying: a stopped ground station sends nothing, and the drone
   would hover on its own watchdog until the battery is low.
+
+Console requests (:class:`OperatorRequest`: take off, land, hover, pause, resume, emergency, manual
+with sticks) are submitted from the web thread into one bounded queue that the runner's tick drains
+(``FlightRunner(control=...)``); nothing calls into the runner from another thread.
 
 Every stop request goes through :meth:`groundstation.runner.OperatorInput.press`; the supervisor turns the
 first into LAND and the second into EMERGENCY_STOP (``groundstation/safety.py``).

@@ -25,6 +25,7 @@ import ipaddress
 import json
 import logging
 import secrets
+import socket
 import threading
 import time
 import urllib.parse
@@ -156,6 +157,10 @@ class ConsoleServer:
             raise RuntimeError("the console did not start in time")
         if self._error is not None:
             err = self._error
+            if isinstance(err, socket.gaierror):
+                raise UserError(
+                    f"--console-bind: {self.host!r} is not an address of this machine ({err})"
+                ) from None
             if isinstance(err, OSError):
                 raise UserError(
                     f"--console-port: cannot serve on {self.host}:{self.port} ({err.strerror or err})"
