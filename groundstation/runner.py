@@ -546,15 +546,15 @@ class FlightRunner:
             roll = -wire_roll
         # The filter predicts with what is flown (world senses: roll > 0 towards +y).
         self._last_output = ControlOutput(
-            pitch,
-            roll,
-            self._fsm_state or FsmState.HOVER,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            self.target_index,
-            False,
+            pitch=pitch,
+            roll=roll,
+            fsm_state=self._fsm_state or FsmState.HOVER,
+            dx_ref=0.0,
+            dy_ref=0.0,
+            vx_ref=0.0,
+            vy_ref=0.0,
+            target_index=self.target_index,
+            done=False,
             hover=sticks is None,
         )
 
