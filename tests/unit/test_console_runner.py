@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from groundstation.backends import LockstepBackend, SimOptions
 from groundstation.commands.fly import load_design_model, load_profile
+from groundstation.flightlog import FlightLogWriter, read_flight_log
 from groundstation.mission import load_mission
 from groundstation.operator import ManualController, OperatorControl, OperatorRequest
 from groundstation.runner import FlightRunner, Phase, RunnerOptions
@@ -182,7 +184,7 @@ def test_manual_flight_waits_for_take_off_then_emergency_cuts_the_motors() -> No
 
 
 @pytest.mark.timeout(300)
-def test_operator_land_lands_and_refused_requests_are_logged() -> None:
+def test_operator_land_lands_and_refused_requests_are_logged(tmp_path: Path) -> None:
     control = OperatorControl()
     sent: set[str] = set()
 
@@ -194,8 +196,17 @@ def test_operator_land_lands_and_refused_requests_are_logged() -> None:
             sent.add("land")
             control.submit(OperatorRequest("land", now, client="tester"))
 
-    report, _, _ = fly("line_short", control, script)
+    report, _, rec = fly("line_short", control, script)
     assert operator_events(report) == ["manual refused", "land"]
+    # The same events and the operator state go to the flight log (a real MCAP file).
+    path = tmp_path / "flight.mcap"
+    with FlightLogWriter(path, "version: 1\n") as log:
+        for channel, now, payload in rec.records:
+            log.log(channel, now, payload)
+    logged = list(read_flight_log(path))
+    assert {"/operator", "/events"} <= {channel for channel, _, _ in logged}
+    kinds = [p["kind"] for channel, _, p in logged if channel == "/events" and p["source"] == "operator"]
+    assert kinds == ["manual refused", "land"]
     assert report["failsafe"]["reasons"] == ["operator: land"]
     land = next(e for e in report["events"] if e["source"] == "operator" and e["kind"] == "land")
     assert "tester" in land["detail"]

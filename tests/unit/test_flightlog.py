@@ -148,6 +148,7 @@ def test_log_rejects_misuse(tmp_path: Path) -> None:
         "/fsm",
         "/events",
         "/link",
+        "/operator",
     }
 
 
