@@ -160,6 +160,7 @@ def hold_key(driver: Any, key: str, seconds: float) -> None:
 
 @pytest.mark.timeout(420)
 def test_fly_console_map_teleop_deadman_and_land(browser: Any, tmp_path: Path) -> None:
+    from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
     flight = Flight(
@@ -171,15 +172,20 @@ def test_fly_console_map_teleop_deadman_and_land(browser: Any, tmp_path: Path) -
         wait_for("the mission phase in the page", lambda: text(browser, "phase") == "mission", 90)
         assert re.fullmatch(r"\d+ %", text(browser, "battery")), text(browser, "battery")
 
-        # The map's drone follows the emulated drone: it flies +x towards (12, 0) first.
-        x0, y0 = marker(browser)
-        api0 = flight.state(url)["position_m"]
-        assert abs(x0 - api0[0]) < 0.5 and abs(y0 - api0[1]) < 0.5
+        # The map's drone follows the emulated drone: it flies +x towards (12, 0) first. Each marker
+        # reading is bracketed by two API readings (the drone moves ~2 m/s; the page lags a frame).
+        def bracketed() -> tuple[float, float, float, float]:
+            before = flight.state(url)["position_m"]
+            x, y = marker(browser)
+            after = flight.state(url)["position_m"]
+            assert before[0] - 0.3 <= x <= after[0] + 0.3, (before, x, after)
+            assert abs(y - after[1]) < 0.3
+            return x, y, before[0], after[0]
+
+        x0, _, _, api0 = bracketed()
         wait_for("the marker to move forward", lambda: marker(browser)[0] > x0 + 0.5, 30)
-        x1, _ = marker(browser)
-        api1 = flight.state(url)["position_m"]
-        assert api1[0] > api0[0] + 0.5  # the emulated drone did move, and the marker with it
-        assert abs(x1 - api1[0]) < 0.6
+        x1, _, api1, _ = bracketed()
+        assert x1 > x0 + 0.5 and api1 > api0 + 0.3  # the emulated drone moved, and the marker with it
         browser.save_screenshot(str(tmp_path / "console.png"))
         if os.environ.get("GROUNDSTATION_UPDATE_SCREENSHOT"):
             shutil.copyfile(tmp_path / "console.png", SCREENSHOT)
@@ -204,6 +210,26 @@ def test_fly_console_map_teleop_deadman_and_land(browser: Any, tmp_path: Path) -
         wait_for("the dead-man in the page", lambda: "dead-man" in text(browser, "mode"), 10)
         wait_for("a hover command", lambda: flight.state(url)["pcmd"]["flag"] == 0, 10)
         wait_for("the drone to stop after the dead-man", lambda: flight.state(url)["speed_mps"] < 0.3, 30)
+
+        # W (nose down) flies forward: world +x at yaw 0.
+        before = flight.state(url)["position_m"]
+        hold_key(browser, "w", 1.5)
+        after = flight.state(url)["position_m"]
+        assert after[0] > before[0] + 0.15, (before, after)
+        wait_for("the drone to stop again", lambda: flight.state(url)["speed_mps"] < 0.3, 30)
+
+        # The page goes away while a key is held: the drone hovers, control is released.
+        ActionChains(browser).key_down("a").perform()
+        wait_for("teleop flying", lambda: flight.state(url)["pcmd"]["flag"] == 1, 10)
+        browser.get("about:blank")
+        wait_for("hover after the page left", lambda: flight.state(url)["pcmd"]["flag"] == 0, 10)
+        gone = wait_for(
+            "control released", lambda: (s := flight.state(url))["control_holder"] is None and s, 15
+        )
+        assert any("browser disconnected" in e["detail"] for e in gone["events"])
+        ActionChains(browser).key_up("a").perform()
+        browser.get(url)
+        wait_for("the page back", lambda: text(browser, "phase") == "mission", 30)
 
         # Land lands: the emulator's navdata says LANDED, and the flight ends.
         browser.find_element(By.ID, "btn-land").click()
