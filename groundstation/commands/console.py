@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ardrone_proto.constants import DRONE_DEFAULT_IP
-from groundstation.backends import BACKENDS, DroneBackend, create_backend
+from groundstation.backends import BACKENDS, Backend, DroneBackend, create_backend
 from groundstation.commands.fly import (
     default_log_path,
     load_design_model,
@@ -25,7 +25,7 @@ from groundstation.commands.fly import (
 from groundstation.console import add_console_options, open_console
 from groundstation.errors import UserError
 from groundstation.flightlog import FlightLogWriter
-from groundstation.mission import load_mission, resolve_mission_path
+from groundstation.mission import Mission, load_mission, resolve_mission_path
 from groundstation.operator import KeyStop, ManualController, OperatorControl, operator_signals
 from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
 
@@ -70,19 +70,29 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def console_backend(args: argparse.Namespace, mission: Mission) -> Backend:
+    """The backend named by ``--backend``; a real drone's AT and navdata ports move by ``--port-offset``."""
     if not 0 <= args.port_offset <= 60000:
         raise UserError(f"--port-offset: got {args.port_offset}, expected 0 to 60000")
+    backend = create_backend(
+        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
+    )
+    if isinstance(backend, DroneBackend):
+        backend.navdata_port += args.port_offset
+        backend.at_port += args.port_offset
+    elif args.port_offset:
+        raise UserError(
+            f"--port-offset: only for --backend drone (the {args.backend} backend picks free ports)"
+        )
+    return backend
+
+
+def run(args: argparse.Namespace) -> int:
     mission_path = resolve_mission_path(args.mission)
     mission = load_mission(mission_path)
     profile = load_profile(mission.controller_path())
     design_model = load_design_model(mission)
-    backend = create_backend(
-        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
-    )
-    if isinstance(backend, DroneBackend) and args.port_offset:
-        backend.navdata_port += args.port_offset
-        backend.at_port += args.port_offset
+    backend = console_backend(args, mission)
     operator = OperatorInput()
     control = OperatorControl(wait_for_takeoff=True)
     progress = None if args.quiet else sys.stderr

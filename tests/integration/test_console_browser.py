@@ -233,6 +233,7 @@ def test_fly_console_map_teleop_deadman_and_land(browser: Any, tmp_path: Path) -
 
         # Land lands: the emulator's navdata says LANDED, and the flight ends.
         browser.find_element(By.ID, "btn-land").click()
+        wait_for("the LAND banner", lambda: text(browser, "banner") == "LAND active", 30)
         wait_for("LANDED in the page", lambda: text(browser, "flight-state") == "LANDED", 60)
         wait_for("phase done in the page", lambda: text(browser, "phase") == "done", 30)
         summary = json.loads(flight.finish().strip().splitlines()[-1])
