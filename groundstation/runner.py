@@ -632,6 +632,7 @@ class FlightRunner:
             "link",
             "connect",
             "preflight",
+            "operator",
         ):
             print(f"[{now:7.2f} s] {source}: {kind} - {detail}", file=self.progress)
 

@@ -75,15 +75,18 @@ class Flight:
             data: dict[str, Any] = json.load(response)
         return data
 
-    def post(self, url: str, body: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+    def post(self, url: str, body: dict[str, Any], path: str = "api/command") -> tuple[int, dict[str, Any]]:
         request = urllib.request.Request(
-            url + "api/command", data=json.dumps(body).encode(), headers={"Content-Type": "application/json"}
+            url + path, data=json.dumps(body).encode(), headers={"Content-Type": "application/json"}
         )
         try:
             with urllib.request.urlopen(request, timeout=10) as response:
                 return response.status, json.load(response)
         except urllib.error.HTTPError as exc:
             return exc.code, json.load(exc)
+
+    def control(self, url: str, body: dict[str, Any]) -> tuple[int, dict[str, Any]]:
+        return self.post(url, body, path="api/control")
 
     def finish(self, timeout_s: float = 60.0) -> str:
         out, _ = self.proc.communicate(timeout=timeout_s)
@@ -255,6 +258,15 @@ def test_console_command_takeoff_then_emergency_cuts_the_motors(browser: Any) ->
         wait_for("waiting for take-off", lambda: "waiting for take-off" in text(browser, "mode"), 60)
         wait_for("the preflight phase", lambda: text(browser, "phase") == "preflight", 60)
         wait_for("the take-off button", lambda: browser.find_element(By.ID, "btn-takeoff").is_enabled(), 10)
+        # A script takes control: the page turns read-only and says who holds control.
+        assert flight.control(url, {"op": "take", "client": "script"}) == (200, {"control_holder": "script"})
+        wait_for("read-only", lambda: text(browser, "control-status") == "control: script (read-only)", 10)
+        assert not browser.find_element(By.ID, "btn-takeoff").is_enabled()
+        assert browser.find_element(By.ID, "btn-emergency").is_enabled()  # never locked out
+        assert flight.control(url, {"op": "release", "client": "script"})[0] == 200
+        wait_for(
+            "the take-off button again", lambda: browser.find_element(By.ID, "btn-takeoff").is_enabled(), 10
+        )
         browser.find_element(By.ID, "btn-takeoff").click()
         wait_for("airborne (mission phase)", lambda: text(browser, "phase") == "mission", 60)
         assert "FLY" in text(browser, "state-bits").split()
