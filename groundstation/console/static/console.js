@@ -165,6 +165,7 @@ function render(s) {
     li.className = "ev-" + e.source;
     ol.insertBefore(li, ol.firstChild);
   }
+  while (ol.childElementCount > 500) { ol.removeChild(ol.lastChild); }
   const holder = s.control_holder;
   const mine = holder === clientId;
   const cs = $("control-status");
@@ -207,6 +208,8 @@ $("btn-release").onclick = () => control("release");
 $("btn-emergency").onclick = () => $("confirm").classList.remove("hidden");
 $("confirm-yes").onclick = () => { $("confirm").classList.add("hidden"); send({ action: "emergency" }); };
 $("confirm-no").onclick = () => $("confirm").classList.add("hidden");
+// A clicked button keeps no focus, so Space stays "hover" and never re-clicks it.
+for (const b of document.querySelectorAll("button")) { b.addEventListener("click", () => b.blur()); }
 $("gain").oninput = () => { $("gain-v").textContent = $("gain").value; };
 $("gain").onkeydown = (ev) => ev.preventDefault();  // arrows fly the drone, not the slider
 
