@@ -9,6 +9,7 @@ is not flown. ``--backend sim`` tries it on the loopback emulator.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -71,11 +72,18 @@ def register(subparsers: Any) -> None:
 
 
 def console_backend(args: argparse.Namespace, mission: Mission) -> Backend:
-    """The backend named by ``--backend``; a real drone's AT and navdata ports move by ``--port-offset``."""
-    if not 0 <= args.port_offset <= 60000:
-        raise UserError(f"--port-offset: got {args.port_offset}, expected 0 to 60000")
+    """The backend named by ``--backend``. ``--port-offset`` moves the drone's AT and navdata ports
+    and the mission's NatNet ports, as ``groundstation emulate --port-offset`` does on its side."""
+    offset = args.port_offset
+    if not 0 <= offset < 60000:
+        raise UserError(f"--port-offset: got {offset}, expected 0 to 59999")
+    mocap = mission.mocap
+    if offset and args.backend == "drone":
+        mocap = dataclasses.replace(
+            mocap, command_port=mocap.command_port + offset, data_port=mocap.data_port + offset
+        )
     backend = create_backend(
-        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
+        args.backend, drone_ip=args.drone_ip, mocap=mocap, sim=sim_options_from_args(args, mission)
     )
     if isinstance(backend, DroneBackend):
         backend.navdata_port += args.port_offset

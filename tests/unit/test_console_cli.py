@@ -17,13 +17,16 @@ def test_port_offset_moves_the_drone_ports() -> None:
     backend = console_backend(args, load_mission(shipped_file("missions", "cea2012")))
     assert isinstance(backend, DroneBackend)  # built, not opened: no socket yet
     assert (backend.navdata_port, backend.at_port) == (NAVDATA_PORT + 7, AT_PORT + 7)
+    mission_mocap = load_mission(shipped_file("missions", "cea2012")).mocap
+    assert backend.mocap_config.command_port == mission_mocap.command_port + 7
+    assert backend.mocap_config.data_port == mission_mocap.data_port + 7
     assert backend.drone_ip == "127.0.0.1"
 
 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["console", "--port-offset", "-1", "--no-log"], "--port-offset: got -1, expected 0 to 60000"),
+        (["console", "--port-offset", "-1", "--no-log"], "--port-offset: got -1, expected 0 to 59999"),
         (
             ["console", "--backend", "sim", "--port-offset", "3", "--no-log"],
             "--port-offset: only for --backend drone",
