@@ -57,14 +57,25 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     bindir = env_dir / "bin"
     python = bindir / "python"
     purelib = Path(
-        _run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], base, 60)
-        .stdout.strip()
+        _run(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], base, 60
+        ).stdout.strip()
     )
     deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
     (purelib / "zz_running_interpreter_deps.pth").write_text("\n".join(sorted(deps)) + "\n", encoding="utf-8")
     installed = _run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-index", "--quiet",
-         str(wheels[0])],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--no-deps",
+            "--no-index",
+            "--quiet",
+            str(wheels[0]),
+        ],
         base,
         300,
     )
@@ -86,8 +97,18 @@ def test_the_installed_wheel_flies_cea2012_from_another_folder(installed: Path, 
     assert installed.parent in location.parents, location
 
     fly = _run(
-        [str(installed / "groundstation"), "fly", "cea2012", "--backend", "lockstep", "--no-log", "--no-keys",
-         "--quiet", "--report", "r.json"],
+        [
+            str(installed / "groundstation"),
+            "fly",
+            "cea2012",
+            "--backend",
+            "lockstep",
+            "--no-log",
+            "--no-keys",
+            "--quiet",
+            "--report",
+            "r.json",
+        ],
         tmp_path,
         600,
     )
