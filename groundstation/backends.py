@@ -232,8 +232,16 @@ class DroneBackend(_SocketBackend):
 
     name = "drone"
 
-    def __init__(self, drone_ip: str, mocap_config: MocapConfig) -> None:
-        super().__init__(drone_ip, NAVDATA_PORT, AT_PORT, mocap_config)
+    def __init__(
+        self,
+        drone_ip: str,
+        mocap_config: MocapConfig,
+        *,
+        navdata_port: int = NAVDATA_PORT,
+        at_port: int = AT_PORT,
+    ) -> None:
+        # Other ports than 5554/5556: an emulator started with --port-offset or its own ports.
+        super().__init__(drone_ip, navdata_port, at_port, mocap_config)
 
 
 class SimBackend(_SocketBackend):
@@ -368,8 +376,20 @@ class LockstepBackend:
 BackendFactory = Callable[..., Backend]
 
 
-def _drone(*, drone_ip: str = DRONE_DEFAULT_IP, mocap: MocapConfig | None = None, **_: object) -> Backend:
-    return DroneBackend(drone_ip, mocap if mocap is not None else MocapConfig())
+def _drone(
+    *,
+    drone_ip: str = DRONE_DEFAULT_IP,
+    mocap: MocapConfig | None = None,
+    navdata_port: int = NAVDATA_PORT,
+    at_port: int = AT_PORT,
+    **_: object,
+) -> Backend:
+    return DroneBackend(
+        drone_ip,
+        mocap if mocap is not None else MocapConfig(),
+        navdata_port=navdata_port,
+        at_port=at_port,
+    )
 
 
 def _sim(*, sim: SimOptions | None = None, **_: object) -> Backend:
@@ -389,9 +409,13 @@ def create_backend(
     drone_ip: str = DRONE_DEFAULT_IP,
     mocap: MocapConfig | None = None,
     sim: SimOptions | None = None,
+    navdata_port: int = NAVDATA_PORT,
+    at_port: int = AT_PORT,
 ) -> Backend:
-    """The backend called ``name``; a wrong name is a :class:`UserError` listing the valid ones."""
+    """The backend called ``name``; a wrong name is a :class:`UserError` listing the valid ones.
+
+    ``navdata_port``/``at_port``: the drone's UDP ports (``drone`` backend only)."""
     factory = BACKENDS.get(name)
     if factory is None:
         raise UserError(f"unknown backend {name!r}; expected one of: {', '.join(sorted(BACKENDS))}")
-    return factory(drone_ip=drone_ip, mocap=mocap, sim=sim)
+    return factory(drone_ip=drone_ip, mocap=mocap, sim=sim, navdata_port=navdata_port, at_port=at_port)

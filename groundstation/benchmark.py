@@ -27,20 +27,19 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
-import importlib
 import json
 import math
 import os
 import statistics
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from groundstation import executors
 from groundstation.backends import LockstepBackend, ModelName, SimOptions
 from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time
 from groundstation.control.controller import ControllerProfile
@@ -545,29 +544,21 @@ def _run_job(job: Job) -> dict[str, Any]:
 
 
 def run_local(
-    jobs: Sequence[Job], workers: int, during: Callable[[], None] | None = None
+    jobs: Sequence[Job], workers: int, during: Callable[[], None] | None = None, progress: bool = False
 ) -> list[dict[str, Any]]:
     """Run the jobs on a process pool (in this process when ``workers`` is 1), in job order.
 
     ``during`` runs in this process while the workers fly (the route bound: otherwise idle time).
+    The workers die with this process (:mod:`groundstation.executors`).
     """
     if workers < 1:
         raise UserError(f"--workers: got {workers}, expected at least 1")
-    if workers == 1 or len(jobs) <= 1:
-        results = [_run_job(job) for job in jobs]
-        if during is not None:
-            during()
-        return results
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        futures = [pool.submit(_run_job, job) for job in jobs]
-        if during is not None:
-            during()
-        return [f.result() for f in futures]
+    return executors.run_pool(_run_job, jobs, workers, during=during, progress=progress, desc="flights")
 
 
 def dask_available() -> bool:
     try:
-        importlib.import_module("dask.distributed")
+        executors.dask_module()
     except ImportError:
         return False
     return True
@@ -578,46 +569,36 @@ def run_dask(
     workers: int,
     scheduler: str | None = None,
     during: Callable[[], None] | None = None,
+    progress: bool = False,
 ) -> list[dict[str, Any]]:
-    """The same sweep on Dask: a LocalCluster of ``workers`` processes, or a given scheduler."""
-    try:
-        # Imported as an untyped module: dask is an optional extra (strict mypy with or without it).
-        distributed: Any = importlib.import_module("dask.distributed")
-    except ImportError:
-        raise UserError("--executor dask needs the optional extra: pip install .[dask]") from None
-    cluster: Any = None
-    if scheduler:
-        client: Any = distributed.Client(scheduler)
-    else:
-        cluster = distributed.LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = distributed.Client(cluster)
-    try:
-        futures = client.map(run_episode, [j[0] for j in jobs], [j[1] for j in jobs], pure=False)
-        if during is not None:
-            during()
-        results: list[dict[str, Any]] = client.gather(futures)
-        return results
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    """The same sweep on Dask: a LocalCluster of ``workers`` processes on loopback, or a given scheduler."""
+    if not dask_available():
+        raise UserError("--executor dask needs the optional extra: pip install .[dask]")
+    return executors.run_dask(
+        _run_job, jobs, workers, scheduler=scheduler, during=during, progress=progress, desc="flights"
+    )
 
 
 # --- the physical limit -----------------------------------------------------------------------------------
 
 
-def route_bound(mission: Mission, steps: int = 120) -> RouteBound:
-    """Minimum route time of ``mission`` under its kinematic limits (free final speed)."""
+def route_bound(mission: Mission, steps: int = 120, progress: bool = False) -> RouteBound:
+    """Minimum route time of ``mission`` under its kinematic limits (free final speed).
+
+    ``progress``: a tqdm bar on stderr over the search's refinement rounds (it takes seconds to
+    minutes on a loaded machine)."""
     lim = mission.limits
-    return minimum_route_time(
-        list(mission.checkpoints),
-        radius_m=mission.checkpoint_radius_m,
-        x_limits=AxisLimits(lim.vx_max_mps, lim.ax_max_mps2),
-        y_limits=AxisLimits(lim.vy_max_mps, lim.ay_max_mps2),
-        steps=steps,
-    )
+    rounds = 6
+    with executors.progress_bar(rounds + 1, progress, "route-time bound", unit="round") as tick:
+        return minimum_route_time(
+            list(mission.checkpoints),
+            radius_m=mission.checkpoint_radius_m,
+            x_limits=AxisLimits(lim.vx_max_mps, lim.ax_max_mps2),
+            y_limits=AxisLimits(lim.vy_max_mps, lim.ay_max_mps2),
+            steps=steps,
+            search_rounds=rounds,
+            on_round=lambda _i: tick(),
+        )
 
 
 # --- tables ----------------------------------------------------------------------------------------------
@@ -720,6 +701,7 @@ class BenchmarkConfig:
     bound_steps: int = 120
     plots: bool = True
     extra: Mapping[str, Any] = field(default_factory=dict)
+    progress_bars: bool = False  # tqdm bars on stderr (the CLI: when stderr is a terminal)
 
 
 def _group(results: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -757,12 +739,14 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
 
     def compute_bound() -> None:
         say("computing the route-time lower bound while the flights run")
-        bounds.append(route_bound(mission, config.bound_steps))
+        bounds.append(route_bound(mission, config.bound_steps, progress=config.progress_bars))
 
     if config.executor == "dask":
-        results = run_dask(jobs, config.workers, config.scheduler, during=compute_bound)
+        results = run_dask(
+            jobs, config.workers, config.scheduler, during=compute_bound, progress=config.progress_bars
+        )
     else:
-        results = run_local(jobs, config.workers, during=compute_bound)
+        results = run_local(jobs, config.workers, during=compute_bound, progress=config.progress_bars)
     bound = bounds[0]
 
     by_case = _group(results)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,8 +103,11 @@ def minimum_route_time(
     stop_at_end: bool = False,
     steps: int = 120,
     search_rounds: int = 6,
+    on_round: Callable[[int], None] | None = None,
 ) -> RouteBound:
-    """Lower bound on the time to fly ``route`` (first point = start, at rest)."""
+    """Lower bound on the time to fly ``route`` (first point = start, at rest).
+
+    ``on_round(i)`` is called after the initial split (i = 0) and after each search round (progress)."""
     if len(route) < 2:
         raise ValueError("a route needs at least two points")
     if steps < 2 * (len(route) - 1):
@@ -146,6 +149,8 @@ def minimum_route_time(
     ]
     visits[-1] = steps
     best_dt = min_dt(visits, dt_hi_default)
+    if on_round is not None:
+        on_round(0)
     for round_index in range(search_rounds):
         shift = max(1, steps // (10 * (round_index + 1)))
         improved = True
@@ -161,6 +166,8 @@ def minimum_route_time(
                     dt = min_dt(candidate, best_dt)
                     if dt < best_dt - 1e-9:
                         best_dt, visits, improved = dt, candidate, True
+        if on_round is not None:
+            on_round(round_index + 1)
     return RouteBound(
         time_s=best_dt * steps,
         path_length_m=total,

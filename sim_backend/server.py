@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import math
 import selectors
 import socket
@@ -48,6 +49,7 @@ Clock = Callable[[], float]
 _MAX_UDP = 65535
 _IDLE_WAKE_S = 0.05  # how often a serve loop with nothing due checks its stop condition
 _MULTICAST_INTERFACE = "127.0.0.1"  # multicast never leaves the host
+MAX_PORT_OFFSET = 65535 - CONTROL_PORT  # 5559, the highest standard port an offset is added to
 
 
 def _multicast_on_loopback(sock: socket.socket) -> None:
@@ -55,6 +57,19 @@ def _multicast_on_loopback(sock: socket.socket) -> None:
     sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(_MULTICAST_INTERFACE))
     sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 0)
     sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+
+
+class PortInUseError(OSError):
+    """A port the emulator needs is held by another process: it refuses to start rather than share it."""
+
+    def __init__(self, name: str, port: int, bind: str) -> None:
+        super().__init__(errno.EADDRINUSE, f"{name} port {port} on {bind} is already in use")
+        self.name = name
+        self.port = port
+        self.option = f"{name.replace(' ', '-')}-port"  # the emulate option that moves it
+
+    def __str__(self) -> str:
+        return str(self.strerror)
 
 
 @dataclass(frozen=True)
@@ -119,8 +134,8 @@ class EmulatorServer:
         clock: Clock = time.monotonic,
         record_navdata_times: bool = False,
     ) -> None:
-        if not 0 <= port_offset < 60000:
-            raise ValueError(f"port_offset: expected 0..59999, got {port_offset}")
+        if not 0 <= port_offset <= MAX_PORT_OFFSET:
+            raise ValueError(f"port_offset: expected 0..{MAX_PORT_OFFSET}, got {port_offset}")
         if video_backlog_frames < 1:
             raise ValueError(f"video_backlog_frames: expected >= 1, got {video_backlog_frames}")
         standard = navdata_port is None  # standard ports (+ offset): video and FTP by default
@@ -180,19 +195,21 @@ class EmulatorServer:
             return self._ports
         sel = selectors.DefaultSelector()
         try:
-            self._nav_sock = self._udp(self._want["navdata"])
-            self._at_sock = self._udp(self._want["at"])
-            self._ctl_listen = self._tcp(self._want["control"])
+            self._nav_sock = self._udp(self._want["navdata"], "navdata")
+            self._at_sock = self._udp(self._want["at"], "at")
+            self._ctl_listen = self._tcp(self._want["control"], "control")
             if self._mocap_ports is not None:
-                self._mocap_cmd = self._udp(self._mocap_ports[0])
-                self._mocap_data = self._udp(self._mocap_ports[1])
+                self._mocap_cmd = self._udp(self._mocap_ports[0], "mocap command")
+                # Multicast: the NatNet clients of this host bind the data port too (SO_REUSEADDR on
+                # both sides, as Motive and libNatNet do); unicast data needs no sharing.
+                self._mocap_data = self._udp(self._mocap_ports[1], "mocap data", shared=self._multicast)
                 if self._multicast:
                     _multicast_on_loopback(self._mocap_data)
             if self._video_want is not None:
-                self._video_listen = self._tcp(self._video_want)
-            for port in (self._ftp_want, self._ftp_media_want):
+                self._video_listen = self._tcp(self._video_want, "video")
+            for port, name in ((self._ftp_want, "ftp"), (self._ftp_media_want, "ftp media")):
                 if port is not None:
-                    self._ftp_listeners.append(self._tcp(port))
+                    self._ftp_listeners.append(self._tcp(port, name))
         except OSError:
             self._close_sockets()
             raise
@@ -257,17 +274,30 @@ class EmulatorServer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _udp(self, port: int) -> socket.socket:
+    def _bind(self, s: socket.socket, port: int, name: str) -> None:
+        try:
+            s.bind((self.bind, port))
+        except OSError as exc:
+            s.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise PortInUseError(name, port, self.bind) from None
+            raise
+
+    def _udp(self, port: int, name: str, *, shared: bool = False) -> socket.socket:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind((self.bind, port))
+        if shared:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # Otherwise no SO_REUSEADDR: a second emulator on the same unicast port would silently take
+        # half of the first one's datagrams; the bind must fail instead.
+        self._bind(s, port, name)
         s.setblocking(False)
         return s
 
-    def _tcp(self, port: int) -> socket.socket:
+    def _tcp(self, port: int, name: str) -> socket.socket:
         s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        # TCP: SO_REUSEADDR only lets a restart bind over TIME_WAIT; two listeners still collide.
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind((self.bind, port))
+        self._bind(s, port, name)
         s.listen(8)
         s.setblocking(False)
         return s

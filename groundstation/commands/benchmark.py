@@ -8,13 +8,18 @@ Exit 0 when every flight ran (the results, good or bad, are in the files); 2 on 
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 import time
 from pathlib import Path
 from typing import Any
 
-from groundstation.benchmark import DEFAULT_MISSION, BenchmarkConfig, dask_available, run_benchmark
+from groundstation.commands._args import int_range, output_dir, progress_enabled, seed
 from groundstation.errors import UserError
+
+# Here, not imported from groundstation.benchmark: building the parser must not import the benchmark.
+DEFAULT_MISSION = "cea2012"
+MAX_COMBINATIONS = 128  # 2**7: the signs of the seven +-5 % LTI changes
+log = logging.getLogger("groundstation.benchmark")
 
 
 def register(subparsers: Any) -> None:
@@ -30,16 +35,25 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--mission", default=DEFAULT_MISSION, help="mission: a shipped name or a YAML path (default cea2012)"
     )
-    parser.add_argument("--runs", type=int, default=5, help="seeded runs per Table 2 row (default 5)")
-    parser.add_argument("--robust-runs", type=int, default=1, help="seeded runs per robustness case")
-    parser.add_argument("--out", type=Path, default=Path("benchmark-results"), help="output directory")
-    parser.add_argument("--executor", choices=("local", "dask"), default="local", help="process pool or Dask")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster)")
-    parser.add_argument("--quick", action="store_true", help="few robustness cases, one profile")
-    parser.add_argument("--seed", type=int, default=2012, help="master seed (numpy SeedSequence)")
     parser.add_argument(
-        "--combinations", type=int, default=16, help="sign combinations of the ±5 %% LTI changes (max 128)"
+        "--runs", type=int_range(1, 1000), default=5, help="seeded runs per Table 2 row (default 5)"
+    )
+    parser.add_argument(
+        "--robust-runs", type=int_range(1, 1000), default=1, help="seeded runs per robustness case"
+    )
+    parser.add_argument(
+        "--out", type=output_dir, default=Path("benchmark-results"), help="output directory (created)"
+    )
+    parser.add_argument("--executor", choices=("local", "dask"), default="local", help="process pool or Dask")
+    parser.add_argument("--workers", type=int_range(1, 256), default=2, help="worker processes (default 2)")
+    parser.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster on loopback)")
+    parser.add_argument("--quick", action="store_true", help="few robustness cases, one profile")
+    parser.add_argument("--seed", type=seed, default=2012, help="master seed (numpy SeedSequence, >= 0)")
+    parser.add_argument(
+        "--combinations",
+        type=int_range(1, MAX_COMBINATIONS),
+        default=16,
+        help=f"sign combinations of the ±5 %% LTI changes (1..{MAX_COMBINATIONS})",
     )
     parser.add_argument(
         "--robust-profiles",
@@ -52,18 +66,38 @@ def register(subparsers: Any) -> None:
         help="tabulate the kit's signed distance on vertical segments (default: the true distance)",
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    for name in ("runs", "robust_runs", "workers", "combinations"):
-        if getattr(args, name) < 1:
-            raise UserError(f"--{name.replace('_', '-')}: got {getattr(args, name)}, expected at least 1")
-    profiles = tuple(p.strip() for p in str(args.robust_profiles).split(",") if p.strip())
+def _profiles(text: str) -> tuple[str, ...]:
+    """The robustness study's profiles, each a shipped controller's name or a profile file."""
+    from groundstation.mission import resolve_controller_path
+    from sim_backend.shipped import shipped_names
+
+    profiles = tuple(p.strip() for p in text.split(",") if p.strip())
     if not profiles:
         raise UserError("--robust-profiles: expected at least one profile name")
+    for name in profiles:
+        path = resolve_controller_path(name)
+        if not path.is_file():
+            raise UserError(
+                f"--robust-profiles: no controller profile {name!r}; expected a file or one of "
+                f"{', '.join(shipped_names('controllers'))}"
+            )
+    return profiles
+
+
+def run(args: argparse.Namespace) -> int:
+    from groundstation.benchmark import BenchmarkConfig, dask_available, run_benchmark
+    from groundstation.mission import resolve_mission_path
+
+    profiles = _profiles(str(args.robust_profiles))
+    resolve_mission_path(args.mission)  # a wrong name or path: exit 2 now, not after the pool started
     if args.executor == "dask" and not dask_available():
         raise UserError("--executor dask needs the optional extra: pip install .[dask]")
+    if args.scheduler and args.executor != "dask":
+        raise UserError("--scheduler: only with --executor dask")
     config = BenchmarkConfig(
         out_dir=args.out,
         mission=args.mission,
@@ -80,15 +114,13 @@ def run(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         # Quick mode: a coarser bound (60 steps: ~1 s, ~0.2 s above the 120-step value).
         bound_steps=60 if args.quick else 120,
+        progress_bars=progress_enabled(args),
     )
     start = time.perf_counter()
-    summary = run_benchmark(config, progress=lambda msg: print(msg, file=sys.stderr))
+    summary = run_benchmark(config, progress=log.info)
     wall = time.perf_counter() - start
-    print(
-        f"wrote {args.out / 'benchmark.md'} and {args.out / 'benchmark.json'} in {wall:.1f} s",
-        file=sys.stderr,
-    )
+    log.info("wrote %s and %s in %.1f s", args.out / "benchmark.md", args.out / "benchmark.json", wall)
     print((args.out / "benchmark.md").read_text(encoding="utf-8"))
     stable = sum(1 for r in summary["robustness"] if r["stable"] == r["runs"])
-    print(f"robustness: {stable}/{len(summary['robustness'])} cases stable", file=sys.stderr)
+    log.info("robustness: %d/%d cases stable", stable, len(summary["robustness"]))
     return 0

@@ -9,6 +9,9 @@ decode, or a file that cannot be read, is a user error (exit 2).
 
 ``--kind pave``: FILE is a raw TCP 5555 byte stream; one object per PaVE frame with its header
 fields and payload length. Resynchronisations are reported on stderr.
+
+``--kind auto`` (the default) tells them apart by content: a file that starts with the PaVE
+signature ``PaVE`` is a video stream, anything else navdata (a datagram or a capture).
 """
 
 from __future__ import annotations
@@ -20,14 +23,10 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from ardrone_proto.constants import NAVDATA_PORT
-from ardrone_proto.errors import NavdataError
-from ardrone_proto.navdata import MAX_NAVDATA_BYTES, decode_navdata, navdata_to_json
-from ardrone_proto.pave import PaveReassembler
+from ardrone_proto.constants import NAVDATA_PORT, PAVE_SIGNATURE
 from groundstation.errors import UserError
-from groundstation.pcap import PcapError, capture_format, read_udp_datagrams
 
-KINDS = ("navdata", "pave")
+KINDS = ("auto", "navdata", "pave")
 _PAVE_CHUNK = 65536  # fed in TCP-sized pieces, as a socket would deliver them
 
 
@@ -39,7 +38,12 @@ def register(subparsers: Any) -> None:
         "PaVE stream, printing one JSON object per packet.",
     )
     parser.add_argument("file", metavar="FILE", type=Path, help="raw datagram, pcap/pcapng capture or stream")
-    parser.add_argument("--kind", choices=KINDS, default="navdata", help="what FILE holds (default navdata)")
+    parser.add_argument(
+        "--kind",
+        choices=KINDS,
+        default="auto",
+        help="what FILE holds (default auto: a file starting with 'PaVE' is video, else navdata)",
+    )
     parser.add_argument(
         "--no-verify-checksum",
         dest="verify_checksum",
@@ -66,6 +70,10 @@ def _emit(obj: dict[str, object]) -> None:
 
 
 def _decode_navdata_file(path: Path, data: bytes, verify: bool) -> int:
+    from ardrone_proto.errors import NavdataError
+    from ardrone_proto.navdata import MAX_NAVDATA_BYTES, decode_navdata, navdata_to_json
+    from groundstation.pcap import PcapError, capture_format, read_udp_datagrams
+
     if capture_format(data) is None:
         if len(data) > MAX_NAVDATA_BYTES:
             raise UserError(f"{path}: {len(data)} bytes is neither a capture nor one navdata datagram")
@@ -111,6 +119,8 @@ def _json_field(name: str, value: object) -> object:
 
 
 def _decode_pave_file(path: Path, data: bytes) -> int:
+    from ardrone_proto.pave import PaveReassembler
+
     reassembler = PaveReassembler()
     index = 0
     for start in range(0, len(data), _PAVE_CHUNK):
@@ -135,6 +145,9 @@ def _decode_pave_file(path: Path, data: bytes) -> int:
 def run(args: argparse.Namespace) -> int:
     path: Path = args.file
     data = _read(path)
-    if args.kind == "pave":
+    kind = args.kind
+    if kind == "auto":
+        kind = "pave" if data.startswith(PAVE_SIGNATURE) else "navdata"
+    if kind == "pave":
         return _decode_pave_file(path, data)
     return _decode_navdata_file(path, data, args.verify_checksum)

@@ -3,25 +3,32 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ardrone_proto.natnet import DEFAULT_MULTICAST_GROUP
+from groundstation.commands._args import finite_float, ipv4, port, port_offset, seed
 from groundstation.errors import UserError
-from sim_backend.emulator import Emulator, EmulatorConfig
-from sim_backend.faults import Blackout, FaultConfig
-from sim_backend.server import EmulatorServer
-from sim_backend.shipped import resolve_config
-from sim_backend.video import VideoConfig
+
+if TYPE_CHECKING:  # imported by run(): `emulate --help` stays fast
+    from sim_backend.emulator import Emulator, EmulatorConfig
 
 
-def _blackout(text: str) -> Blackout:
-    start, _sep, end = text.partition(":")
+def _blackout(text: str) -> tuple[float, float]:
+    """``START:END`` seconds of link time, 0 <= START < END, both finite."""
+    start_text, sep, end_text = text.partition(":")
     try:
-        return Blackout(float(start), float(end))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected START:END seconds, got {text!r} ({exc})") from None
+        start, end = float(start_text), float(end_text)
+    except ValueError:
+        start = end = math.nan
+    if not (sep and math.isfinite(start) and math.isfinite(end) and 0 <= start < end):
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected START:END seconds with 0 <= START < END")
+    return start, end
+
+
+_rate = finite_float(0.0, 1.0)
 
 
 def _delivery(emulator: Emulator) -> str:
@@ -39,14 +46,27 @@ def register(subparsers: Any) -> None:
         help="serve an emulated AR.Drone 2.0 (navdata 5554, AT 5556, config 5559, video 5555, FTP 5551)",
         description="Serve an emulated AR.Drone 2.0 that real clients accept, until Ctrl-C or --duration.",
     )
-    p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
-    p.add_argument("--model", choices=("physical", "simplified"), default="physical")
+    p.add_argument("--bind", type=ipv4, default="127.0.0.1", help="IPv4 address to bind (default loopback)")
+    p.add_argument(
+        "--model",
+        choices=("physical", "simplified"),
+        default="physical",
+        help="vehicle model: physical (rigid body, motors, drag) or simplified (the paper's identified "
+        "model); default physical",
+    )
     p.add_argument(
         "--model-file",
         help="model parameters: a shipped model or drone name (cea2013, ardrone2_indoor) or a YAML path",
     )
-    p.add_argument("--mocap", choices=("natnet", "none"), default="none")
-    p.add_argument("--natnet-version", choices=("3.0", "4.1"), default="3.0")
+    p.add_argument(
+        "--mocap",
+        choices=("natnet", "none"),
+        default="none",
+        help="also serve a fake OptiTrack Motive (NatNet) streaming the drone's pose; default none",
+    )
+    p.add_argument(
+        "--natnet-version", choices=("3.0", "4.1"), default="3.0", help="NatNet version Motive reports"
+    )
     p.add_argument(
         "--mocap-delivery",
         choices=("multicast", "unicast", "both"),
@@ -56,36 +76,71 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--mocap-multicast-group",
+        type=ipv4,
         default=DEFAULT_MULTICAST_GROUP,
         help=f"NatNet multicast group (default {DEFAULT_MULTICAST_GROUP})",
     )
-    p.add_argument("--port-offset", type=int, default=0, help="add N to every port (several drones)")
-    p.add_argument("--navdata-port", type=int)
-    p.add_argument("--at-port", type=int)
-    p.add_argument("--control-port", type=int)
-    p.add_argument("--mocap-command-port", type=int)
-    p.add_argument("--mocap-data-port", type=int)
-    p.add_argument("--video-port", type=int, help="live video TCP port (default 5555 + offset)")
-    p.add_argument("--ftp-port", type=int, help="FTP (version.txt) TCP port (default 5551 + offset)")
-    p.add_argument("--ftp-media-port", type=int, help="also serve FTP here (a drone's is 21); default off")
+    p.add_argument(
+        "--port-offset",
+        type=port_offset,
+        default=0,
+        help="add N to every standard port (several drones side by side; `fly --port-offset N` talks to it)",
+    )
+    p.add_argument("--navdata-port", type=port, help="navdata UDP port (default 5554 + offset; 0: any free)")
+    p.add_argument("--at-port", type=port, help="AT command UDP port (default 5556 + offset; 0: any free)")
+    p.add_argument("--control-port", type=port, help="control TCP port (default 5559 + offset; 0: any free)")
+    p.add_argument("--mocap-command-port", type=port, help="NatNet command UDP port (default 1510 + offset)")
+    p.add_argument("--mocap-data-port", type=port, help="NatNet data UDP port (default 1511 + offset)")
+    p.add_argument("--video-port", type=port, help="live video TCP port (default 5555 + offset)")
+    p.add_argument("--ftp-port", type=port, help="FTP (version.txt) TCP port (default 5551 + offset)")
+    p.add_argument("--ftp-media-port", type=port, help="also serve FTP here (a drone's is 21); default off")
     p.add_argument("--no-video", action="store_true", help="do not serve the video stream")
     p.add_argument("--no-ftp", action="store_true", help="do not serve FTP")
-    p.add_argument("--video-fps", type=float, default=30.0)
+    p.add_argument(
+        "--video-fps",
+        type=finite_float(0.0, 120.0, low_open=True),
+        default=30.0,
+        help="video frames per second (0 < fps <= 120, default 30)",
+    )
     p.add_argument("--video-header-size", type=int, choices=(64, 68), default=68, help="PaVE header bytes")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--battery", type=float, help="initial battery percent")
-    p.add_argument("--loss", type=float, default=0.0, help="loss probability on every link")
-    p.add_argument("--delay-ms", type=float, default=0.0)
-    p.add_argument("--jitter-ms", type=float, default=0.0)
-    p.add_argument("--duplicate", type=float, default=0.0)
-    p.add_argument("--reorder", type=float, default=0.0)
-    p.add_argument("--corrupt", type=float, default=0.0)
-    p.add_argument("--blackout", type=_blackout, action="append", default=[], metavar="START:END")
-    p.add_argument("--duration", type=float, help="serve for S seconds, then exit 0")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the emulated noise and faults (>= 0)")
+    p.add_argument(
+        "--battery", type=finite_float(0.0, 100.0), help="initial battery percent (0..100; default full)"
+    )
+    p.add_argument("--loss", type=_rate, default=0.0, help="loss probability on every link (0..1)")
+    p.add_argument(
+        "--delay-ms", type=finite_float(0.0, 10_000.0), default=0.0, help="added delay on every link (ms)"
+    )
+    p.add_argument(
+        "--jitter-ms",
+        type=finite_float(0.0, 10_000.0),
+        default=0.0,
+        help="uniform random extra delay, 0..J ms, on every link",
+    )
+    p.add_argument("--duplicate", type=_rate, default=0.0, help="probability a datagram is sent twice (0..1)")
+    p.add_argument("--reorder", type=_rate, default=0.0, help="probability a datagram is held back (0..1)")
+    p.add_argument("--corrupt", type=_rate, default=0.0, help="probability a datagram gets a bit flipped")
+    p.add_argument(
+        "--blackout",
+        type=_blackout,
+        action="append",
+        default=[],
+        metavar="START:END",
+        help="no datagram passes between START and END seconds (repeatable)",
+    )
+    p.add_argument(
+        "--duration",
+        type=finite_float(0.0, 7 * 24 * 3600.0, low_open=True),
+        help="serve for S seconds, then exit 0 (default: until Ctrl-C)",
+    )
     p.set_defaults(func=run)
 
 
 def build_config(args: argparse.Namespace) -> EmulatorConfig:
+    from sim_backend.emulator import EmulatorConfig
+    from sim_backend.faults import Blackout, FaultConfig
+    from sim_backend.shipped import resolve_config
+
     try:
         faults = FaultConfig(
             loss=args.loss,
@@ -94,7 +149,7 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
             duplicate=args.duplicate,
             reorder=args.reorder,
             corrupt=args.corrupt,
-            blackouts=tuple(args.blackout),
+            blackouts=tuple(Blackout(start, end) for start, end in args.blackout),
         )
         return EmulatorConfig(
             model=args.model,
@@ -116,8 +171,10 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.duration is not None and not args.duration > 0:
-        raise UserError(f"--duration: must be > 0, got {args.duration}")
+    from sim_backend.emulator import Emulator
+    from sim_backend.server import EmulatorServer, PortInUseError
+    from sim_backend.video import VideoConfig
+
     try:
         video_config = VideoConfig(fps=args.video_fps, header_size=args.video_header_size)
     except ValueError as exc:
@@ -141,6 +198,8 @@ def run(args: argparse.Namespace) -> int:
     )
     try:
         ports = server.open()
+    except PortInUseError as exc:  # another emulator or a real client holds it: never share it
+        raise UserError(f"{exc}; choose another --port-offset or --{exc.option}") from None
     except (OSError, ValueError) as exc:
         raise UserError(f"cannot bind the emulator's sockets on {args.bind}: {exc}") from None
     print(

@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from groundstation.commands._args import output_dir
 from groundstation.errors import UserError
-from groundstation.flightlog import export_csv, read_flight_log_info
 
 
 def register(subparsers: Any) -> None:
@@ -27,7 +27,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--out",
         metavar="DIR",
-        type=Path,
+        type=output_dir,
         default=None,
         help="output directory (default: LOG_csv next to LOG)",
     )
@@ -35,14 +35,20 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.flightlog import export_csv, read_flight_log_info
+
     log: Path = args.log
     if not args.csv:
         raise UserError("choose an export format: --csv")
     if not log.is_file():
         raise UserError(f"{log}: no such file")
-    out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_csv")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: exists and is not a directory")
+    out: Path = args.out
+    if out is None:  # the default folder is checked as --out is (before any work)
+        default = log.with_name(f"{log.stem}_csv")
+        try:
+            out = output_dir(str(default))
+        except argparse.ArgumentTypeError as exc:
+            raise UserError(f"--out: {exc}") from None
     info = read_flight_log_info(log)  # raises FlightLogError (a UserError) for a non-MCAP file
     written = export_csv(log, out)
     if info.mission_yaml is not None:

@@ -7,28 +7,29 @@ once and a second key cuts the motors; Ctrl-C does the same; SIGTERM / SIGHUP la
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
+import logging
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ardrone_proto.constants import DRONE_DEFAULT_IP
-from groundstation.backends import BACKENDS, SimOptions, create_backend
-from groundstation.control.controller import ControllerProfile
+from ardrone_proto.constants import AT_PORT, DRONE_DEFAULT_IP, NAVDATA_PORT
+from groundstation.commands._args import finite_float, ipv4, output_file, port, port_offset, seed
 from groundstation.errors import UserError
-from groundstation.experiment import StepExperimentController, experiment_mission
-from groundstation.experiment import design_model_path as experiment_design_model
-from groundstation.flightlog import FlightLogWriter
-from groundstation.identify import load_step_experiment
-from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
-from groundstation.operator import KeyStop, operator_signals
-from groundstation.runner import FlightRunner, MissionController, OperatorInput, RunnerOptions, write_report
-from sim_backend.configfile import load_config, read_yaml
-from sim_backend.faults import FaultConfig
-from sim_backend.models.physical import load_physical_params
-from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
-from sim_backend.shipped import resolve_config
+
+if TYPE_CHECKING:  # the heavy modules are imported by run(): `fly --help` stays fast
+    from groundstation.backends import SimOptions
+    from groundstation.control.controller import ControllerProfile
+    from groundstation.mission import Mission
+    from groundstation.mocap import MocapConfig
+    from sim_backend.models.simplified import SimplifiedParams
+
+# The backend registry's names (groundstation.backends.BACKENDS; a unit test keeps them in step).
+BACKEND_NAMES = ("drone", "lockstep", "sim")
+DRONE_PORT_OPTIONS = ("port_offset", "navdata_port", "at_port", "mocap_command_port", "mocap_data_port")
+log = logging.getLogger("groundstation.fly")
 
 
 def register(subparsers: Any) -> None:
@@ -38,14 +39,32 @@ def register(subparsers: Any) -> None:
         description="Take off, fly the mission's checkpoints with the paper's FSM controller, land.",
     )
     parser.add_argument("mission", help="mission: a shipped mission's name (cea2012) or a YAML path")
+    parser.add_argument("--backend", choices=BACKEND_NAMES, default="sim", help="default sim")
     parser.add_argument(
-        "--backend", default="sim", help=f"one of: {', '.join(sorted(BACKENDS))} (default sim)"
+        "--drone-ip", type=ipv4, default=DRONE_DEFAULT_IP, help="IPv4 address of the drone (backend drone)"
     )
-    parser.add_argument(
-        "--drone-ip", default=DRONE_DEFAULT_IP, help="address of a real drone (backend drone)"
+    ports = parser.add_argument_group(
+        "drone ports (backend drone)",
+        "a drone or `groundstation emulate` on other ports than the standard ones: the same options",
     )
-    parser.add_argument("--report", type=Path, help="write the JSON report here")
-    parser.add_argument("--log", type=Path, help="write the MCAP flight log here")
+    ports.add_argument(
+        "--port-offset",
+        type=port_offset,
+        default=0,
+        help="add N to every standard port (navdata 5554, AT 5556, NatNet command/data of the mission)",
+    )
+    ports.add_argument(
+        "--navdata-port", type=port, help=f"navdata UDP port (default {NAVDATA_PORT} + offset)"
+    )
+    ports.add_argument("--at-port", type=port, help=f"AT command UDP port (default {AT_PORT} + offset)")
+    ports.add_argument(
+        "--mocap-command-port", type=port, help="NatNet command port (default: the mission's + offset)"
+    )
+    ports.add_argument(
+        "--mocap-data-port", type=port, help="NatNet data port (default: the mission's + offset)"
+    )
+    parser.add_argument("--report", type=output_file, help="write the JSON report here")
+    parser.add_argument("--log", type=output_file, help="write the MCAP flight log here")
     parser.add_argument("--controller", help="controller profile name or path (default: the mission's)")
     parser.add_argument(
         "--model",
@@ -56,17 +75,32 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--model-file", help="the emulated drone's model: a shipped model's name (cea2013) or a YAML path"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the emulated drone's noise")
-    parser.add_argument("--mocap-noise-m", type=float, default=0.0, help="fake Motive position noise (m)")
-    parser.add_argument("--delay-ms", type=float, default=0.0, help="emulated Wi-Fi delay on AT and navdata")
-    parser.add_argument("--loss", type=float, default=0.0, help="emulated packet loss rate, both ways")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the emulated drone's noise (>= 0)")
+    parser.add_argument(
+        "--mocap-noise-m",
+        type=finite_float(0.0, 1.0),
+        default=0.0,
+        help="fake Motive position noise, standard deviation (m, 0..1)",
+    )
+    parser.add_argument(
+        "--delay-ms",
+        type=finite_float(0.0, 10_000.0),
+        default=0.0,
+        help="emulated Wi-Fi delay on AT and navdata (ms, 0..10000)",
+    )
+    parser.add_argument(
+        "--loss",
+        type=finite_float(0.0, 1.0, high_open=True),
+        default=0.0,
+        help="emulated packet loss rate, both ways (0 <= rate < 1)",
+    )
     parser.add_argument(
         "--wind",
-        type=float,
+        type=finite_float(-20.0, 20.0),
         nargs=2,
         metavar=("WX", "WY"),
         default=(0.0, 0.0),
-        help="constant wind on the emulated drone (m/s, world frame)",
+        help="constant wind on the emulated drone (m/s, world frame, each within ±20)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument(
@@ -93,21 +127,27 @@ def default_log_path(mission: Mission) -> Path:
 
 
 def load_profile(path_or_name: str | Path) -> ControllerProfile:
-    path = resolve_controller_path(path_or_name)
-    return load_config(path, ControllerProfile)
+    from groundstation.control.controller import ControllerProfile
+    from groundstation.mission import resolve_controller_path
+    from sim_backend.configfile import load_config
+
+    return load_config(resolve_controller_path(path_or_name), ControllerProfile)
 
 
 def load_design_model(mission: Mission) -> SimplifiedParams:
+    from sim_backend.models.simplified import load_simplified_params
+
     return load_simplified_params(mission.design_model_path())
 
 
 def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = None) -> SimOptions:
-    for name in ("loss", "delay_ms", "mocap_noise_m"):
-        value = getattr(args, name)
-        if not value >= 0:
-            raise UserError(f"--{name.replace('_', '-')}: got {value}, expected a number >= 0")
-    if args.loss >= 1:
-        raise UserError(f"--loss: got {args.loss}, expected a rate below 1")
+    """The emulated drone of ``sim``/``lockstep``; the numbers were range-checked by the parser."""
+    from groundstation.backends import SimOptions
+    from sim_backend.faults import FaultConfig
+    from sim_backend.models.physical import load_physical_params
+    from sim_backend.models.simplified import load_simplified_params
+    from sim_backend.shipped import resolve_config
+
     faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
     model_file = args.model_file
     if model_file is not None:
@@ -131,12 +171,118 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
     )
 
 
+def drone_ports(args: argparse.Namespace, mocap: MocapConfig) -> tuple[int, int, MocapConfig]:
+    """Navdata and AT ports and the mocap settings of the ``drone`` backend: the standard ports (the
+    mission's for NatNet) plus ``--port-offset``, each overridden by its own option."""
+    if args.backend != "drone":
+        given = [name for name in DRONE_PORT_OPTIONS if getattr(args, name) not in (None, 0)]
+        if given:
+            raise UserError(f"--{given[0].replace('_', '-')}: only with --backend drone")
+        return NAVDATA_PORT, AT_PORT, mocap
+    offset: int = args.port_offset
+    navdata = NAVDATA_PORT + offset if args.navdata_port is None else args.navdata_port
+    at = AT_PORT + offset if args.at_port is None else args.at_port
+    command = mocap.command_port + offset if args.mocap_command_port is None else args.mocap_command_port
+    data = mocap.data_port + offset if args.mocap_data_port is None else args.mocap_data_port
+    for name, value in (("navdata", navdata), ("at", at), ("mocap-command", command), ("mocap-data", data)):
+        if not 0 < value <= 65535:
+            raise UserError(f"--port-offset: the {name} port would be {value}, expected 1..65535")
+    return navdata, at, dataclasses.replace(mocap, command_port=command, data_port=data)
+
+
 def _is_step_experiment(path: Path) -> bool:
+    from sim_backend.configfile import read_yaml
+
     data = read_yaml(path)
     return isinstance(data, dict) and data.get("kind") == "step_experiment"
 
 
+def _round(value: Any, digits: int) -> Any:
+    return round(value, digits) if isinstance(value, float) else value
+
+
+# What each figure means, to the digit: positions in mm, speeds in cm/s, times in ms (the clocks
+# tick in ms), GPP to 0.01. The runner's report keeps full precision internally.
+_REPORT_DIGITS = {
+    "route_time_s": 3,
+    "path_length_m": 3,
+    "v_mean_mps": 2,
+    "d_mean_m": 3,
+    "d_max_m": 3,
+    "gpp": 2,
+    "duration_s": 3,
+}
+
+
+def rounded_report(report: dict[str, Any]) -> dict[str, Any]:
+    """The report with its headline figures rounded to what they mean (see ``_REPORT_DIGITS``)."""
+    out = dict(report)
+    for key, digits in _REPORT_DIGITS.items():
+        if key in out:
+            out[key] = _round(out[key], digits)
+    if isinstance(out.get("truth"), dict):
+        out["truth"] = {k: _round(v, 3) for k, v in out["truth"].items()}
+    return out
+
+
+def provenance(
+    args: argparse.Namespace,
+    *,
+    mission: Mission,
+    profile: ControllerProfile,
+    profile_file: Path | None,
+    design_model_file: Path | None,
+    sim: SimOptions,
+    ports: tuple[int, int, MocapConfig],
+) -> dict[str, Any]:
+    """What produced a report: enough to fly it again and to know which code flew it."""
+    import platform
+
+    from groundstation import __version__
+
+    options: dict[str, Any] = {
+        "navdata": args.navdata,
+        "delay_ms": args.delay_ms,
+        "loss": args.loss,
+        "wind_mps": [float(w) for w in args.wind],
+        "mocap_noise_m": args.mocap_noise_m,
+    }
+    if args.backend == "drone":
+        plant: dict[str, Any] = {"model": "real drone", "drone_ip": args.drone_ip}
+        options |= {"navdata_port": ports[0], "at_port": ports[1]}
+        options |= {"mocap_command_port": ports[2].command_port, "mocap_data_port": ports[2].data_port}
+    else:
+        plant = {"model": sim.model, "file": str(sim.model_file) if sim.model_file else None}
+    return {
+        "version": __version__,
+        "python": platform.python_version(),
+        "mission": {"name": mission.name, "file": str(Path(args.mission).resolve())},
+        "controller": {"name": profile.name, "file": str(profile_file) if profile_file else None},
+        "design_model": {"file": str(design_model_file) if design_model_file else None},
+        "plant": plant,
+        "seed": args.seed,
+        "backend": args.backend,
+        "options": options,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
+    from groundstation.backends import create_backend
+    from groundstation.experiment import StepExperimentController, experiment_mission
+    from groundstation.experiment import design_model_path as experiment_design_model
+    from groundstation.flightlog import FlightLogWriter
+    from groundstation.identify import load_step_experiment
+    from groundstation.mission import load_mission, resolve_controller_path, resolve_mission_path
+    from groundstation.operator import KeyStop, operator_signals
+    from groundstation.runner import (
+        FlightRunner,
+        MissionController,
+        OperatorInput,
+        RunnerOptions,
+        write_report,
+    )
+    from sim_backend.models.simplified import load_simplified_params
+
     controller: MissionController | None = None
     targets: tuple[tuple[float, float], ...] | None = None
     args.mission = resolve_mission_path(args.mission)
@@ -146,26 +292,43 @@ def run(args: argparse.Namespace) -> int:
         mission = experiment_mission(experiment)
         object.__setattr__(mission, "source", Path(args.mission).resolve())
         controller, targets = StepExperimentController(experiment), ()
-        profile = load_profile(args.controller or "high_precision")
-        design_model = load_simplified_params(
-            experiment_design_model(experiment, Path(args.mission).resolve().parent)
-        )
+        profile_ref: str | Path = args.controller or "high_precision"
+        design_file = experiment_design_model(experiment, Path(args.mission).resolve().parent)
     else:
         mission = load_mission(args.mission)
-        profile = load_profile(args.controller or mission.controller_path())
-        design_model = load_design_model(mission)
+        profile_ref = args.controller or mission.controller_path()
+        design_file = mission.design_model_path()
+    profile_file = resolve_controller_path(profile_ref)
+    profile = load_profile(profile_file)
+    design_model = load_simplified_params(design_file)
+    sim = sim_options_from_args(args, mission)
+    ports = drone_ports(args, mission.mocap)
     backend = create_backend(
-        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
+        args.backend,
+        drone_ip=args.drone_ip,
+        mocap=ports[2],
+        sim=sim,
+        navdata_port=ports[0],
+        at_port=ports[1],
+    )
+    origin = provenance(
+        args,
+        mission=mission,
+        profile=profile,
+        profile_file=profile_file,
+        design_model_file=design_file,
+        sim=sim,
+        ports=ports,
     )
     operator = OperatorInput()
     mission_text = Path(args.mission).read_text(encoding="utf-8")
-    progress = None if args.quiet else sys.stderr
+    progress = None if args.quiet or getattr(args, "global_quiet", 0) else sys.stderr
     log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
-    log = None
+    flight_log = None
     if log_path is not None:
         try:
             log_path.parent.mkdir(parents=True, exist_ok=True)
-            log = FlightLogWriter(log_path, mission_text)
+            flight_log = FlightLogWriter(log_path, mission_text)
         except OSError as exc:
             raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
     try:
@@ -179,7 +342,7 @@ def run(args: argparse.Namespace) -> int:
             profile,
             design_model,
             backend,
-            log=log,
+            log=flight_log,
             options=RunnerOptions(navdata_mode=args.navdata),
             progress=progress,
             operator=operator,
@@ -196,10 +359,14 @@ def run(args: argparse.Namespace) -> int:
                         print("press any key to land, a second key to cut the motors", file=progress)
                     report = runner.run()
     finally:
-        if log is not None:
-            log.close()
+        if flight_log is not None:
+            flight_log.close()
+    report = rounded_report(report) | {"provenance": origin}
     if args.report:
-        write_report(report, args.report)
+        try:
+            write_report(report, args.report)
+        except OSError as exc:  # checked by the parser; a disk that filled up during the flight
+            raise UserError(f"--report: cannot write {args.report} ({exc.strerror or exc})") from None
     summary = {
         k: report[k]
         for k in (
@@ -216,5 +383,7 @@ def run(args: argparse.Namespace) -> int:
     }
     print(json.dumps(summary, default=str))
     if log_path is not None and progress is not None:
-        print(f"flight log: {log_path}", file=progress)
+        log.info("flight log: %s", log_path)
+    if args.report and progress is not None:
+        log.info("report: %s", args.report)
     return 0 if report["completed"] and report["failsafe"] is None else 1

@@ -13,21 +13,13 @@ import argparse
 import json
 import shlex
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import yaml
-
+from groundstation.commands._args import finite_float, input_file, int_range, output_file, progress_enabled
 from groundstation.errors import UserError
-from groundstation.identify import (
-    IdentificationIndices,
-    IdentificationOptions,
-    IdentificationResult,
-    read_record,
-    sine_speed,
-    to_plain,
-)
-from sim_backend.models.simplified import SimplifiedParams, load_simplified_params, params_to_mapping
-from sim_backend.shipped import resolve_config
+
+if TYPE_CHECKING:  # imported by run(): `identify --help` must not import scipy
+    from groundstation.identify import IdentificationIndices, IdentificationOptions, IdentificationResult
 
 DEFAULT_PAPER_MODEL = "paper_fig6"
 PAPER_TABLE1 = {
@@ -43,13 +35,24 @@ def register(subparsers: Any) -> None:
         description="Identify the simplified model (static maps + G(s) per axis) from step-experiment "
         "flight data: the CEA 7-column text (t x vx y vy RefPitch RefRoll) or a flight log (MCAP).",
     )
-    parser.add_argument("data", metavar="DATA", type=Path, help="data file")
-    parser.add_argument("--format", choices=("auto", "cea", "flightlog"), default="auto")
-    parser.add_argument("--out", metavar="MODEL.yaml", type=Path, required=True, help="model file to write")
-    parser.add_argument("--report", metavar="FILE.json", type=Path, help="write a JSON report")
-    parser.add_argument("--plot", metavar="FILE.png", type=Path, help="write a PNG plot")
+    parser.add_argument("data", metavar="DATA", type=input_file, help="data file")
     parser.add_argument(
-        "--test-fraction", metavar="F", type=float, default=0.0, help="hold out the final fraction F"
+        "--format",
+        choices=("auto", "cea", "flightlog"),
+        default="auto",
+        help="what DATA is (default auto: an MCAP file is a flight log, anything else CEA text)",
+    )
+    parser.add_argument(
+        "--out", metavar="MODEL.yaml", type=output_file, required=True, help="model file to write"
+    )
+    parser.add_argument("--report", metavar="FILE.json", type=output_file, help="write a JSON report")
+    parser.add_argument("--plot", metavar="FILE.png", type=output_file, help="write a PNG plot")
+    parser.add_argument(
+        "--test-fraction",
+        metavar="F",
+        type=finite_float(0.0, 0.9, high_open=True),
+        default=0.0,
+        help="hold out the final fraction F (0 <= F < 0.9)",
     )
     parser.add_argument("--no-zero-x", action="store_true", help="never fit a zero on the x axis' G(s)")
     parser.add_argument("--no-zero-y", action="store_true", help="never fit a zero on the y axis' G(s)")
@@ -57,10 +60,27 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--monotone-only", action="store_true", help="refine with a monotone map only (skip the free map)"
     )
-    parser.add_argument("--min-run-s", type=float, default=4.0, help="steady-state runs last at least this")
-    parser.add_argument("--window-s", type=float, default=1.5, help="steady-state window at a run's end")
-    parser.add_argument("--max-nfev", type=int, default=40, help="refinement evaluations per axis")
-    parser.add_argument("--sample-time-s", type=float, default=0.06, help="resampling period of a flight log")
+    parser.add_argument(
+        "--min-run-s",
+        type=finite_float(0.0, 600.0, low_open=True),
+        default=4.0,
+        help="steady-state runs last at least this (s)",
+    )
+    parser.add_argument(
+        "--window-s",
+        type=finite_float(0.0, 600.0, low_open=True),
+        default=1.5,
+        help="steady-state window at a run's end (s)",
+    )
+    parser.add_argument(
+        "--max-nfev", type=int_range(1, 10_000), default=40, help="refinement evaluations per axis"
+    )
+    parser.add_argument(
+        "--sample-time-s",
+        type=finite_float(0.001, 10.0),
+        default=0.06,
+        help="resampling period of a flight log (s)",
+    )
     parser.add_argument(
         "--base",
         metavar="MODEL.yaml",
@@ -68,10 +88,13 @@ def register(subparsers: Any) -> None:
         help="model whose non-planar parts (vertical/yaw loops, noise, battery) are kept, and that is "
         "scored side by side (default: the paper's Fig. 6 model)",
     )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
 
 def _options(args: argparse.Namespace) -> IdentificationOptions:
+    from groundstation.identify import IdentificationOptions
+
     try:
         return IdentificationOptions(
             min_run_s=args.min_run_s,
@@ -117,6 +140,10 @@ def _indices_line(ind: IdentificationIndices) -> str:
 
 def model_yaml(result: IdentificationResult, command: str) -> str:
     """The shipped model as YAML, with a header: how to regenerate it, its scores, the sine maps."""
+    import yaml
+
+    from sim_backend.models.simplified import params_to_mapping
+
     model = result.shipped
     header = [
         "# GENERATED by `groundstation identify` (groundstation/identify.py); do not edit by hand.",
@@ -157,6 +184,9 @@ def _rounded(value: Any) -> Any:
 
 
 def report_data(result: IdentificationResult, command: str, data: Path, total: int) -> dict[str, Any]:
+    from groundstation.identify import to_plain
+    from sim_backend.models.simplified import params_to_mapping
+
     axes: dict[str, Any] = {}
     for ident in (result.x, result.y):
         axes[ident.axis] = {
@@ -189,6 +219,7 @@ def write_plot(result: IdentificationResult, record: Any, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from groundstation.identify import sine_speed
     from sim_backend.models.simplified import simulate_open_loop
 
     shown = {
@@ -242,31 +273,40 @@ def write_plot(result: IdentificationResult, record: Any, path: Path) -> None:
     plt.close(fig)
 
 
+IDENTIFY_STAGES = ("read", "identify", "write", "plot")
+
+
 def run(args: argparse.Namespace) -> int:
+    from groundstation.identify import identify, read_record
+    from groundstation.progress import StageBar
+    from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
+    from sim_backend.shipped import resolve_config
+
     data: Path = args.data
-    if not data.is_file():
-        raise UserError(f"{data}: no such file")
     options = _options(args)
-    record = read_record(data, args.format, args.sample_time_s)
     base: SimplifiedParams = load_simplified_params(resolve_config("models", args.base))
     command = regenerate_command(args)
-    from groundstation.identify import identify
-
-    result = identify(
-        record,
-        options,
-        base=base,
-        source=f"identified from {data.name} by groundstation identify",
-        reference_models={"paper_fig6" if str(args.base) == DEFAULT_PAPER_MODEL else "base": base},
-    )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(model_yaml(result, command), encoding="utf-8")
-    load_simplified_params(args.out)  # what we ship must load
-    if args.report is not None:
-        report = report_data(result, command, data, len(record))
-        args.report.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    if args.plot is not None:
-        write_plot(result, record, args.plot)
+    stages = IDENTIFY_STAGES if args.plot is not None else IDENTIFY_STAGES[:-1]
+    with StageBar(stages, progress_enabled(args), "identify") as bar:
+        with bar.stage("read"):
+            record = read_record(data, args.format, args.sample_time_s)
+        with bar.stage("identify"):
+            result = identify(
+                record,
+                options,
+                base=base,
+                source=f"identified from {data.name} by groundstation identify",
+                reference_models={"paper_fig6" if str(args.base) == DEFAULT_PAPER_MODEL else "base": base},
+            )
+        with bar.stage("write"):
+            args.out.write_text(model_yaml(result, command), encoding="utf-8")
+            load_simplified_params(args.out)  # what we ship must load
+            if args.report is not None:
+                report = report_data(result, command, data, len(record))
+                args.report.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        if args.plot is not None:
+            with bar.stage("plot"):
+                write_plot(result, record, args.plot)
     for name, ind in result.full.items():
         mark = " (written)" if name == result.shipped_name else ""
         print(f"{name}{mark}: whole record: {_indices_line(ind)}")

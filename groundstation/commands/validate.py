@@ -9,6 +9,10 @@ The kind of file is its top-level ``kind:`` (``mission``, ``controller``, ``mode
 * ``mass``, ``propulsion`` or ``drag`` -> physical drone model (``configs/drones``);
 * ``steps`` -> identification step experiment (:func:`groundstation.identify.load_step_experiment`).
 
+Every file a file refers to is resolved and validated too (a mission's ``controller`` and
+``design_model``, a profile's ``design_model``, a step experiment's ``design_model``): a broken
+reference is reported as ``FILE: KEY: 'REF': why``, naming the referring file and key.
+
 Prints ``FILE: ok`` and exits 0 when the file validates; otherwise the loader's ConfigFileError
 (file, key path, value, what was expected) reaches the CLI, which prints it on one line, exit 2.
 """
@@ -20,17 +24,12 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from groundstation.control.controller import ControllerProfile
-from groundstation.identify import load_step_experiment
-from groundstation.mission import load_mission
-from sim_backend.configfile import ConfigFileError, config_from_mapping, read_yaml
-from sim_backend.models.physical import PhysicalParams
-from sim_backend.models.simplified import SimplifiedParams
-
 KINDS = ("mission", "controller", "model", "drone", "step_experiment")
 
 
 def detect_kind(data: Any, file: str) -> str:
+    from sim_backend.configfile import ConfigFileError
+
     """The file's kind from ``kind:`` or from its keys (see the module docstring)."""
     if not isinstance(data, Mapping):
         raise ConfigFileError(file, "", f"expected a mapping at the top level, got {type(data).__name__}")
@@ -63,17 +62,62 @@ def _without_kind(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in data.items() if k != "kind"}
 
 
+def _check_reference(file: str, key: str, ref: str | Path, kind: str, base: Path | None) -> None:
+    """Resolve ``ref`` (a ``kind`` file named at ``key`` of ``file``) and validate what it names."""
+    from groundstation.control.controller import ControllerProfile
+    from sim_backend.configfile import ConfigFileError, load_config
+    from sim_backend.models.simplified import load_simplified_params
+    from sim_backend.shipped import resolve_config
+
+    try:
+        path = resolve_config(kind, ref, base=base)
+        if not path.is_file():
+            raise ConfigFileError(str(path), "", "no such file")
+        if kind == "controllers":
+            profile = load_config(path, ControllerProfile)
+            if profile.design_model:
+                _check_reference(str(path), "design_model", profile.design_model, "models", path.parent)
+        else:
+            load_simplified_params(path)
+    except ConfigFileError as exc:
+        raise ConfigFileError(file, key, f"{str(ref)!r}: {exc}") from None
+
+
 def validate_file(path: Path) -> str:
-    """Validate ``path``; returns its kind, raises :class:`ConfigFileError` when it is invalid."""
+    """Validate ``path`` and the files it refers to; returns its kind, raises
+    :class:`ConfigFileError` when it or a reference is invalid."""
+    from groundstation.control.controller import ControllerProfile
+    from groundstation.identify import load_step_experiment
+    from groundstation.mission import load_mission
+    from sim_backend.configfile import config_from_mapping, read_yaml
+    from sim_backend.models.physical import PhysicalParams
+    from sim_backend.models.simplified import SimplifiedParams
+
     file = str(path)
     data = read_yaml(path)
     kind = detect_kind(data, file)
+    base = path.resolve().parent
+
+    def mission() -> None:
+        m = load_mission(path)
+        _check_reference(file, "controller", m.controller, "controllers", base)
+        _check_reference(file, "design_model", m.design_model, "models", base)
+
+    def controller() -> None:
+        profile = config_from_mapping(data, ControllerProfile, file=file)
+        if profile.design_model:
+            _check_reference(file, "design_model", profile.design_model, "models", base)
+
+    def step_experiment() -> None:
+        experiment = load_step_experiment(path)
+        _check_reference(file, "design_model", experiment.design_model, "models", base)
+
     loaders: dict[str, Callable[[], object]] = {
-        "mission": lambda: load_mission(path),
-        "controller": lambda: config_from_mapping(data, ControllerProfile, file=file),
+        "mission": mission,
+        "controller": controller,
         "model": lambda: config_from_mapping(_without_kind(data), SimplifiedParams, file=file),
         "drone": lambda: config_from_mapping(_without_kind(data), PhysicalParams, file=file),
-        "step_experiment": lambda: load_step_experiment(path),
+        "step_experiment": step_experiment,
     }
     loaders[kind]()
     return kind
