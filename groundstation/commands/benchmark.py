@@ -78,9 +78,14 @@ def _profiles(text: str) -> tuple[str, ...]:
     profiles = tuple(p.strip() for p in text.split(",") if p.strip())
     if not profiles:
         raise UserError("--robust-profiles: expected at least one profile name")
+    from sim_backend.configfile import ConfigFileError
+
     for name in profiles:
-        path = resolve_controller_path(name)
-        if not path.is_file():
+        try:
+            path = resolve_controller_path(name)
+        except ConfigFileError:
+            path = None
+        if path is None or not path.is_file():
             raise UserError(
                 f"--robust-profiles: no controller profile {name!r}; expected a file or one of "
                 f"{', '.join(shipped_names('controllers'))}"
