@@ -1,7 +1,11 @@
-"""``groundstation benchmark`` end to end (quick mode), episodes' determinism, the Dask path.
+"""``groundstation benchmark`` end to end (quick mode), episodes' determinism, the Dask path, and
+the executors' lifecycle: a killed benchmark takes its pool workers with it; no Dask process
+survives a run.
 
-Lockstep flights only: no socket, no sleep, no network traffic; bounded by the simulated mission
-timeout of each episode and pytest-timeout.
+Lockstep flights only: no sleep, no network traffic (Dask's LocalCluster talks over loopback);
+bounded by the simulated mission timeout of each episode and pytest-timeout. The quick benchmark
+takes about 70 s of wall time for 10 flights at a load of 8 on 2 cores; its limits leave a wide
+margin over that.
 """
 
 from __future__ import annotations
@@ -9,14 +13,26 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
+import psutil
 import pytest
 
-from groundstation.benchmark import PAPER_TABLE2, TABLE2_ROWS, EpisodeSpec, run_dask, run_episode
+from groundstation.benchmark import (
+    PAPER_TABLE2,
+    TABLE2_ROWS,
+    EpisodeSpec,
+    aggregate,
+    episode_seeds,
+    run_dask,
+    run_episode,
+    run_local,
+)
 from sim_backend.shipped import shipped_file
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,7 +43,7 @@ HAVE_DASK = (
 
 
 def _cli(
-    *args: str, timeout: float = 170.0, env: dict[str, str] | None = None
+    *args: str, timeout: float = 700.0, env: dict[str, str] | None = None
 ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "groundstation", "benchmark", *args],
@@ -49,7 +65,8 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str,
     return out, summary, proc.stdout
 
 
-@pytest.mark.timeout(200)
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict[str, Any], str]) -> None:
     out, summary, stdout = quick_run
     assert summary["mission"] == "cea2012"
@@ -123,11 +140,91 @@ def test_dask_executor_without_dask_exits_2_with_the_install_hint(tmp_path: Path
     assert len(lines) == 1 and "pip install .[dask]" in lines[0]
 
 
+def _descendants(pid: int) -> list[psutil.Process]:
+    try:
+        return psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+def _alive(procs: list[psutil.Process]) -> list[psutil.Process]:
+    out = []
+    for proc in procs:
+        try:
+            if proc.is_running() and proc.status() != psutil.STATUS_ZOMBIE:
+                out.append(proc)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def _workers(procs: list[psutil.Process]) -> list[psutil.Process]:
+    """Without multiprocessing's resource tracker: this process's own helper, started once by the
+    first spawn-context pool and kept until this process exits (it reads EOF on its pipe then)."""
+    out = []
+    for proc in _alive(procs):
+        try:
+            if not any("resource_tracker" in part for part in proc.cmdline()):
+                out.append(proc)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_benchmark_takes_its_workers_with_it(tmp_path: Path, how: signal.Signals) -> None:
+    proc = subprocess.Popen(
+        [
+            *(sys.executable, "-m", "groundstation", "benchmark", "--quick", "--runs", "2", "--no-plots"),
+            *("--mission", SHORT, "--workers", "2", "--out", str(tmp_path / "out")),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    workers: list[psutil.Process] = []
+    try:
+        deadline = time.monotonic() + 300.0
+        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+            workers = _descendants(proc.pid)
+        assert len(workers) >= 2, "the pool never started"
+        proc.send_signal(how)  # SIGKILL: no cleanup at all in the parent; the kernel tells the workers
+        proc.wait(timeout=60)
+        _gone, alive = psutil.wait_procs(workers, timeout=60)
+        assert _alive(alive) == [], f"workers outlived the benchmark: {alive}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+        for worker in _alive(workers):
+            worker.kill()
+
+
 @pytest.mark.skipif(
-    not HAVE_DASK, reason="dask[distributed] is not installed (optional extra: pip install .[dask])"
+    not HAVE_DASK, reason="dask[distributed] is not installed (test extra: pip install .[test])"
 )
-@pytest.mark.timeout(200)
-def test_dask_executor_gives_the_same_results_as_in_process() -> None:
-    jobs = [(EpisodeSpec(case="dask", mission=SHORT, controller="high_precision"), seed) for seed in (1, 2)]
-    results = run_dask(jobs, workers=2)
-    assert results == [run_episode(spec, seed) for spec, seed in jobs]
+@pytest.mark.timeout(600)
+def test_dask_local_cluster_gives_the_table_of_the_local_executor_and_leaves_no_process() -> None:
+    spec = EpisodeSpec(case="dask", mission=SHORT, controller="high_precision", link_jitter_s=0.01)
+    jobs = [(spec, seed) for seed in episode_seeds(7, 2)]
+    before = {p.pid for p in _descendants(os.getpid())}
+    on_dask = run_dask(jobs, workers=2)
+    after = _workers([p for p in _descendants(os.getpid()) if p.pid not in before])
+    assert after == [], f"Dask processes survived the run: {after}"
+    local = run_local(jobs, workers=2)
+    assert _workers([p for p in _descendants(os.getpid()) if p.pid not in before]) == []
+    assert on_dask == local  # episode by episode, bit for bit
+    assert aggregate(on_dask) == aggregate(local)  # so the table's row is the same
+    assert on_dask[0] != on_dask[1]  # two seeds, two flights
+
+
+def test_the_dask_cluster_listens_on_loopback_only() -> None:
+    import inspect
+
+    from groundstation import executors
+
+    source = inspect.getsource(executors.run_dask)
+    assert 'host="127.0.0.1"' in source and "dashboard_address=None" in source
