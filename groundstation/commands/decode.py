@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -27,6 +27,7 @@ from ardrone_proto.constants import NAVDATA_PORT, PAVE_SIGNATURE
 from groundstation.errors import UserError
 
 KINDS = ("auto", "navdata", "pave")
+log = logging.getLogger("groundstation.decode")
 _PAVE_CHUNK = 65536  # fed in TCP-sized pieces, as a socket would deliver them
 
 
@@ -106,9 +107,7 @@ def _decode_navdata_file(path: Path, data: bytes, verify: bool) -> int:
     except PcapError as exc:
         raise UserError(f"{path}: {exc}") from None
     if count == 0:
-        print(
-            f"groundstation decode: {path}: no UDP datagram to or from port {NAVDATA_PORT}", file=sys.stderr
-        )
+        log.warning("groundstation decode: %s: no UDP datagram to or from port %d", path, NAVDATA_PORT)
     return 0
 
 
@@ -133,11 +132,13 @@ def _decode_pave_file(path: Path, data: bytes) -> int:
     if index == 0:
         raise UserError(f"{path}: no PaVE frame found")
     if reassembler.resyncs or reassembler.pending:
-        print(
-            f"groundstation decode: {path}: {reassembler.resyncs} resync(s), "
-            f"{reassembler.bytes_skipped} byte(s) skipped, {reassembler.pending} byte(s) of an incomplete "
+        log.warning(
+            "groundstation decode: %s: %d resync(s), %d byte(s) skipped, %d byte(s) of an incomplete "
             "frame at the end",
-            file=sys.stderr,
+            path,
+            reassembler.resyncs,
+            reassembler.bytes_skipped,
+            reassembler.pending,
         )
     return 0
 

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
-import sys
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +29,7 @@ def _blackout(text: str) -> tuple[float, float]:
 
 
 _rate = finite_float(0.0, 1.0)
+log = logging.getLogger("groundstation.emulate")
 
 
 def _delivery(emulator: Emulator) -> str:
@@ -202,7 +203,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{exc}; choose another --port-offset or --{exc.option}") from None
     except (OSError, ValueError) as exc:
         raise UserError(f"cannot bind the emulator's sockets on {args.bind}: {exc}") from None
-    print(
+    log.info(
+        "%s",
         f"emulating AR.Drone 2.0 on {args.bind}: navdata {ports.navdata}, AT {ports.at}, "
         f"control {ports.control}"
         + (f", video {ports.video}" if ports.video is not None else ", no video")
@@ -213,8 +215,6 @@ def run(args: argparse.Namespace) -> int:
             if ports.mocap_command
             else ""
         ),
-        file=sys.stderr,
-        flush=True,
     )
     try:
         if args.duration is not None:
@@ -226,10 +226,13 @@ def run(args: argparse.Namespace) -> int:
     finally:
         server.close()
     fw = emulator.firmware.counters
-    print(
-        f"served {server.sent_navdata} navdata packets, {fw.accepted} AT commands accepted, "
-        f"{fw.dropped_seq} dropped by sequence, {server.video_connections} video and "
-        f"{server.ftp_connections} FTP connections",
-        file=sys.stderr,
+    log.info(
+        "served %d navdata packets, %d AT commands accepted, %d dropped by sequence, %d video and "
+        "%d FTP connections",
+        server.sent_navdata,
+        fw.accepted,
+        fw.dropped_seq,
+        server.video_connections,
+        server.ftp_connections,
     )
     return 0

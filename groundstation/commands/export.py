@@ -8,7 +8,7 @@ is a user error (exit 2).
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -58,5 +58,7 @@ def run(args: argparse.Namespace) -> int:
     for path in written:
         print(path)
     if not info.complete:
-        print(f"warning: {log} ends before its footer (the flight did not close the log)", file=sys.stderr)
+        logging.getLogger("groundstation.export").warning(
+            "warning: %s ends before its footer (the flight did not close the log)", log
+        )
     return 0
