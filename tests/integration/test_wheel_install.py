@@ -134,3 +134,27 @@ def test_the_installed_wheel_lists_its_shipped_configs(installed: Path, tmp_path
         assert installed.parent in Path(shipped[kind]["dir"]).resolve().parents, shipped[kind]["dir"]
     version = _run([str(installed / "groundstation"), "--version"], tmp_path, 120)
     assert version.returncode == 0 and version.stdout.startswith("groundstation "), version
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_the_installed_wheel_emulates_with_a_shipped_model(installed: Path, tmp_path: Path) -> None:
+    # Any free ports (0): the test never depends on the standard ones being free.
+    ports = ["--navdata-port", "0", "--at-port", "0", "--control-port", "0", "--no-video", "--no-ftp"]
+    emulate = _run(
+        [
+            str(installed / "groundstation"),
+            "emulate",
+            "--model",
+            "simplified",
+            "--model-file",
+            "cea2013",
+            *ports,
+            "--duration",
+            "0.5",
+        ],
+        tmp_path,
+        300,
+    )
+    assert emulate.returncode == 0, emulate.stderr
+    assert "emulating AR.Drone 2.0 on 127.0.0.1" in emulate.stderr
