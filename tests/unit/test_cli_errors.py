@@ -273,7 +273,9 @@ def test_validate_follows_a_profile_to_its_design_model(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     profile = tmp_path / "p.yaml"
-    profile.write_text("version: 1\nkind: controller\nname: p\ndesign_model: nosuch_model\n", encoding="utf-8")
+    profile.write_text(
+        "version: 1\nkind: controller\nname: p\ndesign_model: nosuch_model\n", encoding="utf-8"
+    )
     mission = _mission_with(tmp_path, controller=str(profile))
     line = _one_line(capsys, main(["validate", str(mission)]), (str(mission), "controller", "design_model"))
     assert "nosuch_model" in line
