@@ -274,9 +274,11 @@ class EmulatorServer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _bind(self, s: socket.socket, port: int, name: str) -> None:
+    def _bind(self, s: socket.socket, port: int, name: str, backlog: int | None = None) -> None:
         try:
             s.bind((self.bind, port))
+            if backlog is not None:
+                s.listen(backlog)  # TCP: a listener bound over SO_REUSEADDR can still collide here
         except OSError as exc:
             s.close()
             if exc.errno == errno.EADDRINUSE:
@@ -297,8 +299,7 @@ class EmulatorServer:
         s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         # TCP: SO_REUSEADDR only lets a restart bind over TIME_WAIT; two listeners still collide.
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._bind(s, port, name)
-        s.listen(8)
+        self._bind(s, port, name, backlog=8)
         s.setblocking(False)
         return s
 

@@ -228,11 +228,22 @@ def test_fly_backend_choices_are_the_registry() -> None:
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize(("option", "name"), [("--navdata-port", "navdata"), ("--at-port", "at")])
-def test_emulate_refuses_a_taken_udp_port(capsys: pytest.CaptureFixture[str], option: str, name: str) -> None:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+@pytest.mark.parametrize(
+    ("option", "name", "kind"),
+    [
+        ("--navdata-port", "navdata", socket.SOCK_DGRAM),
+        ("--at-port", "at", socket.SOCK_DGRAM),
+        ("--control-port", "control", socket.SOCK_STREAM),
+    ],
+)
+def test_emulate_refuses_a_taken_port(
+    capsys: pytest.CaptureFixture[str], option: str, name: str, kind: int
+) -> None:
+    with socket.socket(socket.AF_INET, kind) as holder:
         holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # even a sharing-willing holder
         holder.bind(("127.0.0.1", 0))
+        if kind == socket.SOCK_STREAM:
+            holder.listen(1)
         port = holder.getsockname()[1]
         argv = ["emulate", "--navdata-port", "0", "--at-port", "0", "--control-port", "0", option, str(port)]
         code = main([*argv, "--no-video", "--no-ftp", "--duration", "5"])
