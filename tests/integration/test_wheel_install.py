@@ -49,6 +49,8 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     built = _run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(dist), str(src)], base, 600
     )
+    if built.returncode != 0 and "No matching distribution found for setuptools" in built.stderr:
+        pytest.skip("pip cannot fetch the build backend (setuptools, wheel): no index reachable here")
     assert built.returncode == 0, built.stdout + built.stderr
     wheels = sorted(dist.glob("ardrone_groundstation-*.whl"))
     assert len(wheels) == 1, wheels
