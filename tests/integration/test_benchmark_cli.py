@@ -173,12 +173,20 @@ def _workers(procs: list[psutil.Process]) -> list[psutil.Process]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
-def test_a_killed_benchmark_takes_its_workers_with_it(tmp_path: Path, how: signal.Signals) -> None:
+@pytest.mark.parametrize(
+    ("how", "executor"),
+    [(signal.SIGKILL, "local"), (signal.SIGTERM, "local"), (signal.SIGKILL, "dask")],
+    ids=["SIGKILL-local", "SIGTERM-local", "SIGKILL-dask"],
+)
+def test_a_killed_benchmark_takes_its_workers_with_it(
+    tmp_path: Path, how: signal.Signals, executor: str
+) -> None:
+    if executor == "dask" and not HAVE_DASK:
+        pytest.skip("dask[distributed] is not installed (test extra: pip install .[test])")
     proc = subprocess.Popen(
         [
             *(sys.executable, "-m", "groundstation", "benchmark", "--quick", "--runs", "2", "--no-plots"),
-            *("--mission", SHORT, "--workers", "2", "--out", str(tmp_path / "out")),
+            *("--mission", SHORT, "--workers", "2", "--executor", executor, "--out", str(tmp_path / "out")),
         ],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
@@ -187,9 +195,11 @@ def test_a_killed_benchmark_takes_its_workers_with_it(tmp_path: Path, how: signa
     workers: list[psutil.Process] = []
     try:
         deadline = time.monotonic() + 300.0
-        while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        while len(_workers(workers)) < 2 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.2)
             workers = _descendants(proc.pid)
+        time.sleep(1.0)  # Dask: the nannies' workers start a moment after the nannies
+        workers = _descendants(proc.pid)
         assert len(workers) >= 2, "the pool never started"
         proc.send_signal(how)  # SIGKILL: no cleanup at all in the parent; the kernel tells the workers
         proc.wait(timeout=60)
