@@ -12,23 +12,29 @@ import argparse
 import dataclasses
 import json
 import sys
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ardrone_proto.constants import DRONE_DEFAULT_IP
-from groundstation.backends import BACKENDS, Backend, DroneBackend, create_backend
+from groundstation.commands._args import (
+    add_console_options,
+    finite_float,
+    ipv4,
+    output_file,
+    port_offset,
+    seed,
+)
 from groundstation.commands.fly import (
+    BACKEND_NAMES,
     default_log_path,
     load_design_model,
     load_profile,
     sim_options_from_args,
 )
-from groundstation.console import add_console_options, open_console
 from groundstation.errors import UserError
-from groundstation.flightlog import FlightLogWriter
-from groundstation.mission import Mission, load_mission, resolve_mission_path
-from groundstation.operator import KeyStop, ManualController, OperatorControl, operator_signals
-from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
+
+if TYPE_CHECKING:  # the heavy modules are imported by run(): `console --help` stays fast
+    from groundstation.backends import Backend
+    from groundstation.mission import Mission
 
 MANUAL_FLIGHT_LIMIT_S = 3600.0  # the battery ends a manual flight long before this
 
@@ -39,21 +45,21 @@ def register(subparsers: Any) -> None:
         help="fly by hand from the browser console (no mission route)",
         description="Serve the operator console and fly manually: take off, teleop, land.",
     )
-    parser.add_argument("--drone-ip", default=DRONE_DEFAULT_IP, help="address of the drone")
+    parser.add_argument("--drone-ip", type=ipv4, default=DRONE_DEFAULT_IP, help="address of the drone")
     parser.add_argument(
         "--port-offset",
-        type=int,
+        type=port_offset,
         default=0,
         help="add N to the drone's AT and navdata ports (emulate --port-offset)",
     )
     parser.add_argument(
-        "--backend", default="drone", help=f"one of: {', '.join(sorted(BACKENDS))} (default drone)"
+        "--backend", choices=BACKEND_NAMES, default="drone", help="drone (default), sim or lockstep"
     )
     parser.add_argument(
         "--mission", default="cea2012", help="room, limits and failsafes from this mission (route not flown)"
     )
-    parser.add_argument("--report", type=Path, help="write the JSON report here")
-    parser.add_argument("--log", type=Path, help="write the MCAP flight log here")
+    parser.add_argument("--report", type=output_file, help="write the JSON report here")
+    parser.add_argument("--log", type=output_file, help="write the MCAP flight log here")
     parser.add_argument("--no-log", action="store_true", help="do not write a flight log")
     parser.add_argument("--no-keys", action="store_true", help="do not watch the terminal for stop keys")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -62,11 +68,15 @@ def register(subparsers: Any) -> None:
         "--model", choices=("simplified", "physical"), default="simplified", help=argparse.SUPPRESS
     )
     parser.add_argument("--model-file", help=argparse.SUPPRESS)
-    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
-    parser.add_argument("--mocap-noise-m", type=float, default=0.0, help=argparse.SUPPRESS)
-    parser.add_argument("--delay-ms", type=float, default=0.0, help=argparse.SUPPRESS)
-    parser.add_argument("--loss", type=float, default=0.0, help=argparse.SUPPRESS)
-    parser.add_argument("--wind", type=float, nargs=2, default=(0.0, 0.0), help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=seed, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--mocap-noise-m", type=finite_float(0.0, 1.0), default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument("--delay-ms", type=finite_float(0.0, 10_000.0), default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--loss", type=finite_float(0.0, 1.0, high_open=True), default=0.0, help=argparse.SUPPRESS
+    )
+    parser.add_argument(
+        "--wind", type=finite_float(-20.0, 20.0), nargs=2, default=(0.0, 0.0), help=argparse.SUPPRESS
+    )
     add_console_options(parser, switch=False)
     parser.set_defaults(func=run)
 
@@ -74,9 +84,9 @@ def register(subparsers: Any) -> None:
 def console_backend(args: argparse.Namespace, mission: Mission) -> Backend:
     """The backend named by ``--backend``. ``--port-offset`` moves the drone's AT and navdata ports
     and the mission's NatNet ports, as ``groundstation emulate --port-offset`` does on its side."""
+    from groundstation.backends import DroneBackend, create_backend
+
     offset = args.port_offset
-    if not 0 <= offset < 60000:
-        raise UserError(f"--port-offset: got {offset}, expected 0 to 59999")
     mocap = mission.mocap
     if offset and args.backend == "drone":
         mocap = dataclasses.replace(
@@ -96,6 +106,12 @@ def console_backend(args: argparse.Namespace, mission: Mission) -> Backend:
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.console import open_console
+    from groundstation.flightlog import FlightLogWriter
+    from groundstation.mission import load_mission, resolve_mission_path
+    from groundstation.operator import KeyStop, ManualController, OperatorControl, operator_signals
+    from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
+
     mission_path = resolve_mission_path(args.mission)
     mission = load_mission(mission_path)
     profile = load_profile(mission.controller_path())

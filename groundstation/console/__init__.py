@@ -8,7 +8,6 @@ queueing :class:`~groundstation.operator.OperatorRequest` s that the tick drains
 
 from __future__ import annotations
 
-import argparse
 from typing import IO
 
 from groundstation.console.model import ConsoleModel
@@ -23,32 +22,9 @@ __all__ = [
     "ConsoleServer",
     "LiveConsole",
     "VideoFeed",
-    "add_console_options",
     "is_loopback",
     "open_console",
 ]
-
-DEFAULT_PORT = 8080
-
-
-def add_console_options(parser: argparse.ArgumentParser, *, switch: bool) -> None:
-    """``--console-port`` and ``--console-bind`` (and ``--console`` itself when ``switch``)."""
-    if switch:
-        parser.add_argument(
-            "--console", action="store_true", help="serve the live operator console (docs/console.md)"
-        )
-    parser.add_argument(
-        "--console-port",
-        type=int,
-        default=DEFAULT_PORT,
-        help=f"console TCP port (default {DEFAULT_PORT}; 0: any free)",
-    )
-    parser.add_argument(
-        "--console-bind",
-        default="127.0.0.1",
-        help="console address (default 127.0.0.1; any other needs the printed token to control)",
-    )
-
 
 class LiveConsole:
     """A started console server and the queued sink that feeds it."""

@@ -26,20 +26,20 @@ def test_port_offset_moves_the_drone_ports() -> None:
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["console", "--port-offset", "-1", "--no-log"], "--port-offset: got -1, expected 0 to 59999"),
+        (["console", "--port-offset", "-1", "--no-log"], "--port-offset: got '-1', expected an integer >= 0"),
         (
             ["console", "--backend", "sim", "--port-offset", "3", "--no-log"],
             "--port-offset: only for --backend drone",
         ),
-        (["console", "--backend", "moon", "--no-log"], "unknown backend 'moon'"),
+        (["console", "--backend", "moon", "--no-log"], "invalid choice: 'moon'"),
         (["console", "--mission", "no_such_mission", "--no-log"], "no_such_mission"),
         (
             ["console", "--backend", "sim", "--console-port", "70000", "--no-log"],
-            "--console-port: got 70000, expected 0 to 65535",
+            "--console-port: got '70000', expected an integer >= 0 and <= 65535",
         ),
         (
             ["fly", "line_short", "--backend", "lockstep", "--console", "--console-port", "-5", "--no-log"],
-            "--console-port: got -5, expected 0 to 65535",
+            "--console-port: got '-5', expected an integer >= 0 and <= 65535",
         ),
     ],
 )

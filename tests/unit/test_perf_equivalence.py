@@ -6,11 +6,20 @@ and of ``general:navdata_options``, a watchdog trip, a magnetometer calibration,
 landing, an emergency and its reset, a CTRL 4 dump, a link loss and a re-trigger) and hashes
 
 * ``navdata``: sha256 of the concatenated navdata packets, in the order they were sent;
-* ``aux``: sha256 of the TCP 5559 output, the firmware counters and the final truth state.
+* ``aux``: sha256 of what is exact: the TCP 5559 output, the firmware counters (integers), the
+  navdata sequence, the packet count and the firmware state;
+* ``truth``: the final truth state, compared as floats with a tolerance. Its last float64 digits
+  differ between CPUs and BLAS builds (a repr hash of it failed on other machines); the navdata
+  bytes (float32 fields, the wire's precision) do not.
 
-The goldens were produced by the code before the optimisations (commit b2f75ec, checked out in a
-separate git worktree) with ``python tests/unit/test_perf_equivalence.py`` run from that worktree,
-which prints the table below; they are not computed by the code under test.
+The navdata goldens were produced by the code before the optimisations (commit b2f75ec, checked out
+in a separate git worktree) with ``python tests/unit/test_perf_equivalence.py`` run from that
+worktree, which prints the table below; they are not computed by the code under test. The exact
+``aux`` digests and the ``truth`` values were recorded later (commit of issue 10), on a machine where
+the earlier digests of the old code, truth repr included, still matched bit for bit. All were
+regenerated at the merge of issue 16's intended firmware changes (full mode carries every tag unless
+the client wrote the mask, magneto headings follow psi, combined yaw needs control:control_level bit
+1, the CTRL 4 dump holds the fw 2.4.8 key set); their navdata digests equal issue 16's own.
 """
 
 from __future__ import annotations
@@ -115,8 +124,12 @@ def _commands(sc: Scenario) -> Iterator[tuple[float, list[AtCommand]]]:
         yield t, cmds
 
 
-def fly(sc: Scenario) -> tuple[str, str, int]:
-    """The two digests of a scenario (see the module docstring) and the number of packets."""
+TRUTH_FIELDS = ("t", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "roll_rad", "pitch_rad", "yaw_rad")
+
+
+def fly(sc: Scenario) -> tuple[str, str, int, tuple[float, ...]]:
+    """The two digests of a scenario (see the module docstring), the number of packets and the
+    final truth state (:data:`TRUTH_FIELDS`)."""
     emu = Emulator(
         EmulatorConfig(
             model=sc.model,  # type: ignore[arg-type]
@@ -154,92 +167,276 @@ def fly(sc: Scenario) -> tuple[str, str, int]:
     for chunk in emu.take_control_output():
         aux.update(chunk)
     aux.update(repr(emu.firmware.counters).encode())
-    aux.update(repr(emu.truth()).encode())
     aux.update(repr((emu.navdata_sequence, emu.packets_built, int(emu.firmware.state))).encode())
-    return nav.hexdigest(), aux.hexdigest(), packets
+    truth = emu.truth()
+    return nav.hexdigest(), aux.hexdigest(), packets, tuple(float(getattr(truth, f)) for f in TRUTH_FIELDS)
 
 
-# Produced by the unchanged code (see the module docstring): name -> (navdata sha256, aux sha256).
-# Regenerated (h16) for the intended firmware changes: full mode carries every tag unless the
-# client wrote the mask, magneto headings follow psi, combined yaw needs control:control_level
-# bit 1, and the CTRL 4 dump holds the fw 2.4.8 key set.
-GOLDEN: dict[str, tuple[str, str]] = {
+# navdata: produced by the unchanged code (module docstring); aux (exact parts) and truth: recorded
+# with issue 10. name -> (navdata sha256, aux sha256, final truth state).
+GOLDEN: dict[str, tuple[str, str, tuple[float, ...]]] = {
     "physical-full-s0": (
         "2f72d9bb4d874486b5c74d5b1bf46364c5e141111bad6427fd5b77a3db272a9f",
-        "a3081f76c805dfaf02a4935032435ada10654594c43dc7f73881ef8b56a2add1",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.20375596606,
+            -0.526652988993,
+            0.0180646280483,
+            -0.000474808164134,
+            -0.00198128125503,
+            -0.700352244961,
+            -1.15238827943e-06,
+            2.25481582449e-06,
+            -2.27860175466,
+        ),
     ),  # 3949 packets
     "physical-full-s1": (
         "d2d992fd690671410890febe641c727c25b354ffe53b0ecdf13514d4dd72f183",
-        "55130ff8f6bfa59d63d8755dc0cec9a88b1a314635cca64966b0d23e9d5d2aeb",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.25708480173,
+            -0.499530312077,
+            0.018061182163,
+            -0.00166584549333,
+            0.000684089965086,
+            -0.700351860239,
+            3.2488795297e-06,
+            -8.29303200526e-07,
+            -2.27863979893,
+        ),
     ),  # 3949 packets
     "physical-full-s7": (
         "0d92ce867a5e6c30c1c4e6cf9289fe8a09a5eeb562f5cedd303d5d89e73c3573",
-        "a5df10de7c8dd9bf8382990b36870585db9a044ff8865ed691eae9566feb42f5",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.21636674485,
+            -0.505157446078,
+            0.0130769095059,
+            -0.000886172109919,
+            0.00188695888591,
+            -0.700351981718,
+            2.95559322643e-06,
+            -3.04602012724e-07,
+            -2.27840258484,
+        ),
     ),  # 3949 packets
     "physical-demo-s0": (
         "99c9896f71e705c1b43b6d301ac78b03e9781cd0c62a380626602e0c3e169d6e",
-        "364510fd82bb1dc11e82d6a341c92aa4e55402b6c134c938d624551b86962879",
+        "04aac9713f8ca421fe097b17b66edadd1a6698d8249cc55ec3eda723929bc5d8",
+        (
+            20.5,
+            3.20375596606,
+            -0.526652988993,
+            0.0180646280483,
+            -0.000474808164134,
+            -0.00198128125503,
+            -0.700352244961,
+            -1.15238827943e-06,
+            2.25481582449e-06,
+            -2.27860175466,
+        ),
     ),  # 306 packets
     "physical-demo-s1": (
         "e345ed81115286a39866953b1db2b8e4c16a50755eabc755ff83e93c60233a18",
-        "e98e69594b7982864d42794ea768830da7b10fb2ec2649e8ede9f44ddc7632c6",
+        "04aac9713f8ca421fe097b17b66edadd1a6698d8249cc55ec3eda723929bc5d8",
+        (
+            20.5,
+            3.25708480173,
+            -0.499530312077,
+            0.018061182163,
+            -0.00166584549333,
+            0.000684089965086,
+            -0.700351860239,
+            3.2488795297e-06,
+            -8.29303200526e-07,
+            -2.27863979893,
+        ),
     ),  # 306 packets
     "physical-demo-s7": (
         "5c8563e08c576b1bc29f5fb07e47244d74212f5e92bcf5e1cadc824df57ed4ec",
-        "a0fdebda9bbdcb5c0d2f948c88ab45398010e301b14a0e8d24cfaf1c8538c146",
+        "04aac9713f8ca421fe097b17b66edadd1a6698d8249cc55ec3eda723929bc5d8",
+        (
+            20.5,
+            3.21636674485,
+            -0.505157446078,
+            0.0130769095059,
+            -0.000886172109919,
+            0.00188695888591,
+            -0.700351981718,
+            2.95559322643e-06,
+            -3.04602012724e-07,
+            -2.27840258484,
+        ),
     ),  # 306 packets
     "simplified-full-s0": (
         "c1f0ffeac41390f4b8c2b7e1f28ff4069233ba21dc0635b93d1a881b7148ed8c",
-        "2ffb98b3581f7bc4ad11e4f4aab49eef82cb1ee9e55d20845fa2ee0aa72fefba",
+        "863791f3927424cd4de08be66df17e8c590ac93ca4aa34cf40a091850254f287",
+        (
+            20.5,
+            4.1399662529,
+            -1.97714601826,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 3949 packets
     "simplified-full-s1": (
         "0b5bf013d8fcc4ba82601c3e4b6d20ab9d93b133602906e0ac5714e1fa078cb4",
-        "63d3720cf4a959f3dee7e8aea49f31f13ce2778eb83c53f39c5a49e745791437",
+        "863791f3927424cd4de08be66df17e8c590ac93ca4aa34cf40a091850254f287",
+        (
+            20.5,
+            4.16738514024,
+            -1.97598878157,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 3949 packets
     "simplified-full-s7": (
         "dafbabe7042e4e8dd754fda240c8ac79a6c6ddc48d8ef57f6c3e4852f9ecb4e0",
-        "745cb4b93d85769eeeba54416932e86204f87e248534c33c9cad2e8f2029d47c",
+        "863791f3927424cd4de08be66df17e8c590ac93ca4aa34cf40a091850254f287",
+        (
+            20.5,
+            4.1543518548,
+            -1.9773577381,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 3949 packets
     "simplified-demo-s0": (
         "91ca71c49dff8a43c5678acdd748497c77f479a5aee6a34638444f2a8c275279",
-        "622885e50a2ffc4df29c1bfe7dec502cd8ab375069b3aae05a1a58d24c4e57d1",
+        "8964df3c478343ae8fad27df56c8423db636b0eebd09e5a248c6b991c24a0e89",
+        (
+            20.5,
+            4.1399662529,
+            -1.97714601826,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
     "simplified-demo-s1": (
         "59aa9c854917e29671c5285e477f90536ddec8414597137546fb686604252b6c",
-        "bb1e3236d8c396ef065d0bb42e0295a65f4c91aae117b1e8c6c39d2cd29c804a",
+        "8964df3c478343ae8fad27df56c8423db636b0eebd09e5a248c6b991c24a0e89",
+        (
+            20.5,
+            4.16738514024,
+            -1.97598878157,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
     "simplified-demo-s7": (
         "77092d0b917b1396ca59db9fb5fcd50042655a4352ba39f628c4cb0e26765df5",
-        "dac00bb2b201d7eb0f2937161d383a6f3ed3da6ae9da261d413efdd4e4dc5a08",
+        "8964df3c478343ae8fad27df56c8423db636b0eebd09e5a248c6b991c24a0e89",
+        (
+            20.5,
+            4.1543518548,
+            -1.9773577381,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
     "physical-full-s3-dt0.0025": (
         "b49720af812f4091892bcf5d8b0396f11e44de50e108aefc7316839e03dddc6d",
-        "3fdfb906d41fe3587daac65ab70fcd26aaed99767fd0b3fe97200e5a0904e1a3",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.25072427539,
+            -0.509539252985,
+            0.00402001702566,
+            0.00403385057824,
+            0.00360912730459,
+            -0.700358200152,
+            -1.57103560932e-06,
+            -1.20807904295e-06,
+            -2.2787642922,
+        ),
     ),  # 3949 packets
     "physical-full-s5-bat20.4": (
         "66de78dfcc33fc1ea99a13cd65d2e5e7920264faedb1f74fd948dab1e357f67b",
-        "f9d03ae2963c1b225e4d8d955ba8817a952de0ce216c69163a936eca3503df04",
+        "abb58e8eb258739c747214d5e8d2b171914bc01ddf22769c5d1da36f5f4bdfa5",
+        (
+            20.5,
+            3.20921887164,
+            -0.512231533268,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.27876284116,
+        ),
     ),  # 3949 packets
     "simplified-demo-s5-bat20.4": (
         "0e1df5e1a6cbd63a4c4de515bbf5480ba59277ac6f1aa401d272952f85e6a6ef",
-        "2ec71393bb2801397c60073adc03bb7858c97fce25e320d7f84a531160aaec83",
+        "781746b56f7691d6d410f7ca4bb7b16039ec434f53f42c4826595b33f829c53e",
+        (
+            20.5,
+            4.14775210802,
+            -1.97767451835,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
 }
 
 
 @pytest.mark.parametrize("sc", SCENARIOS, ids=lambda s: s.name)
 def test_scripted_flight_bytes_unchanged(sc: Scenario) -> None:
-    nav_hex, aux_hex, packets = fly(sc)
+    nav_hex, aux_hex, packets, truth = fly(sc)
     assert packets > 300
-    assert (nav_hex, aux_hex) == GOLDEN[sc.name]
+    golden_nav, golden_aux, golden_truth = GOLDEN[sc.name]
+    assert (nav_hex, aux_hex) == (golden_nav, golden_aux)
+    # Metres, m/s, radians after 20 s of simulation: 1e-7 (0.1 um) is far below any behaviour and
+    # at the precision of the navdata's float32 fields, which match bit for bit.
+    for name, value, expected in zip(TRUTH_FIELDS, truth, golden_truth, strict=True):
+        assert value == pytest.approx(expected, rel=1e-7, abs=1e-7), name
 
 
 def test_scenarios_differ() -> None:
     """The goldens are not degenerate: each scenario's packets are its own."""
-    assert len({nav_hex for nav_hex, _aux in GOLDEN.values()}) == len(SCENARIOS)
+    assert len({nav_hex for nav_hex, _aux, _truth in GOLDEN.values()}) == len(SCENARIOS)
 
 
 if __name__ == "__main__":
     for scenario in SCENARIOS:
-        n, a, k = fly(scenario)
-        print(f'    "{scenario.name}": ("{n}", "{a}"),  # {k} packets', file=sys.stdout)
+        n, a, k, truth = fly(scenario)
+        values = ", ".join(f"{v:.12g}" for v in truth)
+        print(f'    "{scenario.name}": ("{n}", "{a}", ({values})),  # {k} packets', file=sys.stdout)
