@@ -551,12 +551,21 @@ class AtEncoder:
 _NAME_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 
 
+def _clip(token: str, limit: int = 40) -> str:
+    """``repr`` of at most ``limit`` characters of a token: errors never copy a whole datagram."""
+    return repr(token[:limit]) + ("..." if len(token) > limit else "")
+
+
 def _parse_int(token: str, text: str, low: int = INT32_MIN, high: int = UINT32_MAX) -> int:
     t = token.strip(" \t")
     digits = t[1:] if t[:1] in ("-", "+") else t
     # int() alone would also take "1_0", " 5" or non-ASCII digits; the wire has only [0-9].
     if not (digits.isascii() and digits.isdigit()):
-        raise AtDecodeError(f"expected an integer, got {token!r}", text)
+        raise AtDecodeError(f"expected an integer, got {_clip(token)}", text)
+    # A 32-bit value has at most 10 significant digits: refuse longer ones before int(), which
+    # raises past Python's digit limit (4300) and is quadratic below it.
+    if len(digits.lstrip("0")) > 10:
+        raise AtDecodeError(f"integer of {len(digits)} digits out of range [{low}, {high}]", text)
     value = int(t)
     if not low <= value <= high:
         raise AtDecodeError(f"integer {value} out of range [{low}, {high}]", text)
@@ -569,7 +578,7 @@ def _parse_float(token: str, text: str) -> float:
 
 def _parse_str(token: str, text: str) -> str:
     if len(token) < 2 or token[0] != '"' or token[-1] != '"':
-        raise AtDecodeError(f"expected a quoted string, got {token!r}", text)
+        raise AtDecodeError(f"expected a quoted string, got {_clip(token)}", text)
     return token[1:-1]
 
 
@@ -703,8 +712,8 @@ def decode_command(text: str) -> SequencedCommand:
     if eq < 0:
         raise AtDecodeError("missing '=' and sequence number", text)
     name = t[3:eq]
-    if not name or not _NAME_CHARS.issuperset(name):
-        raise AtDecodeError(f"bad command name {name!r}", text)
+    if not name or len(name) > 16 or not _NAME_CHARS.issuperset(name):
+        raise AtDecodeError(f"bad command name {_clip(name)}", text)
     args = _split_args(t[eq + 1 :], text)
     if len(args) > 1 and args[-1] == "":
         args.pop()  # a trailing comma (cvdrone's `AT*FTRIM=5,`)
@@ -765,4 +774,8 @@ def decode_datagram(data: bytes) -> AtDatagram:
                 unknown.append(exc.name)
             except AtDecodeError as exc:
                 errors.append(exc)
+            except (ValueError, TypeError, ArithmeticError, RecursionError) as exc:
+                # The promise is "never raises": a defect in one command's decoder must cost that
+                # command, not the emulator (the fuzz suite hunts these down).
+                errors.append(AtDecodeError(f"undecodable ({type(exc).__name__})", piece))
     return AtDatagram(tuple(commands), tuple(errors), tuple(unknown))

@@ -78,6 +78,7 @@ class ConfigKey:
 
 # --- value text ------------------------------------------------------------------------------
 
+_F32_MAX = 3.4028234663852886e38
 _INT_RE = re.compile(r"[+-]?(?:0[xX][0-9a-fA-F]+|[0-9]+)")
 _FLOAT_RE = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
@@ -85,11 +86,17 @@ _FLOAT_RE = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 def _parse_float_text(text: str) -> float:
     t = text.strip()
     if not _FLOAT_RE.fullmatch(t):
-        raise ConfigTextError(f"expected a decimal number, got {text!r}")
+        raise ConfigTextError(f"expected a decimal number, got {_clip(text)}")
     value = float(t)
-    if not math.isfinite(value):
-        raise ConfigTextError(f"number out of range: {text!r}")
+    # The drone stores float32: beyond its range the value cannot be held (nor printed back).
+    if not (math.isfinite(value) and abs(value) <= _F32_MAX):
+        raise ConfigTextError(f"number out of range: {_clip(text)}")
     return value
+
+
+def _clip(text: str, limit: int = 40) -> str:
+    """``repr`` of at most ``limit`` characters: an error never copies an unbounded value."""
+    return repr(text[:limit]) + ("..." if len(text) > limit else "")
 
 
 def parse_text(type_: ConfigType, text: str) -> ConfigValue:
@@ -103,18 +110,27 @@ def parse_text(type_: ConfigType, text: str) -> ConfigValue:
             return True
         if upper == "FALSE":
             return False
-        raise ConfigTextError(f"expected TRUE or FALSE, got {text!r}")
+        raise ConfigTextError(f"expected TRUE or FALSE, got {_clip(text)}")
     if type_ == "int":
         if not _INT_RE.fullmatch(t):
-            raise ConfigTextError(f"expected an integer, got {text!r}")
-        return int(t, 0) if "x" in t.lower() else int(t, 10)
+            raise ConfigTextError(f"expected an integer, got {_clip(text)}")
+        # The drone stores ints in 32 bits: a longer text is out of range, refused before int()
+        # (which raises past 4300 digits and is quadratic below).
+        body = t.lstrip("+-")
+        body = body[2:] if body[:2].lower() == "0x" else body
+        if len(body.lstrip("0")) > 10:
+            raise ConfigTextError(f"integer out of the 32-bit range, got {_clip(text)}")
+        number = int(t, 0) if "x" in t.lower() else int(t, 10)
+        if not -(2**31) <= number <= 2**32 - 1:
+            raise ConfigTextError(f"integer out of the 32-bit range, got {_clip(text)}")
+        return number
     if type_ == "float":
         return _parse_float_text(t)
     if type_ == "vector":
         inner = t[1:-1] if t.startswith("{") and t.endswith("}") else t
         parts = inner.split()
         if not parts:
-            raise ConfigTextError(f"expected a vector '{{ a b c }}', got {text!r}")
+            raise ConfigTextError(f"expected a vector '{{ a b c }}', got {_clip(text)}")
         return tuple(_parse_float_text(p) for p in parts)
     raise ConfigTextError(f"unknown config type {type_!r}")
 

@@ -15,7 +15,9 @@ class AtDecodeError(ProtocolError):
     """An AT command text that cannot be read; ``text`` holds the offending command."""
 
     def __init__(self, message: str, text: str = "") -> None:
-        super().__init__(f"{message}: {text!r}" if text else message)
+        # Bounded: a 64 kB datagram must not be copied into every error (and every log line).
+        shown = repr(text[:120]) + ("..." if len(text) > 120 else "")
+        super().__init__(f"{message}: {shown}" if text else message)
         self.text = text
 
 

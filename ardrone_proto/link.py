@@ -240,6 +240,32 @@ class BadNavdata(LinkEvent):
     error: NavdataError
 
 
+# Beyond these no AR.Drone flies: the demo option's angles are within a turn or two, its speeds
+# within tens of m/s, its altitude within the int32 millimetres of the wire.
+_DEMO_MAX_ANGLE_RAD = 4.0 * math.pi
+_DEMO_MAX_SPEED_MPS = 100.0
+_DEMO_MAX_ALTITUDE_M = 10_000.0
+
+
+def implausible_demo(nav: Navdata) -> str | None:
+    """Why the demo option of ``nav`` cannot be a measurement (non-finite or absurd), or None."""
+    demo = nav.demo
+    if demo is None:
+        return None
+    for name, value, limit in (
+        ("theta", demo.theta_rad, _DEMO_MAX_ANGLE_RAD),
+        ("phi", demo.phi_rad, _DEMO_MAX_ANGLE_RAD),
+        ("psi", demo.psi_rad, _DEMO_MAX_ANGLE_RAD),
+        ("vx", demo.vx_mps, _DEMO_MAX_SPEED_MPS),
+        ("vy", demo.vy_mps, _DEMO_MAX_SPEED_MPS),
+        ("vz", demo.vz_mps, _DEMO_MAX_SPEED_MPS),
+        ("altitude", demo.altitude_m, _DEMO_MAX_ALTITUDE_M),
+    ):
+        if not (math.isfinite(value) and abs(value) <= limit):
+            return f"implausible demo {name}: {value!r}"
+    return None
+
+
 @dataclass(frozen=True)
 class DroppedNavdata(LinkEvent):
     reason: str
@@ -387,6 +413,12 @@ class DroneLink:
         except NavdataError as exc:
             self._c["navdata_bad"] += 1
             self._events.append(BadNavdata(exc))
+            return self._drain()
+        implausible = implausible_demo(nav)
+        if implausible is not None:
+            # Checksummed but absurd (NaN angle, 1e30 m/s): bad input, never a measurement.
+            self._c["navdata_bad"] += 1
+            self._events.append(BadNavdata(NavdataError(implausible)))
             return self._drain()
 
         silent = self._last_rx is None or now - self._last_rx > cfg.navdata_seq_reset_after_s

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 import socket
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -230,6 +230,12 @@ class NatNetReceiver:
             self.counters.ignored += 1
             return None
         self.last_frame_number = frame.frame_number
+        if body.tracking_valid and not plausible_sample(
+            (body.x, body.y, body.z), (body.qx, body.qy, body.qz, body.qw), self.config.units
+        ):
+            # A "valid" NaN or absurd coordinate is bad input, not a measurement (issue 18).
+            self.counters.bad += 1
+            return None
         if not body.tracking_valid:
             self.counters.invalid += 1
         self.counters.poses += 1
@@ -241,6 +247,22 @@ class NatNetReceiver:
             body.tracking_valid,
             frame.timestamp_s,
         )
+
+
+# No motion-capture volume is 10 km across: a coordinate past this is a corrupt or hostile frame.
+MAX_COORDINATE_M = 10_000.0
+
+
+def plausible_sample(position: Sequence[float], quaternion: Sequence[float], units: str) -> bool:
+    """A streamed pose the estimator may see: finite, within ``MAX_COORDINATE_M`` of the origin,
+    and a quaternion of about unit norm (Motive streams unit quaternions)."""
+    scale = 1e-3 if units == "mm" else 1.0
+    if not all(math.isfinite(v) and abs(v * scale) <= MAX_COORDINATE_M for v in position):
+        return False
+    if not all(math.isfinite(v) for v in quaternion):
+        return False
+    norm2 = sum(v * v for v in quaternion)
+    return 0.25 <= norm2 <= 4.0
 
 
 def _floats(value: object, n: int) -> tuple[float, ...] | None:
@@ -305,7 +327,7 @@ class JsonUdpReceiver:
             return None
         p = _floats(body.get("p"), 3)
         q = _floats(body.get("q"), 4)
-        if valid and (p is None or q is None):
+        if valid and (p is None or q is None or not plausible_sample(p, q, self.config.units)):
             self.counters.bad += 1
             return None
         if not valid:

@@ -197,11 +197,16 @@ class ConfigStore:
         return spec.writable_in_custom if custom_active else spec.writable_in_default
 
     def set(self, key: str, text: str) -> bool:
-        """Store a value; ``False`` if the text is not a valid value of the key."""
+        """Store a value; ``False`` if the text is not a valid value of the key or out of the
+        range the firmware accepts for it (``CONFIG_RANGES``)."""
         try:
-            self._values[key] = self._canonical(key, text)
-        except (ConfigTextError, ValueError):
+            canonical = self._canonical(key, text)
+            bounds = CONFIG_RANGES.get(key)
+            if bounds is not None and not bounds[0] <= float(cfgtext.parse_value(key, canonical)) <= bounds[1]:
+                return False
+        except (ConfigTextError, ValueError, TypeError):
             return False
+        self._values[key] = canonical
         self.version += 1
         return True
 
@@ -224,6 +229,25 @@ class ConfigStore:
                 sessions=entries(session, "custom:session_desc"),
             )
         )
+
+
+# The ranges the firmware accepts (reference section 6, "range" column); a CONFIG outside them is
+# ignored like an unparsable one, so a hostile client cannot store an absurd limit.
+_LIMIT_RANGES: dict[str, tuple[float, float]] = {
+    "euler_angle_max": (0.0, 0.52),
+    "control_vz_max": (200.0, 2000.0),
+    "control_yaw": (0.7, 6.11),
+}
+CONFIG_RANGES: dict[str, tuple[float, float]] = {
+    # 2.0 firmware: "any value", 100000 is about unlimited; negative or past 100 km is absurd.
+    "control:altitude_max": (0.0, 100_000.0),
+    "control:altitude_min": (0.0, 100_000.0),
+    **{
+        f"control:{variant}{name}": bounds
+        for name, bounds in _LIMIT_RANGES.items()
+        for variant in ("", "indoor_", "outdoor_")
+    },
+}
 
 
 class Firmware:
