@@ -44,6 +44,9 @@ DEFAULT_DESIGN_MODEL = "paper_fig6"
 
 Point = tuple[float, float]
 
+_STOP_S = 2.0  # what one checkpoint may cost on top of the cruise (brake, settle, turn)
+_MIN_TIMEOUT_S = 240.0
+
 
 def _positive(name: str, value: float) -> None:
     if not value > 0.0:
@@ -81,6 +84,9 @@ class Mission:
     drone: VehicleLimits = dataclasses.field(default_factory=VehicleLimits)
     safety: SafetyConfig = dataclasses.field(default_factory=SafetyConfig)
     mocap: MocapConfig = dataclasses.field(default_factory=MocapConfig)
+    # Seconds the MISSION phase may last before the runner lands; None: derived from the route
+    # (``mission_timeout_s``).
+    timeout_s: float | None = None
     kind: Literal["mission"] = "mission"
     # Where the file was read from (for resolving relative paths); not a YAML key.
     source: Path | None = dataclasses.field(default=None, compare=False, init=False)
@@ -89,6 +95,8 @@ class Mission:
         if not self.name:
             raise ValueError("name: got '', expected a non-empty string")
         _positive("checkpoint_radius_m", self.checkpoint_radius_m)
+        if self.timeout_s is not None and not (math.isfinite(self.timeout_s) and self.timeout_s > 0.0):
+            raise ValueError(f"timeout_s: got {self.timeout_s!r}, expected a positive number of seconds")
         _positive("altitude_m", self.altitude_m)
         if len(self.checkpoints) < 2:
             raise ValueError(
@@ -132,6 +140,20 @@ class Mission:
     @property
     def path_length_m(self) -> float:
         return sum(math.dist(a, b) for a, b in zip(self.checkpoints, self.checkpoints[1:], strict=False))
+
+    @property
+    def mission_timeout_s(self) -> float:
+        """``timeout_s``, or the route at a slow planned speed with a margin.
+
+        The planned speed is the slower of the two box limits (the route's lowest cruise), each
+        checkpoint costs a stop (``_STOP_S``), and the total is tripled for headroom (gusts,
+        holds, re-tries of a checkpoint); never below the old fixed 240 s.
+        """
+        if self.timeout_s is not None:
+            return self.timeout_s
+        speed = min(self.limits.vx_max_mps, self.limits.vy_max_mps)
+        nominal = self.path_length_m / speed + _STOP_S * (len(self.checkpoints) - 1)
+        return max(_MIN_TIMEOUT_S, 3.0 * nominal + 30.0)
 
     def controller_path(self) -> Path:
         return resolve_controller_path(self.controller, base=self._base())

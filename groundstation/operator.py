@@ -40,7 +40,9 @@ _TermAttrs = list[Any]
 
 def describe_request(requests: int) -> str:
     """What the ``requests``-th operator request does, for the message shown to the operator."""
-    return "landing now" if requests <= 1 else "cutting the motors"
+    # A request, not a claim: the runner says on the next lines what went out and whether the
+    # link could deliver it (the link may be lost).
+    return "landing requested" if requests <= 1 else "motor cut requested"
 
 
 def _announce(out: IO[str] | None, source: str, requests: int) -> None:

@@ -46,6 +46,7 @@ from ardrone_proto.navdata import Navdata
 from groundstation.backends import Backend
 from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
 from groundstation.control.fsm import FsmState
+from groundstation.crashonly import GuardedSink, recover
 from groundstation.estimation import Estimator, StateEstimate
 from groundstation.metrics import RouteIndexAccumulator
 from groundstation.mission import Mission
@@ -70,7 +71,10 @@ class RunnerOptions:
     preflight_timeout_s: float = 10.0
     takeoff_timeout_s: float = 15.0
     landing_timeout_s: float = 20.0
-    mission_timeout_s: float = 240.0
+    mission_timeout_s: float | None = None  # None: the mission's (Mission.mission_timeout_s)
+    # With navdata lost this long and the landing not confirmed, the flight ends (exit 1): the
+    # drone is on its own watchdog and nothing sent reaches it (docs/safety.md).
+    link_lost_end_s: float = 30.0
     altitude_kp_per_s: float = 1.2  # climb-rate command per metre of altitude error
     progress_period_s: float = 1.0
     navdata_mode: Literal["demo", "full"] = "demo"  # 15 Hz demo, or 200 Hz full (options below)
@@ -135,7 +139,8 @@ class FlightRunner:
         self.profile = profile
         self.design_model = design_model
         self.backend = backend
-        self.log = log
+        # Crash-only (groundstation/crashonly.py): a failing sink is named as such in the report.
+        self.log: RecordSink | None = GuardedSink(log) if log is not None else None
         self.options = options if options is not None else RunnerOptions()
         self.progress = progress
         self.operator = operator if operator is not None else OperatorInput()
@@ -156,6 +161,9 @@ class FlightRunner:
         self.mission_start_s: float | None = None
         self.mission_end_s: float | None = None
         self.failsafe: dict[str, Any] | None = None
+        self.failsafe_actions: list[dict[str, Any]] = []  # every failsafe action, in order
+        self.crash: dict[str, Any] | None = None  # set when a stage of the tick raised
+        self._stage = "start"  # the stage of the tick running now, named if it raises
         self.events: list[dict[str, Any]] = []
         self.stats = _Stats()
         self._pose: Pose | None = None
@@ -167,7 +175,7 @@ class FlightRunner:
         self._fsm_state: FsmState | None = None
         self._next_progress = 0.0
         self._operator_seen = 0
-        self._emergency_sent = False
+        self.emergency_sent = False
         self._config_failures: list[str] = []
         self._logged_pcmd: Pcmd | None = None
 
@@ -216,29 +224,47 @@ class FlightRunner:
         period = self.profile.control_period_s
         next_control = now
         while self.phase is not Phase.DONE:
-            deadline = min(link.get_timer(), next_control)
-            received = backend.wait(deadline)
-            now = clock.now()
-            for data, source in received.navdata:
-                self._on_events(link.receive_navdata(data, source, now), now)
-            for pose in received.poses:
-                self._on_pose(pose, now)
-            if now >= link.get_timer():
-                self._on_events(link.handle_timer(now), now)
-            if now >= next_control:
-                self._control_tick(now)
-                next_control += period
-                if next_control <= now:  # fell behind (a slow machine): no burst of ticks
-                    next_control = now + period
-            for channel, data in link.datagrams_to_send(now):
-                backend.send(channel, data, now)
-                if channel == "at":
-                    self.stats.at_datagrams += 1
-                    if self.log is not None:
-                        self.log.log("/commands", now, {"raw": data.decode("ascii", "replace")})
-            if self.on_tick is not None:
-                self.on_tick(self, now)
+            try:
+                next_control = self._tick(now, next_control, period)
+                now = clock.now()
+            except Exception as exc:  # crash-only: any defect lands the drone and is reported
+                recover(self, clock.now(), exc, self._stage)
+                break
         return self.report(clock.now())
+
+    def _tick(self, now: float, next_control: float, period: float) -> float:
+        backend, link = self.backend, self.link
+        assert link is not None
+        self._stage = "backend"
+        received = backend.wait(min(link.get_timer(), next_control))
+        now = backend.clock.now()
+        for data, source in received.navdata:
+            self._stage = "link"
+            self._on_events(link.receive_navdata(data, source, now), now)
+        self._stage = "mocap"
+        for pose in received.poses:
+            self._on_pose(pose, now)
+        if now >= link.get_timer():
+            self._stage = "link"
+            self._on_events(link.handle_timer(now), now)
+        if now >= next_control:
+            self._stage = "control tick"
+            self._control_tick(now)
+            next_control += period
+            if next_control <= now:  # fell behind (a slow machine): no burst of ticks
+                next_control = now + period
+        self._stage = "link"
+        for channel, data in link.datagrams_to_send(now):
+            self._stage = "backend"
+            backend.send(channel, data, now)
+            if channel == "at":
+                self.stats.at_datagrams += 1
+                if self.log is not None:
+                    self.log.log("/commands", now, {"raw": data.decode("ascii", "replace")})
+        if self.on_tick is not None:
+            self._stage = "operator input"
+            self.on_tick(self, now)
+        return next_control
 
     # --- inputs ---------------------------------------------------------------------------------
 
@@ -285,7 +311,7 @@ class FlightRunner:
         self._pose_fresh = True
         if self.log is not None:
             self.log.log("/mocap", now, dataclasses.asdict(pose))
-        if self.phase is Phase.MISSION and pose.valid:
+        if self.phase is Phase.MISSION and pose.valid and math.isfinite(pose.x_m) and math.isfinite(pose.y_m):
             self._competition_sample(now, pose.x_m, pose.y_m)
 
     def _competition_sample(self, now: float, x: float, y: float) -> None:
@@ -368,6 +394,7 @@ class FlightRunner:
             if self.operator.requests:
                 self._abort(now, "operator", "operator stop before take-off")
                 return
+            self._stage = "supervisor"
             allowed, reason = self.supervisor.takeoff_allowed(now, health)
             if allowed:
                 link.ftrim()
@@ -380,7 +407,10 @@ class FlightRunner:
 
         if self.phase is Phase.DONE:
             return
+        if self._link_lost_too_long(now):
+            return
 
+        self._stage = "supervisor"
         decision = self.supervisor.update(now, health)
         # Every fresh valid pose goes to the filter, even one the supervisor found implausible: the
         # filter's own innovation gate rejects outliers and re-acquires after a run of rejections.
@@ -414,6 +444,22 @@ class FlightRunner:
                 self._set_phase(Phase.DONE, now, "landing not confirmed")
         self._progress(now)
 
+    def _link_lost_too_long(self, now: float) -> bool:
+        """End the flight once navdata has been lost ``link_lost_end_s`` with the landing
+        unconfirmed: what is sent no longer reaches the drone, which is on its own watchdog."""
+        link = self.link
+        last = link.last_navdata_time if link is not None else None
+        if last is None or now - last <= self.options.link_lost_end_s:
+            return False
+        why = (
+            f"navdata lost for {now - last:.1f} s (> {self.options.link_lost_end_s:g} s), landing not "
+            "confirmed: the drone is on its own watchdog (hover, then land on a low battery)"
+        )
+        self.record_failsafe(now, "LINK_LOST_END", [why])
+        self._event(now, "safety", "LINK_LOST_END", why)
+        self._set_phase(Phase.DONE, now, "link lost, landing unconfirmed")
+        return True
+
     def _update_estimate(self, now: float) -> None:
         estimator = self.estimator
         if estimator is None:
@@ -431,6 +477,7 @@ class FlightRunner:
         pitch, roll = (
             (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
         )
+        self._stage = "estimator"
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
@@ -462,9 +509,13 @@ class FlightRunner:
             link.land()
             self._set_phase(Phase.LANDING, now, "mission complete")
             return
-        if now - (self.mission_start_s or now) > self.options.mission_timeout_s:
+        timeout = self.options.mission_timeout_s
+        if timeout is None:
+            timeout = self.mission.mission_timeout_s
+        if now - (self.mission_start_s or now) > timeout:
             self._abort(now, "mission", "mission timeout", land=True)
             return
+        self._stage = "controller"
         out = controller.step(now, est, self._yaw())
         self._last_output = out
         if not self.targets and controller.done:
@@ -522,8 +573,8 @@ class FlightRunner:
         action = decision.action
         if action is not self._last_action:
             self._event(now, "safety", action.name, "; ".join(decision.reasons) or "recovered")
-            if action > Action.HOLD and self.failsafe is None:
-                self.failsafe = {"time_s": now, "action": action.name, "reasons": list(decision.reasons)}
+            if action > Action.HOLD:
+                self.record_failsafe(now, action.name, list(decision.reasons))
             self._last_action = action
         if action is Action.HOLD:
             self._set_pcmd(now, Pcmd.hover())
@@ -533,15 +584,14 @@ class FlightRunner:
                 link.land()
                 self._set_phase(Phase.LANDING, now, "failsafe: " + "; ".join(decision.reasons))
         elif action is Action.EMERGENCY_STOP:
-            if not self._emergency_sent:
+            if not self.emergency_sent:
                 link.emergency_stop()
-                self._emergency_sent = True
+                self.emergency_sent = True
             if self.phase is not Phase.LANDING:
                 self._set_phase(Phase.LANDING, now, "emergency stop: " + "; ".join(decision.reasons))
 
     def _abort(self, now: float, where: str, reason: str, *, land: bool = False) -> None:
-        if self.failsafe is None:
-            self.failsafe = {"time_s": now, "action": "ABORT", "reasons": [f"{where}: {reason}"]}
+        self.record_failsafe(now, "ABORT", [f"{where}: {reason}"])
         self._event(now, where, "abort", reason)
         link = self.link
         if land and link is not None:
@@ -553,6 +603,26 @@ class FlightRunner:
 
     # --- output -----------------------------------------------------------------------------------
 
+    def record_failsafe(self, now: float, action: str, reasons: list[str]) -> None:
+        """Append to ``failsafe_actions``; ``failsafe`` keeps the first (the report's old key)."""
+        entry: dict[str, Any] = {"time_s": now, "action": action, "reasons": reasons}
+        link = self.link
+        last = link.last_navdata_time if link is not None else None
+        entry["link_up"] = last is not None and now - last <= self.mission.safety.navdata_lost_s
+        if not entry["link_up"] and last is not None and action not in ("LINK_LOST_END", "CRASH"):
+            # Say what the wire can and cannot do: queued and sent, but nothing confirms it.
+            ago = "never" if last is None else f"{now - last:.1f} s ago"
+            self._event(
+                now, "safety", "unconfirmed", f"{action} sent with the link lost (last navdata {ago}): "
+                "the drone may not receive it"
+            )
+        self.failsafe_actions.append(entry)
+        if self.failsafe is None:
+            self.failsafe = entry
+
+    def event(self, now: float, source: str, kind: str, detail: str) -> None:
+        self._event(now, source, kind, detail)
+
     def _event(self, now: float, source: str, kind: str, detail: str) -> None:
         record = {"time_s": round(now, 4), "source": source, "kind": kind, "detail": detail}
         self.events.append(record)
@@ -560,6 +630,7 @@ class FlightRunner:
             self.log.log("/events", now, record)
         if self.progress is not None and source in (
             "safety",
+            "crash",
             "phase",
             "mission",
             "link",
@@ -611,6 +682,8 @@ class FlightRunner:
             "d_max_m": indices.d_max_m if indices else None,
             "gpp": indices.gpp if indices and completed else None,
             "failsafe": self.failsafe,
+            "failsafe_actions": self.failsafe_actions,
+            "crash": self.crash,
             "link": {
                 "navdata_received": counters.navdata_received if counters else 0,
                 "navdata_dropped": (

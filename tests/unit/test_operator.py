@@ -92,8 +92,8 @@ def test_first_key_lands_second_key_cuts(pty: tuple[int, int]) -> None:
         os.write(master, b"\n")
         assert keys.poll(11.0) == 1
         assert operator.requests == 2
-    assert "landing now" in out.getvalue()
-    assert "cutting the motors" in out.getvalue()
+    assert "landing requested" in out.getvalue()
+    assert "motor cut requested" in out.getvalue()
 
 
 def test_an_escape_sequence_is_one_press(pty: tuple[int, int]) -> None:
@@ -154,8 +154,8 @@ def test_request_land_only_and_the_messages() -> None:
     assert request_land_only(operator)
     assert not request_land_only(operator)
     assert operator.requests == 1
-    assert describe_request(1) == "landing now"
-    assert describe_request(2) == "cutting the motors"
+    assert describe_request(1) == "landing requested"
+    assert describe_request(2) == "motor cut requested"
 
 
 def test_signals_ctrl_c_escalates_term_and_hup_only_land() -> None:
