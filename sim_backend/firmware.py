@@ -202,8 +202,10 @@ class ConfigStore:
         try:
             canonical = self._canonical(key, text)
             bounds = CONFIG_RANGES.get(key)
-            if bounds is not None and not bounds[0] <= float(cfgtext.parse_value(key, canonical)) <= bounds[1]:
-                return False
+            if bounds is not None:
+                value = cfgtext.parse_value(key, canonical)
+                if not isinstance(value, int | float) or not bounds[0] <= float(value) <= bounds[1]:
+                    return False
         except (ConfigTextError, ValueError, TypeError):
             return False
         self._values[key] = canonical
