@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -19,6 +20,7 @@ from typing import Any, TypeVar
 import yaml
 
 from sim_backend.errors import SimError
+from sim_backend.safeio import InputFileError, decode_utf8, read_capped
 
 T = TypeVar("T")
 
@@ -34,20 +36,124 @@ class ConfigFileError(SimError, ValueError):
         self.detail = message
 
 
+# Limits of what a config file may be (issue 18): no shipped file is over 20 kB, nests deeper than
+# 6 levels or uses an alias; an alias bomb (~1 kB that expands to 10^9 nodes) must be refused before
+# anything walks the expanded tree.
+MAX_YAML_BYTES = 4 << 20
+MAX_YAML_DEPTH = 64
+MAX_YAML_EXPANDED_NODES = 200_000
+MAX_YAML_INT_DIGITS = 30
+
+# YAML 1.2 core schema floats that YAML 1.1 (PyYAML) reads as strings: ``1e9``, ``-2E-3``.
+_FLOAT_12 = re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
+
+
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` with duplicate keys refused, an alias-expansion budget, a depth limit,
+    bounded integers and YAML 1.2 exponent floats."""
+
+    def compose_document(self) -> Any:
+        node = super().compose_document()
+        _check_tree(node)
+        return node
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            seen: set[Any] = set()
+            for key_node, _ in node.value:
+                if isinstance(key_node, yaml.ScalarNode):
+                    key = (key_node.tag, key_node.value)
+                    if key in seen:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {_clip(key_node.value)}", key_node.start_mark
+                        )
+                    seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node: Any) -> Any:
+        digits = str(node.value).lstrip("+-").replace("_", "")
+        if len(digits) > MAX_YAML_INT_DIGITS:
+            raise yaml.constructor.ConstructorError(
+                None,
+                None,
+                f"integer of {len(digits)} digits, at most {MAX_YAML_INT_DIGITS}",
+                node.start_mark,
+            )
+        return super().construct_yaml_int(node)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_yaml_int)
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789"))
+
+
+def _check_tree(root: Any) -> None:
+    """Refuse a node graph deeper than ``MAX_YAML_DEPTH`` or whose expansion (aliases counted every
+    time they are used) exceeds ``MAX_YAML_EXPANDED_NODES``; iterative, linear in the graph."""
+    if root is None:
+        return
+    # Expanded size of each distinct node, computed children-first (post-order, no recursion).
+    size: dict[int, int] = {}
+    stack: list[tuple[Any, int, bool]] = [(root, 1, False)]
+    on_path: set[int] = set()
+    while stack:
+        node, depth, done = stack.pop()
+        if depth > MAX_YAML_DEPTH:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"nested deeper than {MAX_YAML_DEPTH} levels", node.start_mark
+            )
+        children = _children(node)
+        if done:
+            on_path.discard(id(node))
+            total = 1 + sum(size[id(c)] for c in children)
+            if total > MAX_YAML_EXPANDED_NODES:
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"aliases expand past {MAX_YAML_EXPANDED_NODES} nodes (an alias bomb?)",
+                    node.start_mark,
+                )
+            size[id(node)] = total
+            continue
+        if id(node) in size:
+            continue
+        if id(node) in on_path:
+            raise yaml.constructor.ConstructorError(None, None, "recursive alias", node.start_mark)
+        on_path.add(id(node))
+        stack.append((node, depth, True))
+        stack.extend((c, depth + 1, False) for c in children if id(c) not in size)
+
+
+def _children(node: Any) -> list[Any]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
+
+
+def _clip(text: object, limit: int = 60) -> str:
+    shown = repr(text) if len(str(text)) <= limit else repr(str(text)[:limit]) + "..."
+    return shown
+
+
 def read_yaml(path: str | Path) -> Any:
-    """Read a YAML file safely; a missing or malformed file is a :class:`ConfigFileError`."""
+    """Read a YAML file safely; a missing, oversized, non-regular, non-UTF-8 or malformed file is a
+    :class:`ConfigFileError` (one line, exit 2 in the CLI)."""
     file = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigFileError(file, "", f"cannot read file ({exc.strerror or exc})") from None
+        text = decode_utf8(read_capped(path, MAX_YAML_BYTES))
+    except InputFileError as exc:
+        raise ConfigFileError(file, "", str(exc)) from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigFileError(file, "", f"not valid YAML: {where}{problem}") from None
+        raise ConfigFileError(file, "", f"not valid YAML: {where}{str(problem)[:200]}") from None
+    except RecursionError:
+        deep = f"not valid YAML: nested deeper than {MAX_YAML_DEPTH} levels"
+        raise ConfigFileError(file, "", deep) from None
 
 
 def load_config(
@@ -157,6 +263,9 @@ def build(tp: Any, value: Any, *, file: str, path: str) -> Any:
     if tp is str:
         if not isinstance(value, str):
             raise ConfigFileError(file, path, f"got {_show(value)}, expected a string")
+        if any(ch < " " and ch not in "\t\n" for ch in value) or "\x7f" in value:
+            # A NUL or control character breaks file names and terminals alike.
+            raise ConfigFileError(file, path, f"got {_show(value)}, expected text without control characters")
         return value
     if isinstance(tp, type) and issubclass(tp, Path):
         if not isinstance(value, str):
@@ -199,7 +308,17 @@ def _join(path: str, key: object) -> str:
 
 
 def _show(value: Any) -> str:
-    text = repr(value)
+    """A short picture of ``value``; never the ``repr`` of a whole container (which may be huge)."""
+    if isinstance(value, str | bytes):
+        text = repr(value[:60])
+    elif isinstance(value, Mapping):
+        return f"a mapping of {len(value)} keys"
+    elif isinstance(value, list | tuple):
+        return f"a list of {len(value)} items"
+    elif isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return "an integer of over 60 digits"
+    else:
+        text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
 
