@@ -136,14 +136,19 @@ def _clip(text: object, limit: int = 60) -> str:
     return shown
 
 
+def read_yaml_text(path: str | Path) -> str:
+    """The text of a config file: a regular file of at most ``MAX_YAML_BYTES``, in UTF-8."""
+    try:
+        return decode_utf8(read_capped(path, MAX_YAML_BYTES))
+    except InputFileError as exc:
+        raise ConfigFileError(str(path), "", str(exc)) from None
+
+
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file safely; a missing, oversized, non-regular, non-UTF-8 or malformed file is a
     :class:`ConfigFileError` (one line, exit 2 in the CLI)."""
     file = str(path)
-    try:
-        text = decode_utf8(read_capped(path, MAX_YAML_BYTES))
-    except InputFileError as exc:
-        raise ConfigFileError(file, "", str(exc)) from None
+    text = read_yaml_text(path)
     try:
         return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
     except yaml.YAMLError as exc:

@@ -26,6 +26,7 @@ from ardrone_proto.navdata import MAX_NAVDATA_BYTES, decode_navdata, navdata_to_
 from ardrone_proto.pave import PaveReassembler
 from groundstation.errors import UserError
 from groundstation.pcap import PcapError, capture_format, read_udp_datagrams
+from sim_backend.safeio import InputFileError, read_capped
 
 KINDS = ("navdata", "pave")
 _PAVE_CHUNK = 65536  # fed in TCP-sized pieces, as a socket would deliver them
@@ -49,15 +50,19 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
+# A capture is read whole: cap it so /dev/zero or a huge file is a one-line error, not a MemoryError.
+MAX_INPUT_BYTES = 256 << 20
+
+
 def _read(path: Path) -> bytes:
+    if not path.exists():
+        raise UserError(f"{path}: no such file")
+    if path.is_dir():
+        raise UserError(f"{path}: is a directory")
     try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise UserError(f"{path}: is a directory") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        return read_capped(path, MAX_INPUT_BYTES)
+    except InputFileError as exc:
+        raise UserError(f"{path}: {exc}") from None
 
 
 def _emit(obj: dict[str, object]) -> None:

@@ -23,8 +23,9 @@ from groundstation.flightlog import FlightLogWriter
 from groundstation.identify import load_step_experiment
 from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
 from groundstation.operator import KeyStop, operator_signals
+from groundstation.pathnames import safe_file_name
 from groundstation.runner import FlightRunner, MissionController, OperatorInput, RunnerOptions, write_report
-from sim_backend.configfile import load_config, read_yaml
+from sim_backend.configfile import load_config, read_yaml, read_yaml_text
 from sim_backend.faults import FaultConfig
 from sim_backend.models.physical import load_physical_params
 from sim_backend.models.simplified import SimplifiedParams, load_simplified_params
@@ -89,7 +90,7 @@ def register(subparsers: Any) -> None:
 def default_log_path(mission: Mission) -> Path:
     """Every flight is logged: ``out/flights/<mission>-<UTC time>.mcap`` unless told otherwise."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
-    return Path("out") / "flights" / f"{mission.name}-{stamp}.mcap"
+    return Path("out") / "flights" / f"{safe_file_name(mission.name)}-{stamp}.mcap"
 
 
 def load_profile(path_or_name: str | Path) -> ControllerProfile:
@@ -158,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
     )
     operator = OperatorInput()
-    mission_text = Path(args.mission).read_text(encoding="utf-8")
+    mission_text = str(read_yaml_text(args.mission))
     progress = None if args.quiet else sys.stderr
     log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
     log = None

@@ -15,9 +15,12 @@ decoders have hypothesis invariants in ``tests/unit``). Added:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -289,7 +292,30 @@ def _first_of(key: str, inner: str, value: Any) -> Mutation:
 
 
 # (kind, case) -> (mutation or raw text, key path expected in the message, words of what was expected)
-CASES: dict[str, tuple[str, Mutation | str, str, str]] = {
+def _alias_bomb() -> str:
+    """~1 kB that expands to 9^9 list items: 9 levels of ``&a [*a x9]`` (issue 18)."""
+    lines = ["version: 1", "l0: &l0 [1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    lines += [f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 9)}]" for i in range(1, 10)]
+    return "\n".join(lines) + "\n"
+
+
+_LATIN1 = "version: 1\nname: caf\u00e9\n".encode("latin-1")
+_UTF16 = "version: 1\nname: x\n".encode("utf-16")
+_BINARY = random.Random(18).randbytes(4096)
+
+CASES: dict[str, tuple[str, Mutation | str | bytes, str, str]] = {
+    # Issue 18: hostile files, each a one-line exit 2 in bounded time and memory.
+    "mission-alias-bomb": ("mission", _alias_bomb(), "", "alias"),
+    "mission-deep-nesting": ("mission", "version: 1\nname: " + "[" * 100_000 + "\n", "", "nested"),
+    "mission-5000-digit-integer": ("mission", "version: 1\naltitude_m: " + "9" * 5000 + "\n", "", "digits"),
+    "mission-nul-in-name": ("mission", _set("name", value="a\0b"), "name", "control characters"),
+    "mission-duplicate-section": ("mission", "version: 1\nsafety: {}\nsafety: {}\n", "", "duplicate key"),
+    "mission-latin-1": ("mission", _LATIN1, "", "UTF-8"),
+    "mission-utf-16": ("mission", _UTF16, "", "UTF-16"),
+    "mission-binary": ("mission", _BINARY, "", "UTF-8"),
+    "mission-over-4-mb": ("mission", "version: 1\n#" + "x" * (5 << 20) + "\n", "", "4 MB limit"),
+    "model-5000-digit-integer": ("model", "version: 1\nx: " + "1" * 5000 + "\n", "", "digits"),
+    "model-alias-bomb": ("model", _alias_bomb(), "", "alias"),
     "mission-bad-yaml": ("mission", "version: 1\nname: [unclosed\n", "", "YAML"),
     "mission-empty": ("mission", "", "", "mapping"),
     "mission-top-level-list": ("mission", "- 1\n- 2\n", "", "mapping"),
@@ -350,6 +376,9 @@ _GOOD = {"mission": MISSION_FILE, "model": MODEL_FILE, "drone": DRONE_FILE}
 def _write_case(tmp_path: Path, name: str) -> Path:
     kind, mutation, _, _ = CASES[name]
     path = tmp_path / f"{name}.yaml"
+    if isinstance(mutation, bytes):
+        path.write_bytes(mutation)
+        return path
     if isinstance(mutation, str):
         path.write_text(mutation, encoding="utf-8")
         return path
@@ -446,3 +475,92 @@ def test_fly_rejects_bad_fault_options_in_one_line(
         assert code == 2, err
         assert "Traceback" not in err
         assert len(err.strip().splitlines()) == 1 and option in err
+
+
+# --- hostile inputs in a subprocess: bounded time and memory --------------------------------------
+
+_RLIMIT_AS_BYTES = 3 << 30  # the interpreter with numpy and scipy maps ~1 GB; an alias bomb grows past
+
+
+def _run_limited(argv: list[str], timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """``python -m groundstation.cli ARGV`` with an address-space limit and a timeout (killed on it)."""
+    code = (
+        "import resource, sys\n"
+        f"resource.setrlimit(resource.RLIMIT_AS, ({_RLIMIT_AS_BYTES}, {_RLIMIT_AS_BYTES}))\n"
+        "from groundstation import cli\n"
+        "sys.exit(cli.main(sys.argv[1:]))\n"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", code, *argv],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,  # subprocess.run kills the child when this expires
+        stdin=subprocess.DEVNULL,
+    )
+
+
+_DEVICE_ARGV: dict[str, list[str]] = {
+    "validate-dev-zero": ["validate", "/dev/zero"],
+    "validate-dev-urandom": ["validate", "/dev/urandom"],
+    "fly-mission-dev-zero": ["fly", "/dev/zero", "--backend", "lockstep", "--quiet", "--no-keys", "--no-log"],
+    "fly-model-file-dev-zero": [
+        "fly",
+        str(MISSION_FILE),
+        "--backend",
+        "lockstep",
+        "--quiet",
+        "--no-keys",
+        "--no-log",
+        "--model-file",
+        "/dev/zero",
+    ],
+    "emulate-model-file-dev-zero": ["emulate", "--model-file", "/dev/zero"],
+    "decode-dev-zero": ["decode", "/dev/zero"],
+    "decode-dev-urandom": ["decode", "/dev/urandom"],
+}
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero and /dev/urandom")
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("name", sorted(_DEVICE_ARGV))
+def test_device_files_are_refused_in_one_line(name: str) -> None:
+    result = _run_limited(_DEVICE_ARGV[name])
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "/dev/" in lines[0] and "regular file" in lines[0], lines[0]
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize(
+    "name", ["mission-alias-bomb", "mission-deep-nesting", "mission-5000-digit-integer", "mission-over-4-mb"]
+)
+@pytest.mark.parametrize("command", ["validate", "fly"])
+def test_hostile_files_in_a_memory_limited_subprocess(tmp_path: Path, name: str, command: str) -> None:
+    bad = _write_case(tmp_path, name)
+    argv = ["validate", str(bad)] if command == "validate" else _fly_argv(tmp_path, "mission", bad)
+    result = _run_limited(argv)
+    assert result.returncode == 2, (result.stdout, result.stderr[-2000:])
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr[-2000:]
+    assert str(bad) in result.stderr
+
+
+def test_yaml_1_2_exponent_floats_are_numbers(tmp_path: Path) -> None:
+    data = _yaml(MISSION_FILE)
+    data["checkpoint_radius_m"] = "RADIUS"
+    text = yaml.safe_dump(data, sort_keys=False).replace("RADIUS", "1e-1")  # YAML 1.1 reads a string
+    path = tmp_path / "exp.yaml"
+    path.write_text(text, encoding="utf-8")
+    assert load_mission(path).checkpoint_radius_m == pytest.approx(0.1)
+
+
+def test_mission_name_cannot_move_the_default_flight_log() -> None:
+    from groundstation.commands.fly import default_log_path
+
+    mission = dataclasses.replace(load_mission(MISSION_FILE), name="../../../../tmp/x")
+    path = default_log_path(mission)
+    assert path.parent == Path("out") / "flights"
+    assert ".." not in path.name and "/" not in path.name
