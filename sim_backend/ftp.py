@@ -34,6 +34,7 @@ __all__ = [
 FIRMWARE_VERSION = "2.4.8"
 DEFAULT_FILES: Mapping[str, bytes] = {"version.txt": (FIRMWARE_VERSION + "\n").encode()}
 _MAX_LINE = 1024  # longer control lines are refused (a client never sends one)
+MAX_PENDING_BYTES = 64 * 1024  # unprocessed control input held at most (commands after a RETR)
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,12 @@ class FtpSession:
         if self.closed:
             return []
         self._buffer += data
+        if len(self._buffer) > MAX_PENDING_BYTES:
+            # Commands piled up (during a RETR that never gets a data connection, or a flood):
+            # the session ends rather than buffering without limit (issue 18).
+            self._buffer.clear()
+            self.closed = True
+            return [Reply(_line(421, "Too much pending input, closing")), Close()]
         return self._process()
 
     def _process(self) -> list[FtpAction]:

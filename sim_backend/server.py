@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
+import logging
 import math
 import selectors
 import socket
@@ -48,6 +50,15 @@ Clock = Callable[[], float]
 _MAX_UDP = 65535
 _IDLE_WAKE_S = 0.05  # how often a serve loop with nothing due checks its stop condition
 _MULTICAST_INTERFACE = "127.0.0.1"  # multicast never leaves the host
+
+# Hostile or slow clients (issue 18): nothing a client does may stall the loop or grow without limit.
+MAX_CLIENTS_PER_LISTENER = 16  # connections past this are accepted and closed at once
+CONTROL_OUT_MAX_BYTES = 256 * 1024  # TCP 5559 bytes queued per client (a dump is ~10 kB)
+FTP_OUT_MAX_BYTES = 256 * 1024  # FTP replies queued per control connection
+_ACCEPT_BACKOFF_S = 0.2  # a listener that hit EMFILE sleeps this long before accepting again
+_FD_EXHAUSTED = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
+
+logger = logging.getLogger(__name__)
 
 
 def _multicast_on_loopback(sock: socket.socket) -> None:
@@ -159,6 +170,12 @@ class EmulatorServer:
         self._mocap_cmd: socket.socket | None = None
         self._mocap_data: socket.socket | None = None
         self._ctl_clients: list[socket.socket] = []
+        self._ctl_out: dict[socket.socket, bytearray] = {}  # bounded per-client send queues
+        self._paused: dict[socket.socket, tuple[object, float]] = {}  # listeners after EMFILE
+        self.connections_refused = 0  # over MAX_CLIENTS_PER_LISTENER
+        self.clients_dropped_slow = 0  # a send queue over its bound
+        self.accept_errors = 0  # EMFILE and the like
+        self.receive_errors = 0  # datagrams the emulator raised on (a defect, logged)
         self._ports: ServerPorts | None = None
         self.record_navdata_times = record_navdata_times
         self.navdata_send_times: list[float] = []
@@ -276,6 +293,8 @@ class EmulatorServer:
         for conn in self._ctl_clients:
             conn.close()
         self._ctl_clients.clear()
+        self._ctl_out.clear()
+        self._paused.clear()
         for vc in self._video_clients.values():
             vc.sock.close()
         self._video_clients.clear()
@@ -329,7 +348,15 @@ class EmulatorServer:
         timer = self.emulator.get_timer()
         if self.video_source is not None:
             timer = min(timer, self.video_source.get_timer())
-        wait = max(0.0, min(max_wait_s, timer - self.clock()))
+        now = self.clock()
+        for listener, (data, until) in list(self._paused.items()):
+            if now >= until:
+                del self._paused[listener]
+                if listener.fileno() >= 0:
+                    sel.register(listener, selectors.EVENT_READ, data)
+            else:
+                timer = min(timer, until)
+        wait = max(0.0, min(max_wait_s, timer - now))
         for key, events in sel.select(wait):
             self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
         self._flush(self.clock())
@@ -355,22 +382,27 @@ class EmulatorServer:
                 except OSError:
                     return  # e.g. ICMP port unreachable reported on a UDP socket
                 self.received += 1
-                self.emulator.receive(port, data, (addr[0], addr[1]), self.clock())
+                self._receive(port, data, (addr[0], addr[1]))
         elif what == "control-listen":
-            conn = self._accept(sock)
+            conn = self._accept_nonblocking(sock, "control-listen", len(self._ctl_clients))
             if conn is not None:
                 self._ctl_clients.append(conn)
+                self._ctl_out[conn] = bytearray()
                 assert self._sel is not None
                 self._sel.register(conn, selectors.EVENT_READ, "control-client")
         elif what == "control-client":
-            try:
-                chunk = sock.recv(4096)  # clients may write to it; nothing is expected
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                chunk = b""
-            if not chunk:
-                self._drop(sock)
+            if events & selectors.EVENT_READ:
+                try:
+                    chunk: bytes | None = sock.recv(4096)  # clients may write; nothing is expected
+                except (BlockingIOError, InterruptedError):
+                    chunk = None
+                except OSError:
+                    chunk = b""
+                if chunk == b"":
+                    self._drop(sock)
+                    return
+            if events & selectors.EVENT_WRITE:
+                self._ctl_write(sock)
         elif what in ("mocap-command", "mocap-data"):
             while True:
                 try:
@@ -379,18 +411,16 @@ class EmulatorServer:
                     return  # drained (BlockingIOError) or an ICMP error
                 motive = self.emulator.motive
                 if what == "mocap-command" and motive is not None:
-                    self.emulator.receive(motive.config.command_port, data, (addr[0], addr[1]), self.clock())
+                    self._receive(motive.config.command_port, data, (addr[0], addr[1]))
 
-    @staticmethod
-    def _accept(listener: socket.socket) -> socket.socket | None:
+    def _receive(self, port: int, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram to the emulator; a defect it raises on costs that datagram, not the server."""
         try:
-            conn, _ = listener.accept()
-        except (BlockingIOError, InterruptedError):
-            return None
-        conn.setblocking(True)
-        conn.settimeout(1.0)  # a stuck client must not stall the loop for long
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        return conn
+            self.emulator.receive(port, data, addr, self.clock())
+        except Exception:
+            self.receive_errors += 1
+            if self.receive_errors <= 10:  # bounded: a flood of them must not flood the log
+                logger.exception("emulator: datagram of %d bytes to port %d dropped", len(data), port)
 
     def _drop(self, sock: socket.socket) -> None:
         if self._sel is not None:
@@ -398,7 +428,37 @@ class EmulatorServer:
                 self._sel.unregister(sock)
         if sock in self._ctl_clients:
             self._ctl_clients.remove(sock)
+        self._ctl_out.pop(sock, None)
         sock.close()
+
+    def _ctl_queue(self, conn: socket.socket, blob: bytes) -> None:
+        out = self._ctl_out.get(conn)
+        if out is None:
+            return
+        if len(out) + len(blob) > CONTROL_OUT_MAX_BYTES:
+            # A client that does not read (slowloris) is dropped; the others and navdata go on.
+            self.clients_dropped_slow += 1
+            self._drop(conn)
+            return
+        out += blob
+        self._ctl_write(conn)
+
+    def _ctl_write(self, conn: socket.socket) -> None:
+        out = self._ctl_out.get(conn)
+        if out is None:
+            return
+        try:
+            while out:
+                del out[: conn.send(out)]
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            self._drop(conn)
+            return
+        if self._sel is not None:
+            mask = selectors.EVENT_READ | (selectors.EVENT_WRITE if out else 0)
+            with contextlib.suppress(KeyError, ValueError):
+                self._sel.modify(conn, mask, "control-client")
 
     def _flush(self, now: float) -> None:
         emu = self.emulator
@@ -425,10 +485,7 @@ class EmulatorServer:
         control = emu.take_control_output()
         for blob in control:
             for conn in list(self._ctl_clients):
-                try:
-                    conn.sendall(blob)
-                except OSError:
-                    self._drop(conn)
+                self._ctl_queue(conn, blob)
         if self.video_source is not None:
             slots = self.video_source.due(now)  # the camera runs with or without viewers
             if slots:
@@ -444,7 +501,7 @@ class EmulatorServer:
     # --- video (TCP 5555) -----------------------------------------------------------------
 
     def _accept_video(self, listener: socket.socket) -> None:
-        conn = self._accept_nonblocking(listener)
+        conn = self._accept_nonblocking(listener, "video-listen", len(self._video_clients))
         if conn is None or self.video_source is None or self._sel is None:
             return
         if self.video_send_buffer_bytes is not None:
@@ -502,7 +559,7 @@ class EmulatorServer:
     # --- FTP (TCP 5551, 21) ---------------------------------------------------------------
 
     def _accept_ftp(self, listener: socket.socket) -> None:
-        conn = self._accept_nonblocking(listener)
+        conn = self._accept_nonblocking(listener, "ftp-listen", len(self._ftp_clients))
         if conn is None or self._sel is None:
             return
         fc = _FtpClient(conn, FtpSession())
@@ -528,7 +585,7 @@ class EmulatorServer:
             if events & selectors.EVENT_WRITE and fc.sock.fileno() >= 0:
                 self._ftp_write(fc)
         elif kind == "ftp-pasv" and fc.listener is not None:
-            conn = self._accept_nonblocking(fc.listener)
+            conn = self._accept_nonblocking(fc.listener, ("ftp-pasv", fc), 0)
             if conn is None:
                 return
             self._unregister_close(fc.listener)  # one data connection per PASV
@@ -561,7 +618,12 @@ class EmulatorServer:
                 if fc.listener is not None:
                     self._unregister_close(fc.listener)
                 host = fc.sock.getsockname()[0]  # our own address as the client reached it
-                listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                try:
+                    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                except OSError:  # out of descriptors: refuse this PASV, keep serving
+                    self.accept_errors += 1
+                    fc.out += b"425 Can't open passive connection\r\n"
+                    continue
                 listener.bind((host, 0))
                 listener.listen(1)
                 listener.setblocking(False)
@@ -604,6 +666,11 @@ class EmulatorServer:
     def _ftp_write(self, fc: _FtpClient) -> None:
         if fc.sock.fileno() < 0:
             return
+        if len(fc.out) > FTP_OUT_MAX_BYTES:
+            # Commands sent without reading the replies: drop the client, not the memory bound.
+            self.clients_dropped_slow += 1
+            self._close_ftp(fc)
+            return
         try:
             while fc.out:
                 del fc.out[: fc.sock.send(fc.out)]
@@ -630,13 +697,26 @@ class EmulatorServer:
 
     # --- helpers --------------------------------------------------------------------------
 
-    @staticmethod
-    def _accept_nonblocking(listener: socket.socket) -> socket.socket | None:
+    def _accept_nonblocking(
+        self, listener: socket.socket, data: object, clients: int
+    ) -> socket.socket | None:
+        """Accept one connection, non-blocking; ``None`` when there is none, when ``clients`` is
+        at the cap (the connection is closed at once), or when descriptors ran out (EMFILE): the
+        listener then sleeps ``_ACCEPT_BACKOFF_S`` instead of waking the loop in a busy spin."""
         try:
             conn, _ = listener.accept()
         except (BlockingIOError, InterruptedError):
             return None
-        except OSError:
+        except OSError as exc:
+            self.accept_errors += 1
+            if exc.errno in _FD_EXHAUSTED and self._sel is not None:
+                with contextlib.suppress(KeyError, ValueError):
+                    self._sel.unregister(listener)
+                    self._paused[listener] = (data, self.clock() + _ACCEPT_BACKOFF_S)
+            return None
+        if clients >= MAX_CLIENTS_PER_LISTENER:
+            self.connections_refused += 1
+            conn.close()
             return None
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
