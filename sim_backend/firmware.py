@@ -174,6 +174,7 @@ class ConfigStore:
             self._values[key] = self._canonical(key, value)
         # Bumped by every change: values derived from the store are cached against it.
         self.version = 0
+        self._dump: tuple[int, bytes] | None = None
 
     @staticmethod
     def _canonical(key: str, text: str) -> str:
@@ -213,7 +214,13 @@ class ConfigStore:
         return True
 
     def dump(self) -> bytes:
-        return cfgtext.format_config_dump(self.items())
+        # Cached per version: a flood of CTRL 4 (config dump requests) must not cost ~1 ms each.
+        cached = self._dump
+        if cached is not None and cached[0] == self.version:
+            return cached[1]
+        data = cfgtext.format_config_dump(self.items())
+        self._dump = (self.version, data)
+        return data
 
     def custom_list(self, ids: tuple[str, str, str]) -> bytes:
         """The CTRL 6 answer: the custom configurations that exist (the active non-default ids)."""
