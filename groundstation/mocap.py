@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import socket
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
@@ -350,6 +351,18 @@ class MocapClient(Protocol):
 _MAX_DATAGRAMS_PER_POLL = 512
 
 
+def _multicast_bind_address(group: str) -> str:
+    """Where the multicast data socket binds: the group itself where the platform allows it, so
+    that only the group's datagrams reach it (never unicast to the port from any host, issue 18).
+
+    Linux and the BSDs (macOS) accept a bind to a multicast address and filter on it; binding the
+    interface IP instead would drop the multicast on Linux. Windows refuses a bind to a multicast
+    address (WSAEADDRNOTAVAIL), so there the port is bound on every address and the receiver's
+    source check (``server_ip``) is what keeps foreign datagrams out.
+    """
+    return "" if sys.platform == "win32" else group
+
+
 def _drain(sock: socket.socket) -> list[tuple[bytes, Address]]:
     out: list[tuple[bytes, Address]] = []
     for _ in range(_MAX_DATAGRAMS_PER_POLL):
@@ -397,8 +410,7 @@ class NatNetClient:
                 data.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # several clients share it
                 data.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
                 data.setblocking(False)
-                # Bind to the port on any address, not the interface IP (Linux drops multicast there).
-                data.bind(("", self.config.data_port))
+                data.bind((_multicast_bind_address(self.config.multicast_group), self.config.data_port))
                 membership = socket.inet_aton(self.config.multicast_group) + socket.inet_aton(
                     self.config.local_ip
                 )

@@ -266,3 +266,30 @@ def test_an_fd_limited_emulator_survives_emfile_and_flies() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=10)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind((LOOPBACK, 0))
+        return int(probe.getsockname()[1])
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="Windows cannot bind a multicast address")
+def test_the_multicast_data_socket_is_bound_to_the_group_not_every_address() -> None:
+    from groundstation.mocap import NatNetClient
+
+    port = _free_udp_port()
+    client = NatNetClient(MocapConfig(source="natnet", server_ip=LOOPBACK, data_port=port, rigid_body_id=1))
+    client.open()
+    try:
+        data = client._data  # type: ignore[attr-defined]
+        assert data is not None
+        assert data.getsockname() == (client.config.multicast_group, port)
+        # A unicast datagram to the data port (any host may send one) no longer reaches the socket.
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            sender.sendto(b"not for the group", (LOOPBACK, port))
+        data.settimeout(0.3)
+        with pytest.raises(TimeoutError):
+            data.recvfrom(100)
+    finally:
+        client.close()
