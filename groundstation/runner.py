@@ -55,6 +55,9 @@ from groundstation.observers import RecordSink
 from groundstation.safety import Action, Decision, Health, Supervisor
 from sim_backend.models.simplified import SimplifiedParams
 
+# Failsafe entries that record an outcome, not a command sent to the drone.
+_NOTHING_SENT = ("LINK_LOST_END", "LANDING_UNCONFIRMED", "CRASH")
+
 
 class Phase(enum.Enum):
     CONNECT = "connect"
@@ -418,6 +421,7 @@ class FlightRunner:
         # jump gate compares poses with that very estimate, so it would never clear).
         self._update_estimate(now)
         self._apply_decision(now, decision)
+        self._answer_operator(now, decision)
 
         if self.phase is Phase.TAKEOFF:
             self._set_pcmd(now, Pcmd.hover())
@@ -441,8 +445,35 @@ class FlightRunner:
                 self._set_phase(Phase.DONE, now, "navdata shows landed")
             elif elapsed > opts.landing_timeout_s:
                 self._event(now, "landing", "timeout", "navdata did not confirm the landing")
+                last = link.last_navdata_time
+                if last is None or now - last > self.mission.safety.navdata_lost_s:
+                    why = f"landing not confirmed, navdata lost for {now - (last or now):.1f} s"
+                    self.record_failsafe(now, "LANDING_UNCONFIRMED", [why])
                 self._set_phase(Phase.DONE, now, "landing not confirmed")
         self._progress(now)
+
+    def _answer_operator(self, now: float, decision: Decision) -> None:
+        """Say, once per press, what the press actually did on the wire (issue 18: "landing now"
+        was printed while nothing could reach the drone)."""
+        requests = self.operator.requests
+        if requests <= self._operator_seen:
+            return
+        self._operator_seen = requests
+        asked = "LAND" if requests == 1 else "EMERGENCY_STOP"
+        link = self.link
+        last = link.last_navdata_time if link is not None else None
+        lost = last is None or now - last > self.mission.safety.navdata_lost_s
+        if decision.action.name == asked and not lost:
+            detail = f"{asked} sent"
+        elif decision.action.name == asked:
+            detail = f"{asked} sent, but the link is lost: the drone may not receive it"
+        else:
+            detail = (
+                f"{asked} not sent: the link is lost, holding (hover) until navdata returns"
+                if lost
+                else f"{asked} not sent: {decision.action.name} in force"
+            )
+        self._event(now, "operator", f"request {requests}", detail)
 
     def _link_lost_too_long(self, now: float) -> bool:
         """End the flight once navdata has been lost ``link_lost_end_s`` with the landing
@@ -609,7 +640,7 @@ class FlightRunner:
         link = self.link
         last = link.last_navdata_time if link is not None else None
         entry["link_up"] = last is not None and now - last <= self.mission.safety.navdata_lost_s
-        if not entry["link_up"] and last is not None and action not in ("LINK_LOST_END", "CRASH"):
+        if not entry["link_up"] and last is not None and action not in _NOTHING_SENT:
             # Say what the wire can and cannot do: queued and sent, but nothing confirms it.
             ago = "never" if last is None else f"{now - last:.1f} s ago"
             self._event(
@@ -631,6 +662,7 @@ class FlightRunner:
         if self.progress is not None and source in (
             "safety",
             "crash",
+            "operator",
             "phase",
             "mission",
             "link",

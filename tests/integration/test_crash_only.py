@@ -167,3 +167,57 @@ def test_an_exception_before_take_off_sends_no_take_off(monkeypatch: pytest.Monk
     assert original is not failing
     assert report["crash"]["stage"] == "supervisor"
     assert not [c for _, c in _commands(backend.at) if isinstance(c, Ref) and c.takeoff]
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("presses", [0, 2])
+def test_a_link_lost_for_good_ends_the_flight_and_says_so(presses: int) -> None:
+    """The emulator "killed" mid-flight (navdata and AT lost for good, both ways): ``fly`` does
+    not hover forever; after ``link_lost_end_s`` it ends with LINK_LOST_END in the report. The
+    operator's presses meanwhile (land, then cut) are each listed in order, marked as sent with
+    the link down, and announced as unconfirmed."""
+    from groundstation.runner import OperatorInput
+    from sim_backend.faults import Blackout, FaultConfig
+
+    class DeadLinkBackend(RecordingBackend):
+        def __init__(self) -> None:
+            gone = FaultConfig(blackouts=(Blackout(FAULT_AT_S, 10_000.0),))
+            LockstepBackend.__init__(self, SimOptions(navdata_faults=gone, at_faults=gone))
+            self.at = []
+            self.last_truth = None
+
+    operator = OperatorInput()
+
+    def press(runner: FlightRunner, now: float) -> None:
+        # Presses 5 s and 6 s into the loss (the link is lost after 2 s).
+        if operator.requests < presses and now >= FAULT_AT_S + 5.0 + operator.requests:
+            operator.press()
+
+    mission = load_mission(MISSION_FILE)
+    runner = FlightRunner(
+        mission,
+        ControllerProfile(name="crash-tests"),
+        load_simplified_params(mission.design_model_path()),
+        DeadLinkBackend(),
+        operator=operator,
+        on_tick=press,
+    )
+    report = runner.run()
+    actions = [a["action"] for a in report["failsafe_actions"]]
+    assert report["completed"] is False and report["crash"] is None
+    assert not any(a["link_up"] for a in report["failsafe_actions"])
+    said = [e["detail"] for e in report["events"] if e["source"] == "operator"]
+    if presses == 0:
+        assert actions == ["LINK_LOST_END"], report["failsafe_actions"]
+        end = report["failsafe_actions"][-1]
+        assert end["time_s"] - FAULT_AT_S == pytest.approx(runner.options.link_lost_end_s, abs=0.5)
+        assert said == []
+        return
+    # The first press cannot land a drone out of reach: the supervisor keeps hovering, and the
+    # screen says so instead of "landing now". The second press is a motor cut, sent blind.
+    assert said[0].startswith("LAND not sent: the link is lost"), said
+    assert said[1].startswith("EMERGENCY_STOP sent, but the link is lost"), said
+    assert actions[0] == "EMERGENCY_STOP" and report["failsafe"]["action"] == "EMERGENCY_STOP"
+    assert actions[-1] in ("LANDING_UNCONFIRMED", "LINK_LOST_END"), actions
+    unconfirmed = [e for e in report["events"] if (e["source"], e["kind"]) == ("safety", "unconfirmed")]
+    assert [e["detail"].split()[0] for e in unconfirmed] == ["EMERGENCY_STOP"]
