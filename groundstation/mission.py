@@ -14,6 +14,7 @@ A mission file looks like the shipped ``cea2012`` (``groundstation/configs/missi
     drone: {euler_angle_max_rad: 0.21, ...}
     mocap: {...}                           # groundstation.mocap.MocapConfig
     safety: {..., geofence: {x_min_m: ..., margin_m: 0.5}}   # groundstation.safety.SafetyConfig
+    timeout_s: 300                         # optional; default: from the route (mission_timeout_s)
 
 A bare name (``high_precision``, ``cea2013``) is a shipped file, read as package data; a relative
 path is resolved against the mission file's directory first, then the working directory
