@@ -158,3 +158,21 @@ def _safe_event(runner: FlightRunner, now: float, source: str, kind: str, detail
     except Exception:
         runner.log = None
         runner.events.append({"time_s": round(now, 4), "source": source, "kind": kind, "detail": detail})
+
+
+def minimal_report(runner: FlightRunner, now: float, exc: Exception) -> dict[str, Any]:
+    """The report when building the full one raised: what is known for sure, and why."""
+    error, text = describe(exc)
+    logger.error("flight runner: the report failed: %s\n%s", error, text)
+    runner.record_failsafe(now, "CRASH", [f"report: {error}"])
+    return {
+        "mission": runner.mission.name,
+        "backend": runner.backend.name,
+        "completed": False,
+        "failsafe": runner.failsafe,
+        "failsafe_actions": runner.failsafe_actions,
+        "crash": runner.crash
+        or {"time_s": round(now, 4), "stage": "report", "error": error, "traceback": text},
+        "duration_s": now,
+        "events": runner.events,
+    }

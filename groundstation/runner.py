@@ -46,7 +46,7 @@ from ardrone_proto.navdata import Navdata
 from groundstation.backends import Backend
 from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
 from groundstation.control.fsm import FsmState
-from groundstation.crashonly import GuardedSink, recover
+from groundstation.crashonly import GuardedSink, minimal_report, recover
 from groundstation.estimation import Estimator, StateEstimate
 from groundstation.metrics import RouteIndexAccumulator
 from groundstation.mission import Mission
@@ -233,7 +233,10 @@ class FlightRunner:
             except Exception as exc:  # crash-only: any defect lands the drone and is reported
                 recover(self, clock.now(), exc, self._stage)
                 break
-        return self.report(clock.now())
+        try:
+            return self.report(clock.now())
+        except Exception as exc:  # the report itself must not be what is lost
+            return minimal_report(self, clock.now(), exc)
 
     def _tick(self, now: float, next_control: float, period: float) -> float:
         backend, link = self.backend, self.link

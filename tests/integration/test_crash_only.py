@@ -221,3 +221,22 @@ def test_a_link_lost_for_good_ends_the_flight_and_says_so(presses: int) -> None:
     assert actions[-1] in ("LANDING_UNCONFIRMED", "LINK_LOST_END"), actions
     unconfirmed = [e for e in report["events"] if (e["source"], e["kind"]) == ("safety", "unconfirmed")]
     assert [e["detail"].split()[0] for e in unconfirmed] == ["EMERGENCY_STOP"]
+
+
+@pytest.mark.timeout(300)
+def test_a_report_that_raises_still_gives_a_report(monkeypatch: pytest.MonkeyPatch) -> None:
+    def failing(self: FlightRunner, now: float) -> dict[str, Any]:
+        raise Injected("report exploded")
+
+    monkeypatch.setattr(FlightRunner, "report", failing)
+    mission = load_mission(MISSION_FILE)
+    runner = FlightRunner(
+        mission,
+        ControllerProfile(name="crash-tests"),
+        load_simplified_params(mission.design_model_path()),
+        RecordingBackend(),
+    )
+    report = runner.run()
+    assert report["completed"] is False
+    assert report["crash"]["stage"] == "report" and "Injected" in report["crash"]["error"]
+    assert report["failsafe_actions"][-1]["action"] == "CRASH"
