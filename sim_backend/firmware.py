@@ -242,14 +242,16 @@ class ConfigStore:
 
 # The ranges the firmware accepts (reference section 6, "range" column); a CONFIG outside them is
 # ignored like an unparsable one, so a hostile client cannot store an absurd limit.
+# Zero is refused too: the vehicle model needs a positive limit (VehicleLimits), and a zero tilt or
+# ceiling is not a flight. 0.53 rad lets 30 degrees (0.5236) through.
 _LIMIT_RANGES: dict[str, tuple[float, float]] = {
-    "euler_angle_max": (0.0, 0.52),
+    "euler_angle_max": (0.001, 0.53),
     "control_vz_max": (200.0, 2000.0),
     "control_yaw": (0.7, 6.11),
 }
 CONFIG_RANGES: dict[str, tuple[float, float]] = {
     # 2.0 firmware: "any value", 100000 is about unlimited; negative or past 100 km is absurd.
-    "control:altitude_max": (0.0, 100_000.0),
+    "control:altitude_max": (1.0, 100_000.0),
     "control:altitude_min": (0.0, 100_000.0),
     **{
         f"control:{variant}{name}": bounds

@@ -128,9 +128,17 @@ class VehicleLimits:
             raise ValueError(
                 f"euler_angle_max_rad: got {self.euler_angle_max_rad}, expected at most 0.52 (30 deg)"
             )
-        check_positive("control_vz_max_mps", self.control_vz_max_mps)
-        check_positive("control_yaw_radps", self.control_yaw_radps)
-        check_positive("altitude_max_m", self.altitude_max_m)
+        # The firmware's ranges (sim_backend.firmware.CONFIG_RANGES): a value outside is ignored by
+        # the drone, so a file asking for one is refused at load time instead.
+        for name, low, high in (
+            ("control_vz_max_mps", 0.2, 2.0),
+            ("control_yaw_radps", 0.7, 6.11),
+            ("altitude_max_m", 0.001, 100.0),
+        ):
+            value = getattr(self, name)
+            check_positive(name, value)
+            if not low <= value <= high:
+                raise ValueError(f"{name}: got {value}, expected {low} to {high} (the firmware's range)")
 
 
 @dataclass(frozen=True)

@@ -116,3 +116,23 @@ def test_a_navdata_demo_with_a_nan_angle_is_bad_input() -> None:
     assert link.counters.navdata_bad == 1
     events = link.receive_navdata(encode_demo_packet(5, 4, Demo(flight_state=3)), source, 1.1)
     assert any(isinstance(e, NavdataReceived) for e in events)
+
+
+def test_a_zero_limit_is_refused_by_the_firmware() -> None:
+    """Zero tilt or ceiling would make the vehicle model's limits invalid mid-flight."""
+    firmware = Firmware()
+    for key in ("control:euler_angle_max", "control:altitude_max", "control:control_vz_max"):
+        before = firmware.store.get(key)
+        firmware.receive_at(f'AT*CONFIG=1,"{key}","0"\r'.encode(), 0.1)
+        assert firmware.store.get(key) == before, key
+
+
+def test_a_zero_tilt_config_does_not_kill_the_emulator() -> None:
+    """Before issue 18's ranges, this one datagram raised in the emulator's next step."""
+    from groundstation.backends import SimOptions
+
+    emulator = SimOptions().build_emulator(command_port=0, data_port=0)
+    emulator.start(0.0)
+    emulator.receive(5556, b'AT*CONFIG=1,"control:euler_angle_max","0"\r', ("127.0.0.1", 9), 0.1)
+    emulator.datagrams_to_send(0.5)
+    assert emulator.firmware.limits.euler_angle_max_rad > 0
