@@ -178,6 +178,7 @@ class ConfigStore:
             self._values[key] = self._canonical(key, value)
         # Bumped by every change: values derived from the store are cached against it.
         self.version = 0
+        self._dump: tuple[int, bytes] | None = None
 
     @staticmethod
     def _canonical(key: str, text: str) -> str:
@@ -201,16 +202,29 @@ class ConfigStore:
         return spec.writable_in_custom if custom_active else spec.writable_in_default
 
     def set(self, key: str, text: str) -> bool:
-        """Store a value; ``False`` if the text is not a valid value of the key."""
+        """Store a value; ``False`` if the text is not a valid value of the key or out of the
+        range the firmware accepts for it (``CONFIG_RANGES``)."""
         try:
-            self._values[key] = self._canonical(key, text)
-        except (ConfigTextError, ValueError):
+            canonical = self._canonical(key, text)
+            bounds = CONFIG_RANGES.get(key)
+            if bounds is not None:
+                value = cfgtext.parse_value(key, canonical)
+                if not isinstance(value, int | float) or not bounds[0] <= float(value) <= bounds[1]:
+                    return False
+        except (ConfigTextError, ValueError, TypeError):
             return False
+        self._values[key] = canonical
         self.version += 1
         return True
 
     def dump(self) -> bytes:
-        return cfgtext.format_config_dump(self.items())
+        # Cached per version: a flood of CTRL 4 (config dump requests) must not cost ~1 ms each.
+        cached = self._dump
+        if cached is not None and cached[0] == self.version:
+            return cached[1]
+        data = cfgtext.format_config_dump(self.items())
+        self._dump = (self.version, data)
+        return data
 
     def custom_list(self, ids: tuple[str, str, str]) -> bytes:
         """The CTRL 6 answer: the custom configurations that exist (the active non-default ids)."""
@@ -228,6 +242,27 @@ class ConfigStore:
                 sessions=entries(session, "custom:session_desc"),
             )
         )
+
+
+# The ranges the firmware accepts (reference section 6, "range" column); a CONFIG outside them is
+# ignored like an unparsable one, so a hostile client cannot store an absurd limit.
+# Zero is refused too: the vehicle model needs a positive limit (VehicleLimits), and a zero tilt or
+# ceiling is not a flight. 0.53 rad lets 30 degrees (0.5236) through.
+_LIMIT_RANGES: dict[str, tuple[float, float]] = {
+    "euler_angle_max": (0.001, 0.53),
+    "control_vz_max": (200.0, 2000.0),
+    "control_yaw": (0.7, 6.11),
+}
+CONFIG_RANGES: dict[str, tuple[float, float]] = {
+    # 2.0 firmware: "any value", 100000 is about unlimited; negative or past 100 km is absurd.
+    "control:altitude_max": (1.0, 100_000.0),
+    "control:altitude_min": (0.0, 100_000.0),
+    **{
+        f"control:{variant}{name}": bounds
+        for name, bounds in _LIMIT_RANGES.items()
+        for variant in ("", "indoor_", "outdoor_")
+    },
+}
 
 
 class Firmware:

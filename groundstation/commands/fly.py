@@ -131,8 +131,10 @@ def register(subparsers: Any) -> None:
 
 def default_log_path(mission: Mission) -> Path:
     """Every flight is logged: ``out/flights/<mission>-<UTC time>.mcap`` unless told otherwise."""
+    from groundstation.pathnames import safe_file_name
+
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
-    return Path("out") / "flights" / f"{mission.name}-{stamp}.mcap"
+    return Path("out") / "flights" / f"{safe_file_name(mission.name)}-{stamp}.mcap"
 
 
 def load_profile(path_or_name: str | Path) -> ControllerProfile:
@@ -291,6 +293,7 @@ def run(args: argparse.Namespace) -> int:
         RunnerOptions,
         write_report,
     )
+    from sim_backend.configfile import read_yaml_text
     from sim_backend.models.simplified import load_simplified_params
 
     controller: MissionController | None = None
@@ -331,7 +334,7 @@ def run(args: argparse.Namespace) -> int:
         ports=ports,
     )
     operator = OperatorInput()
-    mission_text = Path(args.mission).read_text(encoding="utf-8")
+    mission_text = str(read_yaml_text(args.mission))
     progress = None if args.quiet or getattr(args, "global_quiet", 0) else sys.stderr
     log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
     flight_log = None
