@@ -148,7 +148,11 @@ def test_a_nan_natnet_frame_mid_flight_is_dropped(udp: socket.socket) -> None:
 def test_a_4301_digit_at_number_mid_flight_is_counted(udp: socket.socket) -> None:
     backend = RecordingSim()
     sent: list[bytes] = []
-    attacks = [b"AT*A=" + b"1" * 4301 + b"\r", b"AT*REF=1," + b"9" * 4301 + b"\r"]
+    attacks = [
+        b"AT*A=" + b"1" * 4301 + b"\r",
+        b"AT*REF=1," + b"9" * 4301 + b"\r",
+        b"AT*REF=1," + b"9" * 1000 + b"\r",  # under the 1024-byte limit: reaches the decoder
+    ]
 
     def attack(runner: FlightRunner, now: float) -> None:
         if len(sent) < len(attacks):
@@ -159,7 +163,10 @@ def test_a_4301_digit_at_number_mid_flight_is_counted(udp: socket.socket) -> Non
     report, t_attack = _fly(backend, attack)
     _assert_flew_through(report, backend.at, t_attack)
     emulator = backend._emulator
-    assert emulator is not None and emulator.firmware.counters.decode_errors >= 2
+    # Both are over the firmware's 1024-byte AT limit (issue 16), so they are refused whole before
+    # the decoder; the decoder's own 4301-digit case is covered in tests/unit/test_decoder_fuzz.py.
+    counters = emulator.firmware.counters if emulator is not None else None
+    assert counters is not None and counters.oversize >= 2 and counters.decode_errors >= 1
 
 
 @pytest.mark.slow

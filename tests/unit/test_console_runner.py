@@ -197,7 +197,8 @@ def test_operator_land_lands_and_refused_requests_are_logged(tmp_path: Path) -> 
             control.submit(OperatorRequest("land", now, client="tester"))
 
     report, _, rec = fly("line_short", control, script)
-    assert operator_events(report) == ["manual refused", "land"]
+    # "request 1": the runner's word on what the land press actually put on the wire (issue 18).
+    assert operator_events(report) == ["manual refused", "land", "request 1"]
     # The same events and the operator state go to the flight log (a real MCAP file).
     path = tmp_path / "flight.mcap"
     with FlightLogWriter(path, "version: 1\n") as log:
@@ -206,7 +207,7 @@ def test_operator_land_lands_and_refused_requests_are_logged(tmp_path: Path) -> 
     logged = list(read_flight_log(path))
     assert {"/operator", "/events"} <= {channel for channel, _, _ in logged}
     kinds = [p["kind"] for channel, _, p in logged if channel == "/events" and p["source"] == "operator"]
-    assert kinds == ["manual refused", "land"]
+    assert kinds == ["manual refused", "land", "request 1"]
     assert report["failsafe"]["reasons"] == ["operator: land"]
     land = next(e for e in report["events"] if e["source"] == "operator" and e["kind"] == "land")
     assert "tester" in land["detail"]
