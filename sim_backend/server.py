@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from ardrone_proto.constants import AT_PORT, CONTROL_PORT, FTP_PORT, NAVDATA_PORT, VIDEO_PORT
 from sim_backend.emulator import Emulator
 from sim_backend.ftp import Close, FtpAction, FtpSession, OpenPassive, Reply, Transfer
-from sim_backend.video import VideoConfig, VideoSession, VideoSource
+from sim_backend.video import VideoConfig, VideoSession, make_video_source
 
 Clock = Callable[[], float]
 
@@ -116,6 +116,7 @@ class EmulatorServer:
         video_config: VideoConfig | None = None,
         video_backlog_frames: int = 15,
         video_send_buffer_bytes: int | None = None,
+        video_camera: bool | None = None,
         clock: Clock = time.monotonic,
         record_navdata_times: bool = False,
     ) -> None:
@@ -131,7 +132,8 @@ class EmulatorServer:
         )
         self._ftp_want = (FTP_PORT + port_offset if ftp_port is None else ftp_port) if serve_ftp else None
         self._ftp_media_want = ftp_media_port if serve_ftp else None
-        self.video_source = VideoSource(video_config) if serve_video else None
+        # The synthetic camera when PyAV is there (video_camera None), else the grey stream.
+        self.video_source = make_video_source(video_config, emulator, camera=video_camera) if serve_video else None
         self.video_backlog_frames = video_backlog_frames
         self.video_send_buffer_bytes = video_send_buffer_bytes  # SO_SNDBUF of video connections
         self.emulator = emulator
@@ -244,6 +246,8 @@ class EmulatorServer:
         return self._ports
 
     def close(self) -> None:
+        if self.video_source is not None:
+            self.video_source.close()
         if self._sel is not None:
             self._sel.close()
             self._sel = None
@@ -437,8 +441,8 @@ class EmulatorServer:
                         if len(vc.queue) >= self.video_backlog_frames:
                             vc.session.drop(slot)  # whole frames only; the next one is an IDR
                             self.video_frames_dropped += 1
-                        else:
-                            vc.queue.append(vc.session.encode(slot))
+                        elif frame := vc.session.encode(slot):  # b"": waiting for an IDR
+                            vc.queue.append(frame)
                     self._video_write(vc)
 
     # --- video (TCP 5555) -----------------------------------------------------------------

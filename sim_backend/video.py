@@ -11,7 +11,8 @@ carry the parameters of a real drone's stream (Baseline, log2_max_frame_num 14, 
 reference frame, 40x23 macroblocks, 8 lines of bottom crop; PPS pic_init_qp 0, pic_init_qs 12,
 deblocking control present), so they are the same bytes as the captured ones; the IDR slice codes
 every macroblock as I_16x16 DC prediction without residual (a uniform mid-grey picture, 1 byte per
-macroblock) and a P slice skips every macroblock. FFmpeg's decoder (through cv2) reads it back.
+macroblock) and a P slice skips every macroblock. FFmpeg's decoder (through cv2) reads it back. It is the fallback of the synthetic camera
+(:mod:`sim_backend.camera`, :func:`make_video_source`) when PyAV is not installed.
 
 :class:`VideoSource` is the clock: frame ``k`` is due at ``k / fps`` seconds after the epoch (the
 first ``now``), with timestamp ``round(k * 1000 / fps)`` ms. Each TCP connection has its own
@@ -24,6 +25,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from sim_backend.emulator import Emulator
 
 from ardrone_proto.pave import (
     PAVE_BASE_HEADER_SIZE,
@@ -45,6 +50,7 @@ __all__ = [
     "VideoSession",
     "VideoSource",
     "emulation_prevent",
+    "make_video_source",
 ]
 
 START_CODE = b"\x00\x00\x00\x01"
@@ -293,6 +299,9 @@ class VideoSource:
         """A new connection's stream state (its first frame is an IDR)."""
         return VideoSession(self.config, self.h264)
 
+    def close(self) -> None:
+        """Release what the source holds (nothing here; the camera stops its worker)."""
+
 
 class VideoSession:
     """One TCP client's stream: GOP position, IDR count and stream byte position."""
@@ -358,3 +367,22 @@ class VideoSession:
         self._gop_pos = (self._gop_pos + 1) % cfg.gop
         self.frames += 1
         return encode_pave_frame(header, payload)
+
+
+def make_video_source(
+    config: VideoConfig | None = None, emulator: Emulator | None = None, *, camera: bool | None = None
+) -> VideoSource:
+    """The emulator's live video: the synthetic camera (:mod:`sim_backend.camera`) seeing the room
+    from ``emulator``'s pose, or this module's grey stream.
+
+    ``camera=None`` picks the camera when PyAV (with libx264) and OpenCV are installed and the grey
+    stream otherwise; ``True`` insists on the camera (``ValueError`` without PyAV); ``False`` is the
+    grey stream (deterministic bytes, no worker process).
+    """
+    from sim_backend.camera import CameraSource, camera_available
+
+    if camera is None:
+        camera = camera_available()
+    elif camera and not camera_available():
+        raise ValueError("video camera: needs PyAV with libx264 and OpenCV (pip install av opencv-python-headless)")
+    return CameraSource(config, emulator) if camera else VideoSource(config)
