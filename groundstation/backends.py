@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Protocol
 
-from ardrone_proto.constants import AT_PORT, DRONE_DEFAULT_IP, NAVDATA_PORT
+from ardrone_proto.constants import AT_PORT, DRONE_DEFAULT_IP, NAVDATA_PORT, VIDEO_PORT
 from ardrone_proto.link import Channel
 from groundstation.clock import Clock, RealClock, SimClock
 from groundstation.errors import UserError
@@ -69,6 +69,7 @@ class SimOptions:
     # Builds the vehicle model instead of ``model``/``model_file`` (robustness studies use it to fly
     # perturbed plants); must be picklable for process-pool sweeps (a module-level callable).
     model_factory: ModelFactory | None = None
+    video: bool = False  # serve the emulator's camera on a free TCP port (fly --video)
 
     def emulator_config(self) -> EmulatorConfig:
         return EmulatorConfig(
@@ -151,6 +152,7 @@ class _SocketBackend:
         self.navdata_port = navdata_port
         self.at_port = at_port
         self.mocap_config = mocap_config
+        self.video_port: int | None = VIDEO_PORT  # TCP live video (None: not served)
         self._nav_sock: socket.socket | None = None
         self._at_sock: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
@@ -248,6 +250,7 @@ class SimBackend(_SocketBackend):
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._emulator: Emulator | None = None
+        self.video_port = None  # bound by open() when options.video
 
     def open(self) -> None:
         # Port 0 everywhere: the OS picks free ports, so several runs can share the machine.
@@ -260,10 +263,11 @@ class SimBackend(_SocketBackend):
             control_port=0,
             mocap_command_port=0,
             mocap_data_port=0,
+            video_port=0 if self.options.video else None,
         )
         ports = server.open()
         self._emulator, self._server = emulator, server
-        self.navdata_port, self.at_port = ports.navdata, ports.at
+        self.navdata_port, self.at_port, self.video_port = ports.navdata, ports.at, ports.video
         assert ports.mocap_command is not None and ports.mocap_data is not None
         self.mocap_config = MocapConfig(
             source="natnet",

@@ -14,7 +14,8 @@ view; the bottom camera looks down (body -z) with 64 degrees, the image's top to
 the fake Motive reports for the same truth state, so the camera agrees with motion capture.
 
 Rendering and encoding cost a few milliseconds per frame: :class:`CameraSource` runs them in a worker
-**process** (a child interpreter, :func:`worker_main`), so the emulator's 200 Hz navdata loop never waits on them (no shared GIL).
+**process** (a child interpreter, :func:`worker_main`), so the emulator's 200 Hz navdata loop never
+waits on them (no shared GIL).
 The server thread samples the pose when a frame is due, sends it to the worker and picks the encoded
 access unit up a few milliseconds later; every TCP client's :class:`CameraSession` frames those
 access units in PaVE with its own stream byte position. A new client, or one whose backlog
@@ -24,6 +25,7 @@ never served a P frame whose reference it did not get.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -42,8 +44,17 @@ import numpy as np
 import numpy.typing as npt
 
 from ardrone_proto.pave import PaveCodec, PaveFrameType, PaveHeader, encode_pave_frame
-from sim_backend.video import NAL_IDR_SLICE, NAL_PPS, NAL_SLICE, NAL_SPS, START_CODE, FrameSlot, VideoConfig
-from sim_backend.video import VideoSession, VideoSource
+from sim_backend.video import (
+    NAL_IDR_SLICE,
+    NAL_PPS,
+    NAL_SLICE,
+    NAL_SPS,
+    START_CODE,
+    FrameSlot,
+    VideoConfig,
+    VideoSession,
+    VideoSource,
+)
 
 if TYPE_CHECKING:
     from sim_backend.emulator import Emulator
@@ -159,7 +170,8 @@ def _rotation_zyx(roll: float, pitch: float, yaw: float) -> npt.NDArray[np.float
     rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return rz @ ry @ rx
+    out: npt.NDArray[np.float64] = rz @ ry @ rx
+    return out
 
 
 # Body-from-camera rotations; camera axes: x right in the image, y down, z along the optical axis.
@@ -268,11 +280,18 @@ class CameraRenderer:
             for gx in np.arange(s.x_min_m + 2.0, s.x_max_m, 4.0):
                 for gy in np.arange(s.y_min_m + 2.0, s.y_max_m, 4.0):
                     c = (round((gx - s.x_min_m) * ppm), round((s.y_max_m - gy) * ppm))
-                    cv2.rectangle(tex, (c[0] - ppm, c[1] - ppm // 4), (c[0] + ppm, c[1] + ppm // 4), (255, 255, 250), -1)
+                    cv2.rectangle(
+                        tex, (c[0] - ppm, c[1] - ppm // 4), (c[0] + ppm, c[1] + ppm // 4), (255, 255, 250), -1
+                    )
             return tex
         # Walls: column = distance along the wall as seen from inside the room (left to right),
         # row = (height - z) * ppm (top of the wall at row 0).
-        hues = {"x_min": (70, 140, 90), "x_max": (150, 110, 60), "y_min": (80, 120, 170), "y_max": (140, 80, 130)}
+        hues = {
+            "x_min": (70, 140, 90),
+            "x_max": (150, 110, 60),
+            "y_min": (80, 120, 170),
+            "y_max": (140, 80, 130),
+        }
         base = np.array(hues[name], np.float64)
         cols = np.arange(w)
         stripes = ((cols // (ppm // 2)) % 2)[None, :, None] * 18.0
@@ -282,8 +301,10 @@ class CameraRenderer:
         tex[h - skirting :] = (45, 45, 45)
         for marker_id, wall, along, z, side in s.wall_markers:
             if wall == name:
-                col = self._wall_column(name, along)
-                self._paste(tex, self._aruco(marker_id, round(side * ppm)), col, (s.height_m - z) * ppm)
+                self._paste(
+                    tex, self._aruco(marker_id, round(side * ppm)), self._wall_column(name, along),
+                    (s.height_m - z) * ppm,
+                )  # fmt: skip
         return tex
 
     def _wall_column(self, wall: str, along_m: float) -> float:
@@ -368,7 +389,12 @@ class CameraRenderer:
 def _clip_rect(pts: npt.NDArray[np.float64], w: int, h: int) -> npt.NDArray[np.float64]:
     """Sutherland-Hodgman: a projected outline cut to the picture (plus a pixel of margin)."""
     poly = [p for p in pts]
-    for axis, bound, keep_above in ((0, -1.0, True), (0, w + 1.0, False), (1, -1.0, True), (1, h + 1.0, False)):
+    for axis, bound, keep_above in (
+        (0, -1.0, True),
+        (0, w + 1.0, False),
+        (1, -1.0, True),
+        (1, h + 1.0, False),
+    ):
         out: list[npt.NDArray[np.float64]] = []
         n = len(poly)
         for i in range(n):
@@ -481,7 +507,7 @@ class H264Encoder:
         from av.video.frame import PictureType
 
         t0 = time.perf_counter()
-        yuv = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420)
+        yuv: npt.NDArray[np.uint8] = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420), np.uint8)
         frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
         frame.pts = self._pts
         self._pts += 1
@@ -510,7 +536,9 @@ class H264Encoder:
         if idr and not (sps and pps):
             raise RuntimeError("libx264 returned an IDR picture without SPS/PPS")
         head = (sps + pps) if idr else b""
-        return EncodedFrame(head + b"".join(slices), idr, len(sps) if idr else 0, len(pps) if idr else 0, encode_s)
+        return EncodedFrame(
+            head + b"".join(slices), idr, len(sps) if idr else 0, len(pps) if idr else 0, encode_s
+        )
 
     def close(self) -> None:
         self._ctx = None
@@ -599,9 +627,16 @@ def worker_main() -> None:
     cv2.setNumThreads(1)  # one core for the camera; the emulator's loop has the other
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     try:
-        scene, width, height, gop, fps = _read_message(stdin)  # type: ignore[misc]
+        setup = _read_message(stdin)
     except EOFError:
         return
+    if not isinstance(setup, tuple) or len(setup) != 5:
+        return
+    scene: CameraScene = setup[0]
+    width: int = setup[1]
+    height: int = setup[2]
+    gop: int = setup[3]
+    fps: float = setup[4]
     renderer = CameraRenderer(scene, width, height)
     encoder = H264Encoder(width, height, fps, gop)
     _write_message(stdout, "ready")
@@ -724,10 +759,8 @@ class CameraSource(VideoSource):
         self._send_to(proc, "stop")
         for stream in (proc.stdin, proc.stdout):
             if stream is not None:
-                try:
+                with contextlib.suppress(OSError):
                     stream.close()
-                except OSError:
-                    pass
         try:
             proc.wait(2.0)
         except subprocess.TimeoutExpired:
@@ -737,10 +770,8 @@ class CameraSource(VideoSource):
     @staticmethod
     def _send_to(proc: subprocess.Popen[bytes], obj: object) -> None:
         if proc.stdin is not None:
-            try:
+            with contextlib.suppress(OSError, ValueError):
                 _write_message(proc.stdin, obj)
-            except (BrokenPipeError, OSError, ValueError):
-                pass
 
     @property
     def ready(self) -> bool:

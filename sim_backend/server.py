@@ -133,7 +133,9 @@ class EmulatorServer:
         self._ftp_want = (FTP_PORT + port_offset if ftp_port is None else ftp_port) if serve_ftp else None
         self._ftp_media_want = ftp_media_port if serve_ftp else None
         # The synthetic camera when PyAV is there (video_camera None), else the grey stream.
-        self.video_source = make_video_source(video_config, emulator, camera=video_camera) if serve_video else None
+        self.video_source = (
+            make_video_source(video_config, emulator, camera=video_camera) if serve_video else None
+        )
         self.video_backlog_frames = video_backlog_frames
         self.video_send_buffer_bytes = video_send_buffer_bytes  # SO_SNDBUF of video connections
         self.emulator = emulator

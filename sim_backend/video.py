@@ -11,8 +11,9 @@ carry the parameters of a real drone's stream (Baseline, log2_max_frame_num 14, 
 reference frame, 40x23 macroblocks, 8 lines of bottom crop; PPS pic_init_qp 0, pic_init_qs 12,
 deblocking control present), so they are the same bytes as the captured ones; the IDR slice codes
 every macroblock as I_16x16 DC prediction without residual (a uniform mid-grey picture, 1 byte per
-macroblock) and a P slice skips every macroblock. FFmpeg's decoder (through cv2) reads it back. It is the fallback of the synthetic camera
-(:mod:`sim_backend.camera`, :func:`make_video_source`) when PyAV is not installed.
+macroblock) and a P slice skips every macroblock. FFmpeg's decoder (through cv2) reads it back.
+It is the fallback of the synthetic camera (:mod:`sim_backend.camera`, :func:`make_video_source`)
+when PyAV is not installed.
 
 :class:`VideoSource` is the clock: frame ``k`` is due at ``k / fps`` seconds after the epoch (the
 first ``now``), with timestamp ``round(k * 1000 / fps)`` ms. Each TCP connection has its own
@@ -384,5 +385,5 @@ def make_video_source(
     if camera is None:
         camera = camera_available()
     elif camera and not camera_available():
-        raise ValueError("video camera: needs PyAV with libx264 and OpenCV (pip install av opencv-python-headless)")
+        raise ValueError("video camera: needs PyAV with libx264 and OpenCV (pip install av opencv-python)")
     return CameraSource(config, emulator) if camera else VideoSource(config)

@@ -7,6 +7,7 @@ once and a second key cuts the motors; Ctrl-C does the same; SIGTERM / SIGHUP la
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import sys
@@ -24,6 +25,7 @@ from groundstation.identify import load_step_experiment
 from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
 from groundstation.operator import KeyStop, operator_signals
 from groundstation.runner import FlightRunner, MissionController, OperatorInput, RunnerOptions, write_report
+from groundstation.video import FlightVideo, check_video_path
 from sim_backend.configfile import load_config, read_yaml
 from sim_backend.faults import FaultConfig
 from sim_backend.models.physical import load_physical_params
@@ -82,6 +84,9 @@ def register(subparsers: Any) -> None:
         "--no-keys",
         action="store_true",
         help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
+    )
+    parser.add_argument(
+        "--video", type=Path, metavar="FILE.mp4", help="record the drone's video to an MP4 (logged on /video)"
     )
     parser.set_defaults(func=run)
 
@@ -154,9 +159,11 @@ def run(args: argparse.Namespace) -> int:
         mission = load_mission(args.mission)
         profile = load_profile(args.controller or mission.controller_path())
         design_model = load_design_model(mission)
-    backend = create_backend(
-        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
-    )
+    sim = sim_options_from_args(args, mission)
+    if args.video is not None:
+        check_video_path(args.video)
+        sim = dataclasses.replace(sim, video=True)  # the emulator serves its camera
+    backend = create_backend(args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim)
     operator = OperatorInput()
     mission_text = Path(args.mission).read_text(encoding="utf-8")
     progress = None if args.quiet else sys.stderr
@@ -168,7 +175,10 @@ def run(args: argparse.Namespace) -> int:
             log = FlightLogWriter(log_path, mission_text)
         except OSError as exc:
             raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
+    video = None
     try:
+        if args.video is not None:
+            video = FlightVideo(args.video, backend, log)  # its own thread; closed below
         keys = KeyStop(operator, out=sys.stderr)
 
         def poll_keys(runner: FlightRunner, now: float) -> None:
@@ -179,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
             profile,
             design_model,
             backend,
-            log=log,
+            log=log if video is None else video.log_sink,
             options=RunnerOptions(navdata_mode=args.navdata),
             progress=progress,
             operator=operator,
@@ -196,6 +206,8 @@ def run(args: argparse.Namespace) -> int:
                         print("press any key to land, a second key to cut the motors", file=progress)
                     report = runner.run()
     finally:
+        if video is not None:
+            video.close()
         if log is not None:
             log.close()
     if args.report:
