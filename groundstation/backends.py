@@ -266,6 +266,9 @@ class SimBackend(_SocketBackend):
             video_port=0 if self.options.video else None,
         )
         ports = server.open()
+        wait_camera = getattr(server.video_source, "wait_ready", None)
+        if wait_camera is not None:
+            wait_camera(30.0)  # the camera's worker is up before the flight starts, as on a drone
         self._emulator, self._server = emulator, server
         self.navdata_port, self.at_port, self.video_port = ports.navdata, ports.at, ports.video
         assert ports.mocap_command is not None and ports.mocap_data is not None
