@@ -82,6 +82,7 @@ CAMERA_BOTTOM = 1
 FRONT_FOV_DIAG_DEG = 92.0
 BOTTOM_FOV_DIAG_DEG = 64.0
 CAMERA_MIN_HEIGHT_M = 0.08  # a landed drone's cameras are this far above the floor
+CAMERA_NICE = 10  # the worker's niceness (CFS weight about a tenth of the navdata loop's)
 _MAX_INFLIGHT = 2  # frames sent to the worker and not back yet; more would only add latency
 _RESULT_POLL_S = 0.002  # how soon the server looks again for a frame in the worker
 
@@ -625,6 +626,9 @@ def worker_main() -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one core for the camera; the emulator's loop has the other
+    with contextlib.suppress(OSError):
+        # Below the emulator's loop: on a busy machine the camera loses frames, navdata keeps time.
+        os.nice(CAMERA_NICE)
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     try:
         setup = _read_message(stdin)
@@ -640,6 +644,7 @@ def worker_main() -> None:
     renderer = CameraRenderer(scene, width, height)
     encoder = H264Encoder(width, height, fps, gop)
     _write_message(stdout, "ready")
+    last: tuple[tuple[CameraPose, int], npt.NDArray[np.uint8]] | None = None
     while True:
         try:
             req = _read_message(stdin)
@@ -649,7 +654,9 @@ def worker_main() -> None:
             return  # "stop"
         encoder.reconfigure(req.fps, req.bitrate_kbps)
         t0 = time.perf_counter()
-        image = renderer.render(req.pose, req.camera)
+        if last is None or last[0] != (req.pose, req.camera):  # a drone standing still: same picture
+            last = ((req.pose, req.camera), renderer.render(req.pose, req.camera))
+        image = last[1]
         render_s = time.perf_counter() - t0
         frame = encoder.encode(image, req.force_idr)
         try:

@@ -25,7 +25,7 @@ def _serve(**kwargs: object) -> tuple[EmulatorServer, threading.Event, threading
         navdata_port=0,
         at_port=0,
         control_port=0,
-        **kwargs,  # type: ignore[arg-type]
+        **{"video_camera": False, **kwargs},  # type: ignore[arg-type]  # the grey stream's exact bytes
     )
     server.open()
     stop = threading.Event()
@@ -193,7 +193,12 @@ def test_explicit_port_servers_serve_video_and_ftp_only_when_asked() -> None:
     with server:
         assert (server.ports.video, server.ports.ftp, server.ports.ftp_media) == (None, None, None)
     server = EmulatorServer(
-        Emulator(EmulatorConfig(model="simplified")), navdata_port=0, at_port=0, control_port=0, video_port=0
+        Emulator(EmulatorConfig(model="simplified")),
+        navdata_port=0,
+        at_port=0,
+        control_port=0,
+        video_port=0,
+        video_camera=False,
     )
     with server:
         assert server.ports.video is not None and server.ports.ftp is None

@@ -39,6 +39,7 @@ def server(request: pytest.FixtureRequest, serve_emulator: Callable[..., Emulato
         Emulator(EmulatorConfig(model="simplified", seed=1)),
         video_port=0,
         video_config=VideoConfig(header_size=request.param),
+        video_camera=False,  # the grey stream: its bytes are known, compared below
     )
 
 
@@ -86,3 +87,39 @@ def test_node_ar_drone_parses_the_frames_as_sent(server: EmulatorServer) -> None
         ):
             assert got[name] == getattr(h, name), name
         assert base64.b64decode(got["payload"]) == want.payload
+
+
+def test_node_ar_drone_parses_the_synthetic_cameras_stream(serve_emulator: Callable[..., EmulatorServer]) -> None:
+    """The camera's libx264 stream, PaVE-framed by the emulator, read by node-ar-drone's parser;
+    FFmpeg (PyAV), a second decoder, decodes every payload node handed out."""
+    node = _node()
+    av = pytest.importorskip("av")
+    from sim_backend.camera import CameraSource
+
+    server = serve_emulator(Emulator(EmulatorConfig(model="simplified", seed=1)), video_port=0, video_camera=True)
+    source = server.video_source
+    assert isinstance(source, CameraSource) and source.wait_ready(90)
+    assert server.ports.video is not None
+    proc = subprocess.run(
+        [node, str(HERE / "node_video.js"), str(server.ports.video), str(FRAMES)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert not [x for x in lines if "error" in x]
+    frames = [x["frame"] for x in lines if "frame" in x]
+    assert len(frames) == FRAMES
+    numbers = [f["frame_number"] for f in frames]
+    assert numbers == sorted(numbers) and len(set(numbers)) == FRAMES
+    assert frames[0]["frame_type"] == 1 and {f["frame_type"] for f in frames} <= {1, 3}
+    for f in frames:
+        assert f["header_size"] == 68 and (f["display_width"], f["display_height"]) == (640, 360)
+        if f["frame_type"] == 1:
+            payload = base64.b64decode(f["payload"])
+            assert payload[4] & 0x1F == 7 and payload[f["header1_size"] + 4] & 0x1F == 8  # SPS, PPS
+    dec = av.CodecContext.create("h264", "r")
+    pictures = [p for f in frames for p in dec.decode(av.Packet(base64.b64decode(f["payload"])))]
+    assert len(pictures) == FRAMES and (pictures[0].width, pictures[0].height) == (640, 360)
