@@ -114,7 +114,13 @@ def test_the_client_records_the_camera_and_sees_the_switch_to_the_bottom_camera(
 
 @pytest.mark.timeout(60)
 def test_the_client_reconnects_after_the_stream_stops(tmp_path: Path) -> None:
-    capture = Path(__file__).resolve().parents[2].parent / "shared" / "vectors" / "ardrone" / "pave_68byte_header.bin"
+    capture = (
+        Path(__file__).resolve().parents[2].parent
+        / "shared"
+        / "vectors"
+        / "ardrone"
+        / "pave_68byte_header.bin"
+    )
     if not capture.exists():
         pytest.skip(f"{capture} is absent (../shared not laid out beside the checkout)")
     data = capture.read_bytes()  # 5 real frames: an IDR and 4 P frames
@@ -155,7 +161,11 @@ def test_a_sim_flight_video_changes_when_the_drone_moves_and_not_when_it_stays(t
     video = FlightVideo(tmp_path / "flight.mp4", backend, records)
     try:
         runner = FlightRunner(
-            mission, load_profile(mission.controller_path()), load_design_model(mission), backend, log=video.log_sink
+            mission,
+            load_profile(mission.controller_path()),
+            load_design_model(mission),
+            backend,
+            log=video.log_sink,
         )
         report = runner.run()
     finally:
@@ -202,9 +212,7 @@ def test_a_sim_flight_video_changes_when_the_drone_moves_and_not_when_it_stays(t
 def _standard_ports_emulator() -> tuple[EmulatorServer, int]:
     """An emulator on the standard ports + an offset that is free (probed)."""
     for offset in range(2000, 60000, 997):
-        server = EmulatorServer(
-            Emulator(EmulatorConfig(model="simplified")), port_offset=offset, ftp=False
-        )
+        server = EmulatorServer(Emulator(EmulatorConfig(model="simplified")), port_offset=offset, ftp=False)
         try:
             server.open()
         except OSError:
@@ -215,7 +223,9 @@ def _standard_ports_emulator() -> tuple[EmulatorServer, int]:
 
 
 @pytest.mark.timeout(180)
-def test_groundstation_video_records_the_bottom_camera(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_groundstation_video_records_the_bottom_camera(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     server, offset = _standard_ports_emulator()
     stop = threading.Event()
     thread = threading.Thread(target=server.serve_forever, kwargs={"stop_event": stop}, daemon=True)

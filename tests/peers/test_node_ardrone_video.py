@@ -89,14 +89,17 @@ def test_node_ar_drone_parses_the_frames_as_sent(server: EmulatorServer) -> None
         assert base64.b64decode(got["payload"]) == want.payload
 
 
-def test_node_ar_drone_parses_the_synthetic_cameras_stream(serve_emulator: Callable[..., EmulatorServer]) -> None:
+def test_node_ar_drone_parses_the_synthetic_cameras_stream(
+    serve_emulator: Callable[..., EmulatorServer],
+) -> None:
     """The camera's libx264 stream, PaVE-framed by the emulator, read by node-ar-drone's parser;
     FFmpeg (PyAV), a second decoder, decodes every payload node handed out."""
     node = _node()
     av = pytest.importorskip("av")
     from sim_backend.camera import CameraSource
 
-    server = serve_emulator(Emulator(EmulatorConfig(model="simplified", seed=1)), video_port=0, video_camera=True)
+    emulator = Emulator(EmulatorConfig(model="simplified", seed=1))
+    server = serve_emulator(emulator, video_port=0, video_camera=True)
     source = server.video_source
     assert isinstance(source, CameraSource) and source.wait_ready(90)
     assert server.ports.video is not None

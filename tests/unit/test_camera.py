@@ -89,7 +89,9 @@ def test_split_annexb_handles_three_and_four_byte_start_codes() -> None:
 
 def test_the_encoder_writes_the_drones_layout_and_gop(renderer: CameraRenderer) -> None:
     enc = H264Encoder(gop=15)
-    frames = [enc.encode(renderer.render(CameraPose(0.02 * i, 0.0, 1.0)), force_idr=(i == 20)) for i in range(36)]
+    frames = [
+        enc.encode(renderer.render(CameraPose(0.02 * i, 0.0, 1.0)), force_idr=(i == 20)) for i in range(36)
+    ]
     idr = [i for i, f in enumerate(frames) if f.idr]
     assert idr == [0, 15, 20, 35]  # the GOP, then a forced IDR restarting it (libx264 forced-idr)
     for f in frames:
@@ -110,7 +112,9 @@ def test_the_encoder_writes_the_drones_layout_and_gop(renderer: CameraRenderer) 
 def _camera_slots(renderer: CameraRenderer, count: int) -> list[CameraSlot]:
     enc = H264Encoder(gop=15)
     return [
-        CameraSlot(100 + i, round((100 + i) * 1000 / 30), enc.encode(renderer.render(CameraPose(0.05 * i, 0, 1))))
+        CameraSlot(
+            100 + i, round((100 + i) * 1000 / 30), enc.encode(renderer.render(CameraPose(0.05 * i, 0, 1)))
+        )
         for i in range(count)
     ]
 
@@ -161,7 +165,9 @@ def test_the_camera_follows_codec_fps_and_video_channel_from_the_config() -> Non
     assert source.get_timer() == pytest.approx(1.0 + 1 / 15)
 
 
-def test_mp4_written_by_the_recorder_reopens_with_every_frame(tmp_path: Path, renderer: CameraRenderer) -> None:
+def test_mp4_written_by_the_recorder_reopens_with_every_frame(
+    tmp_path: Path, renderer: CameraRenderer
+) -> None:
     from groundstation.video import Mp4Recorder, VideoAccessUnit
 
     path = tmp_path / "v.mp4"
@@ -169,7 +175,11 @@ def test_mp4_written_by_the_recorder_reopens_with_every_frame(tmp_path: Path, re
     slots = _camera_slots(renderer, 20)
     for s in slots[1:]:  # a P frame first: ignored until the IDR
         assert s.frame is not None
-        rec.write(VideoAccessUnit(0.0, s.frame_number, s.timestamp_ms, 1 if s.frame.idr else 3, s.frame.data, 640, 360))
+        rec.write(
+            VideoAccessUnit(
+                0.0, s.frame_number, s.timestamp_ms, 1 if s.frame.idr else 3, s.frame.data, 640, 360
+            )
+        )
     rec.close()
     assert rec.frames == 5  # frames 115..119
     with av.open(str(path)) as f:

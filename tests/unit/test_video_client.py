@@ -19,11 +19,15 @@ from groundstation.video import (
     video_payload,
 )
 
-CAPTURE = Path(__file__).resolve().parents[2].parent / "shared" / "vectors" / "ardrone" / "pave_68byte_header.bin"
+CAPTURE = (
+    Path(__file__).resolve().parents[2].parent / "shared" / "vectors" / "ardrone" / "pave_68byte_header.bin"
+)
 
 
 def _frame(number: int, frame_type: int = PaveFrameType.P_FRAME, codec: int = 4) -> PaveFrame:
-    return PaveFrame(PaveHeader(payload_size=3, frame_number=number, frame_type=frame_type, video_codec=codec), b"abc")
+    return PaveFrame(
+        PaveHeader(payload_size=3, frame_number=number, frame_type=frame_type, video_codec=codec), b"abc"
+    )
 
 
 def test_the_checker_waits_for_an_idr_then_counts_gaps_and_skips_to_the_next_idr() -> None:
@@ -73,7 +77,9 @@ def test_the_video_record_carries_foxglove_compressed_video_fields() -> None:
     payload = video_payload(unit, "front")
     assert payload["timestamp_ns"] == 12_500_000_000 and payload["frame_id"] == "front"
     assert payload["format"] == "h264" and base64.b64decode(payload["data_b64"]) == unit.data
-    assert payload["keyframe"] is True and payload["frame_number"] == 77 and payload["pave_timestamp_ms"] == 2566
+    assert (
+        payload["keyframe"] is True and payload["frame_number"] == 77 and payload["pave_timestamp_ms"] == 2566
+    )
 
     class Refusing:
         def log(self, channel: str, now: float, payload: object) -> None:
@@ -90,7 +96,7 @@ def test_bad_client_settings_and_paths_are_refused(tmp_path: Path) -> None:
         VideoClientConfig(host="127.0.0.1", port=0)
     with pytest.raises(ValueError, match="silence_timeout_s"):
         VideoClientConfig(host="127.0.0.1", silence_timeout_s=0.0)
-    with pytest.raises(UserError, match="--video: expected a .mp4"):
+    with pytest.raises(UserError, match=r"--video: expected a \.mp4"):
         check_video_path(tmp_path / "x.avi")
     with pytest.raises(UserError, match="does not exist"):
         check_video_path(tmp_path / "no" / "x.mp4")
