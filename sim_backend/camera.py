@@ -835,6 +835,8 @@ class CameraSource(VideoSource):
         return CameraPose(t.x_m, t.y_m, t.z_m, t.roll_rad, t.pitch_rad, t.yaw_rad)
 
     def due(self, now: float) -> list[FrameSlot]:
+        if self._failed:  # no camera any more: the grey stream keeps the clients fed
+            return super().due(now)
         self.start(now)
         assert self._epoch is not None and self._epoch0 is not None
         self._last_poll = now
@@ -881,8 +883,9 @@ class CameraSource(VideoSource):
         return out
 
     def _worker_failed(self, why: str) -> None:
-        logger.error("%s; no more camera frames", why)
+        logger.error("%s; serving the grey stream instead", why)
         self._failed = True
+        self._inflight = 0
         self.close()
 
     def get_timer(self) -> float:
@@ -908,6 +911,7 @@ class CameraSession(VideoSession):
         super().__init__(source.config, source.h264)
         self.source = source
         self._need_idr = True
+        self._grey = False
         self.skipped = 0  # frames not sent while waiting for an IDR
         source.request_keyframe()
 
@@ -921,7 +925,12 @@ class CameraSession(VideoSession):
     def encode(self, slot: FrameSlot) -> bytes:
         """The PaVE frame for ``slot``, or ``b""`` while this client waits for an IDR."""
         if not isinstance(slot, CameraSlot) or slot.frame is None:
-            raise TypeError("a camera session frames CameraSlots from its CameraSource")
+            # The camera's worker failed and the source fell back to the grey stream: restart
+            # with its IDR (a new SPS), then its P frames.
+            if not self._grey:
+                self._grey = True
+                self._gop_pos = 0
+            return super().encode(slot)
         enc = slot.frame
         if self._need_idr and not enc.idr:
             self.skipped += 1

@@ -112,6 +112,20 @@ def test_the_client_records_the_camera_and_sees_the_switch_to_the_bottom_camera(
     assert len(pictures) == len(payloads)
 
 
+@pytest.mark.timeout(180)
+def test_a_dead_camera_worker_leaves_the_grey_stream_and_the_client_follows(served: EmulatorServer) -> None:
+    source = served.video_source
+    assert isinstance(source, CameraSource) and source.wait_ready(90)
+    assert served.ports.video is not None and source._proc is not None
+    with VideoClient(VideoClientConfig(HOST, served.ports.video)) as client:
+        assert client.wait_for_frames(10, 60)
+        assert _pixels(client.latest_frame()).std() > 20  # the room
+        source._proc.kill()
+        assert client.wait_for_frames(client.stats.decoded + 40, 60)
+        assert _pixels(client.latest_frame()).std() < 2  # the uniform grey picture
+    assert client.stats.decode_errors == 0 and client.stats.reconnects == 0
+
+
 @pytest.mark.timeout(60)
 def test_the_client_reconnects_after_the_stream_stops(tmp_path: Path) -> None:
     capture = (

@@ -137,8 +137,9 @@ def test_a_camera_session_starts_at_an_idr_and_frames_pave_like_the_drone(render
     pos = [f.header.stream_byte_position for f in frames]
     sizes = [f.header.payload_size - f.header.header1_size - f.header.header2_size for f in frames]
     assert pos == [sum(sizes[:i]) for i in range(len(frames))]
-    with pytest.raises(TypeError):
-        late.encode(VideoSource().due(0.0)[0])  # a grey slot is not a camera frame
+    # A failed worker: the source falls back to the grey stream, which restarts with its own IDR.
+    grey = PaveReassembler().feed(late.encode(VideoSource().due(0.0)[0]))
+    assert grey[0].header.frame_type == PaveFrameType.IDR_FRAME and grey[0].header.header1_size == 14
 
 
 def test_make_video_source_picks_the_camera_or_the_grey_stream() -> None:
