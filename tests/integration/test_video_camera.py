@@ -223,6 +223,26 @@ def test_a_sim_flight_video_changes_when_the_drone_moves_and_not_when_it_stays(t
         assert sum(1 for _ in mp4.decode(video=0)) == recorder.frames
 
 
+@pytest.mark.timeout(300)
+def test_fly_cli_records_the_flight_video(tmp_path: Path) -> None:
+    from groundstation.flightlog import CHANNEL_SCHEMAS, read_flight_log
+
+    video, log = tmp_path / "fly.mp4", tmp_path / "fly.mcap"
+    argv = ["fly", "line_short", "--backend", "sim", "--video", str(video), "--log", str(log)]
+    assert main([*argv, "--quiet", "--no-keys"]) == 0
+    with av.open(str(video)) as mp4:
+        stream = mp4.streams.video[0]
+        assert (stream.width, stream.height) == (640, 360)
+        assert sum(1 for _ in mp4.decode(video=0)) > 60  # a flight of several seconds at 30 fps
+    messages = list(read_flight_log(log))
+    assert any(ch == "/mocap" for ch, _, _ in messages)  # the log is whole beside the video thread
+    if "/video" in CHANNEL_SCHEMAS:  # the flight log knows the channel (docs/video.md): it decodes
+        payloads = [p for ch, _, p in messages if ch == "/video"]
+        dec = av.CodecContext.create("h264", "r")
+        pictures = [pic for p in payloads for pic in dec.decode(av.Packet(base64.b64decode(p["data_b64"])))]
+        assert payloads and len(pictures) == len(payloads)
+
+
 def _standard_ports_emulator() -> tuple[EmulatorServer, int]:
     """An emulator on the standard ports + an offset that is free (probed)."""
     for offset in range(2000, 60000, 997):
