@@ -323,7 +323,7 @@ class LogVideoSink:
         except Exception as exc:  # the video must never take the flight down
             self.failed = repr(exc)
             logger.warning(
-                "video: %s refused %s records (%s); not publishing video", self.sink, self.channel, exc
+                "video: the record sink does not take %s records (%s); not publishing them", self.channel, exc
             )
             return
         self.published += 1
