@@ -10,7 +10,7 @@ Run: ``.venv/bin/python bench/run_all.py [--quick] [--only NAME ...]``.
 | bench_emulator.py | emulator lockstep RTF (demo, full navdata); real-time jitter | bare physics loop |
 | bench_lockstep.py | full cea2012 flight RTF; full vs demo navdata; 2x / 4x routes | bare physics loop; x1 |
 | bench_tick.py | ground-station compute per control tick (p50 / p99) | navdata decode; AT encode |
-| bench_video.py | decode RTF; navdata jitter with the camera; tick lateness | real time; grey stream; no video |
+| bench_video.py | decode RTF; navdata jitter with camera; tick lateness | real time; grey stream; no video |
 
 Each script runs in its own process, one after the other (they time themselves; running them in
 parallel would measure each other). Exit status: the number of scripts that failed.
