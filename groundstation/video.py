@@ -35,7 +35,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from ardrone_proto.constants import AT_PORT, NAVDATA_PORT, VIDEO_PORT
 from ardrone_proto.link import ConfigAcked, ConfigFailed, DroneLink, LinkConfig
@@ -643,8 +643,17 @@ class FlightVideo:
     threads that write it (the tick and the video); give it to the runner instead of the log.
     """
 
-    def __init__(self, path: Path, backend: Any, log: RecordSink | None, frame_id: str = "front") -> None:
+    def __init__(
+        self,
+        path: Path,
+        backend: Any,
+        log: RecordSink | None,
+        frame_id: str = "front",
+        out: TextIO | None = None,
+    ) -> None:
         check_video_path(path)
+        self.path = path
+        self.out = out  # where close() reports the stream's figures (None: logging only)
         if getattr(backend, "name", "") == "lockstep" or not hasattr(backend, "video_port"):
             raise UserError("--video: needs a backend with a video stream (sim or drone), not lockstep")
         self.backend = backend
@@ -666,8 +675,17 @@ class FlightVideo:
             self.client.add_sink(self.publisher)
         self.client.start()
 
-    def close(self) -> None:
+    def close(self) -> dict[str, Any]:
+        """Stop the client, finish the MP4; returns (and reports) the stream's figures."""
         self.client.close()
-        st = self.client.stats
-        recorded = self.client.recorder.frames if self.client.recorder is not None else 0
-        logger.info("video: %d frames recorded, %d dropped, %.1f fps", recorded, st.dropped, st.fps)
+        summary = self.client.stats.summary()
+        summary["recorded_frames"] = self.client.recorder.frames if self.client.recorder is not None else 0
+        line = (
+            f"video: {summary['recorded_frames']} frames recorded to {self.path}, {summary['fps']} fps, "
+            f"{summary['dropped']} dropped, decode latency p50 {summary['decode_latency_ms_p50']} ms "
+            f"p99 {summary['decode_latency_ms_p99']} ms"
+        )
+        logger.info("%s", line)
+        if self.out is not None:
+            print(line, file=self.out)
+        return summary

@@ -178,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     video = None
     try:
         if args.video is not None:
-            video = FlightVideo(args.video, backend, log)  # its own thread; closed below
+            video = FlightVideo(args.video, backend, log, out=progress)  # own thread; closed below
         keys = KeyStop(operator, out=sys.stderr)
 
         def poll_keys(runner: FlightRunner, now: float) -> None:

@@ -192,9 +192,12 @@ def test_a_sim_flight_video_changes_when_the_drone_moves_and_not_when_it_stays(t
     dec = av.CodecContext.create("h264", "r")
     times: list[float] = []
     pixels: list[np.ndarray] = []
-    for t, p in frames:
+    # Capture times on the runner's clock: the PaVE timestamps (the camera's ms) shifted by the
+    # smallest arrival delay, so that a frame that waited in the encoder is placed when it was taken.
+    offset = min(t - p["pave_timestamp_ms"] / 1000.0 for t, p in frames)
+    for _, p in frames:
         for pic in dec.decode(av.Packet(base64.b64decode(p["data_b64"]))):
-            times.append(t)
+            times.append(p["pave_timestamp_ms"] / 1000.0 + offset)
             pixels.append(_pixels(pic))
     assert len(pixels) == len(frames)
 
