@@ -130,6 +130,10 @@ class VideoStats:
             return math.nan
         return 1000.0 * values[min(len(values) - 1, int(q / 100.0 * len(values)))]
 
+    def _latency(self, q: float) -> float | None:
+        """Rounded ms, or None (JSON null) before anything was decoded."""
+        return round(self.latency_percentile_ms(q), 3) if self.decode_latency_s else None
+
     def summary(self) -> dict[str, Any]:
         return {
             "connects": self.connects,
@@ -148,8 +152,8 @@ class VideoStats:
             "first_frame_number": self.first_frame_number,
             "last_frame_number": self.last_frame_number,
             "fps": round(self.fps, 2),
-            "decode_latency_ms_p50": round(self.latency_percentile_ms(50), 3),
-            "decode_latency_ms_p99": round(self.latency_percentile_ms(99), 3),
+            "decode_latency_ms_p50": self._latency(50),
+            "decode_latency_ms_p99": self._latency(99),
         }
 
 

@@ -97,4 +97,8 @@ def run(args: argparse.Namespace) -> int:
     summary["recorded_frames"] = client.recorder.frames if client.recorder is not None else 0
     summary["file"] = str(args.record)
     print(json.dumps(summary))
-    return 0 if summary["recorded_frames"] > 0 else 1
+    if summary["recorded_frames"] == 0:
+        why = client.errors[-1] if client.errors else "no H.264 frame came"
+        print(f"groundstation video: nothing recorded ({why})", file=sys.stderr)
+        return 1
+    return 0
