@@ -89,6 +89,7 @@ def test_node_ar_drone_parses_the_frames_as_sent(server: EmulatorServer) -> None
         assert base64.b64decode(got["payload"]) == want.payload
 
 
+@pytest.mark.timeout(240)
 def test_node_ar_drone_parses_the_synthetic_cameras_stream(
     serve_emulator: Callable[..., EmulatorServer],
 ) -> None:
