@@ -236,7 +236,7 @@ def test_fly_cli_records_the_flight_video(tmp_path: Path) -> None:
     with av.open(str(video)) as mp4:
         stream = mp4.streams.video[0]
         assert (stream.width, stream.height) == (640, 360)
-        assert sum(1 for _ in mp4.decode(video=0)) > 30  # a flight of several seconds (30 fps, less if loaded)
+        assert sum(1 for _ in mp4.decode(video=0)) > 30  # several seconds (30 fps, less if loaded)
     messages = list(read_flight_log(log))
     assert any(ch == "/mocap" for ch, _, _ in messages)  # the log is whole beside the video thread
     if "/video" in CHANNEL_SCHEMAS:  # the flight log knows the channel (docs/video.md): it decodes
