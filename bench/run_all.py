@@ -12,6 +12,7 @@ Run: ``.venv/bin/python bench/run_all.py [--quick] [--only NAME ...]``.
 | bench_tick.py | ground-station compute per control tick (p50 / p99) | navdata decode; AT encode |
 | bench_console.py | control tick p99, console + WebSocket client | same flight, no client; no console |
 | bench_fuzz.py | crashes / hangs / RSS, 20k fuzzed cases per decoder | the decoder on its seeds |
+| bench_video.py | decode RTF; navdata jitter with camera; tick lateness | real time; grey stream; no video |
 
 Each script runs in its own process, one after the other (they time themselves; running them in
 parallel would measure each other). Exit status: the number of scripts that failed.
@@ -36,6 +37,7 @@ SCRIPTS: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...] = (
     ("bench_tick.py", (), ("--seconds", "40")),
     ("bench_console.py", (), ("--seconds", "10", "--rounds", "1")),
     ("bench_fuzz.py", (), ("--cases", "2000")),
+    ("bench_video.py", (), ("--seconds", "4", "--frames", "150")),
 )
 
 

@@ -126,6 +126,12 @@ def register(subparsers: Any) -> None:
         help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
     )
     add_console_options(parser, switch=True)
+    parser.add_argument(
+        "--video",
+        type=output_file,
+        metavar="FILE.mp4",
+        help="record the drone's video to an MP4 (logged on /video, shown in the console)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -293,6 +299,7 @@ def run(args: argparse.Namespace) -> int:
         RunnerOptions,
         write_report,
     )
+    from groundstation.video import FlightVideo, check_video_path
     from sim_backend.configfile import read_yaml_text
     from sim_backend.models.simplified import load_simplified_params
 
@@ -315,6 +322,9 @@ def run(args: argparse.Namespace) -> int:
     profile = load_profile(profile_file)
     design_model = load_simplified_params(design_file)
     sim = sim_options_from_args(args, mission)
+    if args.video is not None:
+        check_video_path(args.video)
+        sim = dataclasses.replace(sim, video=True)  # the emulator serves its camera
     ports = drone_ports(args, mission.mocap)
     backend = create_backend(
         args.backend,
@@ -346,22 +356,28 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
     control = OperatorControl() if args.console else None
     console = None
+    video = None
     try:
+        if args.video is not None:
+            video = FlightVideo(args.video, backend, flight_log, out=progress)  # own thread; closed below
         if control is not None:
             console = open_console(
                 control, mission, port=args.console_port, bind=args.console_bind, out=sys.stderr
             )
+            if video is not None:
+                video.feed_console(console.server.video)
         keys = KeyStop(operator, out=sys.stderr)
 
         def poll_keys(runner: FlightRunner, now: float) -> None:
             keys.poll(now)
 
+        sink = flight_log if video is None else video.log_sink
         runner = FlightRunner(
             mission,
             profile,
             design_model,
             backend,
-            log=console.attach(flight_log) if console is not None else flight_log,
+            log=console.attach(sink) if console is not None else sink,
             options=RunnerOptions(navdata_mode=args.navdata),
             progress=progress,
             operator=operator,
@@ -379,6 +395,8 @@ def run(args: argparse.Namespace) -> int:
                         print("press any key to land, a second key to cut the motors", file=progress)
                     report = runner.run()
     finally:
+        if video is not None:
+            video.close()
         if console is not None:
             console.close()
         if flight_log is not None:
