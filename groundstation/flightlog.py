@@ -1,106 +1,199 @@
-"""Flight log: one MCAP file per flight, JSON messages on JSON-schema channels (Foxglove opens it).
+"""Flight log: one MCAP file per flight, written through ``foxglove-sdk``; Foxglove opens it as is.
 
-Channels (``CHANNELS``): ``/navdata``, ``/mocap`` (and ``/mocap/<body>``), ``/estimate``,
-``/references``, ``/commands`` (with the raw AT strings), ``/fsm`` (transitions), ``/events``
-(warnings, failsafes), ``/link`` (counters). ``log_time`` is the caller's ``now`` in integer
-nanoseconds, kept monotonic (a ``now`` older than the previous one is logged at the previous time;
-the value given is kept as ``publish_time``). The mission YAML is stored as the attachment
-``mission.yaml``; free-form metadata as the metadata record ``groundstation``.
+Two kinds of channels (``docs/flightlog.md``):
+
+- The project's own JSON channels (``CHANNEL_SCHEMAS``): ``/navdata`` (with the raw datagram),
+  ``/mocap`` (and ``/mocap/<body>``), ``/estimate`` (state, compact covariance, innovations),
+  ``/references``, ``/commands`` (PCMD set-points and the raw AT datagrams), ``/fsm``, ``/events``,
+  ``/link``, ``/tick`` (every control tick's time and phase) and ``/truth`` (the emulated drone's
+  true state). Each declares a JSON schema that describes its payloads exactly (``required``,
+  ``additionalProperties: false``).
+- Beside them, Foxglove's well-known protobuf schemas derived from the same records
+  (:class:`FoxgloveMapper`): ``/tf`` (``foxglove.FrameTransforms`` world -> drone_truth,
+  drone_mocap, drone_estimate), ``/pose/{truth,mocap,estimate}`` (``foxglove.PoseInFrame``),
+  ``/scene/mission`` and ``/scene/reference`` (``foxglove.SceneUpdate``: route, checkpoints,
+  geofence, current reference), ``/log`` (``foxglove.Log`` from events and FSM transitions) and
+  ``/video`` (``foxglove.CompressedVideo`` from the video recorder's ``/video`` records).
+
+Times: ``log_time`` is Unix nanoseconds, the wall clock read once when the log is opened plus the
+runner's monotonic ``now`` (so it never jumps with NTP), kept monotonic (an older ``now`` is logged at
+the previous time). The metadata record ``groundstation`` holds the UTC start and the project's
+version (plus what the caller adds: mission, profile, models, seed, backend); the mission YAML is the
+attachment ``mission.yaml``. :func:`read_flight_log` gives times back in seconds since the start.
 
 A log stays readable whatever ends the flight: the writer is a context manager that records an
 exception as an ``/events`` message and finishes the file, and it flushes a complete chunk at least
 every ``flush_interval_s`` of log time, so even a killed process leaves every flushed message
 readable (the reader stops cleanly at a truncated tail).
+
+Speed (issue 17): payloads arrive as plain dicts built directly by the runner and are encoded with
+one ``json.dumps`` (the generic :func:`to_json_value` walk runs only when that fails: NaN, bytes,
+dataclasses); the MCAP writing and compression run in the SDK's native code.
 """
 
 from __future__ import annotations
 
+import base64
 import dataclasses
+import datetime
 import enum
 import json
 import math
 import struct
-from collections.abc import Iterator, Mapping
+import time
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
+import orjson
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
+from groundstation import __version__
 from groundstation.errors import UserError
+
+if TYPE_CHECKING:
+    from groundstation.mission import Mission
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 MISSION_ATTACHMENT = "mission.yaml"
 METADATA_NAME = "groundstation"
-PROFILE = ""  # no ROS profile: plain JSON messages
+FORMAT_VERSION = "2"
+PROFILE = ""  # no ROS profile: JSON and protobuf messages
 _NS_PER_S = 1_000_000_000
 
+# --- the project's channels and their exact schemas -----------------------------------------------
 
-def _schema(title: str, properties: Mapping[str, str]) -> dict[str, Any]:
-    return {
-        "title": title,
-        "type": "object",
-        "properties": {name: {"type": tp} for name, tp in properties.items()},
-        "additionalProperties": True,  # payloads may carry more than the documented fields
-    }
+_NUM: dict[str, Any] = {"type": "number"}
+_NUM_OR_NULL: dict[str, Any] = {"type": ["number", "null"]}
+_INT: dict[str, Any] = {"type": "integer"}
+_INT_OR_NULL: dict[str, Any] = {"type": ["integer", "null"]}
+_STR: dict[str, Any] = {"type": "string"}
+_STR_OR_NULL: dict[str, Any] = {"type": ["string", "null"]}
+_BOOL: dict[str, Any] = {"type": "boolean"}
 
 
-_NUM = "number"
-_STR = "string"
-_INT = "integer"
-_BOOL = "boolean"
-_OBJ = "object"
+def _array(item: Mapping[str, Any], n: int | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "array", "items": dict(item)}
+    if n is not None:
+        out["minItems"] = out["maxItems"] = n
+    return out
+
+
+def _pair_or_null() -> dict[str, Any]:
+    return {"type": ["array", "null"], "items": _NUM_OR_NULL, "minItems": 2, "maxItems": 2}
+
+
+def _object(title: str | None, properties: Mapping[str, Mapping[str, Any]], **extra: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "object"}
+    if title is not None:
+        out["title"] = title
+    out["properties"] = {k: dict(v) for k, v in properties.items()}
+    out["required"] = list(properties)
+    out["additionalProperties"] = False
+    out.update(extra)
+    return out
+
+
+_NAVDATA_DEMO = ("theta_rad", "phi_rad", "psi_rad", "altitude_m", "vx_mps", "vy_mps", "vz_mps")
+_POSE_FIELDS = ("t_rx", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
+_ESTIMATE_FIELDS = (
+    "t", "x_m", "y_m", "vx_mps", "vy_mps", "wind_x", "wind_y", "vx_body_mps", "vy_body_mps", "std_x_m", "std_y_m",
+)  # fmt: skip
+_LINK_COUNTERS = (
+    "navdata_received", "navdata_dropped_out_of_order", "navdata_dropped_foreign", "navdata_bad",
+    "navdata_triggers_sent", "at_datagrams_sent", "at_commands_sent", "config_retries", "configs_acked",
+    "configs_failed",
+)  # fmt: skip
+_TRUTH_FIELDS = (
+    "t", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "roll_rad", "pitch_rad", "yaw_rad", "p", "q", "r",
+)  # fmt: skip
+
+PCMD_SCHEMA = _object(
+    "groundstation.Pcmd", {"flag": _INT, "pitch": _NUM, "roll": _NUM, "gaz": _NUM, "yaw": _NUM}
+)
+AT_SCHEMA = _object("groundstation.AtDatagram", {"raw": _STR})
 
 CHANNEL_SCHEMAS: Mapping[str, dict[str, Any]] = {
-    "/navdata": _schema(
+    "/navdata": _object(
         "groundstation.Navdata",
         {
+            "t_s": _NUM,
             "sequence": _INT,
             "state": _INT,
-            "flight_state": _INT,
-            "battery_percent": _NUM,
-            "altitude_m": _NUM,
-            "theta_rad": _NUM,
-            "phi_rad": _NUM,
-            "psi_rad": _NUM,
-            "vx_mps": _NUM,
-            "vy_mps": _NUM,
-            "vz_mps": _NUM,
+            "flight_state": _INT_OR_NULL,
+            "battery_percent": _NUM_OR_NULL,
+            **{name: _NUM_OR_NULL for name in _NAVDATA_DEMO},
+            "raw_b64": _STR,
         },
     ),
-    "/mocap": _schema(
+    "/mocap": _object(
         "groundstation.Pose",
         {
-            "t_rx": _NUM,
-            "x_m": _NUM,
-            "y_m": _NUM,
-            "z_m": _NUM,
-            "qx": _NUM,
-            "qy": _NUM,
-            "qz": _NUM,
-            "qw": _NUM,
+            "t_s": _NUM,
+            **{name: _NUM_OR_NULL for name in _POSE_FIELDS},
             "valid": _BOOL,
+            "source_time_s": _NUM_OR_NULL,
         },
     ),
-    "/estimate": _schema(
+    "/estimate": _object(
         "groundstation.Estimate",
-        {"x_m": _NUM, "y_m": _NUM, "z_m": _NUM, "vx_mps": _NUM, "vy_mps": _NUM, "yaw_rad": _NUM},
+        {
+            **{name: _NUM for name in _ESTIMATE_FIELDS},
+            "mocap_used": _BOOL,
+            "filter": _object(
+                None,
+                {
+                    "t": _NUM,
+                    "x": _array(_NUM),
+                    "P_upper": _array(_NUM),
+                    "innovation_pos": _pair_or_null(),
+                    "nis_pos": _NUM_OR_NULL,
+                    "innovation_vel": _pair_or_null(),
+                    "nis_vel": _NUM_OR_NULL,
+                    "rejected_pos": _INT,
+                    "rejected_vel": _INT,
+                    "mocap_dropouts": _INT,
+                    "reacquisitions": _INT,
+                },
+                description="P_upper: the covariance's upper triangle, row by row (n(n+1)/2 values)",
+            ),
+        },
     ),
-    "/references": _schema(
-        "groundstation.References", {"x_m": _NUM, "y_m": _NUM, "vx_mps": _NUM, "vy_mps": _NUM}
+    "/references": _object(
+        "groundstation.References",
+        {
+            "pitch": _NUM,
+            "roll": _NUM,
+            "fsm_state": _STR,
+            "dx_ref": _NUM,
+            "dy_ref": _NUM,
+            "vx_ref": _NUM,
+            "vy_ref": _NUM,
+            "target_index": _INT,
+            "done": _BOOL,
+            "vx_plan": _NUM,
+            "vy_plan": _NUM,
+            "segment_index": _INT,
+            "hover": _BOOL,
+        },
     ),
-    "/commands": _schema(
-        "groundstation.Commands",
-        {"roll": _NUM, "pitch": _NUM, "gaz": _NUM, "yaw": _NUM, "flag": _INT, "at": _STR},
+    # Two message kinds: the PCMD set-point when it changes (world senses), every AT datagram sent.
+    "/commands": {"title": "groundstation.Commands", "oneOf": [PCMD_SCHEMA, AT_SCHEMA]},
+    "/fsm": _object("groundstation.FsmTransition", {"from": _STR_OR_NULL, "to": _STR}),
+    "/events": _object(
+        "groundstation.Event", {"time_s": _NUM, "source": _STR, "kind": _STR, "detail": _STR}
     ),
-    "/fsm": _schema("groundstation.FsmTransition", {"from": _STR, "to": _STR, "reason": _STR}),
-    "/events": _schema("groundstation.Event", {"level": _STR, "action": _STR, "reason": _STR}),
-    "/link": _schema("groundstation.LinkCounters", {"counters": _OBJ}),
+    "/link": _object("groundstation.LinkCounters", {name: _INT for name in _LINK_COUNTERS}),
+    "/tick": _object("groundstation.Tick", {"t_s": _NUM, "phase": _STR}),
+    "/truth": _object("groundstation.Truth", {name: _NUM for name in _TRUTH_FIELDS}),
 }
 CHANNELS: tuple[str, ...] = tuple(CHANNEL_SCHEMAS)
+VIDEO_CHANNEL = "/video"
+"""The video recorder's records ``{timestamp_ns, frame_id, format, data_b64, keyframe}``: logged as
+``foxglove.CompressedVideo`` only (the frames are not duplicated as JSON)."""
 
 
 class FlightLogError(UserError):
@@ -109,7 +202,7 @@ class FlightLogError(UserError):
 
 def _base_channel(channel: str) -> str:
     """The documented channel a topic belongs to (``/mocap/drone1`` -> ``/mocap``)."""
-    for name in CHANNELS:
+    for name in (*CHANNELS, VIDEO_CHANNEL):
         if channel == name or channel.startswith(name + "/"):
             return name
     raise ValueError(f"channel: {channel!r} is not one of {', '.join(CHANNELS)} (or a sub-channel)")
@@ -141,8 +234,327 @@ def to_json_value(value: Any) -> Any:
     raise TypeError(f"payload: cannot log a {type(value).__name__} as JSON")
 
 
+def encode_payload(payload: Mapping[str, Any]) -> bytes:
+    """Compact JSON bytes of a payload: one native ``orjson`` call (NaN/Inf -> null, dataclasses,
+    enums by value); the generic :func:`to_json_value` walk only for what it refuses (bytes, ...)."""
+    try:
+        return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:
+        return orjson.dumps(to_json_value(payload))
+
+
+def upper_triangle(matrix: Sequence[Sequence[float]]) -> list[float]:
+    """A symmetric matrix's upper triangle row by row (the log's compact covariance)."""
+    return [v for i, row in enumerate(matrix) for v in row[i:]]
+
+
+def from_upper_triangle(values: Sequence[float]) -> list[list[float]]:
+    """The full symmetric matrix back from :func:`upper_triangle`."""
+    n = int((math.isqrt(8 * len(values) + 1) - 1) // 2)
+    if n * (n + 1) // 2 != len(values):
+        raise ValueError(f"P_upper: {len(values)} values is not a triangle")
+    out = [[0.0] * n for _ in range(n)]
+    k = 0
+    for i in range(n):
+        for j in range(i, n):
+            out[i][j] = out[j][i] = float(values[k])
+            k += 1
+    return out
+
+
+# --- Foxglove well-known schemas ------------------------------------------------------------------
+
+
+def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def _rpy_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+def _quat(fm: Any, q: tuple[float, float, float, float]) -> Any:
+    return fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+
+
+WORLD_FRAME = "world"
+WELL_KNOWN_TOPICS: Mapping[str, str] = {
+    "/tf": "foxglove.FrameTransforms",
+    "/pose/truth": "foxglove.PoseInFrame",
+    "/pose/mocap": "foxglove.PoseInFrame",
+    "/pose/estimate": "foxglove.PoseInFrame",
+    "/scene/mission": "foxglove.SceneUpdate",
+    "/scene/reference": "foxglove.SceneUpdate",
+    "/log": "foxglove.Log",
+    "/video": "foxglove.CompressedVideo",
+}
+
+
+class FoxgloveMapper:
+    """Turns the runner's records into Foxglove's well-known messages on channels of ``context``
+    (the flight log's MCAP writer, or the live WebSocket server). Channels are created on first use.
+
+    The estimate has no altitude or heading of its own: its transform takes z from the last mocap
+    pose (else navdata's altitude) and yaw from navdata's heading, as the runner's control does.
+    """
+
+    def __init__(self, context: Any, mission: Mission | None = None) -> None:
+        import foxglove.channels as fc
+        import foxglove.messages as fm
+
+        self._fm = fm
+        self._fc = fc
+        self._context = context
+        self._channels: dict[str, Any] = {}
+        self.mission = mission
+        self._z = 0.0
+        self._yaw = 0.0
+        self._est_xy: tuple[float, float] | None = None
+        self.mocap_period_ns = 30_000_000
+        self._next_mocap_ns = 0
+
+    def _channel(self, topic: str) -> Any:
+        ch = self._channels.get(topic)
+        if ch is None:
+            kind = WELL_KNOWN_TOPICS[topic].split(".", 1)[1]
+            ch = getattr(self._fc, f"{kind}Channel")(topic, context=self._context)
+            self._channels[topic] = ch
+        return ch
+
+    def _stamp(self, ns: int) -> Any:
+        return self._fm.Timestamp(ns // _NS_PER_S, ns % _NS_PER_S)
+
+    def _pose(self, topic: str, child: str, ns: int, xyz: tuple[float, float, float], q: tuple[float, ...]) -> None:
+        fm = self._fm
+        stamp = self._stamp(ns)
+        translation = fm.Vector3(x=xyz[0], y=xyz[1], z=xyz[2])
+        rotation = fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
+        transform = fm.FrameTransform(
+            timestamp=stamp, parent_frame_id=WORLD_FRAME, child_frame_id=child, translation=translation, rotation=rotation
+        )
+        self._channel("/tf").log(fm.FrameTransforms(transforms=[transform]), log_time=ns)
+        pose = fm.PoseInFrame(
+            timestamp=stamp, frame_id=WORLD_FRAME, pose=fm.Pose(position=translation, orientation=rotation)
+        )
+        self._channel(topic).log(pose, log_time=ns)
+
+    def write_mission_scene(self, ns: int) -> None:
+        """Route, checkpoint circles and geofence as one ``/scene/mission`` update."""
+        mission = self.mission
+        if mission is None:
+            return
+        fm = self._fm
+        z = mission.altitude_m
+        route = fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineStrip,
+            thickness=0.02,
+            points=[fm.Point3(x=x, y=y, z=z) for x, y in mission.checkpoints],
+            color=fm.Color(r=0.2, g=0.6, b=1.0, a=1.0),
+        )
+        r = mission.checkpoint_radius_m
+        circles = [
+            fm.CylinderPrimitive(
+                pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)),
+                size=fm.Vector3(x=2 * r, y=2 * r, z=0.01),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=fm.Color(r=0.1, g=0.8, b=0.3, a=0.5),
+            )
+            for x, y in mission.checkpoints[1:]
+        ]
+        g = mission.geofence
+        corners = [
+            (x, y, zz)
+            for zz in (g.z_min_m, g.z_max_m)
+            for x, y in ((g.x_min_m, g.y_min_m), (g.x_max_m, g.y_min_m), (g.x_max_m, g.y_max_m), (g.x_min_m, g.y_max_m))
+        ]
+        edges = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+        fence = fm.LinePrimitive(
+            type=fm.LinePrimitiveLineType.LineList,
+            thickness=0.02,
+            points=[fm.Point3(x=c[0], y=c[1], z=c[2]) for edge in edges for c in (corners[edge[0]], corners[edge[1]])],
+            color=fm.Color(r=1.0, g=0.3, b=0.2, a=0.8),
+        )
+        stamp = self._stamp(ns)
+        update = fm.SceneUpdate(
+            entities=[
+                fm.SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id="route", lines=[route], cylinders=circles),
+                fm.SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id="geofence", lines=[fence]),
+            ]
+        )
+        self._channel("/scene/mission").log(update, log_time=ns)
+
+    def map(self, base: str, ns: int, payload: Mapping[str, Any]) -> None:
+        """The well-known messages of one record (``base``: its documented channel)."""
+        if base == "/mocap":
+            # Decimated to the control rate: a 3D view needs no 100 Hz, the JSON /mocap keeps every pose.
+            if payload.get("valid") and ns >= self._next_mocap_ns:
+                self._next_mocap_ns = ns + self.mocap_period_ns
+                z = float(payload["z_m"])
+                self._z = z
+                q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
+                self._pose("/pose/mocap", "drone_mocap", ns, (payload["x_m"], payload["y_m"], z), q)
+        elif base == "/estimate":
+            x, y = payload["x_m"], payload["y_m"]
+            self._est_xy = (x, y)
+            self._pose("/pose/estimate", "drone_estimate", ns, (x, y, self._z), _yaw_quaternion(self._yaw))
+        elif base == "/navdata":
+            psi = payload.get("psi_rad")
+            if psi is not None:
+                self._yaw = -psi  # SDK heading is clockwise; the world's yaw counter-clockwise
+            if self._z == 0.0 and payload.get("altitude_m") is not None:
+                self._z = payload["altitude_m"]
+        elif base == "/truth":
+            q = _rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
+            self._pose("/pose/truth", "drone_truth", ns, (payload["x_m"], payload["y_m"], payload["z_m"]), q)
+        elif base == "/references":
+            self._reference(ns, payload)
+        elif base == "/events":
+            self._log(ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"]))
+        elif base == "/fsm":
+            self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
+        elif base == VIDEO_CHANNEL:
+            fm = self._fm
+            stamp_ns = int(payload.get("timestamp_ns", ns))
+            frame = fm.CompressedVideo(
+                timestamp=self._stamp(stamp_ns),
+                frame_id=str(payload.get("frame_id", "camera")),
+                data=base64.b64decode(payload["data_b64"]),
+                format=str(payload.get("format", "h264")),
+            )
+            self._channel(VIDEO_CHANNEL).log(frame, log_time=ns)
+
+    def _reference(self, ns: int, payload: Mapping[str, Any]) -> None:
+        fm = self._fm
+        entity: dict[str, Any] = {"timestamp": self._stamp(ns), "frame_id": WORLD_FRAME, "id": "reference"}
+        mission = self.mission
+        z = mission.altitude_m if mission is not None else self._z
+        if self._est_xy is not None:
+            vx, vy = payload["vx_ref"], payload["vy_ref"]
+            speed = math.hypot(vx, vy)
+            if speed > 1e-6:
+                origin = fm.Vector3(x=self._est_xy[0], y=self._est_xy[1], z=z)
+                entity["arrows"] = [
+                    fm.ArrowPrimitive(
+                        pose=fm.Pose(position=origin, orientation=_quat(fm, _yaw_quaternion(math.atan2(vy, vx)))),
+                        shaft_length=speed,
+                        shaft_diameter=0.02,
+                        head_length=0.08,
+                        head_diameter=0.06,
+                        color=fm.Color(r=1.0, g=0.8, b=0.0, a=1.0),
+                    )
+                ]
+        index = payload["target_index"]
+        if mission is not None and 0 <= index < len(mission.checkpoints):
+            x, y = mission.checkpoints[index]
+            entity["spheres"] = [
+                fm.SpherePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)),
+                    size=fm.Vector3(x=0.12, y=0.12, z=0.12),
+                    color=fm.Color(r=1.0, g=0.8, b=0.0, a=1.0),
+                )
+            ]
+        self._channel("/scene/reference").log(fm.SceneUpdate(entities=[fm.SceneEntity(**entity)]), log_time=ns)
+
+    def _log(self, ns: int, level: str, message: str, name: str) -> None:
+        fm = self._fm
+        levels = {"info": fm.LogLevel.Info, "warning": fm.LogLevel.Warning, "error": fm.LogLevel.Error}
+        record = fm.Log(timestamp=self._stamp(ns), level=levels[level], message=message, name=name)
+        self._channel("/log").log(record, log_time=ns)
+
+
+def _event_level(payload: Mapping[str, Any]) -> str:
+    kind = str(payload.get("kind", ""))
+    source = str(payload.get("source", ""))
+    if kind in ("abort", "EMERGENCY_STOP") or source == "flightlog":
+        return "error"
+    if (source == "safety" and kind != "CONTINUE") or kind == "timeout" or source == "link":
+        return "warning"
+    return "info"
+
+
+def flight_metadata(**fields: Any) -> dict[str, str]:
+    """The metadata record's caller fields as strings (None -> ""); lists and dicts as JSON."""
+    out: dict[str, str] = {}
+    for key, value in fields.items():
+        if value is None:
+            out[key] = ""
+        elif isinstance(value, str):
+            out[key] = value
+        elif isinstance(value, Mapping | list | tuple):
+            out[key] = json.dumps(to_json_value(value), sort_keys=True)
+        else:
+            out[key] = str(value)
+    return out
+
+
+class RecordChannels:
+    """The runner's records on Foxglove channels of one ``foxglove.Context``: each record as JSON on
+    its own channel and, through :class:`FoxgloveMapper`, as well-known messages. The MCAP writer and
+    the live WebSocket server each own one (:func:`log` returns the Unix-ns time used)."""
+
+    def __init__(self, context: Any, start_unix_ns: int, *, mission: Mission | None = None, foxglove: bool = True) -> None:
+        import foxglove as fg
+
+        self._fg = fg
+        self._context = context
+        self.start_unix_ns = start_unix_ns
+        self._channels: dict[str, tuple[Any, str]] = {}
+        self.last_ns = start_unix_ns
+        self.message_count = 0
+        self.mapper = FoxgloveMapper(context, mission) if foxglove else None
+
+    def _open_channel(self, channel: str) -> tuple[Any, str]:
+        base = _base_channel(channel)
+        if base == VIDEO_CHANNEL:
+            entry: tuple[Any, str] = (None, base)
+        else:
+            schema = CHANNEL_SCHEMAS[base]
+            fg_schema = self._fg.Schema(
+                name=str(schema["title"]), encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
+            )
+            # The SDK's native channel: its Python wrapper's per-call checks cost more than the write.
+            native = self._fg.Channel(channel, schema=fg_schema, message_encoding="json", context=self._context)
+            entry = (native.base, base)
+        self._channels[channel] = entry
+        return entry
+
+    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> int:
+        entry = self._channels.get(channel)
+        if entry is None:
+            entry = self._open_channel(channel)
+        if not math.isfinite(now):
+            raise ValueError(f"now: not finite: {now!r}")
+        if type(payload) is not dict and not isinstance(payload, Mapping):
+            raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
+        target, base = entry
+        ns = self.start_unix_ns + round(now * _NS_PER_S)
+        if ns < self.last_ns:
+            ns = self.last_ns
+        if target is not None:
+            target.log(encode_payload(payload), log_time=ns)
+            self.message_count += 1
+        if self.mapper is not None:
+            self.mapper.map(base, ns, payload)
+        self.last_ns = ns
+        return ns
+
+
 class FlightLogWriter:
-    """Writes one flight's MCAP log. Use as a context manager, or call :meth:`close`."""
+    """Writes one flight's MCAP log. Use as a context manager, or call :meth:`close`.
+
+    ``start_unix_ns`` is the wall-clock time of the runner's ``now == 0`` (default: now); ``mission``
+    adds the route / checkpoints / geofence scene; ``foxglove=False`` writes the project's JSON
+    channels only.
+    """
 
     def __init__(
         self,
@@ -151,89 +563,90 @@ class FlightLogWriter:
         *,
         metadata: Mapping[str, str] | None = None,
         flush_interval_s: float = 1.0,
+        start_unix_ns: int | None = None,
+        mission: Mission | None = None,
+        foxglove: bool = True,
     ) -> None:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
+        import foxglove as fg
+        from foxglove.mcap import MCAPWriteOptions
+
         self.path = Path(path)
+        self.start_unix_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
         self._flush_interval_ns = int(flush_interval_s * _NS_PER_S)
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 (closed in close())
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
-        self._writer.start(profile=PROFILE, library="ardrone-groundstation")
-        self._schema_ids: dict[str, int] = {}
-        self._channel_ids: dict[str, int] = {}
-        self._last_ns: int | None = None
-        self._last_flush_ns: int | None = None
-        self._sequence = 0
+        context = fg.Context()
+        try:
+            self._writer = fg.open_mcap(
+                self.path,
+                allow_overwrite=True,
+                context=context,
+                # No compression threads: the machine's cores belong to the control loop.
+                writer_options=MCAPWriteOptions(profile=PROFILE, chunk_size=256 * 1024, compression_threads=0),
+            )
+        except Exception as exc:  # the SDK raises its own error type for I/O failures
+            raise OSError(f"{self.path}: cannot write ({exc})") from None
+        self._last_flush_ns = self.start_unix_ns
         self.closed = False
-        self.message_count = 0
-        meta = {"format": "ardrone-groundstation flight log", "format_version": "1"}
-        meta.update(metadata or {})
-        self._writer.add_metadata(METADATA_NAME, {str(k): str(v) for k, v in meta.items()})
+        start = datetime.datetime.fromtimestamp(self.start_unix_ns / _NS_PER_S, datetime.UTC)
+        meta = {
+            "format": "ardrone-groundstation flight log",
+            "format_version": FORMAT_VERSION,
+            "start_utc": start.isoformat(timespec="microseconds").replace("+00:00", "Z"),
+            "start_unix_ns": str(self.start_unix_ns),
+            "project_version": __version__,
+        }
+        meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        self._writer.write_metadata(METADATA_NAME, meta)
         if mission_yaml_text is not None:
-            self._writer.add_attachment(
-                create_time=0,
-                log_time=0,
+            self._writer.attach(
+                log_time=self.start_unix_ns,
+                create_time=self.start_unix_ns,
                 name=MISSION_ATTACHMENT,
                 media_type="application/yaml",
                 data=mission_yaml_text.encode("utf-8"),
             )
-        self._writer.flush()  # type: ignore[no-untyped-call]
+        self.channels = RecordChannels(context, self.start_unix_ns, mission=mission, foxglove=foxglove)
+        if self.channels.mapper is not None:
+            self.channels.mapper.write_mission_scene(self.start_unix_ns)
+        self._writer.flush()
 
-    def _channel_id(self, channel: str) -> int:
-        cid = self._channel_ids.get(channel)
-        if cid is not None:
-            return cid
-        base = _base_channel(channel)
-        sid = self._schema_ids.get(base)
-        if sid is None:
-            schema = CHANNEL_SCHEMAS[base]
-            sid = self._writer.register_schema(
-                name=str(schema["title"]), encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
-            )
-            self._schema_ids[base] = sid
-        cid = self._writer.register_channel(topic=channel, message_encoding="json", schema_id=sid)
-        self._channel_ids[channel] = cid
-        return cid
+    def attach(self, name: str, text: str, media_type: str = "application/yaml") -> None:
+        """Store ``text`` as the attachment ``name`` (the controller profile, the design model)."""
+        self._writer.attach(
+            log_time=self.start_unix_ns,
+            create_time=self.start_unix_ns,
+            name=name,
+            media_type=media_type,
+            data=text.encode("utf-8"),
+        )
+
+    @property
+    def message_count(self) -> int:
+        """JSON messages written (the well-known ones derived from them not counted)."""
+        return self.channels.message_count
 
     def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
         """Log ``payload`` (a JSON-able mapping) on ``channel`` at time ``now`` (seconds)."""
         if self.closed:
             raise ValueError("log: the flight log is closed")
-        if not math.isfinite(now):
-            raise ValueError(f"now: not finite: {now!r}")
-        if not isinstance(payload, Mapping):
-            raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
-        data = json.dumps(to_json_value(payload), allow_nan=False, separators=(",", ":")).encode("utf-8")
-        cid = self._channel_id(channel)
-        given_ns = round(now * _NS_PER_S)
-        log_ns = given_ns if self._last_ns is None else max(given_ns, self._last_ns)
-        self._writer.add_message(
-            channel_id=cid, log_time=log_ns, data=data, publish_time=given_ns, sequence=self._sequence
-        )
-        self._sequence += 1
-        self.message_count += 1
-        self._last_ns = log_ns
-        if self._last_flush_ns is None:
-            self._last_flush_ns = log_ns
-        elif log_ns - self._last_flush_ns >= self._flush_interval_ns:
+        ns = self.channels.log(channel, now, payload)
+        if ns - self._last_flush_ns >= self._flush_interval_ns:
             self.flush()
 
     def flush(self) -> None:
         """Finish the current chunk and flush it to the file (survives a crash after this)."""
         if self.closed:
             return
-        self._writer.flush()  # type: ignore[no-untyped-call]
-        self._last_flush_ns = self._last_ns
+        self._writer.flush()
+        self._last_flush_ns = self.channels.last_ns
 
     def close(self) -> None:
         """Write the summary and close the file. Idempotent."""
         if self.closed:
             return
         self.closed = True
-        try:
-            self._writer.finish()  # type: ignore[no-untyped-call]
-        finally:
-            self._file.close()
+        self._writer.close()
 
     def __enter__(self) -> FlightLogWriter:
         return self
@@ -247,16 +660,9 @@ class FlightLogWriter:
         try:
             if exc is not None and not self.closed:
                 # The log says how the flight ended, at the last logged time.
-                now = (self._last_ns or 0) / _NS_PER_S
-                self.log(
-                    "/events",
-                    now,
-                    {
-                        "level": "error",
-                        "action": "abort",
-                        "reason": f"{exc_type.__name__ if exc_type else ''}: {exc}",
-                    },
-                )
+                now = (self.channels.last_ns - self.start_unix_ns) / _NS_PER_S
+                detail = f"{exc_type.__name__ if exc_type else ''}: {exc}"
+                self.log("/events", now, {"time_s": round(now, 4), "source": "flightlog", "kind": "abort", "detail": detail})
         finally:
             self.close()
 
@@ -291,26 +697,68 @@ def _records(path: str | Path, stream: IO[bytes]) -> Iterator[object]:
         stream.close()
 
 
+@dataclasses.dataclass(frozen=True)
+class RawMessage:
+    """One MCAP message as stored: topic, schema name, message encoding, Unix-ns log time, bytes."""
+
+    topic: str
+    schema: str
+    encoding: str
+    log_time_ns: int
+    data: bytes
+
+
+def read_raw_messages(path: str | Path) -> Iterator[RawMessage]:
+    """Every message of a log (JSON and protobuf channels), in file order."""
+    stream = _open_checked(path)
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str, str]] = {}
+    for record in _records(path, stream):
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            channels[record.id] = (record.topic, schemas.get(record.schema_id, ""), record.message_encoding)
+        elif isinstance(record, Message):
+            known = channels.get(record.channel_id)
+            if known is None:
+                raise FlightLogError(f"{path}: message on an undeclared channel {record.channel_id}")
+            yield RawMessage(known[0], known[1], known[2], record.log_time, record.data)
+
+
+def _start_ns(metadata: Mapping[str, str]) -> int:
+    try:
+        return int(metadata.get("start_unix_ns", "0"))
+    except ValueError:
+        return 0
+
+
 def _messages(path: str | Path, stream: IO[bytes]) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    channels: dict[int, str] = {}
+    channels: dict[int, tuple[str, bool]] = {}
+    origin = 0
     for record in _records(path, stream):
         if isinstance(record, Channel):
-            channels[record.id] = record.topic
+            channels[record.id] = (record.topic, record.message_encoding == "json")
+        elif isinstance(record, Metadata) and record.name == METADATA_NAME:
+            origin = _start_ns(record.metadata)
         elif isinstance(record, Message):
-            topic = channels.get(record.channel_id)
-            if topic is None:
+            known = channels.get(record.channel_id)
+            if known is None:
                 raise FlightLogError(f"{path}: message on an undeclared channel {record.channel_id}")
+            topic, is_json = known
+            if not is_json:
+                continue  # a Foxglove well-known (protobuf) message: derived from the JSON ones
             try:
                 payload = json.loads(record.data)
             except (UnicodeDecodeError, json.JSONDecodeError) as exc:
                 raise FlightLogError(f"{path}: {topic}: message is not JSON ({exc})") from None
             if not isinstance(payload, dict):
                 raise FlightLogError(f"{path}: {topic}: message is not a JSON object")
-            yield topic, record.log_time / _NS_PER_S, payload
+            yield topic, (record.log_time - origin) / _NS_PER_S, payload
 
 
 def read_flight_log(path: str | Path) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    """Messages of a flight log in file (= log time) order: ``(channel, log_time_s, payload)``.
+    """The project's JSON messages in file (= log time) order: ``(channel, time_s, payload)``, with
+    ``time_s`` in seconds since the flight's start (the runner's ``now``, to the nanosecond).
 
     Raises :class:`FlightLogError` at once when the file is missing or not an MCAP file.
     """
@@ -328,99 +776,200 @@ class FlightLogInfo:
     """Schema name per channel."""
     complete: bool
     """False when the file ends before its footer (the writer was never closed: a crash)."""
+    start_unix_ns: int = 0
+    """Wall-clock time of the flight's start (0 for a log that does not record it)."""
+    json_schemas: Mapping[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """The declared JSON schema per JSON channel."""
+    attachments: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    """Every text attachment by name (the mission, the controller profile, the design model)."""
 
 
 def read_flight_log_info(path: str | Path) -> FlightLogInfo:
     """The mission YAML attachment, the metadata and the channel list of a flight log."""
     mission: str | None = None
     metadata: dict[str, str] = {}
-    schemas: dict[int, str] = {}
+    schemas: dict[int, Schema] = {}
     channels: dict[str, str] = {}
+    json_schemas: dict[str, dict[str, Any]] = {}
+    attachments: dict[str, str] = {}
     complete = False
     for record in _records(path, _open_checked(path)):
         if isinstance(record, Footer):
             complete = True
-        if isinstance(record, Attachment) and record.name == MISSION_ATTACHMENT:
-            mission = record.data.decode("utf-8", errors="replace")
+        if isinstance(record, Attachment):
+            attachments[record.name] = record.data.decode("utf-8", errors="replace")
+            if record.name == MISSION_ATTACHMENT:
+                mission = attachments[record.name]
         elif isinstance(record, Metadata) and record.name == METADATA_NAME:
             metadata.update(record.metadata)
         elif isinstance(record, Schema):
-            schemas[record.id] = record.name
+            schemas[record.id] = record
         elif isinstance(record, Channel):
-            channels.setdefault(record.topic, schemas.get(record.schema_id, ""))
+            schema = schemas.get(record.schema_id)
+            channels.setdefault(record.topic, schema.name if schema is not None else "")
+            if schema is not None and schema.encoding == "jsonschema" and record.topic not in json_schemas:
+                try:
+                    json_schemas[record.topic] = json.loads(schema.data)
+                except (UnicodeDecodeError, json.JSONDecodeError):
+                    raise FlightLogError(f"{path}: {record.topic}: schema is not JSON") from None
     return FlightLogInfo(
-        mission_yaml=mission, metadata=metadata, channels=tuple(channels), schemas=channels, complete=complete
+        mission_yaml=mission,
+        metadata=metadata,
+        channels=tuple(channels),
+        schemas=channels,
+        complete=complete,
+        start_unix_ns=_start_ns(metadata),
+        json_schemas=json_schemas,
+        attachments=attachments,
     )
 
 
-# --- CSV export ------------------------------------------------------------------------------
+def decode_compressed_video(data: bytes) -> tuple[int, str, bytes, str]:
+    """``(timestamp_ns, frame_id, data, format)`` of a ``foxglove.CompressedVideo`` protobuf message
+    (fields 1 timestamp {1 sec, 2 nsec}, 2 frame_id, 3 data, 4 format; protobuf's wire format)."""
+
+    def varint(buf: bytes, i: int) -> tuple[int, int]:
+        shift = value = 0
+        while True:
+            if i >= len(buf):
+                raise FlightLogError("CompressedVideo: truncated varint")
+            b = buf[i]
+            i += 1
+            value |= (b & 0x7F) << shift
+            if not b & 0x80:
+                return value, i
+            shift += 7
+
+    def fields(buf: bytes) -> Iterator[tuple[int, int | bytes]]:
+        i = 0
+        while i < len(buf):
+            key, i = varint(buf, i)
+            number, wire = key >> 3, key & 7
+            if wire == 0:
+                value, i = varint(buf, i)
+                yield number, value
+            elif wire == 2:
+                size, i = varint(buf, i)
+                if i + size > len(buf):
+                    raise FlightLogError("CompressedVideo: truncated field")
+                yield number, buf[i : i + size]
+                i += size
+            elif wire == 1:
+                i += 8
+            elif wire == 5:
+                i += 4
+            else:
+                raise FlightLogError(f"CompressedVideo: unsupported wire type {wire}")
+
+    stamp_ns, frame_id, payload, fmt = 0, "", b"", ""
+    for number, value in fields(data):
+        if number == 1 and isinstance(value, bytes):
+            sec = nsec = 0
+            for n, v in fields(value):
+                if n == 1 and isinstance(v, int):
+                    sec = v
+                elif n == 2 and isinstance(v, int):
+                    nsec = v
+            stamp_ns = sec * _NS_PER_S + nsec
+        elif number == 2 and isinstance(value, bytes):
+            frame_id = value.decode("utf-8", "replace")
+        elif number == 3 and isinstance(value, bytes):
+            payload = value
+        elif number == 4 and isinstance(value, bytes):
+            fmt = value.decode("utf-8", "replace")
+    return stamp_ns, frame_id, payload, fmt
 
 
-def flatten(payload: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested dicts (and lists) to dotted keys: ``{"a": {"b": 1}, "c": [2, 3]}`` ->
-    ``{"a.b": 1, "c.0": 2, "c.1": 3}``."""
-    out: dict[str, Any] = {}
-    for key, value in payload.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping) and value:
-            out.update(flatten(value, name + "."))
-        elif isinstance(value, list | tuple) and value:
-            out.update(flatten({str(i): v for i, v in enumerate(value)}, name + "."))
-        else:
-            out[name] = value
-    return out
+# --- the runner's records, built directly (no dataclass walk per message) ------------------------
 
 
-def csv_cell(value: Any) -> str:
-    """CSV text of a flattened value: empty for null, JSON spelling for booleans and numbers."""
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, Mapping | list | tuple):  # only empty ones reach here
-        return json.dumps(value)
-    return str(value)
+def navdata_record(now: float, navdata: Any, raw: bytes | None) -> dict[str, Any]:
+    """``/navdata``: the decoded demo values (SDK senses) and the raw datagram (replay feeds it back)."""
+    demo = navdata.demo
+    if demo is None:
+        return {
+            "t_s": now, "sequence": navdata.sequence, "state": int(navdata.state), "flight_state": None,
+            "battery_percent": None, "theta_rad": None, "phi_rad": None, "psi_rad": None, "altitude_m": None,
+            "vx_mps": None, "vy_mps": None, "vz_mps": None,
+            "raw_b64": base64.b64encode(raw).decode("ascii") if raw is not None else "",
+        }  # fmt: skip
+    return {
+        "t_s": now, "sequence": navdata.sequence, "state": int(navdata.state),
+        "flight_state": int(demo.flight_state), "battery_percent": demo.battery_percent,
+        "theta_rad": demo.theta_rad, "phi_rad": demo.phi_rad, "psi_rad": demo.psi_rad,
+        "altitude_m": demo.altitude_m, "vx_mps": demo.vx_mps, "vy_mps": demo.vy_mps, "vz_mps": demo.vz_mps,
+        "raw_b64": base64.b64encode(raw).decode("ascii") if raw is not None else "",
+    }  # fmt: skip
 
 
-def channel_file_name(channel: str) -> str:
-    """``/mocap/drone1`` -> ``mocap_drone1.csv``."""
-    stem = channel.strip("/").replace("/", "_") or "root"
-    return f"{stem}.csv"
+def pose_record(now: float, pose: Any) -> dict[str, Any]:
+    """``/mocap``: every field of the pose (NaN coordinates of an invalid pose become null)."""
+    if pose.valid:
+        return {
+            "t_s": now, "t_rx": pose.t_rx, "x_m": pose.x_m, "y_m": pose.y_m, "z_m": pose.z_m,
+            "qx": pose.qx, "qy": pose.qy, "qz": pose.qz, "qw": pose.qw, "valid": True,
+            "source_time_s": pose.source_time_s,
+        }  # fmt: skip
+    record = {"t_s": now, "t_rx": pose.t_rx, "valid": False, "source_time_s": pose.source_time_s}
+    for name in ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"):
+        value = getattr(pose, name)
+        record[name] = value if math.isfinite(value) else None
+    return record
 
 
-def export_csv(path: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write one CSV per channel of the log into ``out_dir``; returns the files written.
+def _pair(value: Any) -> list[float] | None:
+    return None if value is None else [float(value[0]), float(value[1])]
 
-    Columns: ``log_time_s`` then the flattened payload keys in order of first appearance. Two
-    passes over the log keep memory flat for long flights.
-    """
-    import csv
 
-    columns: dict[str, dict[str, None]] = {}
-    for channel, _, payload in read_flight_log(path):
-        cols = columns.setdefault(channel, {})
-        for key in flatten(payload):
-            cols.setdefault(key, None)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files: dict[str, IO[str]] = {}
-    writers: dict[str, Any] = {}
-    written: list[Path] = []
-    try:
-        for channel in columns:
-            target = out / channel_file_name(channel)
-            handle = open(target, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed below)
-            files[channel] = handle
-            writer = csv.writer(handle)
-            writer.writerow(["log_time_s", *columns[channel]])
-            writers[channel] = writer
-            written.append(target)
-        for channel, t, payload in read_flight_log(path):
-            flat = flatten(payload)
-            writers[channel].writerow([repr(t), *(csv_cell(flat.get(k)) for k in columns[channel])])
-    finally:
-        for opened in files.values():
-            opened.close()
-    return written
+_TRIU: dict[int, Any] = {}
+
+
+def estimate_record(est: Any, estimator: Any) -> dict[str, Any]:
+    """``/estimate``: the state the controller used, the filter state, the covariance's upper
+    triangle (36 values for 8 states instead of 64), the innovations and the filter's counters."""
+    import numpy as np
+
+    kf = estimator.kf
+    n = kf.P.shape[0]
+    triu = _TRIU.get(n)
+    if triu is None:
+        triu = _TRIU[n] = np.triu_indices(n)
+    return {
+        "t": est.t, "x_m": est.x_m, "y_m": est.y_m, "vx_mps": est.vx_mps, "vy_mps": est.vy_mps,
+        "wind_x": est.wind_x, "wind_y": est.wind_y, "vx_body_mps": est.vx_body_mps,
+        "vy_body_mps": est.vy_body_mps, "std_x_m": est.std_x_m, "std_y_m": est.std_y_m,
+        "mocap_used": bool(est.mocap_used),
+        "filter": {
+            "t": est.t,
+            "x": kf.x[:, 0].tolist(),
+            "P_upper": kf.P[triu].tolist(),
+            "innovation_pos": _pair(estimator._innov_pos),
+            "nis_pos": estimator._nis_pos,
+            "innovation_vel": _pair(estimator._innov_vel),
+            "nis_vel": estimator._nis_vel,
+            "rejected_pos": estimator.rejected_pos,
+            "rejected_vel": estimator.rejected_vel,
+            "mocap_dropouts": estimator.mocap_dropouts,
+            "reacquisitions": estimator.reacquisitions,
+        },
+    }  # fmt: skip
+
+
+def references_record(out: Any) -> dict[str, Any]:
+    """``/references``: the controller's output of the tick."""
+    return {
+        "pitch": out.pitch, "roll": out.roll, "fsm_state": out.fsm_state.name, "dx_ref": out.dx_ref,
+        "dy_ref": out.dy_ref, "vx_ref": out.vx_ref, "vy_ref": out.vy_ref, "target_index": out.target_index,
+        "done": out.done, "vx_plan": out.vx_plan, "vy_plan": out.vy_plan, "segment_index": out.segment_index,
+        "hover": out.hover,
+    }  # fmt: skip
+
+
+def truth_record(truth: Any) -> dict[str, Any]:
+    """``/truth``: the emulated drone's true state."""
+    return {name: getattr(truth, name) for name in _TRUTH_FIELDS}
+
+
+def link_record(counters: Any) -> dict[str, Any]:
+    """``/link``: the link's counters, flat."""
+    return {name: getattr(counters, name) for name in _LINK_COUNTERS}

@@ -47,6 +47,14 @@ from groundstation.backends import Backend
 from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
 from groundstation.control.fsm import FsmState
 from groundstation.estimation import Estimator, StateEstimate
+from groundstation.flightlog import (
+    estimate_record,
+    link_record,
+    navdata_record,
+    pose_record,
+    references_record,
+    truth_record,
+)
 from groundstation.metrics import RouteIndexAccumulator
 from groundstation.mission import Mission
 from groundstation.mocap import Pose
@@ -170,6 +178,7 @@ class FlightRunner:
         self._emergency_sent = False
         self._config_failures: list[str] = []
         self._logged_pcmd: Pcmd | None = None
+        self._navdata_raw: bytes | None = None
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -220,6 +229,7 @@ class FlightRunner:
             received = backend.wait(deadline)
             now = clock.now()
             for data, source in received.navdata:
+                self._navdata_raw = data  # logged with the decoded packet: replay feeds it back
                 self._on_events(link.receive_navdata(data, source, now), now)
             for pose in received.poses:
                 self._on_pose(pose, now)
@@ -258,24 +268,7 @@ class FlightRunner:
         if navdata.demo is not None:
             self._velocity_fresh = True
         if self.log is not None:
-            demo = navdata.demo
-            self.log.log(
-                "/navdata",
-                now,
-                {
-                    "sequence": navdata.sequence,
-                    "state": int(navdata.state),
-                    "flight_state": demo.flight_state if demo else None,
-                    "battery_percent": demo.battery_percent if demo else None,
-                    "theta_rad": demo.theta_rad if demo else None,
-                    "phi_rad": demo.phi_rad if demo else None,
-                    "psi_rad": demo.psi_rad if demo else None,
-                    "altitude_m": demo.altitude_m if demo else None,
-                    "vx_mps": demo.vx_mps if demo else None,
-                    "vy_mps": demo.vy_mps if demo else None,
-                    "vz_mps": demo.vz_mps if demo else None,
-                },
-            )
+            self.log.log("/navdata", now, navdata_record(now, navdata, self._navdata_raw))
 
     def _on_pose(self, pose: Pose, now: float) -> None:
         self.stats.mocap_poses += 1
@@ -284,7 +277,7 @@ class FlightRunner:
         self._pose = pose
         self._pose_fresh = True
         if self.log is not None:
-            self.log.log("/mocap", now, dataclasses.asdict(pose))
+            self.log.log("/mocap", now, pose_record(now, pose))
         if self.phase is Phase.MISSION and pose.valid:
             self._competition_sample(now, pose.x_m, pose.y_m)
 
@@ -347,6 +340,12 @@ class FlightRunner:
         link = self.link
         assert link is not None
         self.stats.control_ticks += 1
+        if self.log is not None:
+            # The tick's time (replay ticks at it) and the emulated drone's truth (3D views).
+            self.log.log("/tick", now, {"t_s": now, "phase": self.phase.value})
+            truth = self.backend.truth()
+            if truth is not None:
+                self.log.log("/truth", now, truth_record(truth))
         navdata = link.navdata
         flying = navdata is not None and navdata.has(ArdroneState.FLY)
         elapsed = now - self.phase_since
@@ -434,9 +433,7 @@ class FlightRunner:
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
-            record = dataclasses.asdict(est)
-            record["filter"] = dataclasses.asdict(estimator.output)
-            self.log.log("/estimate", now, record)
+            self.log.log("/estimate", now, estimate_record(est, estimator))
 
     def _start_mission(self, now: float) -> None:
         x0, y0 = self.mission.start
@@ -481,7 +478,7 @@ class FlightRunner:
                 )
             self._fsm_state = out.fsm_state
         if self.log is not None:
-            self.log.log("/references", now, dataclasses.asdict(out))
+            self.log.log("/references", now, references_record(out))
         if decision.action is Action.CONTINUE and out.hover:
             self._set_pcmd(now, Pcmd.hover())
         elif decision.action is Action.CONTINUE:
@@ -573,7 +570,7 @@ class FlightRunner:
             return
         self._next_progress = now + self.options.progress_period_s
         if self.log is not None and self.link is not None:
-            self.log.log("/link", now, dataclasses.asdict(self.link.counters))
+            self.log.log("/link", now, link_record(self.link.counters))
         if self.progress is None:
             return
         est = self._estimate

@@ -1,8 +1,10 @@
-"""``groundstation export LOG --csv [--out DIR]``: a flight log's channels as CSV files.
+"""``groundstation export LOG (--csv [--out DIR] [--filter-internals] | --rosbag2 DIR)``.
 
-One CSV per channel (nested payload fields become dotted column names), plus the mission YAML when
-the log carries it. Prints each file written, one per line. A file that is not an MCAP flight log
-is a user error (exit 2).
+CSV: one file per message kind, units in every numeric header, the navdata state word's bits as
+named columns, the filter's internals only with ``--filter-internals``; plus the mission YAML when
+the log carries it. ROS 2 bag: ``/ardrone/navdata``, ``/cmd_vel``, ``/mocap/pose`` and
+``/ardrone/video`` when recorded (``docs/flightlog.md``). Prints each file or topic written, one per
+line. A file that is not an MCAP flight log is a user error (exit 2).
 """
 
 from __future__ import annotations
@@ -13,44 +15,59 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.errors import UserError
-from groundstation.flightlog import export_csv, read_flight_log_info
 
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "export",
-        help="export a flight log (MCAP) to CSV",
-        description="Export a flight log to one CSV file per channel.",
+        help="export a flight log (MCAP) to CSV files or a ROS 2 bag",
+        description="Export a flight log to CSV files (one per message kind) or a ROS 2 bag.",
     )
     parser.add_argument("log", metavar="LOG", type=Path, help="flight log (.mcap)")
-    parser.add_argument("--csv", action="store_true", help="write CSV files (one per channel)")
+    parser.add_argument("--csv", action="store_true", help="write CSV files (one per message kind)")
     parser.add_argument(
         "--out",
         metavar="DIR",
         type=Path,
         default=None,
-        help="output directory (default: LOG_csv next to LOG)",
+        help="CSV output directory (default: LOG_csv next to LOG)",
     )
+    parser.add_argument(
+        "--filter-internals",
+        action="store_true",
+        help="CSV: also the Kalman filter's state vector, covariance and counters (filter.* columns)",
+    )
+    parser.add_argument("--rosbag2", metavar="DIR", type=Path, help="write a ROS 2 bag (a new directory)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from groundstation.flightlog import read_flight_log_info
+    from groundstation.logexport import export_csv, export_rosbag2
+
     log: Path = args.log
-    if not args.csv:
-        raise UserError("choose an export format: --csv")
+    if not args.csv and args.rosbag2 is None:
+        raise UserError("choose an export format: --csv or --rosbag2 DIR")
     if not log.is_file():
         raise UserError(f"{log}: no such file")
     out: Path = args.out if args.out is not None else log.with_name(f"{log.stem}_csv")
-    if out.exists() and not out.is_dir():
-        raise UserError(f"{out}: exists and is not a directory")
+    if args.csv and out.exists() and not out.is_dir():
+        raise UserError(f"--out: {out} exists and is not a directory")
+    if args.rosbag2 is not None and args.rosbag2.exists():
+        raise UserError(f"--rosbag2: {args.rosbag2} exists; expected a new directory")
     info = read_flight_log_info(log)  # raises FlightLogError (a UserError) for a non-MCAP file
-    written = export_csv(log, out)
-    if info.mission_yaml is not None:
-        mission = out / "mission.yaml"
-        mission.write_text(info.mission_yaml, encoding="utf-8")
-        written.append(mission)
-    for path in written:
-        print(path)
+    if args.csv:
+        written = export_csv(log, out, filter_internals=args.filter_internals)
+        if info.mission_yaml is not None:
+            mission = out / "mission.yaml"
+            mission.write_text(info.mission_yaml, encoding="utf-8")
+            written.append(mission)
+        for path in written:
+            print(path)
+    if args.rosbag2 is not None:
+        counts = export_rosbag2(log, args.rosbag2)
+        for topic, count in counts.items():
+            print(f"{args.rosbag2}\t{topic}\t{count}")
     if not info.complete:
         print(f"warning: {log} ends before its footer (the flight did not close the log)", file=sys.stderr)
     return 0

@@ -19,7 +19,7 @@ from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.experiment import StepExperimentController, experiment_mission
 from groundstation.experiment import design_model_path as experiment_design_model
-from groundstation.flightlog import FlightLogWriter
+from groundstation.flight_outputs import add_foxglove_arguments, flight_sink, open_flight_log, start_live
 from groundstation.identify import load_step_experiment
 from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
 from groundstation.operator import KeyStop, operator_signals
@@ -83,6 +83,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
     )
+    add_foxglove_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -146,28 +147,39 @@ def run(args: argparse.Namespace) -> int:
         mission = experiment_mission(experiment)
         object.__setattr__(mission, "source", Path(args.mission).resolve())
         controller, targets = StepExperimentController(experiment), ()
-        profile = load_profile(args.controller or "high_precision")
-        design_model = load_simplified_params(
-            experiment_design_model(experiment, Path(args.mission).resolve().parent)
-        )
+        profile_path = resolve_controller_path(args.controller or "high_precision")
+        profile = load_profile(profile_path)
+        design_path = experiment_design_model(experiment, Path(args.mission).resolve().parent)
+        design_model = load_simplified_params(design_path)
     else:
         mission = load_mission(args.mission)
-        profile = load_profile(args.controller or mission.controller_path())
+        profile_path = resolve_controller_path(args.controller or mission.controller_path())
+        profile = load_profile(profile_path)
+        design_path = mission.design_model_path()
         design_model = load_design_model(mission)
-    backend = create_backend(
-        args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options_from_args(args, mission)
-    )
+    sim_options = sim_options_from_args(args, mission)
+    backend = create_backend(args.backend, drone_ip=args.drone_ip, mocap=mission.mocap, sim=sim_options)
     operator = OperatorInput()
     mission_text = Path(args.mission).read_text(encoding="utf-8")
     progress = None if args.quiet else sys.stderr
     log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
+    live = start_live(args, mission, None)  # first: a taken port fails before any file is written
     log = None
     if log_path is not None:
-        try:
-            log_path.parent.mkdir(parents=True, exist_ok=True)
-            log = FlightLogWriter(log_path, mission_text)
-        except OSError as exc:
-            raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
+        log = open_flight_log(
+            log_path,
+            mission_text,
+            mission=mission,
+            profile_name=profile.name,
+            profile_path=profile_path,
+            design_model_path=design_path,
+            backend=backend.name,
+            seed=args.seed,
+            plant=args.model,
+            plant_file=sim_options.model_file,
+            extra={"navdata_mode": args.navdata},
+        )
+    sink, hub = flight_sink(log, live)
     try:
         keys = KeyStop(operator, out=sys.stderr)
 
@@ -179,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
             profile,
             design_model,
             backend,
-            log=log,
+            log=sink,
             options=RunnerOptions(navdata_mode=args.navdata),
             progress=progress,
             operator=operator,
@@ -196,8 +208,7 @@ def run(args: argparse.Namespace) -> int:
                         print("press any key to land, a second key to cut the motors", file=progress)
                     report = runner.run()
     finally:
-        if log is not None:
-            log.close()
+        hub.close()
     if args.report:
         write_report(report, args.report)
     summary = {
