@@ -70,7 +70,10 @@ def main() -> int:
     a, b = min(without), min(with_log)
     print(f"mission {args.mission}, {args.repeat} flights each, {messages} log messages per flight")
     print(f"without log: {a:.3f} CPU-s (least of the runs: the machine is shared)")
-    print(f"with log:    {b:.3f} CPU-s (least of the runs: the machine is shared), {1e6 * (b - a) / max(messages, 1):.1f} us per message")
+    print(
+        f"with log:    {b:.3f} CPU-s (least of the runs: the machine is shared), "
+        f"{1e6 * (b - a) / max(messages, 1):.1f} us per message"
+    )
     print(f"ratio log / no log: {b / a:.3f}  (target <= 1.15)")
     return 0
 

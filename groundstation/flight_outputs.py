@@ -36,7 +36,11 @@ def add_foxglove_arguments(parser: argparse.ArgumentParser) -> None:
         help="stream the flight live to Foxglove (WebSocket server on 127.0.0.1, see --foxglove-port)",
     )
     parser.add_argument(
-        "--foxglove-port", type=int, default=8765, metavar="PORT", help="port of the --foxglove server (default 8765)"
+        "--foxglove-port",
+        type=int,
+        default=8765,
+        metavar="PORT",
+        help="port of the --foxglove server (default 8765)",
     )
 
 
@@ -81,13 +85,18 @@ def open_flight_log(
         log = FlightLogWriter(path, mission_text, metadata=metadata, mission=mission)
     except OSError as exc:
         raise UserError(f"--log: cannot write {path} ({exc.strerror or exc})") from None
-    for name, text in ((CONTROLLER_ATTACHMENT, _read(profile_path)), (DESIGN_MODEL_ATTACHMENT, _read(design_model_path))):
+    for name, text in (
+        (CONTROLLER_ATTACHMENT, _read(profile_path)),
+        (DESIGN_MODEL_ATTACHMENT, _read(design_model_path)),
+    ):
         if text is not None:
             log.attach(name, text)
     return log
 
 
-def start_live(args: argparse.Namespace, mission: Mission | None, start_unix_ns: int | None) -> FoxgloveLive | None:
+def start_live(
+    args: argparse.Namespace, mission: Mission | None, start_unix_ns: int | None
+) -> FoxgloveLive | None:
     """The ``--foxglove`` server, or None without the flag."""
     if not getattr(args, "foxglove", False):
         return None
@@ -98,7 +107,9 @@ def start_live(args: argparse.Namespace, mission: Mission | None, start_unix_ns:
     return live
 
 
-def flight_sink(log: FlightLogWriter | None, live: FoxgloveLive | None) -> tuple[RecordSink | None, RecordHub]:
+def flight_sink(
+    log: FlightLogWriter | None, live: FoxgloveLive | None
+) -> tuple[RecordSink | None, RecordHub]:
     """The runner's sink: the log itself (written in the tick: it is cheap and must not drop a record)
     and the live stream behind a drop-oldest queue on its own thread. The hub closes both."""
     from groundstation.foxglove_live import live_sink

@@ -100,7 +100,8 @@ def _object(title: str | None, properties: Mapping[str, Mapping[str, Any]], **ex
 _NAVDATA_DEMO = ("theta_rad", "phi_rad", "psi_rad", "altitude_m", "vx_mps", "vy_mps", "vz_mps")
 _POSE_FIELDS = ("t_rx", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
 _ESTIMATE_FIELDS = (
-    "t", "x_m", "y_m", "vx_mps", "vy_mps", "wind_x", "wind_y", "vx_body_mps", "vy_body_mps", "std_x_m", "std_y_m",
+    "t", "x_m", "y_m", "vx_mps", "vy_mps", "wind_x", "wind_y", "vx_body_mps", "vy_body_mps", "std_x_m",
+    "std_y_m",
 )  # fmt: skip
 _LINK_COUNTERS = (
     "navdata_received", "navdata_dropped_out_of_order", "navdata_dropped_foreign", "navdata_bad",
@@ -183,9 +184,7 @@ CHANNEL_SCHEMAS: Mapping[str, dict[str, Any]] = {
     # Two message kinds: the PCMD set-point when it changes (world senses), every AT datagram sent.
     "/commands": {"title": "groundstation.Commands", "oneOf": [PCMD_SCHEMA, AT_SCHEMA]},
     "/fsm": _object("groundstation.FsmTransition", {"from": _STR_OR_NULL, "to": _STR}),
-    "/events": _object(
-        "groundstation.Event", {"time_s": _NUM, "source": _STR, "kind": _STR, "detail": _STR}
-    ),
+    "/events": _object("groundstation.Event", {"time_s": _NUM, "source": _STR, "kind": _STR, "detail": _STR}),
     "/link": _object("groundstation.LinkCounters", {name: _INT for name in _LINK_COUNTERS}),
     "/tick": _object("groundstation.Tick", {"t_s": _NUM, "phase": _STR}),
     "/truth": _object("groundstation.Truth", {name: _NUM for name in _TRUTH_FIELDS}),
@@ -332,13 +331,19 @@ class FoxgloveMapper:
     def _stamp(self, ns: int) -> Any:
         return self._fm.Timestamp(ns // _NS_PER_S, ns % _NS_PER_S)
 
-    def _pose(self, topic: str, child: str, ns: int, xyz: tuple[float, float, float], q: tuple[float, ...]) -> None:
+    def _pose(
+        self, topic: str, child: str, ns: int, xyz: tuple[float, float, float], q: tuple[float, ...]
+    ) -> None:
         fm = self._fm
         stamp = self._stamp(ns)
         translation = fm.Vector3(x=xyz[0], y=xyz[1], z=xyz[2])
         rotation = fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
         transform = fm.FrameTransform(
-            timestamp=stamp, parent_frame_id=WORLD_FRAME, child_frame_id=child, translation=translation, rotation=rotation
+            timestamp=stamp,
+            parent_frame_id=WORLD_FRAME,
+            child_frame_id=child,
+            translation=translation,
+            rotation=rotation,
         )
         self._channel("/tf").log(fm.FrameTransforms(transforms=[transform]), log_time=ns)
         pose = fm.PoseInFrame(
@@ -362,7 +367,9 @@ class FoxgloveMapper:
         r = mission.checkpoint_radius_m
         circles = [
             fm.CylinderPrimitive(
-                pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)),
+                pose=fm.Pose(
+                    position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)
+                ),
                 size=fm.Vector3(x=2 * r, y=2 * r, z=0.01),
                 bottom_scale=1.0,
                 top_scale=1.0,
@@ -374,19 +381,43 @@ class FoxgloveMapper:
         corners = [
             (x, y, zz)
             for zz in (g.z_min_m, g.z_max_m)
-            for x, y in ((g.x_min_m, g.y_min_m), (g.x_max_m, g.y_min_m), (g.x_max_m, g.y_max_m), (g.x_min_m, g.y_max_m))
+            for x, y in (
+                (g.x_min_m, g.y_min_m),
+                (g.x_max_m, g.y_min_m),
+                (g.x_max_m, g.y_max_m),
+                (g.x_min_m, g.y_max_m),
+            )
         ]
-        edges = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+        edges = [
+            (0, 1),
+            (1, 2),
+            (2, 3),
+            (3, 0),
+            (4, 5),
+            (5, 6),
+            (6, 7),
+            (7, 4),
+            (0, 4),
+            (1, 5),
+            (2, 6),
+            (3, 7),
+        ]
         fence = fm.LinePrimitive(
             type=fm.LinePrimitiveLineType.LineList,
             thickness=0.02,
-            points=[fm.Point3(x=c[0], y=c[1], z=c[2]) for edge in edges for c in (corners[edge[0]], corners[edge[1]])],
+            points=[
+                fm.Point3(x=c[0], y=c[1], z=c[2])
+                for edge in edges
+                for c in (corners[edge[0]], corners[edge[1]])
+            ],
             color=fm.Color(r=1.0, g=0.3, b=0.2, a=0.8),
         )
         stamp = self._stamp(ns)
         update = fm.SceneUpdate(
             entities=[
-                fm.SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id="route", lines=[route], cylinders=circles),
+                fm.SceneEntity(
+                    timestamp=stamp, frame_id=WORLD_FRAME, id="route", lines=[route], cylinders=circles
+                ),
                 fm.SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id="geofence", lines=[fence]),
             ]
         )
@@ -418,7 +449,9 @@ class FoxgloveMapper:
         elif base == "/references":
             self._reference(ns, payload)
         elif base == "/events":
-            self._log(ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"]))
+            self._log(
+                ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"])
+            )
         elif base == "/fsm":
             self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
         elif base == VIDEO_CHANNEL:
@@ -444,7 +477,9 @@ class FoxgloveMapper:
                 origin = fm.Vector3(x=self._est_xy[0], y=self._est_xy[1], z=z)
                 entity["arrows"] = [
                     fm.ArrowPrimitive(
-                        pose=fm.Pose(position=origin, orientation=_quat(fm, _yaw_quaternion(math.atan2(vy, vx)))),
+                        pose=fm.Pose(
+                            position=origin, orientation=_quat(fm, _yaw_quaternion(math.atan2(vy, vx)))
+                        ),
                         shaft_length=speed,
                         shaft_diameter=0.02,
                         head_length=0.08,
@@ -457,12 +492,16 @@ class FoxgloveMapper:
             x, y = mission.checkpoints[index]
             entity["spheres"] = [
                 fm.SpherePrimitive(
-                    pose=fm.Pose(position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)),
+                    pose=fm.Pose(
+                        position=fm.Vector3(x=x, y=y, z=z), orientation=fm.Quaternion(x=0, y=0, z=0, w=1)
+                    ),
                     size=fm.Vector3(x=0.12, y=0.12, z=0.12),
                     color=fm.Color(r=1.0, g=0.8, b=0.0, a=1.0),
                 )
             ]
-        self._channel("/scene/reference").log(fm.SceneUpdate(entities=[fm.SceneEntity(**entity)]), log_time=ns)
+        self._channel("/scene/reference").log(
+            fm.SceneUpdate(entities=[fm.SceneEntity(**entity)]), log_time=ns
+        )
 
     def _log(self, ns: int, level: str, message: str, name: str) -> None:
         fm = self._fm
@@ -501,7 +540,9 @@ class RecordChannels:
     its own channel and, through :class:`FoxgloveMapper`, as well-known messages. The MCAP writer and
     the live WebSocket server each own one (:func:`log` returns the Unix-ns time used)."""
 
-    def __init__(self, context: Any, start_unix_ns: int, *, mission: Mission | None = None, foxglove: bool = True) -> None:
+    def __init__(
+        self, context: Any, start_unix_ns: int, *, mission: Mission | None = None, foxglove: bool = True
+    ) -> None:
         import foxglove as fg
 
         self._fg = fg
@@ -522,7 +563,9 @@ class RecordChannels:
                 name=str(schema["title"]), encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
             )
             # The SDK's native channel: its Python wrapper's per-call checks cost more than the write.
-            native = self._fg.Channel(channel, schema=fg_schema, message_encoding="json", context=self._context)
+            native = self._fg.Channel(
+                channel, schema=fg_schema, message_encoding="json", context=self._context
+            )
             entry = (native.base, base)
         self._channels[channel] = entry
         return entry
@@ -582,13 +625,17 @@ class FlightLogWriter:
                 allow_overwrite=True,
                 context=context,
                 # No compression threads: the machine's cores belong to the control loop.
-                writer_options=MCAPWriteOptions(profile=PROFILE, chunk_size=256 * 1024, compression_threads=0),
+                writer_options=MCAPWriteOptions(
+                    profile=PROFILE, chunk_size=256 * 1024, compression_threads=0
+                ),
             )
         except Exception as exc:  # the SDK raises its own error type for I/O failures
             raise OSError(f"{self.path}: cannot write ({exc})") from None
         self._last_flush_ns = self.start_unix_ns
         self.closed = False
-        start = datetime.datetime.fromtimestamp(self.start_unix_ns / _NS_PER_S, datetime.UTC)
+        start = datetime.datetime.fromtimestamp(self.start_unix_ns // _NS_PER_S, datetime.UTC).replace(
+            microsecond=(self.start_unix_ns % _NS_PER_S) // 1000  # truncated, never rounded up a second
+        )
         meta = {
             "format": "ardrone-groundstation flight log",
             "format_version": FORMAT_VERSION,
@@ -662,7 +709,11 @@ class FlightLogWriter:
                 # The log says how the flight ended, at the last logged time.
                 now = (self.channels.last_ns - self.start_unix_ns) / _NS_PER_S
                 detail = f"{exc_type.__name__ if exc_type else ''}: {exc}"
-                self.log("/events", now, {"time_s": round(now, 4), "source": "flightlog", "kind": "abort", "detail": detail})
+                self.log(
+                    "/events",
+                    now,
+                    {"time_s": round(now, 4), "source": "flightlog", "kind": "abort", "detail": detail},
+                )
         finally:
             self.close()
 
@@ -692,6 +743,10 @@ def _records(path: str | Path, stream: IO[bytes]) -> Iterator[object]:
         # The mcap reader reports a record cut short either way.
         return
     except McapError as exc:
+        if f"length {2**64 - 1}" in str(exc):
+            # The SDK's writer streams a chunk under a placeholder length that it patches when the
+            # chunk is done: a killed writer leaves that unfinished chunk at the tail.
+            return
         raise FlightLogError(f"{path}: corrupt MCAP file ({exc})") from None
     finally:
         stream.close()

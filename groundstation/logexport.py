@@ -265,21 +265,21 @@ def export_rosbag2(path: str | Path, out_dir: str | Path) -> dict[str, int]:
     types.update(get_types_from_msg(NAVDATA_MSGDEF, NAVDATA_TYPE))
     types.update(get_types_from_msg(VIDEO_MSGDEF, VIDEO_TYPE))
     store.register(types)
-    Header = store.types["std_msgs/msg/Header"]
-    Time = store.types["builtin_interfaces/msg/Time"]
-    Navdata = store.types[NAVDATA_TYPE]
-    Twist = store.types["geometry_msgs/msg/Twist"]
-    Vector3 = store.types["geometry_msgs/msg/Vector3"]
-    PoseStamped = store.types["geometry_msgs/msg/PoseStamped"]
-    Pose = store.types["geometry_msgs/msg/Pose"]
-    Point = store.types["geometry_msgs/msg/Point"]
-    Quaternion = store.types["geometry_msgs/msg/Quaternion"]
-    Video = store.types[VIDEO_TYPE]
+    header_t = store.types["std_msgs/msg/Header"]
+    time_t = store.types["builtin_interfaces/msg/Time"]
+    navdata_t = store.types[NAVDATA_TYPE]
+    twist_t = store.types["geometry_msgs/msg/Twist"]
+    vector3_t = store.types["geometry_msgs/msg/Vector3"]
+    pose_stamped_t = store.types["geometry_msgs/msg/PoseStamped"]
+    pose_t = store.types["geometry_msgs/msg/Pose"]
+    point_t = store.types["geometry_msgs/msg/Point"]
+    quaternion_t = store.types["geometry_msgs/msg/Quaternion"]
+    video_t = store.types[VIDEO_TYPE]
     u32: Any = np.array([], dtype=np.uint32)
     f32: Any = np.array([], dtype=np.float32)
 
     def stamp(ns: int) -> Any:
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return time_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     counts: dict[str, int] = {}
     with Writer(out, version=8) as writer:
@@ -296,8 +296,8 @@ def export_rosbag2(path: str | Path, out_dir: str | Path) -> dict[str, int]:
             ns = origin + round(t * 1e9)
             if channel == "/navdata":
                 deg = 180.0 / math.pi
-                msg = Navdata(
-                    header=Header(stamp=stamp(ns), frame_id="ardrone_base_link"),
+                msg = navdata_t(
+                    header=header_t(stamp=stamp(ns), frame_id="ardrone_base_link"),
                     batteryPercent=_nan0(payload.get("battery_percent")),
                     state=int(payload.get("flight_state") or 0),
                     magX=0, magY=0, magZ=0, pressure=0, temp=0,
@@ -318,27 +318,35 @@ def export_rosbag2(path: str | Path, out_dir: str | Path) -> dict[str, int]:
                 write("/ardrone/navdata", NAVDATA_TYPE, msg, ns)
             elif channel == "/commands" and "pitch" in payload:
                 hover = int(payload["flag"]) == 0
-                lin = Vector3(
+                lin = vector3_t(
                     x=0.0 if hover else -float(payload["pitch"]),  # pitch < 0 flies forward
                     y=0.0 if hover else float(payload["roll"]),  # logged in world senses: > 0 to the left
                     z=float(payload["gaz"]),
                 )
-                ang = Vector3(x=0.0, y=0.0, z=float(payload["yaw"]))
-                write("/cmd_vel", "geometry_msgs/msg/Twist", Twist(linear=lin, angular=ang), ns)
+                ang = vector3_t(x=0.0, y=0.0, z=float(payload["yaw"]))
+                write("/cmd_vel", "geometry_msgs/msg/Twist", twist_t(linear=lin, angular=ang), ns)
             elif (channel == "/mocap" or channel.startswith("/mocap/")) and payload.get("valid"):
                 topic = "/mocap/pose" if channel == "/mocap" else f"/mocap/{channel[7:]}/pose"
-                pose = Pose(
-                    position=Point(x=float(payload["x_m"]), y=float(payload["y_m"]), z=float(payload["z_m"])),
-                    orientation=Quaternion(
-                        x=float(payload["qx"]), y=float(payload["qy"]), z=float(payload["qz"]), w=float(payload["qw"])
+                pose = pose_t(
+                    position=point_t(
+                        x=float(payload["x_m"]), y=float(payload["y_m"]), z=float(payload["z_m"])
+                    ),
+                    orientation=quaternion_t(
+                        x=float(payload["qx"]),
+                        y=float(payload["qy"]),
+                        z=float(payload["qz"]),
+                        w=float(payload["qw"]),
                     ),
                 )
-                msg = PoseStamped(header=Header(stamp=stamp(ns), frame_id="world"), pose=pose)
+                msg = pose_stamped_t(header=header_t(stamp=stamp(ns), frame_id="world"), pose=pose)
                 write(topic, "geometry_msgs/msg/PoseStamped", msg, ns)
         for raw in _video_messages(path):
             stamp_ns, frame_id, data, fmt = decode_compressed_video(raw.data)
-            msg = Video(
-                timestamp=stamp(stamp_ns), frame_id=frame_id, data=np.frombuffer(data, dtype=np.uint8), format=fmt
+            msg = video_t(
+                timestamp=stamp(stamp_ns),
+                frame_id=frame_id,
+                data=np.frombuffer(data, dtype=np.uint8),
+                format=fmt,
             )
             write("/ardrone/video", VIDEO_TYPE, msg, raw.log_time_ns)
     return counts

@@ -23,11 +23,11 @@ import math
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from ardrone_proto.constants import AT_PORT, NAVDATA_PORT
 from groundstation.backends import Received
-from groundstation.clock import SimClock
+from groundstation.clock import Clock, SimClock
 from groundstation.errors import UserError
 from groundstation.flight_outputs import CONTROLLER_ATTACHMENT, DESIGN_MODEL_ATTACHMENT
 from groundstation.flightlog import MISSION_ATTACHMENT, encode_payload, read_flight_log, read_flight_log_info
@@ -94,7 +94,8 @@ class ReplayBackend:
     name = "replay"
 
     def __init__(self, wakes: Sequence[_Wake], *, real_time_log: bool = False, tail_s: float = 1.0) -> None:
-        self.clock = SimClock()
+        self._clock = SimClock()
+        self.clock: Clock = self._clock
         self.drone_ip = _LOOPBACK
         self.navdata_port = NAVDATA_PORT
         self.at_port = AT_PORT
@@ -112,14 +113,14 @@ class ReplayBackend:
     def close(self) -> None:
         pass
 
-    def send(self, channel: str, data: bytes, now: float) -> None:
+    def send(self, channel: Literal["at", "navdata"], data: bytes, now: float) -> None:
         self.sent += 1  # the drone is the log: nothing goes anywhere
 
     def truth(self) -> None:
         return None
 
     def wait(self, until: float) -> Received:
-        clock = self.clock
+        clock = self._clock
         if self._i >= len(self._wakes):
             if until > self._end:
                 raise ReplayExhausted(f"the log ends at {self._end:.3f} s and the replayed flight has not")
@@ -193,8 +194,14 @@ def compare(
                 first = {"index": i, "logged_time_s": ta, "replayed_time_s": tb, "logged": pa, "replayed": pb}
         if first is None and len(a) != len(b):
             i = min(len(a), len(b))
-            first = {"index": i, "logged": a[i][1] if i < len(a) else None, "replayed": b[i][1] if i < len(b) else None}
-        diffs.append(ChannelDiff(channel, len(a), len(b), identical, first, {k: v for k, v in worst.items() if v > 0}))
+            first = {
+                "index": i,
+                "logged": a[i][1] if i < len(a) else None,
+                "replayed": b[i][1] if i < len(b) else None,
+            }
+        diffs.append(
+            ChannelDiff(channel, len(a), len(b), identical, first, {k: v for k, v in worst.items() if v > 0})
+        )
     return diffs
 
 
@@ -223,7 +230,9 @@ def replay(log_path: str | Path, controller: str | None = None) -> ReplayResult:
     texts = info.attachments
     for name in (MISSION_ATTACHMENT, DESIGN_MODEL_ATTACHMENT):
         if name not in texts:
-            raise UserError(f"{log_path}: the log has no {name} attachment (a log from before replay support)")
+            raise UserError(
+                f"{log_path}: the log has no {name} attachment (a log from before replay support)"
+            )
     if controller is None and CONTROLLER_ATTACHMENT not in texts:
         raise UserError(f"{log_path}: the log has no {CONTROLLER_ATTACHMENT}; name one with --controller")
     logged = list(read_flight_log(log_path))

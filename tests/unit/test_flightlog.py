@@ -1,130 +1,211 @@
-"""Flight log: MCAP written and read back, robust endings, CSV export through the CLI."""
+"""Flight log: MCAP written through foxglove-sdk and read back, exact schemas, Unix-ns times,
+Foxglove well-known messages, robust endings."""
 
 from __future__ import annotations
 
-import csv
-import enum
+import base64
 import json
 import math
 import shutil
-from dataclasses import dataclass
+import time
 from pathlib import Path
 
+import jsonschema
 import pytest
+from foxglove import messages as fm
 from mcap.reader import make_reader
 
-from groundstation.cli import main
 from groundstation.flightlog import (
+    CHANNEL_SCHEMAS,
     CHANNELS,
     FlightLogError,
     FlightLogWriter,
-    channel_file_name,
-    export_csv,
-    flatten,
+    decode_compressed_video,
+    encode_payload,
+    from_upper_triangle,
     read_flight_log,
     read_flight_log_info,
+    read_raw_messages,
+    upper_triangle,
 )
+from groundstation.mission import load_mission
+from sim_backend.shipped import shipped_file
 
 MISSION = "version: 1\nname: square\nsafety:\n  navdata_stale_s: 0.25\n"
+START_NS = 1_700_000_000_123_456_789
+RAW_B64 = base64.b64encode(b"\x88\x77\x66\x55").decode()
 
 
-class Mode(enum.IntEnum):
-    HOVER = 0
-    STRAIGHT = 1
+def _nav(i: int) -> dict[str, object]:
+    return {
+        "t_s": 0.5 + i * 0.03, "sequence": i, "state": 1, "flight_state": 4, "battery_percent": 80.0 - i,
+        "theta_rad": 0.01, "phi_rad": -0.02, "psi_rad": 0.3, "altitude_m": 1.0 + i / 100,
+        "vx_mps": 0.1, "vy_mps": 0.0, "vz_mps": 0.0, "raw_b64": RAW_B64,
+    }  # fmt: skip
 
 
-@dataclass(frozen=True)
-class Ref:
-    x_m: float
-    y_m: float
+def _pose(now: float, x: float, valid: bool = True) -> dict[str, object]:
+    return {
+        "t_s": now, "t_rx": now, "x_m": x if valid else None, "y_m": -0.5 if valid else None,
+        "z_m": 1.0 if valid else None, "qx": 0.0 if valid else None, "qy": 0.0 if valid else None,
+        "qz": 0.0 if valid else None, "qw": 1.0 if valid else None, "valid": valid, "source_time_s": None,
+    }  # fmt: skip
 
 
 def write_sample_log(path: Path) -> list[tuple[str, float, dict[str, object]]]:
-    """A short flight on every channel; returns what the reader should give back."""
+    """A short flight on several channels; returns what the reader should give back."""
     expected: list[tuple[str, float, dict[str, object]]] = []
-    with FlightLogWriter(path, MISSION, metadata={"backend": "lockstep"}) as log:
+    with FlightLogWriter(path, MISSION, metadata={"backend": "lockstep"}, start_unix_ns=START_NS) as log:
         for i in range(20):
             now = 0.5 + i * 0.03
-            nav = {
-                "sequence": i,
-                "state": 1,
-                "battery_percent": 80.0 - i,
-                "demo": {"altitude_m": 1.0 + i / 100},
-            }
-            log.log("/navdata", now, nav)
-            expected.append(("/navdata", now, nav))
-            pose = {"t_rx": now, "x_m": i * 0.1, "y_m": -0.5, "z_m": 1.0, "valid": i != 7}
-            log.log("/mocap", now, pose)
-            expected.append(("/mocap", now, pose))
-        log.log("/commands", 1.2, {"roll": 0.1, "pitch": -0.2, "flag": 1, "at": b"AT*PCMD=5,1,0,0,0,0\r"})
-        expected.append(
-            ("/commands", 1.2, {"roll": 0.1, "pitch": -0.2, "flag": 1, "at": "AT*PCMD=5,1,0,0,0,0\r"})
-        )
-        log.log("/fsm", 1.25, {"from": Mode.HOVER, "to": Mode.STRAIGHT, "ref": Ref(1.0, 2.0)})
-        expected.append(("/fsm", 1.25, {"from": "HOVER", "to": "STRAIGHT", "ref": {"x_m": 1.0, "y_m": 2.0}}))
-        log.log("/estimate", 1.3, {"x_m": math.nan, "P": [[1.0, 0.0], [0.0, 2.0]]})
-        expected.append(("/estimate", 1.3, {"x_m": None, "P": [[1.0, 0.0], [0.0, 2.0]]}))
-        log.log("/link", 1.3, {"counters": {"sent": 10, "lost": 0}})
-        expected.append(("/link", 1.3, {"counters": {"sent": 10, "lost": 0}}))
-        log.log("/mocap/drone2", 1.3, {"x_m": 3.0})
-        expected.append(("/mocap/drone2", 1.3, {"x_m": 3.0}))
+            log.log("/navdata", now, _nav(i))
+            expected.append(("/navdata", now, _nav(i)))
+            log.log("/mocap", now, _pose(now, i * 0.1, valid=i != 7))
+            expected.append(("/mocap", now, _pose(now, i * 0.1, valid=i != 7)))
+        pcmd = {"flag": 1, "pitch": -0.2, "roll": 0.1, "gaz": 0.0, "yaw": 0.0}
+        log.log("/commands", 1.2, pcmd)
+        expected.append(("/commands", 1.2, pcmd))
+        log.log("/commands", 1.2, {"raw": "AT*PCMD=5,1,0,0,0,0\r"})
+        expected.append(("/commands", 1.2, {"raw": "AT*PCMD=5,1,0,0,0,0\r"}))
+        log.log("/mocap/drone2", 1.3, _pose(1.3, 3.0))
+        expected.append(("/mocap/drone2", 1.3, _pose(1.3, 3.0)))
     return expected
 
 
-def test_write_and_read_back(tmp_path: Path) -> None:
+def test_write_read_roundtrip(tmp_path: Path) -> None:
     path = tmp_path / "flight.mcap"
     expected = write_sample_log(path)
     got = list(read_flight_log(path))
     assert [(c, p) for c, _, p in got] == [(c, p) for c, _, p in expected]
-    for (_, t_got, _), (_, t_exp, _) in zip(got, expected, strict=True):
-        assert t_got == pytest.approx(t_exp, abs=1e-9)
+    assert [t for _, t, _ in got] == pytest.approx([t for _, t, _ in expected], abs=1e-9)
     info = read_flight_log_info(path)
-    assert info.complete
-    assert info.mission_yaml == MISSION
+    assert info.complete and info.mission_yaml == MISSION
+    assert info.start_unix_ns == START_NS
     assert info.metadata["backend"] == "lockstep"
-    assert set(info.channels) == {
-        "/navdata",
-        "/mocap",
-        "/commands",
-        "/fsm",
-        "/estimate",
-        "/link",
-        "/mocap/drone2",
-    }
+    assert info.metadata["start_utc"] == "2023-11-14T22:13:20.123456Z"
+    assert info.metadata["project_version"]
     assert info.schemas["/mocap/drone2"] == info.schemas["/mocap"] == "groundstation.Pose"
+    # Foxglove's well-known messages beside the project's channels, derived from the same records.
+    assert info.schemas["/tf"] == "foxglove.FrameTransforms"
+    assert info.schemas["/pose/mocap"] == "foxglove.PoseInFrame"
 
 
-def test_foxglove_compatible_channels(tmp_path: Path) -> None:
-    # Foxglove reads JSON messages on channels whose schema encoding is "jsonschema".
-    path = tmp_path / "flight.mcap"
-    write_sample_log(path)
-    with path.open("rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        assert summary is not None
-        for channel in summary.channels.values():
-            assert channel.message_encoding == "json"
-            schema = summary.schemas[channel.schema_id]
-            assert schema.encoding == "jsonschema"
-            assert json.loads(schema.data)["type"] == "object"
-        times = [m.log_time for _, _, m in reader.iter_messages(log_time_order=False)]
-        attachments = [a.name for a in make_reader(path.open("rb")).iter_attachments()]
-    assert times == sorted(times)
-    assert times[0] == 500_000_000
-    assert attachments == ["mission.yaml"]
-
-
-def test_log_time_is_monotonic_and_keeps_the_given_time(tmp_path: Path) -> None:
-    path = tmp_path / "m.mcap"
+def test_log_times_are_unix_nanoseconds_from_the_start(tmp_path: Path) -> None:
+    path = tmp_path / "t.mcap"
+    before = time.time_ns()
     with FlightLogWriter(path) as log:
-        log.log("/events", 2.0, {"reason": "a"})
-        log.log("/events", 1.5, {"reason": "late"})  # an older now: logged at the previous time
-        log.log("/events", 2.5, {"reason": "b"})
+        event = {"time_s": 2.0, "source": "phase", "kind": "takeoff", "detail": "x"}
+        log.log("/events", 2.0, event)
+        log.log("/events", 1.5, event)  # an older now: logged at the previous time (monotonic)
+        log.log("/events", 2.5, event)
+        start = log.start_unix_ns
+    assert before <= start <= time.time_ns()
     with path.open("rb") as f:
-        msgs = [m for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
-    assert [m.log_time for m in msgs] == [2_000_000_000, 2_000_000_000, 2_500_000_000]
-    assert [m.publish_time for m in msgs] == [2_000_000_000, 1_500_000_000, 2_500_000_000]
-    assert [m.sequence for m in msgs] == [0, 1, 2]
+        msgs = [m for _, c, m in make_reader(f).iter_messages(log_time_order=False) if c.topic == "/events"]
+    assert [m.log_time - start for m in msgs] == [2_000_000_000, 2_000_000_000, 2_500_000_000]
+    assert [t for c, t, _ in read_flight_log(path) if c == "/events"] == pytest.approx([2.0, 2.0, 2.5])
+
+
+def test_every_channel_declares_an_exact_schema(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    expected = write_sample_log(path)
+    info = read_flight_log_info(path)
+    for channel, _, payload in expected:
+        schema = info.json_schemas[channel]
+        jsonschema.validate(payload, schema)
+    # Closed: an extra or a missing field is a schema violation.
+    nav_schema = info.json_schemas["/navdata"]
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({**_nav(0), "extra": 1}, nav_schema)
+    missing = dict(_nav(0))
+    del missing["sequence"]
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(missing, nav_schema)
+    for name, schema in CHANNEL_SCHEMAS.items():
+        variants = schema.get("oneOf", [schema])
+        for variant in variants:
+            assert variant["additionalProperties"] is False, name
+            assert set(variant["required"]) == set(variant["properties"]), name
+    # /commands carries exactly one of its two kinds.
+    jsonschema.validate({"raw": "AT*REF=1,0\r"}, info.json_schemas["/commands"])
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"raw": "x", "flag": 1}, info.json_schemas["/commands"])
+
+
+def test_well_known_messages_match_the_sdk_encoding(tmp_path: Path) -> None:
+    path = tmp_path / "w.mcap"
+    mission = load_mission(shipped_file("missions", "line_short"))
+    with FlightLogWriter(path, start_unix_ns=START_NS, mission=mission) as log:
+        log.log("/mocap", 0.5, _pose(0.5, 1.25))
+        log.log("/events", 0.6, {"time_s": 0.6, "source": "safety", "kind": "HOLD", "detail": "mocap stale"})
+    raws = {r.topic: r for r in read_raw_messages(path)}
+    assert raws["/scene/mission"].schema == "foxglove.SceneUpdate"
+    ns = START_NS + 500_000_000
+    stamp = fm.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+    translation = fm.Vector3(x=1.25, y=-0.5, z=1.0)
+    rotation = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+    tf = fm.FrameTransforms(
+        transforms=[
+            fm.FrameTransform(
+                timestamp=stamp, parent_frame_id="world", child_frame_id="drone_mocap",
+                translation=translation, rotation=rotation,
+            )
+        ]
+    )  # fmt: skip
+    assert raws["/tf"].data == tf.encode() and raws["/tf"].log_time_ns == ns
+    pose = fm.PoseInFrame(
+        timestamp=stamp, frame_id="world", pose=fm.Pose(position=translation, orientation=rotation)
+    )
+    assert raws["/pose/mocap"].data == pose.encode()
+    log_ns = START_NS + 600_000_000
+    expected_log = fm.Log(
+        timestamp=fm.Timestamp(log_ns // 1_000_000_000, log_ns % 1_000_000_000),
+        level=fm.LogLevel.Warning,
+        message="HOLD - mocap stale",
+        name="safety",
+    )
+    assert raws["/log"].data == expected_log.encode()
+
+
+def test_video_records_become_compressed_video(tmp_path: Path) -> None:
+    path = tmp_path / "v.mcap"
+    frame = b"\x00\x00\x00\x01\x67\x42\x00\x1e" + bytes(range(40))
+    record = {
+        "timestamp_ns": START_NS + 7,
+        "frame_id": "front_camera",
+        "format": "h264",
+        "data_b64": base64.b64encode(frame).decode("ascii"),
+        "keyframe": True,
+    }
+    with FlightLogWriter(path, start_unix_ns=START_NS) as log:
+        log.log("/video", 0.1, record)
+    raws = [r for r in read_raw_messages(path) if r.topic == "/video"]
+    assert len(raws) == 1 and raws[0].schema == "foxglove.CompressedVideo"
+    assert decode_compressed_video(raws[0].data) == (START_NS + 7, "front_camera", frame, "h264")
+    assert list(read_flight_log(path)) == []  # the frames are not duplicated as JSON
+
+
+def test_encode_payload_and_compact_covariance() -> None:
+    assert json.loads(encode_payload({"a": math.nan, "b": (1.0, 2), "c": b"AT\r"})) == {
+        "a": None,
+        "b": [1.0, 2],
+        "c": "AT\r",
+    }
+    matrix = [[1.0, 0.5, 0.1], [0.5, 2.0, 0.2], [0.1, 0.2, 3.0]]
+    packed = upper_triangle(matrix)
+    assert packed == [1.0, 0.5, 0.1, 2.0, 0.2, 3.0]
+    assert from_upper_triangle(packed) == matrix
+    with pytest.raises(ValueError, match="triangle"):
+        from_upper_triangle([1.0, 2.0])
+
+
+def test_reader_rejects_what_is_not_a_flight_log(tmp_path: Path) -> None:
+    with pytest.raises(FlightLogError, match="cannot read"):
+        read_flight_log(tmp_path / "missing.mcap")
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello")
+    with pytest.raises(FlightLogError, match="not an MCAP file"):
+        read_flight_log_info(text)
 
 
 def test_log_rejects_misuse(tmp_path: Path) -> None:
@@ -139,16 +220,9 @@ def test_log_rejects_misuse(tmp_path: Path) -> None:
     log.close()  # idempotent
     with pytest.raises(ValueError, match="closed"):
         log.log("/events", 0.0, {})
-    assert set(CHANNELS) == {
-        "/navdata",
-        "/mocap",
-        "/estimate",
-        "/references",
-        "/commands",
-        "/fsm",
-        "/events",
-        "/link",
-    }
+    assert {"/navdata", "/mocap", "/estimate", "/references", "/commands", "/fsm", "/events", "/link"} <= set(
+        CHANNELS
+    )
 
 
 def test_flight_ending_with_an_exception_leaves_a_complete_log(tmp_path: Path) -> None:
@@ -159,15 +233,16 @@ def test_flight_ending_with_an_exception_leaves_a_complete_log(tmp_path: Path) -
 
     with pytest.raises(Failsafe), FlightLogWriter(path, MISSION) as log:
         for i in range(50):
-            log.log("/navdata", i * 0.01, {"sequence": i})
-        log.log("/events", 0.5, {"level": "warning", "action": "LAND", "reason": "battery"})
+            log.log("/navdata", i * 0.01, _nav(i))
+        log.log("/events", 0.5, {"time_s": 0.5, "source": "safety", "kind": "LAND", "detail": "battery"})
         raise Failsafe("mocap lost")
     got = list(read_flight_log(path))
     assert len(got) == 52
-    assert got[-2][2]["action"] == "LAND"
+    assert got[-2][2]["kind"] == "LAND"
     channel, t, last = got[-1]
     assert channel == "/events" and t == pytest.approx(0.5)
-    assert last == {"level": "error", "action": "abort", "reason": "Failsafe: mocap lost"}
+    assert last == {"time_s": 0.5, "source": "flightlog", "kind": "abort", "detail": "Failsafe: mocap lost"}
+    jsonschema.validate(last, CHANNEL_SCHEMAS["/events"])
     assert read_flight_log_info(path).complete
 
 
@@ -175,14 +250,14 @@ def test_killed_process_keeps_every_flushed_message(tmp_path: Path) -> None:
     path = tmp_path / "live.mcap"
     log = FlightLogWriter(path, MISSION, flush_interval_s=1.0)
     for i in range(300):
-        log.log("/mocap", i * 0.01, {"x_m": i * 0.01})
+        log.log("/mocap", i * 0.01, _pose(i * 0.01, i * 0.01))
     # A copy of the file as it is on disk now is what a killed process would leave behind.
     shutil.copy(path, tmp_path / "killed.mcap")
     log.close()
     killed = list(read_flight_log(tmp_path / "killed.mcap"))
     # Chunks were flushed when log time reached 1.0 s and 2.0 s: messages 0..200 are on disk.
     assert len(killed) == 201
-    assert killed[-1][2] == {"x_m": 2.0}
+    assert killed[-1][2]["x_m"] == 2.0
     info = read_flight_log_info(tmp_path / "killed.mcap")
     assert not info.complete
     assert info.mission_yaml == MISSION
@@ -196,116 +271,8 @@ def test_killed_process_keeps_every_flushed_message(tmp_path: Path) -> None:
 def test_explicit_flush(tmp_path: Path) -> None:
     path = tmp_path / "f.mcap"
     log = FlightLogWriter(path, flush_interval_s=100.0)
-    log.log("/events", 0.0, {"reason": "takeoff"})
+    log.log("/events", 0.0, {"time_s": 0.0, "source": "phase", "kind": "takeoff", "detail": ""})
     log.flush()
-    assert [p for _, _, p in read_flight_log(path)] == [{"reason": "takeoff"}]
+    shutil.copy(path, tmp_path / "copy.mcap")
     log.close()
-
-
-def test_not_an_mcap_file(tmp_path: Path) -> None:
-    bad = tmp_path / "notes.mcap"
-    bad.write_text("hello, not a log\n")
-    with pytest.raises(FlightLogError, match="not an MCAP file"):
-        read_flight_log(bad)
-    with pytest.raises(FlightLogError, match="cannot read"):
-        read_flight_log(tmp_path / "missing.mcap")
-
-
-def test_flatten() -> None:
-    assert flatten({"a": {"b": 1, "c": {"d": None}}, "e": [2, 3], "f": [], "g": {}}) == {
-        "a.b": 1,
-        "a.c.d": None,
-        "e.0": 2,
-        "e.1": 3,
-        "f": [],
-        "g": {},
-    }
-    assert channel_file_name("/mocap/drone2") == "mocap_drone2.csv"
-
-
-CSV_NAMES = [
-    "navdata.csv",
-    "mocap.csv",
-    "commands.csv",
-    "fsm.csv",
-    "estimate.csv",
-    "link.csv",
-    "mocap_drone2.csv",
-]
-
-
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
-
-
-def test_export_csv_columns_and_values(tmp_path: Path) -> None:
-    log = tmp_path / "flight.mcap"
-    write_sample_log(log)
-    files = export_csv(log, tmp_path / "out")
-    names = sorted(p.name for p in files)
-    assert names == sorted(
-        [
-            "navdata.csv",
-            "mocap.csv",
-            "commands.csv",
-            "fsm.csv",
-            "estimate.csv",
-            "link.csv",
-            "mocap_drone2.csv",
-        ]
-    )
-    nav = _read_csv(tmp_path / "out" / "navdata.csv")
-    assert list(nav[0]) == ["log_time_s", "sequence", "state", "battery_percent", "demo.altitude_m"]
-    assert len(nav) == 20
-    assert float(nav[3]["log_time_s"]) == pytest.approx(0.59)
-    assert nav[3]["battery_percent"] == "77.0"
-    assert float(nav[3]["demo.altitude_m"]) == pytest.approx(1.03)
-    mocap = _read_csv(tmp_path / "out" / "mocap.csv")
-    assert [r["valid"] for r in mocap[6:9]] == ["true", "false", "true"]
-    est = _read_csv(tmp_path / "out" / "estimate.csv")
-    assert est == [
-        {"log_time_s": "1.3", "x_m": "", "P.0.0": "1.0", "P.0.1": "0.0", "P.1.0": "0.0", "P.1.1": "2.0"}
-    ]
-    link = _read_csv(tmp_path / "out" / "link.csv")
-    assert link == [{"log_time_s": "1.3", "counters.sent": "10", "counters.lost": "0"}]
-    cmd = _read_csv(tmp_path / "out" / "commands.csv")
-    assert cmd[0]["at"] == "AT*PCMD=5,1,0,0,0,0\r"
-
-
-def test_export_columns_are_the_union_over_messages(tmp_path: Path) -> None:
-    log = tmp_path / "u.mcap"
-    with FlightLogWriter(log) as w:
-        w.log("/events", 0.0, {"reason": "a"})
-        w.log("/events", 1.0, {"reason": "b", "action": "HOLD"})
-    export_csv(log, tmp_path / "o")
-    rows = _read_csv(tmp_path / "o" / "events.csv")
-    assert rows == [
-        {"log_time_s": "0.0", "reason": "a", "action": ""},
-        {"log_time_s": "1.0", "reason": "b", "action": "HOLD"},
-    ]
-
-
-def test_cli_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    log = tmp_path / "flight.mcap"
-    write_sample_log(log)
-    out = tmp_path / "csv"
-    assert main(["export", str(log), "--csv", "--out", str(out)]) == 0
-    printed = capsys.readouterr().out.split()
-    assert sorted(Path(p).name for p in printed) == sorted([*CSV_NAMES, "mission.yaml"])
-    assert all(Path(p).is_file() for p in printed)
-    assert (out / "mission.yaml").read_text() == MISSION
-    # Default output directory: LOG_csv next to the log.
-    assert main(["export", str(log), "--csv"]) == 0
-    assert (tmp_path / "flight_csv" / "navdata.csv").is_file()
-
-
-def test_cli_export_of_a_non_mcap_file_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(b"PK\x03\x04 not an mcap")
-    assert main(["export", str(bad), "--csv"]) == 2
-    err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1
-    assert "not an MCAP file" in err
-    assert main(["export", str(tmp_path / "missing.mcap"), "--csv"]) == 2
-    assert main(["export", str(bad)]) == 2  # no format chosen
+    assert len(list(read_flight_log(tmp_path / "copy.mcap"))) == 1
