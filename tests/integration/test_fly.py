@@ -97,7 +97,7 @@ def test_fly_cli_writes_report_and_a_complete_log(tmp_path: Path) -> None:
         "/link",
     } <= channels
     estimate = next(p for c, _, p in read_flight_log(log_path) if c == "/estimate")
-    assert {"x_m", "y_m", "wind_x"} <= set(estimate) and len(estimate["filter"]["P"]) == 8
+    assert {"x_m", "y_m", "wind_x"} <= set(estimate) and len(estimate["filter"]["P_upper"]) == 36  # 8 states
     commands = [p for c, _, p in read_flight_log(log_path) if c == "/commands"]
     raw = [p["raw"] for p in commands if "raw" in p]
     setpoints = [p for p in commands if "pitch" in p]
