@@ -122,3 +122,11 @@ def flight_sink(
     if not hub.sinks:
         return None, hub
     return (hub.sinks[0] if len(hub.sinks) == 1 else hub), hub
+
+
+def foxglove_layout_path() -> Path:
+    """The shipped Foxglove layout (3D scene, position / speed / command plots, log, video, events):
+    Foxglove -> Layouts -> Import from file."""
+    from importlib.resources import files
+
+    return Path(str(files("groundstation") / "foxglove" / "layout.json"))

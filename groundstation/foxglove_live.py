@@ -81,3 +81,44 @@ class FoxgloveLive:
 def live_sink(live: FoxgloveLive, *, maxlen: int = 4096) -> QueuedSink:
     """``live`` behind a bounded drop-oldest queue on its own thread (never blocks the tick)."""
     return QueuedSink(live, maxlen=maxlen, name="foxglove-live")
+
+
+class EmulatorStream:
+    """``emulate --foxglove``: the emulated drone's true state, sampled at ``rate_hz`` on a thread of
+    its own and streamed as ``/truth`` (and the Foxglove transform and pose derived from it).
+
+    The emulator's loop is not touched: the thread only reads the model's state (a read of a few
+    floats under the GIL) and hands the record to the live sink's queue.
+    """
+
+    def __init__(self, truth: Any, live: FoxgloveLive, *, rate_hz: float = 30.0) -> None:
+        import threading
+
+        from groundstation.flightlog import truth_record
+
+        self._truth = truth
+        self._record = truth_record
+        self._live = live
+        self._sink = live_sink(live)
+        self._period = 1.0 / rate_hz
+        self._stop = threading.Event()
+        self._origin = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="foxglove-emulator", daemon=True)
+
+    def start(self) -> None:
+        self._sink.log(
+            "/events",
+            0.0,
+            {"time_s": 0.0, "source": "emulator", "kind": "start", "detail": "emulated AR.Drone 2.0 serving"},
+        )
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period):
+            self._sink.log("/truth", time.monotonic() - self._origin, self._record(self._truth()))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(5.0)
+        self._sink.close()

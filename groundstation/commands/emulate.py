@@ -82,6 +82,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--corrupt", type=float, default=0.0)
     p.add_argument("--blackout", type=_blackout, action="append", default=[], metavar="START:END")
     p.add_argument("--duration", type=float, help="serve for S seconds, then exit 0")
+    p.add_argument("--foxglove", action="store_true", help="stream the true state to Foxglove (127.0.0.1)")
+    p.add_argument("--foxglove-port", type=int, default=8765, metavar="PORT", help="default 8765")
     p.set_defaults(func=run)
 
 
@@ -157,7 +159,15 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    stream = None
     try:
+        if args.foxglove:
+            from groundstation.foxglove_live import EmulatorStream, FoxgloveLive
+
+            live = FoxgloveLive(port=args.foxglove_port, name="ardrone-emulator")
+            print(f"foxglove: streaming on {live.url}", file=sys.stderr, flush=True)
+            stream = EmulatorStream(emulator.truth, live)
+            stream.start()
         if args.duration is not None:
             server.serve_forever(deadline=time.monotonic() + args.duration)
         else:
@@ -166,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
         pass  # Ctrl-C is how one stops it: a clean exit
     finally:
         server.close()
+        if stream is not None:
+            stream.close()
     fw = emulator.firmware.counters
     print(
         f"served {server.sent_navdata} navdata packets, {fw.accepted} AT commands accepted, "

@@ -294,3 +294,101 @@ def test_live_foxglove_stream_of_a_lockstep_flight() -> None:
     assert all(not list(validator.iter_errors(p)) for p in navdata)
     assert any(p["altitude_m"] and p["altitude_m"] > 0.5 for p in navdata)
     assert all(len(m) > 20 for m in received["/tf"])  # protobuf FrameTransforms
+
+
+def _free_port(kind: int) -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@pytest.mark.timeout(120)
+def test_emulate_foxglove_streams_the_true_state() -> None:
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    import websockets
+
+    ws_port = _free_port(socket.SOCK_STREAM)
+    udp = [str(_free_port(socket.SOCK_DGRAM)) for _ in range(3)]
+    root = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, "-m", "groundstation", "emulate", "--no-video", "--no-ftp", "--duration", "30"]
+    cmd += ["--navdata-port", udp[0], "--at-port", udp[1], "--control-port", udp[2]]
+    cmd += ["--foxglove", "--foxglove-port", str(ws_port)]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    proc = subprocess.Popen(cmd, cwd=root, env=env, stderr=subprocess.PIPE)
+    truths: list[dict[str, Any]] = []
+
+    async def client() -> None:
+        url = f"ws://127.0.0.1:{ws_port}"
+        for _ in range(200):  # the process starts up
+            try:
+                ws = await websockets.connect(url, subprotocols=list(SUBPROTOCOLS))
+                break
+            except OSError:
+                await asyncio.sleep(0.1)
+        else:
+            raise AssertionError("no Foxglove server")
+        async with ws:
+            topics: dict[int, str] = {}
+            deadline = time.monotonic() + 40
+            while len(truths) < 3 and time.monotonic() < deadline:
+                message = await asyncio.wait_for(ws.recv(), 10)
+                if isinstance(message, str):
+                    op = json.loads(message)
+                    if op["op"] == "advertise":
+                        subs = []
+                        for channel in op["channels"]:
+                            sub_id = len(topics) + 1
+                            topics[sub_id] = channel["topic"]
+                            subs.append({"id": sub_id, "channelId": channel["id"]})
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    continue
+                _, sub_id, _ = struct.unpack_from("<BIQ", message)
+                if topics[sub_id] == "/truth":
+                    truths.append(json.loads(message[13:]))
+
+    try:
+        asyncio.run(client())
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+        assert proc.stderr is not None
+        proc.stderr.close()
+    assert len(truths) >= 3
+    validator = jsonschema.Draft202012Validator(CHANNEL_SCHEMAS["/truth"])
+    assert all(not list(validator.iter_errors(t)) for t in truths)
+    assert truths[-1]["t"] >= truths[0]["t"]
+
+
+def test_shipped_foxglove_layout_names_channels_the_log_has(flight_log: Path) -> None:
+    from groundstation.flight_outputs import foxglove_layout_path
+
+    layout = json.loads(foxglove_layout_path().read_text(encoding="utf-8"))
+    configs = layout["configById"]
+    topics: set[str] = set()
+    for panel, config in configs.items():
+        topics |= set(config.get("topics", {}))
+        topics |= {p["value"].split(".", 1)[0] for p in config.get("paths", [])}
+        for key in ("topicToRender", "topicPath"):
+            if key in config:
+                topics.add(config[key])
+        if "imageTopic" in config.get("imageMode", {}):
+            topics.add(config["imageMode"]["imageTopic"])
+        assert panel.split("!", 1)[0] in {"3D", "Plot", "Log", "Image", "RawMessages"}
+    channels = set(read_flight_log_info(flight_log).channels) | {"/video"}  # video: when recorded
+    assert topics and topics <= channels
+
+    def leaves(node: Any) -> set[str]:
+        return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
+
+    assert leaves(layout["layout"]) == set(configs)
