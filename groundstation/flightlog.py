@@ -319,6 +319,7 @@ class FoxgloveMapper:
         self._est_xy: tuple[float, float] | None = None
         self.mocap_period_ns = 30_000_000
         self._next_mocap_ns = 0
+        self._next_reference_ns = 0
 
     def _channel(self, topic: str) -> Any:
         ch = self._channels.get(topic)
@@ -447,7 +448,9 @@ class FoxgloveMapper:
             q = _rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
             self._pose("/pose/truth", "drone_truth", ns, (payload["x_m"], payload["y_m"], payload["z_m"]), q)
         elif base == "/references":
-            self._reference(ns, payload)
+            if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
+                self._next_reference_ns = ns + 100_000_000
+                self._reference(ns, payload)
         elif base == "/events":
             self._log(
                 ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"])
