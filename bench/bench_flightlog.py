@@ -7,12 +7,20 @@ with a :class:`groundstation.flightlog.FlightLogWriter` (every channel, the Foxg
 channels included), alternating, ``--repeat`` times each. CPU time is the process's
 (``time.process_time``: every thread, so a writer thread's work counts too). Prints the least CPU
 seconds of each and the ratio ``log / no log`` (issue 17's target: <= 1.15). Nothing is asserted.
+
+CPU seconds on a shared, loaded machine vary by tens of percent from run to run; ``--instructions``
+counts instructions instead (every user-space instruction, native code included, under valgrind's
+callgrind; minutes per flight): three child processes do the imports and one warm-up flight, then
+nothing, a flight without log, a flight with log; the ratio is (log - base) / (none - base).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -50,11 +58,46 @@ def fly_once(mission_name: str, log_dir: Path | None) -> tuple[float, int, bool]
     return cpu, (log.message_count if log is not None else 0), bool(report["completed"])
 
 
+def count_instructions(mission: str) -> int:
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        print("--instructions: valgrind is not installed", file=sys.stderr)
+        return 2
+    counts: dict[str, int] = {}
+    for mode in ("base", "none", "log"):
+        cmd = [valgrind, "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, __file__]
+        done = subprocess.run(
+            [*cmd, "--mission", mission, "--child", mode], capture_output=True, text=True, check=True
+        )
+        match = re.search(r"Collected : (\d+)", done.stderr)
+        if match is None:
+            print(f"no instruction count from valgrind: {done.stderr[-500:]}", file=sys.stderr)
+            return 1
+        counts[mode] = int(match.group(1))
+    flight = counts["none"] - counts["base"]
+    logged = counts["log"] - counts["base"]
+    print(f"mission {mission}: instructions of one lockstep flight (imports and a warm-up flight subtracted)")
+    print(f"without log: {flight / 1e9:.3f} G")
+    print(f"with log:    {logged / 1e9:.3f} G")
+    print(f"ratio log / no log: {logged / flight:.3f}  (target <= 1.15)")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mission", default="line_short")
     parser.add_argument("--repeat", type=int, default=6)
+    parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
+    parser.add_argument("--child", choices=("base", "none", "log"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.child is not None:
+        fly_once(args.mission, None)
+        if args.child != "base":
+            with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
+                fly_once(args.mission, Path(tmp) if args.child == "log" else None)
+        return 0
+    if args.instructions:
+        return count_instructions(args.mission)
     without: list[float] = []
     with_log: list[float] = []
     messages = 0

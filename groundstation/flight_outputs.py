@@ -108,20 +108,37 @@ def start_live(
 
 
 def flight_sink(
-    log: FlightLogWriter | None, live: FoxgloveLive | None
+    log: FlightLogWriter | None, live: FoxgloveLive | None, *, real_time: bool = False
 ) -> tuple[RecordSink | None, RecordHub]:
-    """The runner's sink: the log itself (written in the tick: it is cheap and must not drop a record)
-    and the live stream behind a drop-oldest queue on its own thread. The hub closes both."""
+    """The runner's sink and the hub that closes everything.
+
+    On a real-time backend the log is written off the tick: the tick appends the record to a
+    bounded queue and the writer's thread encodes and writes it (a chunk flush never delays a tick).
+    In lockstep there is no tick deadline, so the log is written in line (no thread hand-off cost).
+    The live stream is always behind its own drop-oldest queue.
+    """
     from groundstation.foxglove_live import live_sink
+    from groundstation.observers import QueuedSink
 
     hub = RecordHub()
     if log is not None:
-        hub.add(log)
+        # Large enough never to drop at a flight's few hundred records per second.
+        hub.add(QueuedSink(log, maxlen=1 << 17, name="flight-log") if real_time else log)
     if live is not None:
         hub.add(live_sink(live))
     if not hub.sinks:
         return None, hub
     return (hub.sinks[0] if len(hub.sinks) == 1 else hub), hub
+
+
+def close_sinks(hub: RecordHub) -> None:
+    """Close every sink (queues drain first); say on stderr when a queue had to drop records."""
+    from groundstation.observers import QueuedSink
+
+    hub.close()
+    for sink in hub.sinks:
+        if isinstance(sink, QueuedSink) and sink.dropped:
+            print(f"warning: {sink.dropped} records dropped by {sink.target!r} (too slow)", file=sys.stderr)
 
 
 def foxglove_layout_path() -> Path:

@@ -10,7 +10,7 @@ another profile (``--controller``) :func:`compare` says where the outputs part.
 
 Wake-ups: a lockstep runner wakes when data arrives or at its deadline; the replay does the same
 (exact). A real-time log's ticks came a little after their deadlines; the replay wakes at the
-recorded tick times instead, so jitter is reproduced too.
+recorded tick times instead (never at a deadline just before one), so the jitter is reproduced too.
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ class ReplayBackend:
             clock.sleep_until(until)
             return Received()
         wake = self._wakes[self._i]
-        if until < wake.t and not (self._real_time and wake.tick and not wake.navdata and not wake.poses):
+        if until < wake.t and not (self._real_time and wake.tick):
             clock.sleep_until(until)  # a deadline before the next recorded input, as in lockstep
             return Received()
         self._i += 1

@@ -19,7 +19,13 @@ from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.experiment import StepExperimentController, experiment_mission
 from groundstation.experiment import design_model_path as experiment_design_model
-from groundstation.flight_outputs import add_foxglove_arguments, flight_sink, open_flight_log, start_live
+from groundstation.flight_outputs import (
+    add_foxglove_arguments,
+    close_sinks,
+    flight_sink,
+    open_flight_log,
+    start_live,
+)
 from groundstation.identify import load_step_experiment
 from groundstation.mission import Mission, load_mission, resolve_controller_path, resolve_mission_path
 from groundstation.operator import KeyStop, operator_signals
@@ -179,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
             plant_file=sim_options.model_file,
             extra={"navdata_mode": args.navdata},
         )
-    sink, hub = flight_sink(log, live)
+    sink, hub = flight_sink(log, live, real_time=not backend.clock.simulated)
     try:
         keys = KeyStop(operator, out=sys.stderr)
 
@@ -208,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
                         print("press any key to land, a second key to cut the motors", file=progress)
                     report = runner.run()
     finally:
-        hub.close()
+        close_sinks(hub)
     if args.report:
         write_report(report, args.report)
     summary = {

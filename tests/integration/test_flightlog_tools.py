@@ -392,3 +392,25 @@ def test_shipped_foxglove_layout_names_channels_the_log_has(flight_log: Path) ->
         return {node} if isinstance(node, str) else leaves(node["first"]) | leaves(node["second"])
 
     assert leaves(layout["layout"]) == set(configs)
+
+
+@pytest.mark.timeout(300)
+def test_real_time_flight_logs_off_the_tick_and_streams(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The sim backend (real sockets, real clock): the log is written on its own thread behind a
+    # queue, the live server runs beside it; the log is complete, valid and replayable.
+    log = tmp_path / "sim.mcap"
+    argv = ["fly", "line_short", "--backend", "sim", "--quiet", "--no-keys", "--log", str(log)]
+    assert main([*argv, "--foxglove", "--foxglove-port", "0"]) == 0
+    assert "foxglove: streaming on ws://127.0.0.1:" in capsys.readouterr().err
+    info = read_flight_log_info(log)
+    assert info.complete and info.metadata["backend"] == "sim"
+    validators = {t: jsonschema.Draft202012Validator(s) for t, s in info.json_schemas.items()}
+    messages = list(read_flight_log(log))
+    assert all(not list(validators[c].iter_errors(p)) for c, _, p in messages)
+    ticks = [p["t_s"] for c, _, p in messages if c == "/tick"]
+    assert len(ticks) > 100 and ticks == sorted(ticks)
+    result = replay(log)
+    tick_diff = next(d for d in result.diffs if d.channel == "/tick")
+    assert tick_diff.replayed >= 0.9 * tick_diff.logged  # replayed at the recorded tick times
