@@ -38,6 +38,7 @@ import dataclasses
 import datetime
 import enum
 import json
+import logging
 import math
 import struct
 import time
@@ -56,6 +57,8 @@ from groundstation.errors import UserError
 
 if TYPE_CHECKING:
     from groundstation.mission import Mission
+
+logger = logging.getLogger(__name__)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 MISSION_ATTACHMENT = "mission.yaml"
@@ -554,6 +557,7 @@ class RecordChannels:
         self._channels: dict[str, tuple[Any, str]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
+        self.mapping_errors = 0
         self.mapper = FoxgloveMapper(context, mission) if foxglove else None
 
     def _open_channel(self, channel: str) -> tuple[Any, str]:
@@ -589,7 +593,15 @@ class RecordChannels:
             target.log(encode_payload(payload), log_time=ns)
             self.message_count += 1
         if self.mapper is not None:
-            self.mapper.map(base, ns, payload)
+            try:
+                self.mapper.map(base, ns, payload)
+            except (KeyError, TypeError, ValueError) as exc:
+                # A malformed record loses its Foxglove view, never the log (its JSON is written).
+                self.mapping_errors += 1
+                if self.mapping_errors == 1:
+                    logger.warning(
+                        "%s: no Foxglove message for this record (%r); counting further ones", channel, exc
+                    )
         self.last_ns = ns
         return ns
 

@@ -276,3 +276,12 @@ def test_explicit_flush(tmp_path: Path) -> None:
     shutil.copy(path, tmp_path / "copy.mcap")
     log.close()
     assert len(list(read_flight_log(tmp_path / "copy.mcap"))) == 1
+
+
+def test_a_malformed_video_record_loses_its_view_not_the_log(tmp_path: Path) -> None:
+    path = tmp_path / "bad.mcap"
+    with FlightLogWriter(path) as log:
+        log.log("/video", 0.1, {"timestamp_ns": 1, "frame_id": "camera", "format": "h264"})  # no data_b64
+        log.log("/events", 0.2, {"time_s": 0.2, "source": "phase", "kind": "k", "detail": "d"})
+        assert log.channels.mapping_errors == 1
+    assert [c for c, _, _ in read_flight_log(path)] == ["/events"]
