@@ -16,7 +16,6 @@ recorded tick times instead (never at a deadline just before one), so the jitter
 from __future__ import annotations
 
 import base64
-import bisect
 import dataclasses
 import json
 import math
@@ -272,7 +271,3 @@ def replay(log_path: str | Path, controller: str | None = None) -> ReplayResult:
     except ReplayExhausted as exc:
         exhausted = str(exc)
     return ReplayResult(compare(logged, sink.records), report, exhausted, profile.name)
-
-
-def first_index_after(times: Sequence[float], t: float) -> int:
-    return bisect.bisect_right(times, t)
