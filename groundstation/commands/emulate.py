@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import sys
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -153,6 +154,8 @@ def register(subparsers: Any) -> None:
         "--drone-spacing", type=finite_float(0.0, 100.0), default=1.0, help="start positions apart in x (m)"
     )
     p.add_argument("--qtm-port", type=port, help="--mocap qtm: the fake QTM's RT port (22223 + offset)")
+    p.add_argument("--foxglove", action="store_true", help="stream the true state to Foxglove (127.0.0.1)")
+    p.add_argument("--foxglove-port", type=port, default=8765, metavar="PORT", help="default 8765 (0: free)")
     p.set_defaults(func=run)
 
 
@@ -298,7 +301,15 @@ def run(args: argparse.Namespace) -> int:
             else ""
         ),
     )
+    stream = None
     try:
+        if args.foxglove:
+            from groundstation.foxglove_live import EmulatorStream, FoxgloveLive
+
+            live = FoxgloveLive(port=args.foxglove_port, name="ardrone-emulator")
+            print(f"foxglove: streaming on {live.url}", file=sys.stderr, flush=True)
+            stream = EmulatorStream(emulator.truth, live)
+            stream.start()
         if args.duration is not None:
             server.serve_forever(deadline=time.monotonic() + args.duration)
         else:
@@ -307,6 +318,8 @@ def run(args: argparse.Namespace) -> int:
         pass  # Ctrl-C is how one stops it: a clean exit
     finally:
         server.close()
+        if stream is not None:
+            stream.close()
     fw = emulator.firmware.counters
     log.info(
         "served %d navdata packets, %d AT commands accepted, %d dropped by sequence, %d video and "

@@ -26,6 +26,7 @@ from groundstation.commands._args import (
     seed,
 )
 from groundstation.errors import UserError
+from groundstation.flight_outputs import add_foxglove_arguments
 
 if TYPE_CHECKING:  # the heavy modules are imported by run(): `fly --help` stays fast
     from groundstation.backends import SimOptions
@@ -132,6 +133,7 @@ def register(subparsers: Any) -> None:
         metavar="FILE.mp4",
         help="record the drone's video to an MP4 (logged on /video, shown in the console)",
     )
+    add_foxglove_arguments(parser)
     parser.set_defaults(func=run)
 
 
@@ -288,7 +290,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.console import open_console
     from groundstation.experiment import StepExperimentController, experiment_mission
     from groundstation.experiment import design_model_path as experiment_design_model
-    from groundstation.flightlog import FlightLogWriter
+    from groundstation.flight_outputs import close_sinks, flight_sink, open_flight_log, start_live
     from groundstation.identify import load_step_experiment
     from groundstation.mission import load_mission, resolve_controller_path, resolve_mission_path
     from groundstation.operator import KeyStop, OperatorControl, operator_signals
@@ -347,19 +349,30 @@ def run(args: argparse.Namespace) -> int:
     mission_text = str(read_yaml_text(args.mission))
     progress = None if args.quiet or getattr(args, "global_quiet", 0) else sys.stderr
     log_path = args.log if args.log else (None if args.no_log else default_log_path(mission))
+    live = start_live(args, mission, None)  # first: a taken port fails before any file is written
     flight_log = None
     if log_path is not None:
-        try:
-            log_path.parent.mkdir(parents=True, exist_ok=True)
-            flight_log = FlightLogWriter(log_path, mission_text)
-        except OSError as exc:
-            raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
+        flight_log = open_flight_log(
+            log_path,
+            mission_text,
+            mission=mission,
+            profile_name=profile.name,
+            profile_path=profile_file,
+            design_model_path=design_file,
+            backend=backend.name,
+            seed=args.seed,
+            plant=args.model,
+            plant_file=sim.model_file,
+            extra={"navdata_mode": args.navdata},
+        )
+    sink, hub = flight_sink(flight_log, live, real_time=not backend.clock.simulated)
     control = OperatorControl() if args.console else None
     console = None
     video = None
     try:
         if args.video is not None:
-            video = FlightVideo(args.video, backend, flight_log, out=progress)  # own thread; closed below
+            video = FlightVideo(args.video, backend, sink, out=progress)  # own thread; closed below
+            sink = video.log_sink
         if control is not None:
             console = open_console(
                 control, mission, port=args.console_port, bind=args.console_bind, out=sys.stderr
@@ -371,7 +384,6 @@ def run(args: argparse.Namespace) -> int:
         def poll_keys(runner: FlightRunner, now: float) -> None:
             keys.poll(now)
 
-        sink = flight_log if video is None else video.log_sink
         runner = FlightRunner(
             mission,
             profile,
@@ -399,8 +411,7 @@ def run(args: argparse.Namespace) -> int:
             video.close()
         if console is not None:
             console.close()
-        if flight_log is not None:
-            flight_log.close()
+        close_sinks(hub)
     report = rounded_report(report) | {"provenance": origin}
     if args.report:
         try:
