@@ -69,6 +69,9 @@ class SimOptions:
     # Builds the vehicle model instead of ``model``/``model_file`` (robustness studies use it to fly
     # perturbed plants); must be picklable for process-pool sweeps (a module-level callable).
     model_factory: ModelFactory | None = None
+    # A real room (issue 11): gusts on top of the wind, navdata speed noise (total std).
+    gust_mps: float = 0.0
+    navdata_noise_std_mps: float = 0.0
 
     def emulator_config(self) -> EmulatorConfig:
         return EmulatorConfig(
@@ -100,11 +103,15 @@ class SimOptions:
         )
 
     def build_emulator(self, *, command_port: int = 1510, data_port: int = 1511) -> Emulator:
+        from sim_backend.models.disturbances import DisturbanceFactory
         from sim_backend.motive import FakeMotive
 
+        factory = self.model_factory
+        if self.gust_mps > 0.0 or self.navdata_noise_std_mps > 0.0:
+            factory = DisturbanceFactory(factory, self.gust_mps, self.navdata_noise_std_mps)
         emulator = Emulator(
             self.emulator_config(),
-            model_factory=self.model_factory,
+            model_factory=factory,
             motive=FakeMotive(self.motive_config(command_port=command_port, data_port=data_port)),
         )
         if self.wind_mps != (0.0, 0.0):

@@ -17,6 +17,14 @@ skipped (and counted) when it fails; a missing group is simply not fused, both m
 ``update(None)`` (predict only). After ``reacquire_after`` consecutive rejected mocap fixes the
 position is re-initialised on the measurement, so one bad initial guess cannot lock the filter out.
 
+Link delay (issue 11, :meth:`Estimator.set_delays`): a PCMD sent at ``t`` acts on the drone at
+``t + at_delay``, so the prediction over ``[t0, t1]`` uses the command sent ``at_delay`` before the
+interval's midpoint; a navdata speed received at ``t`` was measured at ``t - navdata_delay``, and a
+mocap fix of age ``a`` at ``t - a``: each is fused as a lagged innovation against the filter's own
+history at that time (``z - h(x(t - lag))``), applied to the current state. :meth:`ahead` predicts
+the current estimate over ``at_delay`` with the commands already in flight, which is the state the
+next command will start acting on (a Smith predictor on the filter).
+
 Built on :class:`filterpy.kalman.KalmanFilter` with its textbook names (x, P, F, B, Q, H, R).
 """
 
@@ -25,6 +33,7 @@ Built on :class:`filterpy.kalman.KalmanFilter` with its textbook names (x, P, F,
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -126,7 +135,16 @@ class Estimator:
         self.dt = dt
         self._disc: dict[float, tuple[AxisDiscretisation, AxisDiscretisation]] = {}
         self.kf = KalmanFilter(dim_x=DIM_X, dim_z=2, dim_u=2)
+        self.at_delay_s = 0.0
+        self.navdata_delay_s = 0.0
         self.reset(x0_m, y0_m)
+
+    def set_delays(self, at_delay_s: float, navdata_delay_s: float) -> None:
+        """The one-way link delays to propagate over (measured or configured; 0: none)."""
+        if not (at_delay_s >= 0.0 and navdata_delay_s >= 0.0):
+            raise ValueError("delay: expected numbers >= 0 s")
+        self.at_delay_s = float(at_delay_s)
+        self.navdata_delay_s = float(navdata_delay_s)
 
     def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
         cfg = self.config
@@ -162,6 +180,12 @@ class Estimator:
         self._consecutive_rejects = 0
         self._mocap_used = False
         self._t = 0.0 if now is None else now
+        # (time sent, pitch, roll) of the commands, and (t, px, py, vbx, vby) of the estimate:
+        # enough history for the largest delay the link may have.
+        self._commands: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=64)
+        self._history: collections.deque[tuple[float, float, float, float, float]] = collections.deque(
+            maxlen=64
+        )
 
     def _discretisations(self, dt: float) -> tuple[AxisDiscretisation, AxisDiscretisation]:
         key = round(dt, 6)
@@ -243,17 +267,20 @@ class Estimator:
         mocap_xy: tuple[float, float] | None,
         velocity_body: tuple[float, float] | None,
         yaw_rad: float,
+        mocap_age_s: float = 0.0,
     ) -> StateEstimate:
+        """``mocap_age_s``: how long before ``now`` the fix was taken (its frame time)."""
         kf, cfg = self.kf, self.config
         dt = self.dt if self._last_now is None else now - self._last_now
         self._last_now = now
         self._t = now
         if dt > 0.0:
-            roll, pitch = saturate_tilt(max(-1.0, min(1.0, command_roll)), max(-1.0, min(1.0, command_pitch)))
-            # Map-linearised command: the steady speed each body axis is driven towards.
-            u = np.array([[self.model.x.static_speed(pitch)], [self.model.y.static_speed(roll)]])
+            # The command given here was sent at the previous step; with an AT delay the one acting
+            # now was sent ``at_delay`` earlier.
+            self._commands.append((now - dt, command_pitch, command_roll))
+            pitch, roll = self._command_at(now - 0.5 * dt - self.at_delay_s)
             F, B, Q = self.transition(dt, yaw_rad)
-            kf.predict(u=u, B=B, F=F, Q=Q)  # x = F x + B u;  P = F P F^T + Q
+            kf.predict(u=self._input(pitch, roll), B=B, F=F, Q=Q)  # x = F x + B u;  P = F P F^T + Q
         self._innov_pos = self._innov_vel = None
         self._nis_pos = self._nis_vel = None
         self._mocap_used = False
@@ -263,6 +290,9 @@ class Estimator:
             self.mocap_dropouts += 1
         else:
             z = np.array([[mocap_xy[0]], [mocap_xy[1]]])
+            if mocap_age_s > 0.0:
+                then = self._past(now - mocap_age_s)
+                z = z + np.array([[kf.x[PX, 0] - then[0]], [kf.x[PY, 0] - then[1]]])
             H = np.zeros((2, DIM_X))
             H[0, PX] = H[1, PY] = 1.0
             R = np.eye(2) * cfg.mocap_std_m**2
@@ -278,12 +308,69 @@ class Estimator:
                     self._reacquire(mocap_xy)
         if velocity_body is not None and cfg.use_velocity:
             z = np.array([[velocity_body[0]], [velocity_body[1]]])
+            Hv = self._velocity_h()
+            if self.navdata_delay_s > 0.0:
+                then = self._past(now - self.navdata_delay_s)
+                v_now = Hv @ kf.x
+                z = z + np.array([[v_now[0, 0] - then[2]], [v_now[1, 0] - then[3]]])
             R = np.eye(2) * cfg.velocity_std_mps**2
-            ok, y, nis = self._gated_update(z, self._velocity_h(), R)
+            ok, y, nis = self._gated_update(z, Hv, R)
             self._innov_vel, self._nis_vel = (float(y[0, 0]), float(y[1, 0])), nis
             if not ok:
                 self.rejected_vel += 1
+        x = kf.x[:, 0]
+        vb = self._velocity_h() @ kf.x
+        self._history.append((now, float(x[PX]), float(x[PY]), float(vb[0, 0]), float(vb[1, 0])))
         return self.estimate(yaw_rad)
+
+    def _input(self, pitch: float, roll: float) -> FloatArray:
+        """Map-linearised command: the steady speed each body axis is driven towards."""
+        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
+        return np.array([[self.model.x.static_speed(pitch)], [self.model.y.static_speed(roll)]])
+
+    def _command_at(self, t: float) -> tuple[float, float]:
+        """The command the drone executes at ``t``: the last one sent at or before it (0, 0 before
+        the first)."""
+        for t_sent, pitch, roll in reversed(self._commands):
+            if t_sent <= t + 1e-9:
+                return pitch, roll
+        return 0.0, 0.0
+
+    def _past(self, t: float) -> tuple[float, float, float, float]:
+        """The filter's (px, py, vbx, vby) at ``t``, interpolated in its history (the oldest one
+        before it; the current state when there is no history)."""
+        hist = self._history
+        if not hist:
+            x = self.kf.x[:, 0]
+            vb = self._velocity_h() @ self.kf.x
+            return float(x[PX]), float(x[PY]), float(vb[0, 0]), float(vb[1, 0])
+        if t <= hist[0][0]:
+            return hist[0][1:]
+        prev = hist[0]
+        for rec in hist:
+            if rec[0] >= t:
+                span = rec[0] - prev[0]
+                f = 0.0 if span <= 0.0 else (t - prev[0]) / span
+                return tuple(a + f * (b - a) for a, b in zip(prev[1:], rec[1:], strict=True))  # type: ignore[return-value]
+            prev = rec
+        return hist[-1][1:]
+
+    def ahead(self, yaw_rad: float) -> StateEstimate:
+        """The estimate predicted over the AT delay with the commands already sent (the state the
+        next command starts acting on); the estimate itself without an AT delay."""
+        horizon = self.at_delay_s
+        if horizon <= 0.0 or self._last_now is None:
+            return self.estimate(yaw_rad)
+        x = self.kf.x.copy()
+        t, end = self._last_now, self._last_now + horizon
+        step = self.dt
+        while t < end - 1e-9:
+            h = min(step, end - t)
+            pitch, roll = self._command_at(t + 0.5 * h - self.at_delay_s)
+            F, B, _ = self.transition(h, yaw_rad)
+            x = F @ x + B @ self._input(pitch, roll)
+            t += h
+        return self._estimate_of(x, yaw_rad, self._t + horizon)
 
     def _reacquire(self, xy: tuple[float, float]) -> None:
         kf = self.kf
@@ -296,13 +383,16 @@ class Estimator:
         self._mocap_used = True
 
     def estimate(self, yaw_rad: float) -> StateEstimate:
-        x = self.kf.x[:, 0]
+        return self._estimate_of(self.kf.x, yaw_rad, self._t)
+
+    def _estimate_of(self, state: FloatArray, yaw_rad: float, t: float) -> StateEstimate:
+        x = state[:, 0]
         dx, dy = self._discretisations(self.dt)
         vbx = dx.c[0] * x[S1X] + dx.c[1] * x[S2X]
         vby = dy.c[0] * x[S1Y] + dy.c[1] * x[S2Y]
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         return StateEstimate(
-            t=self._t,
+            t=t,
             x_m=float(x[PX]),
             y_m=float(x[PY]),
             vx_mps=float(c * vbx - s * vby),

@@ -75,6 +75,9 @@ class RunnerOptions:
     progress_period_s: float = 1.0
     navdata_mode: Literal["demo", "full"] = "demo"  # 15 Hz demo, or 200 Hz full (options below)
     navdata_options: int | None = None  # None: the link's default mask for the mode
+    # One-way link delays (AT, navdata) the estimate is propagated over (issue 11): configured, or
+    # what the link is known to have (the sim's fault settings).
+    link_delay_s: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclasses.dataclass
@@ -170,6 +173,9 @@ class FlightRunner:
         self._emergency_sent = False
         self._config_failures: list[str] = []
         self._logged_pcmd: Pcmd | None = None
+        self._mocap_clock_offset: float | None = None  # min(receive - frame time): the fastest delivery
+        self.true_checkpoints: list[bool] = []  # per checkpoint reached: did the true path enter it
+        self._true_inside = False
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -294,9 +300,15 @@ class FlightRunner:
             return
         self.indices.add(now, x, y, self.target_index)
         truth = self.backend.truth()
+        radius = self.mission.checkpoint_radius_m
         if truth is not None:
             self.truth_indices.add(now, truth.x_m, truth.y_m, self.target_index)
-        if math.dist((x, y), self.targets[self.target_index]) <= self.mission.checkpoint_radius_m:
+            if math.dist((truth.x_m, truth.y_m), self.targets[self.target_index]) <= radius:
+                self._true_inside = True
+        if math.dist((x, y), self.targets[self.target_index]) <= radius:
+            if truth is not None:
+                self.true_checkpoints.append(self._true_inside)
+                self._true_inside = False
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
             if self.target_index == len(self.targets):
@@ -427,16 +439,27 @@ class FlightRunner:
             demo = link.navdata.demo
             velocity = (demo.vx_mps, -demo.vy_mps)  # SDK vy is to the right
         self._pose_fresh = self._velocity_fresh = False
+        mocap_age = self._mocap_age(pose, now) if mocap_xy is not None and pose is not None else 0.0
         out = self._last_output
         pitch, roll = (
             (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
         )
-        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
+        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
             record = dataclasses.asdict(est)
             record["filter"] = dataclasses.asdict(estimator.output)
             self.log.log("/estimate", now, record)
+
+    def _mocap_age(self, pose: Pose, now: float) -> float:
+        """How old the pose's frame is, from its own timestamp: the sender's clock is offset by
+        the fastest delivery seen (so the age is the latency beyond the fastest one)."""
+        if pose.source_time_s is None:
+            return max(0.0, now - pose.t_rx)
+        offset = pose.t_rx - pose.source_time_s
+        if self._mocap_clock_offset is None or offset < self._mocap_clock_offset:
+            self._mocap_clock_offset = offset
+        return max(0.0, now - (pose.source_time_s + self._mocap_clock_offset))
 
     def _start_mission(self, now: float) -> None:
         x0, y0 = self.mission.start
@@ -446,9 +469,12 @@ class FlightRunner:
         self.estimator = Estimator(
             self.design_model, self.profile.estimator, self.profile.control_period_s, x0, y0
         )
+        self.estimator.set_delays(*self.options.link_delay_s)
         self.controller = self._controller_override or TrajectoryController(
             self.mission, self.profile, self.design_model
         )
+        if isinstance(self.controller, TrajectoryController):
+            self.controller.link_delay_s = sum(self.options.link_delay_s)
         self.controller.reset(now)
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")
@@ -465,7 +491,9 @@ class FlightRunner:
         if now - (self.mission_start_s or now) > self.options.mission_timeout_s:
             self._abort(now, "mission", "mission timeout", land=True)
             return
-        out = controller.step(now, est, self._yaw())
+        # The command acts after the AT delay: control the state predicted to then.
+        ahead = self.estimator.ahead(self._yaw()) if self.estimator is not None else est
+        out = controller.step(now, ahead, self._yaw())
         self._last_output = out
         if not self.targets and controller.done:
             self.mission_end_s = now
@@ -631,7 +659,12 @@ class FlightRunner:
         }
         if self.truth_indices.samples:
             truth = self.truth_indices.result()
-            report["truth"] = {"d_mean_m": truth.d_mean_m, "d_max_m": truth.d_max_m}
+            report["truth"] = {
+                "d_mean_m": truth.d_mean_m,
+                "d_max_m": truth.d_max_m,
+                # Checkpoints counted on the measured position; did the true path enter each?
+                "checkpoints_entered": list(self.true_checkpoints),
+            }
         if indices is not None:
             report["zones"] = list(indices.zones)
         return report

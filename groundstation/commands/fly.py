@@ -68,6 +68,17 @@ def register(subparsers: Any) -> None:
         default=(0.0, 0.0),
         help="constant wind on the emulated drone (m/s, world frame)",
     )
+    # A real room (issue 11): gusts, motion-capture latency and rate, navdata noise, assumed delay.
+    parser.add_argument("--gust", type=float, default=0.0, help="gust amplitude on top of --wind (m/s)")
+    parser.add_argument("--mocap-latency-ms", type=float, default=0.0, help="fake Motive latency (ms)")
+    parser.add_argument("--mocap-rate-hz", type=float, default=100.0, help="fake Motive frame rate (Hz)")
+    parser.add_argument("--navdata-noise", type=float, default=0.0, help="navdata speed noise std (m/s)")
+    parser.add_argument("--jitter-ms", type=float, default=0.0, help="emulated extra delay, uniform [0, J]")
+    parser.add_argument(
+        "--link-delay-ms",
+        type=float,
+        help="one-way delay the estimate is propagated over (default: --delay-ms + --jitter-ms / 2)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument(
         "--navdata",
@@ -102,13 +113,16 @@ def load_design_model(mission: Mission) -> SimplifiedParams:
 
 
 def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = None) -> SimOptions:
-    for name in ("loss", "delay_ms", "mocap_noise_m"):
+    nonneg = ("loss", "delay_ms", "mocap_noise_m", "gust", "mocap_latency_ms", "navdata_noise", "jitter_ms")
+    for name in nonneg:
         value = getattr(args, name)
         if not value >= 0:
             raise UserError(f"--{name.replace('_', '-')}: got {value}, expected a number >= 0")
     if args.loss >= 1:
         raise UserError(f"--loss: got {args.loss}, expected a rate below 1")
-    faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
+    if not 1.0 <= args.mocap_rate_hz <= 1000.0:
+        raise UserError(f"--mocap-rate-hz: got {args.mocap_rate_hz}, expected 1 ... 1000 Hz")
+    faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0, jitter_s=args.jitter_ms / 1000.0)
     model_file = args.model_file
     if model_file is not None:
         model_file = resolve_config("models" if args.model == "simplified" else "drones", model_file)
@@ -128,7 +142,25 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
         at_faults=faults,
         navdata_faults=faults,
         wind_mps=(float(args.wind[0]), float(args.wind[1])),
+        gust_mps=args.gust,
+        mocap_latency_s=args.mocap_latency_ms / 1000.0,
+        mocap_rate_hz=args.mocap_rate_hz,
+        navdata_noise_std_mps=args.navdata_noise,
     )
+
+
+def assumed_link_delay_s(args: argparse.Namespace) -> tuple[float, float]:
+    """(AT, navdata) one-way delays for the estimator: --link-delay-ms, else what the emulated link
+    is told to add (none for a real drone)."""
+    if args.link_delay_ms is not None:
+        if not args.link_delay_ms >= 0:
+            raise UserError(f"--link-delay-ms: got {args.link_delay_ms}, expected a number >= 0")
+        d = args.link_delay_ms / 1000.0
+    elif args.backend == "drone":
+        d = 0.0
+    else:
+        d = (args.delay_ms + 0.5 * args.jitter_ms) / 1000.0
+    return d, d
 
 
 def _is_step_experiment(path: Path) -> bool:
@@ -180,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
             design_model,
             backend,
             log=log,
-            options=RunnerOptions(navdata_mode=args.navdata),
+            options=RunnerOptions(navdata_mode=args.navdata, link_delay_s=assumed_link_delay_s(args)),
             progress=progress,
             operator=operator,
             on_tick=None if args.no_keys else poll_keys,

@@ -22,6 +22,7 @@ no clock, no I/O. Controller profiles are versioned YAML files (``configs/contro
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING, Literal
 
 from groundstation.control.fsm import FsmParams, FsmState, TrajectoryFsm
@@ -139,7 +140,8 @@ class TrajectoryController:
             AxisDrive(axis_lag_s(design_model.y), frac * min(abs(v) for v in map_y.speed_range)),
         )
         self.plan = SpeedPlan(self.route, mission.limits, profile.planner, self.drives)
-        self.fsm = TrajectoryFsm(self.route, self.plan, mission.checkpoint_radius_m, profile.fsm)
+        self.fsm = TrajectoryFsm(self.route, self.plan, mission.checkpoint_radius_m, profile.fsm, self.drives)
+        self.link_delay_s = 0.0  # the delay the estimate is propagated over (set by the runner)
         lags = (self.drives[0].lag_s, self.drives[1].lag_s)
         self.midlevel = MidLevelController(profile.midlevel, mission.limits, map_x, map_y, lags)
 
@@ -152,7 +154,15 @@ class TrajectoryController:
     def done(self) -> bool:
         return self.fsm.done
 
+    def _disturbance_body(self, estimate: StateEstimate, yaw_rad: float) -> tuple[float, float]:
+        """The filter's wind as the steady speed it adds per body axis (the KF's model: the wind
+        enters each LTI block's input as ``R(-yaw) w / K``, so at steady state it adds ``w``)."""
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        wx, wy = estimate.wind_x, estimate.wind_y
+        return (c * wx + s * wy, -s * wx + c * wy)
+
     def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
+        self.fsm.set_conditions(self._disturbance_body(estimate, yaw_rad), self.link_delay_s, yaw_rad)
         ref = self.fsm.step(now, estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps)
         out = self.midlevel.step(
             now,
@@ -166,6 +176,7 @@ class TrajectoryController:
             yaw_rad,
             ref.ax_mps2,
             ref.ay_mps2,
+            self._disturbance_body(estimate, yaw_rad),
         )
         return ControlOutput(
             pitch=out.pitch,

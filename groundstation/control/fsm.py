@@ -22,7 +22,7 @@ import enum
 import math
 
 from groundstation.control.geometry import Point, Route
-from groundstation.control.planner import SpeedPlan
+from groundstation.control.planner import AxisDrive, SpeedPlan, slowdown_scale, wind_speed_cap
 
 
 class FsmError(RuntimeError):
@@ -72,6 +72,13 @@ class FsmParams:
     overshoot_m: float = 0.3  # a pivot/last checkpoint missed by flying this far past it
     settle_radius_m: float = 0.05  # HOVER -> STRAIGHT inside this distance of the hover point
     settle_speed_mps: float = 0.3  # ... and below this speed
+    # A bounded wait (issue 11): after ``settle_timeout_s`` in HOVER the settle test is relaxed to
+    # ``relaxed_settle_radius_m`` / twice the speed, after ``hover_max_s`` a leg that is allowed
+    # resumes whatever the state. A leg that is not allowed yet hovers over its own checkpoint,
+    # which the hover loop's integral action reaches.
+    settle_timeout_s: float = 4.0
+    relaxed_settle_radius_m: float = 0.15
+    hover_max_s: float = 10.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -101,14 +108,51 @@ class Reference:
 class TrajectoryFsm:
     """Fig. 10 over a :class:`Route` and its :class:`SpeedPlan`; ``step`` once per control tick."""
 
-    def __init__(self, route: Route, plan: SpeedPlan, checkpoint_radius_m: float, params: FsmParams) -> None:
+    def __init__(
+        self,
+        route: Route,
+        plan: SpeedPlan,
+        checkpoint_radius_m: float,
+        params: FsmParams,
+        drives: tuple[AxisDrive, AxisDrive] | None = None,
+    ) -> None:
         if not checkpoint_radius_m > 0.0:
             raise ValueError(f"checkpoint_radius_m: got {checkpoint_radius_m!r}, expected > 0")
         self.route = route
         self.plan = plan
         self.radius_m = checkpoint_radius_m
         self.params = params
+        self.drives = drives
+        self._wind_body: Point = (0.0, 0.0)
+        self._delay_s = 0.0
+        self._yaw = 0.0
         self.reset()
+
+    def set_conditions(self, wind_body: Point, delay_s: float, yaw_rad: float = 0.0) -> None:
+        """What the plant faces now: the filter's wind (body axes, steady-speed units), the link
+        delay the estimate is propagated over, and the heading (path directions are world)."""
+        self._wind_body = wind_body
+        self._delay_s = delay_s
+        self._yaw = yaw_rad
+
+    def speed_scale(self) -> float:
+        """The planner's run-time slow-down for the current tracking error and link delay."""
+        return slowdown_scale(self.plan.params, self._err_lp, self._delay_s)
+
+    def _capped(self, v: float, u: Point) -> float:
+        """``v`` scaled for error/delay and capped for the wind along world direction ``u``."""
+        v *= self.speed_scale()
+        if self.drives is not None and self._wind_body != (0.0, 0.0):
+            c, s = math.cos(self._yaw), math.sin(self._yaw)
+            ub = (c * u[0] + s * u[1], -s * u[0] + c * u[1])
+            lim = self.plan.limits
+            reach = (
+                max(self.drives[0].speed_max_mps, lim.vx_max_mps),
+                max(self.drives[1].speed_max_mps, lim.vy_max_mps),
+            )
+            cap = wind_speed_cap(ub, self._wind_body, reach, self.plan.params.wind_reserve)
+            v = min(v, max(cap, self.plan.params.min_turn_speed_mps))
+        return v
 
     def reset(self) -> None:
         self.state = FsmState.IDLE
@@ -118,6 +162,10 @@ class TrajectoryFsm:
         self.events: list[tuple[float, FsmState, FsmEvent, FsmState]] = []
         self._now = 0.0
         self._vel = (0.0, 0.0)
+        self._err_lp = 0.0
+        self._last_step: float | None = None
+        self._hover_since = 0.0
+        self.hover_timeouts = 0
 
     @property
     def done(self) -> bool:
@@ -135,6 +183,8 @@ class TrajectoryFsm:
             raise FsmError(f"event {event.value} is not allowed in state {self.state.value}")
         new = TRANSITIONS[key]
         self.events.append((self._now, self.state, event, new))
+        if new is FsmState.HOVER and self.state is not FsmState.HOVER:
+            self._hover_since = self._now
         self.state = new
 
     def _hover_at(self, event: FsmEvent, point: Point, resume_segment: int) -> None:
@@ -146,8 +196,11 @@ class TrajectoryFsm:
         """Advance the bookkeeping and the machine with the filtered state; return the references."""
         if self.state is FsmState.IDLE:
             self.start(now)
+        dt = 0.0 if self._last_step is None else max(0.0, now - self._last_step)
+        self._last_step = now
         self._now = now
         p = (x_m, y_m)
+        self._track_error(p, dt)
         cps = self.route.checkpoints
         n = len(cps)
         # The competition's rule: one checkpoint per sample, when within the radius.
@@ -172,11 +225,14 @@ class TrajectoryFsm:
         if self.state is FsmState.HOVER:
             # Resume segment i only once its start checkpoint i has been reached.
             allowed = self.target_index > self.segment_index
-            if (
-                allowed
-                and math.dist(p, self.hover_point) <= prm.settle_radius_m
-                and speed <= prm.settle_speed_mps
-            ):
+            waited = self._now - self._hover_since
+            radius, vmax = prm.settle_radius_m, prm.settle_speed_mps
+            if waited >= prm.settle_timeout_s:
+                radius, vmax = max(radius, prm.relaxed_settle_radius_m), 2.0 * vmax
+            settled = math.dist(p, self.hover_point) <= radius and speed <= vmax
+            if allowed and (settled or waited >= prm.hover_max_s):
+                if not settled or waited >= prm.settle_timeout_s:
+                    self.hover_timeouts += 1
                 self._fire(FsmEvent.SETTLED)
                 return True
             return False
@@ -224,6 +280,20 @@ class TrajectoryFsm:
             return False
         return False
 
+    def _track_error(self, p: Point, dt: float) -> None:
+        """Low-passed distance to the path being followed (0 while hovering)."""
+        err = 0.0
+        if self.state is FsmState.STRAIGHT:
+            err = abs(self.route.segments[self.segment_index].project(p).cross_m)
+        elif self.state is FsmState.TURN:
+            corner = self.route.corners[self.segment_index + 1]
+            if corner is not None:
+                err = abs(corner.locate(p).radial_error_m)
+        tau = self.plan.params.error_tau_s
+        a = 1.0 if tau <= 0.0 or dt <= 0.0 else dt / (tau + dt)
+        # Rises at once (a large error must slow the plan now), decays with tau.
+        self._err_lp = err if err > self._err_lp else self._err_lp + a * (err - self._err_lp)
+
     def _reference(self, p: Point, speed: float) -> Reference:
         n = len(self.route.checkpoints)
         target = min(self.target_index, n)
@@ -246,8 +316,11 @@ class TrajectoryFsm:
             i = self.segment_index
             seg = self.route.segments[i]
             proj = seg.project(p)
-            v = self.plan.planned_speed(i, proj.s_m)
+            v_nominal = self.plan.planned_speed(i, proj.s_m)
+            v = self._capped(v_nominal, seg.u)
             a = self.plan.planned_accel(i, proj.s_m, self._vel[0] * seg.u[0] + self._vel[1] * seg.u[1])
+            if v_nominal > 0.0:
+                a *= v / v_nominal
             if proj.s_m > seg.length_m:
                 v = a = 0.0  # past the checkpoint: the position loop brings the drone back to it
             ref = proj.nearest
@@ -268,7 +341,7 @@ class TrajectoryFsm:
         corner = self.route.corners[k]
         assert corner is not None
         arc = corner.locate(p)
-        v = self.plan.turn_speed(k)
+        v = self._capped(self.plan.turn_speed(k), arc.tangent)
         # Centripetal acceleration v^2/R towards the centre: the left normal of the tangent
         # for a left turn, the right normal for a right turn.
         a_c = v * v / corner.radius_m if corner.radius_m > 0.0 else 0.0

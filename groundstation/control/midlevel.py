@@ -188,6 +188,14 @@ class MidLevelParams:
     use_map_inverse: bool = True  # False: a linear map with the slope at the origin
     accel_ff_gain: float = 1.0  # acceleration feed-forward: u += gain * lag * a (0: off)
     speed_fraction_of_limits: float = 1.0  # clip the total speed reference to this x box limits
+    # Disturbance rejection (issue 11): the filter's wind states, as the steady-speed offset they
+    # cause, are subtracted from the speed loop's output (1: full feed-forward, 0: off), and the
+    # hover position loop integrates its error so a residual (a plant gain error) cannot hold it
+    # outside the settle radius for ever.
+    wind_ff_gain: float = 1.0
+    hover_pos_ki: float = 0.5  # 1/s
+    hover_integral_max_mps: float = 0.5
+    hover_integral_zone_m: float = 0.15  # integrate only this close (no wind-up on a long return)
 
     def __post_init__(self) -> None:
         nonneg = (
@@ -198,6 +206,10 @@ class MidLevelParams:
             "derivative_tau_s",
             "command_tau_s",
             "accel_ff_gain",
+            "wind_ff_gain",
+            "hover_pos_ki",
+            "hover_integral_max_mps",
+            "hover_integral_zone_m",
         )
         for name in nonneg:
             if getattr(self, name) < 0.0:
@@ -279,6 +291,7 @@ class MidLevelController:
     def reset(self) -> None:
         self._last_now: float | None = None
         self._i_pos = [0.0, 0.0]
+        self._i_hover = [0.0, 0.0]
         self._i_spd = [0.0, 0.0]
         self._cmd = (0.0, 0.0)
         for d in (*self._d_pos, *self._d_spd):
@@ -297,7 +310,10 @@ class MidLevelController:
         yaw_rad: float,
         ax_ff_mps2: float = 0.0,
         ay_ff_mps2: float = 0.0,
+        disturbance_b: tuple[float, float] = (0.0, 0.0),
     ) -> MidLevelOutput:
+        """``disturbance_b``: the steady speed (body axes, m/s of LTI input) the filter's wind
+        states add to the commanded one; the speed loop subtracts it (``wind_ff_gain``)."""
         prm = self.params
         dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
         self._last_now = now
@@ -308,9 +324,15 @@ class MidLevelController:
             de = self._d_pos[i].update(err[i], dt)
             corr[i] = prm.pos_kp * err[i] + prm.pos_kd * de + prm.pos_ki * self._i_pos[i]
         if along is None:
+            if prm.hover_pos_ki > 0.0 and dt > 0.0 and math.hypot(*err) <= prm.hover_integral_zone_m:
+                lim = prm.hover_integral_max_mps / prm.hover_pos_ki
+                for i in range(2):
+                    self._i_hover[i] = max(-lim, min(lim, self._i_hover[i] + err[i] * dt))
+            corr = [corr[i] + prm.hover_pos_ki * self._i_hover[i] for i in range(2)]
             cx, cy = _norm_limit(corr[0], corr[1], prm.hover_speed_max_mps)
             fx, fy = 0.0, 0.0
         else:
+            self._i_hover = [0.0, 0.0]
             # Keep the correction across the track (the error is orthogonal by construction,
             # the derivative need not be) and limit it; the feed-forward carries the along part.
             along_c = corr[0] * along[0] + corr[1] * along[1]
@@ -346,6 +368,7 @@ class MidLevelController:
             # A first-order lag T needs u = v + T dv/dt to follow the planned speed change.
             ff = prm.accel_ff_gain * self.lags_s[i] * a_b[i]
             u_b[i] = vref_b[i] + ff + g.kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
+            u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
         # --- map inverse on the monotonic, most linear part ---
         lo_x, hi_x = self.map_x.speed_range

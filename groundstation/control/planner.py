@@ -46,6 +46,20 @@ class PlannerParams:
     # steady speed u_max the speed can grow at most at (u_max - v)/T and fall at (u_max + v)/T.
     model_accel: bool = True
     model_accel_fraction: float = 0.8
+    # What the plant can do now (issue 11), applied on top of the precomputed plan at run time:
+    # * a steady wind w shifts the steady speed each body axis must command to ``v u - w``; the
+    #   along-track speed is capped so that stays within the drive's reach (the larger of the
+    #   design model's and the box limit) less ``wind_reserve`` times the wind;
+    # * the planned speed is scaled by ``1 / (1 + error_slowdown_per_m * max(0, e - deadband))``
+    #   with ``e`` the (low-passed) distance to the path, and by the same form in the link delay
+    #   beyond ``delay_deadband_s``; never below ``min_speed_scale``.
+    wind_reserve: float = 0.3
+    error_slowdown_per_m: float = 4.0
+    error_deadband_m: float = 0.08
+    error_tau_s: float = 0.3
+    delay_slowdown_per_s: float = 2.0
+    delay_deadband_s: float = 0.06
+    min_speed_scale: float = 0.4
 
     def __post_init__(self) -> None:
         for name in ("speed_fraction", "accel_fraction", "turn_accel_fraction", "model_accel_fraction"):
@@ -55,7 +69,19 @@ class PlannerParams:
         for name in ("min_arc_radius_m", "min_turn_speed_mps", "pivot_speed_mps", "start_speed_mps"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a positive number")
-        for name in ("end_speed_mps", "speed_lag_s"):
+        for name in ("wind_reserve", "min_speed_scale"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 1.0:
+                raise ValueError(f"{name}: got {value!r}, expected a fraction in (0, 1]")
+        for name in (
+            "end_speed_mps",
+            "speed_lag_s",
+            "error_slowdown_per_m",
+            "error_deadband_m",
+            "error_tau_s",
+            "delay_slowdown_per_s",
+            "delay_deadband_s",
+        ):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
 
@@ -102,6 +128,32 @@ def model_accel_limits(
         acc = min(acc, max(0.0, drive.speed_max_mps - v_axis) / (drive.lag_s * c))
         brk = min(brk, (drive.speed_max_mps + v_axis) / (drive.lag_s * c))
     return acc, brk
+
+
+def wind_speed_cap(
+    u: Point,
+    wind_body: Point,
+    reach_mps: Point,
+    reserve: float,
+) -> float:
+    """Highest ground speed along unit ``u`` (body axes) whose steady command ``v u_i - w_i`` stays
+    within each axis' reach ``reach_mps`` less ``reserve * |w_i|`` (authority kept for the position
+    loop and the gusts) with the wind ``wind_body``. Without wind it is the reach itself."""
+    cap = math.inf
+    for comp, w, reach in zip(u, wind_body, reach_mps, strict=True):
+        if abs(comp) < 1e-9:
+            continue
+        # v u_i in [w_i - r, w_i + r], v >= 0, r = reach - reserve |w_i|
+        cap = min(cap, (reach - reserve * abs(w) + math.copysign(1.0, comp) * w) / abs(comp))
+    return max(cap, 0.0)
+
+
+def slowdown_scale(params: PlannerParams, error_m: float, delay_s: float) -> float:
+    """The run-time speed scale for a tracking error and a link delay (PlannerParams)."""
+    e = max(0.0, error_m - params.error_deadband_m)
+    d = max(0.0, delay_s - params.delay_deadband_s)
+    scale = 1.0 / ((1.0 + params.error_slowdown_per_m * e) * (1.0 + params.delay_slowdown_per_s * d))
+    return max(params.min_speed_scale, min(1.0, scale))
 
 
 @dataclasses.dataclass(frozen=True)

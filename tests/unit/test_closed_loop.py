@@ -110,10 +110,12 @@ def test_profile_map_knots_override_the_design_map() -> None:
 
 def test_physical_profile_on_the_physical_model() -> None:
     # The paper's third row: FSM and gains retuned for the physical model, design model cea2013 (the
-    # profile names it). Measured (seeds 1-3): 0.024-0.025 / 0.080-0.082 m / 35.9-36.0 s.
+    # profile names it). Measured (seeds 1-3): 0.024-0.025 / 0.080-0.082 m / 35.9-36.0 s; with the
+    # wind feed-forward (issue 11) 0.025 / 0.089-0.096 m / 35.9 s: the filter's "wind" there is the
+    # physical plant's model error, and feeding it forward costs ~1 cm of d_max (target 0.10 m).
     plant_params = load_physical_params(shipped_file("drones", "ardrone2_indoor"))
     profile = load_controller_profile("physical")
     assert profile.design_model == "cea2013"
     plant = PhysicalModel(plant_params, CEA.drone, seed=2)
     result = fly(CEA, profile, CEA2013, config=ClosedLoopConfig(seed=2, max_time_s=80.0), plant_model=plant)
-    _check(result, (0.03, 0.09, 37.0))
+    _check(result, (0.03, 0.10, 37.0))
