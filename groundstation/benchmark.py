@@ -42,7 +42,7 @@ from typing import Any, Literal
 import numpy as np
 
 from groundstation.backends import LockstepBackend, ModelName, SimOptions
-from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time
+from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time, plant_limits
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.flightlog import FlightLogWriter, read_flight_log
@@ -88,8 +88,8 @@ TARGETS: Mapping[str, Mapping[str, float]] = {
     "simplified": {"d_mean_m": 0.03, "d_max_m": 0.10, "v_mean_mps": 1.5},
     "physical": {"d_mean_m": 0.06, "d_max_m": 0.20, "v_mean_mps": 1.5},
 }
-ROUTE_TIME_TARGET_RATIO = 1.2
-"""Route time within 20 % of the computed lower bound."""
+ROUTE_TIME_TARGET_RATIO = 1.3
+"""Route time within 30 % of the lower bound with the plant's own identified limits (issue 11)."""
 
 FIG6_MODEL = "paper_fig6"
 """The paper's own Fig. 6 model: the plant and design model of the Table 2 reproduction rows."""
@@ -130,6 +130,12 @@ class EpisodeSpec:
     link_jitter_s: float = LINK_JITTER_S
     navdata_loss: float = 0.0
     wind_mps: tuple[float, float] = (0.0, 0.0)
+    # The evaluation set's real-room conditions (groundstation/evaluation.py).
+    at_loss: float = 0.0
+    gust_mps: float = 0.0
+    navdata_noise_std_mps: float = 0.0
+    mocap_latency_s: float = 0.0
+    mocap_rate_hz: float = 100.0
     record_trace: bool = False
     description: str = ""
     # ~4x the bound: a run still flying then is stuck (and lands in the "undesirable" time zone).
@@ -152,7 +158,7 @@ class EpisodeSpec:
         return self.model
 
     def sim_options(self, seed: int, model_file: Path | None = None) -> SimOptions:
-        at = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s)
+        at = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s, loss=self.at_loss)
         nav = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s, loss=self.navdata_loss)
         return SimOptions(
             model=self.model,
@@ -163,7 +169,17 @@ class EpisodeSpec:
             navdata_faults=nav,
             wind_mps=self.wind_mps,
             model_factory=self.plant,
+            gust_mps=self.gust_mps,
+            navdata_noise_std_mps=self.navdata_noise_std_mps,
+            mocap_latency_s=self.mocap_latency_s,
+            mocap_rate_hz=self.mocap_rate_hz,
         )
+
+    @property
+    def assumed_delay_s(self) -> tuple[float, float]:
+        """(AT, navdata) delays the estimate is propagated over: the link's mean one-way delay."""
+        d = self.link_delay_s + 0.5 * self.link_jitter_s
+        return d, d
 
 
 # --- profiles --------------------------------------------------------------------------------------
@@ -293,7 +309,9 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
                 design_model,
                 backend,
                 log=log,
-                options=RunnerOptions(mission_timeout_s=case.mission_timeout_s),
+                options=RunnerOptions(
+                    mission_timeout_s=case.mission_timeout_s, link_delay_s=case.assumed_delay_s
+                ),
                 on_tick=on_tick if case.record_trace else None,
             )
             # The runner feeds these exactly as its own accumulators (same samples, same order).
@@ -326,6 +344,8 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         "indices": _indices_dict(measured, completed),
         "indices_quirk": _indices_dict(measured.quirk, completed),
         "truth_indices": _indices_dict(truth, completed),
+        "true_checkpoints_entered": report.get("truth", {}).get("checkpoints_entered"),
+        "hover_timeouts": getattr(getattr(runner.controller, "fsm", None), "hover_timeouts", 0),
         "link": report["link"],
         "mocap": report["mocap"],
         "control_ticks": report["control_ticks"],
@@ -620,6 +640,26 @@ def route_bound(mission: Mission, steps: int = 120) -> RouteBound:
     )
 
 
+def _mission_design(mission: Mission) -> Any:
+    return load_simplified_params(mission.design_model_path())
+
+
+def plant_route_bound(mission: Mission, steps: int = 120) -> RouteBound:
+    """The bound with the mission's design model's own limits (:func:`plant_limits`)."""
+    x, y = plant_limits(_mission_design(mission))
+    return minimum_route_time(
+        list(mission.checkpoints), radius_m=mission.checkpoint_radius_m, x_limits=x, y_limits=y, steps=steps
+    )
+
+
+def _fmt_limits(limits: Sequence[Mapping[str, float]]) -> str:
+    x, y = limits
+    return (
+        f"|vx| <= {x['v_max_mps']:.2f}, |vy| <= {y['v_max_mps']:.2f} m/s, |ax| <= {x['a_max_mps2']:.2f}, "
+        f"|ay| <= {y['a_max_mps2']:.2f} m/s²"
+    )
+
+
 # --- tables ----------------------------------------------------------------------------------------------
 
 
@@ -758,12 +798,13 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
     def compute_bound() -> None:
         say("computing the route-time lower bound while the flights run")
         bounds.append(route_bound(mission, config.bound_steps))
+        bounds.append(plant_route_bound(mission, config.bound_steps))
 
     if config.executor == "dask":
         results = run_dask(jobs, config.workers, config.scheduler, during=compute_bound)
     else:
         results = run_local(jobs, config.workers, during=compute_bound)
-    bound = bounds[0]
+    bound, bound_plant = bounds[0], bounds[1]
 
     by_case = _group(results)
     table_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in table]
@@ -771,6 +812,9 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
     for row in table_rows:
         t = row.get("route_time_s")
         row["route_time_ratio"] = (
+            {k: t[k] / bound_plant.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
+        )
+        row["route_time_ratio_planner_limits"] = (
             {k: t[k] / bound.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
         )
         paper = PAPER_TABLE2.get(str(row.get("paper_row") or row["case"]))
@@ -805,6 +849,13 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
             "visit_times_s": list(bound.visit_times_s),
             "steps": bound.steps,
             "limits": dataclasses.asdict(mission.limits),
+        },
+        # The same bound with the plant's own limits (the design model's top speed and its peak
+        # acceleration from rest): T / T_min is stated against this one.
+        "bound_plant": {
+            "time_s": bound_plant.time_s,
+            "v_mean_mps": bound_plant.v_mean_mps,
+            "limits": [dataclasses.asdict(a) for a in plant_limits(_mission_design(mission))],
         },
         "paper": {
             "table2": {k: list(v) for k, v in PAPER_TABLE2.items()},
@@ -841,7 +892,11 @@ def format_report_markdown(summary: Mapping[str, Any]) -> str:
         "",
         "## Table 2",
         "",
-        format_table2_markdown(summary["table2"], bound["time_s"]),
+        f"With the plant's own limits ({_fmt_limits(summary['bound_plant']['limits'])}): "
+        f"{summary['bound_plant']['time_s']:.1f} s; T / T_min below is against this bound, the "
+        "route-time target is 1.3 x it.",
+        "",
+        format_table2_markdown(summary["table2"], summary["bound_plant"]["time_s"]),
         "## Robustness (paper 4.2 and a real drone's link)",
         "",
         f"Stable = completed, every waypoint, no failsafe, d_max <= {cfg['d_max_bound_m']:g} m. "

@@ -167,3 +167,30 @@ def minimum_route_time(
         visit_times_s=tuple(v * best_dt for v in visits),
         steps=steps,
     )
+
+
+def plant_limits(params: object, duration_s: float = 6.0, dt: float = 0.005) -> tuple[AxisLimits, AxisLimits]:
+    """The plant's own (x, y) limits from its identified simplified model: top speed = the largest
+    steady speed of its map, top acceleration = the peak of dv/dt after the strongest command step
+    from rest (the rate the plant reaches, not the planner's assumption).
+
+    ``params`` is a :class:`sim_backend.models.simplified.SimplifiedParams`.
+    """
+    from sim_backend.models.simplified import SimplifiedParams, simulate_open_loop
+
+    if not isinstance(params, SimplifiedParams):
+        raise TypeError("params: expected SimplifiedParams")
+    t = np.arange(0.0, duration_s, dt)
+    out: list[AxisLimits] = []
+    for axis_name in ("x", "y"):
+        axis = getattr(params, axis_name)
+        speeds = np.abs(np.asarray(axis.map_speed_mps, dtype=float))
+        k = int(np.argmax(speeds))
+        u = np.full_like(t, float(axis.map_command[k]))
+        zero = np.zeros_like(t)
+        pitch, roll = (u, zero) if axis_name == "x" else (zero, u)
+        vx, vy, _, _ = simulate_open_loop(params, t, pitch, roll)
+        v = np.abs(vx if axis_name == "x" else vy)
+        a = float(np.max(np.abs(np.diff(v)) / dt))
+        out.append(AxisLimits(float(speeds[k] * axis.K), a))
+    return out[0], out[1]

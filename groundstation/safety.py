@@ -205,6 +205,15 @@ class PoseSample:
     qz: float = 0.0
     qw: float = 1.0
     valid: bool = True
+    source_time_s: float | None = None  # the sender's frame time (NatNet's timestamp)
+
+
+def frame_time(pose: PoseLike) -> float:
+    """When the pose was captured: the mocap frame's own timestamp when it carries one (NatNet
+    does), else its receive time. Receive times bunch up (frames 10 ms apart arrive 2-6 ms apart),
+    so motion gates divide by frame times; staleness uses the receive time."""
+    t = getattr(pose, "source_time_s", None)
+    return float(t) if t is not None and math.isfinite(t) else pose.t_rx
 
 
 _NO_STATE = ArdroneState(0)
@@ -272,7 +281,7 @@ def pose_problem(
 ) -> str | None:
     """Why a mocap pose is implausible (None when it passes the gates).
 
-    ``previous`` is ``(t, x, y, z)`` of the last accepted pose (speed gate); ``position_m`` the
+    ``previous`` is ``(frame time, x, y, z)`` of the last accepted pose (speed gate); ``position_m`` the
     predicted position (jump gate). Gates as in crazyswarm's object tracker: speed, attitude, jump.
     """
     coords = (pose.t_rx, pose.x_m, pose.y_m, pose.z_m, pose.qx, pose.qy, pose.qz, pose.qw)
@@ -282,7 +291,7 @@ def pose_problem(
     if tilt > config.max_tilt_rad:
         return f"mocap attitude gate: tilt {tilt:.2f} rad > {config.max_tilt_rad:.2f}"
     if previous is not None:
-        dt = pose.t_rx - previous[0]
+        dt = frame_time(pose) - previous[0]
         dist = math.dist((pose.x_m, pose.y_m, pose.z_m), previous[1:])
         if dt > 0.0 and dist / dt > config.max_speed_mps:
             return f"mocap speed gate: {dist / dt:.1f} m/s > {config.max_speed_mps:.1f}"
@@ -465,7 +474,7 @@ class Supervisor:
             return  # tracking loss: the pose just does not refresh mocap, which then ages out
         problem = pose_problem(pose, self._good_pose, health.position_m, self.config)
         if problem is None:
-            self._good_pose = (pose.t_rx, pose.x_m, pose.y_m, pose.z_m)
+            self._good_pose = (frame_time(pose), pose.x_m, pose.y_m, pose.z_m)
         # A rejection stays in force until a pose passes the gates again.
         self._implausible = problem
 

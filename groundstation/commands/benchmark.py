@@ -52,7 +52,34 @@ def register(subparsers: Any) -> None:
         help="tabulate the kit's signed distance on vertical segments (default: the true distance)",
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--evaluation",
+        action="store_true",
+        help="fly the evaluation set instead (held-out plants and conditions, both profiles; "
+        "--quick: one case per kind; --robust-runs: runs per case)",
+    )
     parser.set_defaults(func=run)
+
+
+def _run_evaluation(args: argparse.Namespace) -> int:
+    from groundstation.evaluation import EvaluationConfig, run_evaluation
+
+    config = EvaluationConfig(
+        out_dir=args.out,
+        mission=args.mission,
+        runs=args.robust_runs,
+        quick=args.quick,
+        executor=args.executor,
+        workers=args.workers,
+        scheduler=args.scheduler,
+    )
+    start = time.perf_counter()
+    summary = run_evaluation(config, progress=lambda msg: print(msg, file=sys.stderr))
+    print(f"wrote {args.out / 'evaluation.md'} in {time.perf_counter() - start:.1f} s", file=sys.stderr)
+    print((args.out / "evaluation.md").read_text(encoding="utf-8"))
+    stable = sum(1 for r in summary["rows"] if r["stable"] == r["runs"])
+    print(f"evaluation: {stable}/{len(summary['rows'])} cases stable", file=sys.stderr)
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--robust-profiles: expected at least one profile name")
     if args.executor == "dask" and not dask_available():
         raise UserError("--executor dask needs the optional extra: pip install .[dask]")
+    if args.evaluation:
+        return _run_evaluation(args)
     config = BenchmarkConfig(
         out_dir=args.out,
         mission=args.mission,

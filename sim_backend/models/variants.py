@@ -49,6 +49,7 @@ __all__ = [
     "fast_pole_axis_matrices",
     "perturb_axis",
     "perturb_params",
+    "random_draw",
     "sample_sign_combinations",
     "sign_combinations",
 ]
@@ -169,6 +170,28 @@ def sample_sign_combinations(
     rng = np.random.default_rng(seed)
     middle = rng.choice(np.arange(1, len(every) - 1), size=count - 2, replace=False)
     return [*extremes, *(every[int(i)] for i in sorted(middle))]
+
+
+def random_draw(params: SimplifiedParams, seed: int, fraction: float = 0.1) -> SimplifiedParams:
+    """``params`` with every LTI parameter and every map knot's speed scaled by an independent
+    uniform factor in ``[1 - fraction, 1 + fraction]`` (seeded; the zero speed knot stays zero)."""
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"fraction: got {fraction!r}, expected 0 < fraction < 1")
+    rng = np.random.default_rng(seed)
+
+    def draw(axis: AxisParams) -> AxisParams:
+        f = rng.uniform(1.0 - fraction, 1.0 + fraction, size=4 + len(axis.map_speed_mps))
+        speeds = tuple(float(v * k) for v, k in zip(axis.map_speed_mps, f[4:], strict=True))
+        return dataclasses.replace(
+            axis,
+            map_speed_mps=speeds,
+            K=axis.K * float(f[0]),
+            xi=axis.xi * float(f[1]),
+            wn_radps=axis.wn_radps * float(f[2]),
+            wz_radps=None if axis.wz_radps is None else axis.wz_radps * float(f[3]),
+        )
+
+    return dataclasses.replace(params, x=draw(params.x), y=draw(params.y))
 
 
 # --- the extra fast pole pair ---------------------------------------------------------------------
@@ -303,9 +326,15 @@ class PlantVariant:
     params_file: str | None = None
     perturbation: LtiPerturbation = dataclasses.field(default_factory=LtiPerturbation)
     fast_poles: FastPoles | None = None
+    # A random draw (issue 11's evaluation set): every LTI parameter and every map knot's speed
+    # scaled by an independent uniform factor in [1 - draw_fraction, 1 + draw_fraction].
+    draw_seed: int | None = None
+    draw_fraction: float = 0.1
 
     def label(self) -> str:
         parts = []
+        if self.draw_seed is not None:
+            parts.append(f"random ±{self.draw_fraction * 100:g} % draw {self.draw_seed}")
         if not self.perturbation.is_nominal:
             parts.append(self.perturbation.label())
         if self.fast_poles is not None:
@@ -317,6 +346,8 @@ class PlantVariant:
             Path(self.params_file) if self.params_file else DEFAULT_SIMPLIFIED_PARAMS
         )
         params = perturb_params(base, self.perturbation)
+        if self.draw_seed is not None:
+            params = random_draw(params, self.draw_seed, self.draw_fraction)
         if initial_battery_percent is not None:
             battery = dataclasses.replace(params.battery, initial_percent=initial_battery_percent)
             params = dataclasses.replace(params, battery=battery)

@@ -1,0 +1,217 @@
+"""The evaluation set (issue 11): conditions and plants no controller profile was tuned on.
+
+The benchmark's Table 2 rows (:func:`groundstation.benchmark.table2_cases`) are the **tuning set**:
+the profiles' gains were searched on exactly those flights (the mission's design model as plant,
+2 mm mocap noise, 30 + [0, 10] ms on the link). This module's cases are the **evaluation set**,
+never used to tune: held-out plants (the physical model, the paper's Fig. 6 model, ``cea2013_alt``
+identified on the first half of the organisers' record only, seeded ±10 % draws of every LTI
+parameter and map knot), motion capture at 10-20 ms latency and 30 Hz, navdata speed noise at the
+real data's level (0.13-0.27 m/s), steady wind up to 1 m/s from eight directions and gusts, Wi-Fi
+delay up to 150 ms with jitter, 10-30 % loss. Every case is flown with both speed profiles.
+
+Each case reports d_mean, d_max, v_mean and GPP on the **true** path; the verdict "stable" needs
+completion, every checkpoint and ``d_max <= 0.5 m``; the issue's target (``d_max <= 0.25 m``) is
+checked beside it. ``quick`` keeps one case per kind (CI).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from groundstation.benchmark import (
+    DEFAULT_MISSION,
+    EpisodeSpec,
+    Job,
+    _group,
+    design_model_path,
+    episode_seeds,
+    resolve_profile,
+    run_dask,
+    run_local,
+    spread,
+)
+from groundstation.mission import load_mission
+from sim_backend.models.variants import PlantVariant
+
+STABLE_D_MAX_M = 0.5
+TARGET_D_MAX_M = 0.25
+PROFILES: tuple[str, ...] = ("high_speed", "high_precision")
+
+
+def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
+    a = math.radians(heading_deg)
+    return (round(speed * math.cos(a), 4), round(speed * math.sin(a), 4))
+
+
+def evaluation_cases(
+    mission: str = DEFAULT_MISSION, *, profiles: Sequence[str] = PROFILES, quick: bool = False, draws: int = 4
+) -> list[EpisodeSpec]:
+    """The evaluation set for every profile (module docstring); ``quick``: one case per kind."""
+    loaded = load_mission(mission)
+    cases: list[EpisodeSpec] = []
+    headings = (0, 90, 180, 270) if quick else (0, 45, 90, 135, 180, 225, 270, 315)
+    for profile in profiles:
+        design = design_model_path(EpisodeSpec(case=profile), resolve_profile(profile)[0], loaded)
+
+        def case(name: str, kind: str, profile: str = profile, **kw: Any) -> EpisodeSpec:
+            return EpisodeSpec(
+                case=f"{profile}: {name}",
+                group="robustness",
+                mission=mission,
+                controller=profile,
+                description=kind,
+                **kw,
+            )
+
+        plants = [
+            case("plant physical", "held-out plant", model="physical"),
+            case("plant paper_fig6", "held-out plant", model_file="paper_fig6"),
+            case("plant cea2013_alt", "held-out plant", model_file="cea2013_alt"),
+        ]
+        for i in range(1 if quick else draws):
+            variant = PlantVariant(params_file=str(design), draw_seed=1000 + i)
+            plants.append(case(f"plant random ±10 % #{i}", "held-out plant", plant=variant))
+        cases += plants[1:3] + plants[3:4] if quick else plants
+        if quick:
+            cases.append(plants[0])
+        cases.append(case("mocap 20 ms latency", "sensors", mocap_latency_s=0.02))
+        cases.append(case("mocap 30 Hz, 10 ms latency", "sensors", mocap_rate_hz=30.0, mocap_latency_s=0.01))
+        cases.append(case("navdata noise 0.27 m/s", "sensors", navdata_noise_std_mps=0.27))
+        if not quick:
+            cases.append(case("navdata noise 0.13 m/s", "sensors", navdata_noise_std_mps=0.13))
+        for h in headings if not quick else headings[1::2]:
+            w = _wind(1.0, h)
+            cases.append(case(f"wind 1.0 m/s from {h} deg", "wind", wind_mps=w))
+        cases.append(case("wind 0.5 m/s + gusts 0.5 m/s", "wind", wind_mps=_wind(0.5, 225), gust_mps=0.5))
+        cases.append(case("Wi-Fi 150 + [0, 20] ms", "link", link_delay_s=0.15, link_jitter_s=0.02))
+        if not quick:
+            cases.append(case("Wi-Fi 80 + [0, 40] ms", "link", link_delay_s=0.08, link_jitter_s=0.04))
+            cases.append(case("loss 10 % both ways", "link", navdata_loss=0.1, at_loss=0.1))
+        cases.append(case("loss 30 % both ways", "link", navdata_loss=0.3, at_loss=0.3))
+        cases.append(
+            case(
+                "all: 0.6 m/s wind + gusts, 100 ms, 20 % loss, 20 ms / 30 Hz mocap, 0.2 m/s navdata",
+                "combined",
+                model_file="cea2013_alt",
+                wind_mps=_wind(0.6, 135),
+                gust_mps=0.3,
+                link_delay_s=0.1,
+                link_jitter_s=0.02,
+                navdata_loss=0.2,
+                at_loss=0.2,
+                mocap_latency_s=0.02,
+                mocap_rate_hz=30.0,
+                navdata_noise_std_mps=0.2,
+            )
+        )
+    return cases
+
+
+def aggregate_case(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One evaluation row: true-path indices (spreads), verdicts, checkpoints entered by the truth."""
+    first = results[0]
+    row: dict[str, Any] = {
+        "case": first["case"],
+        "controller": first["controller"],
+        "plant": first["plant"],
+        "runs": len(results),
+        "seeds": [r["seed"] for r in results],
+        "completed": sum(1 for r in results if r["completed"]),
+    }
+    for metric in ("d_mean_m", "d_max_m", "v_mean_mps", "route_time_s", "gpp"):
+        s = spread((r.get("truth_indices") or {}).get(metric) for r in results)
+        row[metric] = dataclasses.asdict(s) if s is not None else None
+
+    def d_max(r: Mapping[str, Any]) -> float:
+        v = (r.get("truth_indices") or {}).get("d_max_m")
+        return math.inf if v is None else float(v)
+
+    done = [r for r in results if r["completed"] and r["waypoints_reached"] == r["waypoints_total"]]
+    row["stable"] = sum(1 for r in done if d_max(r) <= STABLE_D_MAX_M)
+    row["target_met"] = sum(1 for r in done if d_max(r) <= TARGET_D_MAX_M)
+    entered = [r.get("true_checkpoints_entered") or [] for r in results]
+    row["true_checkpoints_missed"] = sum(sum(1 for e in cps if not e) for cps in entered)
+    row["hover_timeouts"] = sum(int(r.get("hover_timeouts") or 0) for r in results)
+    row["failsafes"] = sorted(
+        {str((r.get("failsafe") or {}).get("action")) for r in results if r.get("failsafe")}
+    )
+    return row
+
+
+def _fmt(value: Mapping[str, Any] | None, digits: int) -> str:
+    if not value:
+        return "–"
+    if value.get("n", 1) == 1 or value["min"] == value["max"]:
+        return f"{value['mean']:.{digits}f}"
+    return f"{value['mean']:.{digits}f} [{value['min']:.{digits}f}, {value['max']:.{digits}f}]"
+
+
+def format_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    lines = [
+        "| case | plant | done | stable (d_max <= 0.5) | d_max <= 0.25 | d_mean (m) | d_max (m) "
+        "| v_mean (m/s) | GPP | true path missed a circle |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        n = r["runs"]
+        lines.append(
+            f"| {r['case']} | {r['plant']} | {r['completed']}/{n} | {r['stable']}/{n} | "
+            f"{r['target_met']}/{n} | "
+            f"{_fmt(r['d_mean_m'], 3)} | {_fmt(r['d_max_m'], 3)} | {_fmt(r['v_mean_mps'], 2)} | "
+            f"{_fmt(r['gpp'], 1)} | {r['true_checkpoints_missed']} |"
+        )
+    stable = sum(1 for r in rows if r["stable"] == r["runs"])
+    met = sum(1 for r in rows if r["target_met"] == r["runs"])
+    lines += ["", f"Stable: {stable}/{len(rows)} cases; d_max <= 0.25 m: {met}/{len(rows)} cases.", ""]
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    out_dir: Path
+    mission: str = DEFAULT_MISSION
+    runs: int = 1
+    quick: bool = False
+    executor: Literal["local", "dask"] = "local"
+    workers: int = 2
+    scheduler: str | None = None
+    seed: int = 2013  # not the tuning set's 2012
+    profiles: tuple[str, ...] = PROFILES
+
+
+def run_evaluation(config: EvaluationConfig, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Fly the evaluation set; write ``evaluation.json`` and ``evaluation.md``; return the summary."""
+    say = progress or (lambda _msg: None)
+    cases = evaluation_cases(config.mission, profiles=config.profiles, quick=config.quick)
+    seeds = episode_seeds(config.seed, config.runs)
+    jobs: list[Job] = [(spec, s) for spec in cases for s in seeds]
+    say(f"evaluation set: {len(jobs)} flights ({len(cases)} cases x {config.runs})")
+    if config.executor == "dask":
+        results = run_dask(jobs, config.workers, config.scheduler)
+    else:
+        results = run_local(jobs, config.workers)
+    by_case = _group(results)
+    rows = [aggregate_case(by_case[spec.case]) for spec in cases]
+    summary: dict[str, Any] = {
+        "mission": config.mission,
+        "quick": config.quick,
+        "runs": config.runs,
+        "seed": config.seed,
+        "stable_d_max_m": STABLE_D_MAX_M,
+        "target_d_max_m": TARGET_D_MAX_M,
+        "rows": rows,
+        "all_stable": all(r["stable"] == r["runs"] for r in rows),
+        "episodes": [{k: v for k, v in r.items() if k != "trace"} for r in results],
+    }
+    out = config.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "evaluation.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+    md = f"# Evaluation set ({'quick' if config.quick else 'full'}), true path\n\n" + format_markdown(rows)
+    (out / "evaluation.md").write_text(md, encoding="utf-8")
+    return summary
