@@ -42,6 +42,8 @@ from sim_backend.models.variants import PlantVariant
 STABLE_D_MAX_M = 0.5
 TARGET_D_MAX_M = 0.25
 PROFILES: tuple[str, ...] = ("high_speed", "high_precision")
+MOCAP_30HZ = 1.0 / 0.035
+"""~30 Hz: the emulator's frame period must be a whole number of 5 ms physics steps (35 ms)."""
 
 
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
@@ -81,7 +83,9 @@ def evaluation_cases(
         if quick:
             cases.append(plants[0])
         cases.append(case("mocap 20 ms latency", "sensors", mocap_latency_s=0.02))
-        cases.append(case("mocap 30 Hz, 10 ms latency", "sensors", mocap_rate_hz=30.0, mocap_latency_s=0.01))
+        cases.append(
+            case("mocap ~30 Hz, 10 ms latency", "sensors", mocap_rate_hz=MOCAP_30HZ, mocap_latency_s=0.01)
+        )
         cases.append(case("navdata noise 0.27 m/s", "sensors", navdata_noise_std_mps=0.27))
         if not quick:
             cases.append(case("navdata noise 0.13 m/s", "sensors", navdata_noise_std_mps=0.13))
@@ -96,7 +100,7 @@ def evaluation_cases(
         cases.append(case("loss 30 % both ways", "link", navdata_loss=0.3, at_loss=0.3))
         cases.append(
             case(
-                "all: 0.6 m/s wind + gusts, 100 ms, 20 % loss, 20 ms / 30 Hz mocap, 0.2 m/s navdata",
+                "all: 0.6 m/s wind + gusts, 100 ms, 20 % loss, 20 ms / ~30 Hz mocap, 0.2 m/s navdata",
                 "combined",
                 model_file="cea2013_alt",
                 wind_mps=_wind(0.6, 135),
@@ -106,7 +110,7 @@ def evaluation_cases(
                 navdata_loss=0.2,
                 at_loss=0.2,
                 mocap_latency_s=0.02,
-                mocap_rate_hz=30.0,
+                mocap_rate_hz=MOCAP_30HZ,
                 navdata_noise_std_mps=0.2,
             )
         )

@@ -175,6 +175,10 @@ class FlightRunner:
         self._logged_pcmd: Pcmd | None = None
         self._mocap_clock_offset: float | None = None  # min(receive - frame time): the fastest delivery
         self.true_checkpoints: list[bool] = []  # per checkpoint reached: did the true path enter it
+        # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
+        # the start point; ours first has to get back there from wherever take-off put it).
+        self.route_start_s: float | None = None
+        self.start_hover_max_m = 0.0
         self._true_inside = False
 
     # --- set-up ---------------------------------------------------------------------------------
@@ -296,6 +300,12 @@ class FlightRunner:
 
     def _competition_sample(self, now: float, x: float, y: float) -> None:
         """The benchmark's bookkeeping on the measured position (the organisers' mocap)."""
+        if self.route_start_s is None:
+            truth = self.backend.truth()
+            if truth is not None:  # how far take-off put it (reported, not scored)
+                off = math.dist((truth.x_m, truth.y_m), self.mission.start)
+                self.start_hover_max_m = max(self.start_hover_max_m, off)
+            return
         if self.target_index >= len(self.targets):
             return
         self.indices.add(now, x, y, self.target_index)
@@ -495,6 +505,9 @@ class FlightRunner:
         ahead = self.estimator.ahead(self._yaw()) if self.estimator is not None else est
         out = controller.step(now, ahead, self._yaw())
         self._last_output = out
+        if self.route_start_s is None and (out.fsm_state is not FsmState.HOVER or not self.targets):
+            self.route_start_s = now
+            self._event(now, "mission", "route_start", "left the start hover")
         if not self.targets and controller.done:
             self.mission_end_s = now
             self._event(now, "mission", "complete", "the controller finished its schedule")
@@ -629,10 +642,11 @@ class FlightRunner:
             "waypoints_reached": self.target_index,
             "waypoints_total": len(self.targets),
             "route_time_s": (
-                (self.mission_end_s - self.mission_start_s)
-                if completed and self.mission_end_s is not None and self.mission_start_s is not None
+                (self.mission_end_s - self.route_start_s)
+                if completed and self.mission_end_s is not None and self.route_start_s is not None
                 else None
             ),
+            "route_start_s": self.route_start_s,
             "path_length_m": self.mission.path_length_m,
             "v_mean_mps": indices.v_mean_mps if indices and completed else None,
             "d_mean_m": indices.d_mean_m if indices else None,
@@ -664,6 +678,8 @@ class FlightRunner:
                 "d_max_m": truth.d_max_m,
                 # Checkpoints counted on the measured position; did the true path enter each?
                 "checkpoints_entered": list(self.true_checkpoints),
+                # Before the route starts: the farthest the drone was from the start point.
+                "start_hover_max_m": self.start_hover_max_m,
             }
         if indices is not None:
             report["zones"] = list(indices.zones)

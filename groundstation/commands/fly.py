@@ -120,8 +120,11 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
             raise UserError(f"--{name.replace('_', '-')}: got {value}, expected a number >= 0")
     if args.loss >= 1:
         raise UserError(f"--loss: got {args.loss}, expected a rate below 1")
-    if not 1.0 <= args.mocap_rate_hz <= 1000.0:
-        raise UserError(f"--mocap-rate-hz: got {args.mocap_rate_hz}, expected 1 ... 1000 Hz")
+    steps = 200.0 / args.mocap_rate_hz if args.mocap_rate_hz > 0 else 0.0  # 5 ms physics steps
+    if not (1.0 <= args.mocap_rate_hz <= 200.0 and abs(steps - round(steps)) < 1e-6):
+        raise UserError(
+            f"--mocap-rate-hz: got {args.mocap_rate_hz}, expected 200 / n Hz (a whole number of 5 ms steps)"
+        )
     faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0, jitter_s=args.jitter_ms / 1000.0)
     model_file = args.model_file
     if model_file is not None:

@@ -76,6 +76,9 @@ class FsmParams:
     # ``relaxed_settle_radius_m`` / twice the speed, after ``hover_max_s`` a leg that is allowed
     # resumes whatever the state. A leg that is not allowed yet hovers over its own checkpoint,
     # which the hover loop's integral action reaches.
+    # The controller counts a checkpoint only this far inside its circle (on the estimate), so the
+    # true path enters the circle with margin although the competition counts on the measurement.
+    checkpoint_margin_m: float = 0.02
     settle_timeout_s: float = 4.0
     relaxed_settle_radius_m: float = 0.15
     hover_max_s: float = 10.0
@@ -203,8 +206,9 @@ class TrajectoryFsm:
         self._track_error(p, dt)
         cps = self.route.checkpoints
         n = len(cps)
-        # The competition's rule: one checkpoint per sample, when within the radius.
-        if self.target_index < n and math.dist(p, cps[self.target_index]) <= self.radius_m:
+        # The competition's rule (one checkpoint per sample, when within the radius), less the margin.
+        inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
+        if self.target_index < n and math.dist(p, cps[self.target_index]) <= inner:
             self.target_index += 1
         if self.target_index >= n and self.state is not FsmState.DONE:
             self._fire(FsmEvent.LAST_REACHED)

@@ -149,6 +149,18 @@ class FrictionMap:
         f = (speed - v[j - 1]) / (v[j] - v[j - 1])
         return self._inv_u[j - 1] + f * (self._inv_u[j] - self._inv_u[j - 1])
 
+    def beyond(self, excess_mps: float) -> float:
+        """Command increment for a speed ``excess_mps`` beyond the range's end it points to, along
+        the slope of the map's last segment there (0 for no excess)."""
+        if excess_mps == 0.0:
+            return 0.0
+        v, u = self._inv_v, self._inv_u
+        if excess_mps > 0.0:
+            dv, du = v[-1] - v[-2], u[-1] - u[-2]
+        else:
+            dv, du = v[1] - v[0], u[1] - u[0]
+        return excess_mps * du / dv if dv > 0.0 else 0.0
+
     def slope_at_zero(self) -> float:
         """d(speed)/d(command) at the origin (m/s per unit of command)."""
         h = 1e-3
@@ -196,6 +208,11 @@ class MidLevelParams:
     hover_pos_ki: float = 0.5  # 1/s
     hover_integral_max_mps: float = 0.5
     hover_integral_zone_m: float = 0.15  # integrate only this close (no wind-up on a long return)
+    # Beyond the map's monotonic range (where the design model's map folds back) a plant that is
+    # weaker there than the design model (the physical one, quadratic drag) still has authority:
+    # a demand beyond the range extends the command along the map's edge slope, times this
+    # (0: clip at the range, as before).
+    saturation_extension: float = 0.0
 
     def __post_init__(self) -> None:
         nonneg = (
@@ -210,6 +227,7 @@ class MidLevelParams:
             "hover_pos_ki",
             "hover_integral_max_mps",
             "hover_integral_zone_m",
+            "saturation_extension",
         )
         for name in nonneg:
             if getattr(self, name) < 0.0:
@@ -376,8 +394,10 @@ class MidLevelController:
         f = prm.linear_fraction
         ubx_c = max(lo_x * f, min(hi_x * f, ubx))
         uby_c = max(lo_y * f, min(hi_y * f, uby))
-        pitch = self.map_x.inverse(ubx_c)
-        roll = self.map_y.inverse(uby_c)
+        pitch = self.map_x.inverse(ubx_c) + prm.saturation_extension * self.map_x.beyond(ubx - ubx_c)
+        roll = self.map_y.inverse(uby_c) + prm.saturation_extension * self.map_y.beyond(uby - uby_c)
+        pitch = max(-1.0, min(1.0, pitch))
+        roll = max(-1.0, min(1.0, roll))
         norm = math.hypot(pitch, roll)
         tilt_sat = norm > 1.0
         if tilt_sat:
