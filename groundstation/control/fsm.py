@@ -208,6 +208,8 @@ class TrajectoryFsm:
         n = len(cps)
         # The competition's rule (one checkpoint per sample, when within the radius), less the margin.
         inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
+        if self.target_index == n - 1:
+            inner = self.radius_m  # the last one: nothing to turn away early for
         if self.target_index < n and math.dist(p, cps[self.target_index]) <= inner:
             self.target_index += 1
         if self.target_index >= n and self.state is not FsmState.DONE:
