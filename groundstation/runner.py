@@ -174,12 +174,13 @@ class FlightRunner:
         self._config_failures: list[str] = []
         self._logged_pcmd: Pcmd | None = None
         self._mocap_clock_offset: float | None = None  # min(receive - frame time): the fastest delivery
-        self.true_checkpoints: list[bool] = []  # per checkpoint reached: did the true path enter it
+        # Per checkpoint: did the true path enter its circle (watched from its approach until the
+        # next one is counted, as the measured count may come a sample before the truth's entry).
+        self._true_entered = [False] * len(self.targets)
         # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
         # the start point; ours first has to get back there from wherever take-off put it).
         self.route_start_s: float | None = None
         self.start_hover_max_m = 0.0
-        self._true_inside = False
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -313,12 +314,10 @@ class FlightRunner:
         radius = self.mission.checkpoint_radius_m
         if truth is not None:
             self.truth_indices.add(now, truth.x_m, truth.y_m, self.target_index)
-            if math.dist((truth.x_m, truth.y_m), self.targets[self.target_index]) <= radius:
-                self._true_inside = True
+            for k in (self.target_index - 1, self.target_index):
+                if k >= 0 and math.dist((truth.x_m, truth.y_m), self.targets[k]) <= radius:
+                    self._true_entered[k] = True
         if math.dist((x, y), self.targets[self.target_index]) <= radius:
-            if truth is not None:
-                self.true_checkpoints.append(self._true_inside)
-                self._true_inside = False
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
             if self.target_index == len(self.targets):
@@ -677,7 +676,7 @@ class FlightRunner:
                 "d_mean_m": truth.d_mean_m,
                 "d_max_m": truth.d_max_m,
                 # Checkpoints counted on the measured position; did the true path enter each?
-                "checkpoints_entered": list(self.true_checkpoints),
+                "checkpoints_entered": self._true_entered[: self.target_index],
                 # Before the route starts: the farthest the drone was from the start point.
                 "start_hover_max_m": self.start_hover_max_m,
             }
