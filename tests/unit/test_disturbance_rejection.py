@@ -227,6 +227,8 @@ def test_lockstep_flight_in_steady_wind_completes() -> None:
     truth = result["truth_indices"]
     assert truth["d_max_m"] <= 0.25
     assert result["true_checkpoints_entered"] is not None and len(result["true_checkpoints_entered"]) == 6
+    # Take-off (zero tilt, firmware-controlled) drifts with the wind; the route starts once back.
+    assert result["start_hover_max_m"] is not None and result["start_hover_max_m"] > 0.1
     row = aggregate_case([result])
     assert row["stable"] == 1 and row["target_met"] == 1
     assert "| wind |" in format_markdown([row])
