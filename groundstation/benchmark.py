@@ -18,8 +18,7 @@ paper's own Fig. 6 model (profiles ``*_fig6`` that name it as their ``design_mod
 physical profile on the physical model. Robustness plants are variants of the profile's design model.
 
 Stable (for the robustness study) means: the mission completed, every waypoint was reached, no
-failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (1 m: the last edge of the
-benchmark's ``d_max`` preference row, beyond which a run is "out of all consideration").
+failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (0.5 m, issue 11).
 """
 
 from __future__ import annotations
@@ -57,8 +56,9 @@ from sim_backend.shipped import resolve_config, shipped_dir
 
 DEFAULT_MISSION = "cea2012"
 
-D_MAX_BOUND_M = 1.0
-"""``d_max`` above this is unstable (the last edge of the kit's d_max preference row)."""
+D_MAX_BOUND_M = 0.5
+"""``d_max`` above this is unstable (issue 11: the kit's "undesirable" edge; 1 m, its last edge,
+let runs at GPP in the thousands pass)."""
 
 # Sensor noise and link timing of the Table 2 rows (and the base of every robustness case).
 MOCAP_NOISE_STD_M = 0.002
