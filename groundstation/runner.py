@@ -93,6 +93,9 @@ class RunnerOptions:
     progress_period_s: float = 1.0
     navdata_mode: Literal["demo", "full"] = "demo"  # 15 Hz demo, or 200 Hz full (options below)
     navdata_options: int | None = None  # None: the link's default mask for the mode
+    # One-way link delays (AT, navdata) the estimate is propagated over (issue 11): configured, or
+    # what the link is known to have (the sim's fault settings).
+    link_delay_s: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclasses.dataclass
@@ -196,6 +199,14 @@ class FlightRunner:
         self.control = control  # console / API requests, drained by the tick
         self._next_operator_status = 0.0
         self._navdata_raw: bytes | None = None
+        self._mocap_clock_offset: float | None = None  # min(receive - frame time): the fastest delivery
+        # Per checkpoint: did the true path enter its circle (watched from its approach until the
+        # next one is counted, as the measured count may come a sample before the truth's entry).
+        self._true_entered = [False] * len(self.targets)
+        # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
+        # the start point; ours first has to get back there from wherever take-off put it).
+        self.route_start_s: float | None = None
+        self.start_hover_max_m = 0.0
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -321,13 +332,23 @@ class FlightRunner:
 
     def _competition_sample(self, now: float, x: float, y: float) -> None:
         """The benchmark's bookkeeping on the measured position (the organisers' mocap)."""
+        if self.route_start_s is None:
+            truth = self.backend.truth()
+            if truth is not None:  # how far take-off put it (reported, not scored)
+                off = math.dist((truth.x_m, truth.y_m), self.mission.start)
+                self.start_hover_max_m = max(self.start_hover_max_m, off)
+            return
         if self.target_index >= len(self.targets):
             return
         self.indices.add(now, x, y, self.target_index)
         truth = self.backend.truth()
+        radius = self.mission.checkpoint_radius_m
         if truth is not None:
             self.truth_indices.add(now, truth.x_m, truth.y_m, self.target_index)
-        if math.dist((x, y), self.targets[self.target_index]) <= self.mission.checkpoint_radius_m:
+            for k in (self.target_index - 1, self.target_index):
+                if k >= 0 and math.dist((truth.x_m, truth.y_m), self.targets[k]) <= radius:
+                    self._true_entered[k] = True
+        if math.dist((x, y), self.targets[self.target_index]) <= radius:
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
             if self.target_index == len(self.targets):
@@ -517,15 +538,26 @@ class FlightRunner:
             demo = link.navdata.demo
             velocity = (demo.vx_mps, -demo.vy_mps)  # SDK vy is to the right
         self._pose_fresh = self._velocity_fresh = False
+        mocap_age = self._mocap_age(pose, now) if mocap_xy is not None and pose is not None else 0.0
         out = self._last_output
         pitch, roll = (
             (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
         )
         self._stage = "estimator"
-        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
+        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
             self.log.log("/estimate", now, estimate_record(est, estimator))
+
+    def _mocap_age(self, pose: Pose, now: float) -> float:
+        """How old the pose's frame is, from its own timestamp: the sender's clock is offset by
+        the fastest delivery seen (so the age is the latency beyond the fastest one)."""
+        if pose.source_time_s is None:
+            return max(0.0, now - pose.t_rx)
+        offset = pose.t_rx - pose.source_time_s
+        if self._mocap_clock_offset is None or offset < self._mocap_clock_offset:
+            self._mocap_clock_offset = offset
+        return max(0.0, now - (pose.source_time_s + self._mocap_clock_offset))
 
     def _start_mission(self, now: float) -> None:
         x0, y0 = self.mission.start
@@ -535,9 +567,12 @@ class FlightRunner:
         self.estimator = Estimator(
             self.design_model, self.profile.estimator, self.profile.control_period_s, x0, y0
         )
+        self.estimator.set_delays(*self.options.link_delay_s)
         self.controller = self._controller_override or TrajectoryController(
             self.mission, self.profile, self.design_model
         )
+        if isinstance(self.controller, TrajectoryController):
+            self.controller.link_delay_s = sum(self.options.link_delay_s)
         self.controller.reset(now)
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")
@@ -562,8 +597,13 @@ class FlightRunner:
             self._fly_operator(now, decision)
             return
         self._stage = "controller"
-        out = controller.step(now, est, self._yaw())
+        # The command acts after the AT delay: control the state predicted to then.
+        ahead = self.estimator.ahead(self._yaw()) if self.estimator is not None else est
+        out = controller.step(now, ahead, self._yaw())
         self._last_output = out
+        if self.route_start_s is None and (out.fsm_state is not FsmState.HOVER or not self.targets):
+            self.route_start_s = now
+            self._event(now, "mission", "route_start", "left the start hover")
         if not self.targets and controller.done:
             self.mission_end_s = now
             self._event(now, "mission", "complete", "the controller finished its schedule")
@@ -774,10 +814,11 @@ class FlightRunner:
             "waypoints_reached": self.target_index,
             "waypoints_total": len(self.targets),
             "route_time_s": (
-                (self.mission_end_s - self.mission_start_s)
-                if completed and self.mission_end_s is not None and self.mission_start_s is not None
+                (self.mission_end_s - self.route_start_s)
+                if completed and self.mission_end_s is not None and self.route_start_s is not None
                 else None
             ),
+            "route_start_s": self.route_start_s,
             "path_length_m": self.mission.path_length_m,
             "v_mean_mps": indices.v_mean_mps if indices and completed else None,
             "d_mean_m": indices.d_mean_m if indices else None,
@@ -806,7 +847,14 @@ class FlightRunner:
         }
         if self.truth_indices.samples:
             truth = self.truth_indices.result()
-            report["truth"] = {"d_mean_m": truth.d_mean_m, "d_max_m": truth.d_max_m}
+            report["truth"] = {
+                "d_mean_m": truth.d_mean_m,
+                "d_max_m": truth.d_max_m,
+                # Checkpoints counted on the measured position; did the true path enter each?
+                "checkpoints_entered": self._true_entered[: self.target_index],
+                # Before the route starts: the farthest the drone was from the start point.
+                "start_hover_max_m": self.start_hover_max_m,
+            }
         if indices is not None:
             report["zones"] = list(indices.zones)
         return report

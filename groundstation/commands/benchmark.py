@@ -67,7 +67,34 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--evaluation",
+        action="store_true",
+        help="fly the evaluation set instead (held-out plants and conditions, both profiles; "
+        "--quick: one case per kind; --robust-runs: runs per case)",
+    )
     parser.set_defaults(func=run)
+
+
+def _run_evaluation(args: argparse.Namespace) -> int:
+    from groundstation.evaluation import EvaluationConfig, run_evaluation
+
+    config = EvaluationConfig(
+        out_dir=args.out,
+        mission=args.mission,
+        runs=args.robust_runs,
+        quick=args.quick,
+        executor=args.executor,
+        workers=args.workers,
+        scheduler=args.scheduler,
+    )
+    start = time.perf_counter()
+    summary = run_evaluation(config, progress=log.info)
+    log.info("wrote %s in %.1f s", args.out / "evaluation.md", time.perf_counter() - start)
+    print((args.out / "evaluation.md").read_text(encoding="utf-8"))
+    stable = sum(1 for r in summary["rows"] if r["stable"] == r["runs"])
+    log.info("evaluation: %d/%d cases stable", stable, len(summary["rows"]))
+    return 0
 
 
 def _profiles(text: str) -> tuple[str, ...]:
@@ -103,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--executor dask needs the optional extra: pip install .[dask]")
     if args.scheduler and args.executor != "dask":
         raise UserError("--scheduler: only with --executor dask")
+    if args.evaluation:
+        return _run_evaluation(args)
     config = BenchmarkConfig(
         out_dir=args.out,
         mission=args.mission,

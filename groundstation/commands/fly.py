@@ -111,6 +111,33 @@ def register(subparsers: Any) -> None:
         default=(0.0, 0.0),
         help="constant wind on the emulated drone (m/s, world frame, each within ±20)",
     )
+    # A real room (issue 11): gusts, motion-capture latency and rate, navdata noise, assumed delay.
+    parser.add_argument(
+        "--gust", type=finite_float(0.0, 20.0), default=0.0, help="gust amplitude on top of --wind (m/s)"
+    )
+    parser.add_argument(
+        "--mocap-latency-ms", type=finite_float(0.0, 1000.0), default=0.0, help="fake Motive latency (ms)"
+    )
+    parser.add_argument(
+        "--mocap-rate-hz",
+        type=finite_float(1.0, 200.0),
+        default=100.0,
+        help="fake Motive frame rate (Hz, 200 / n)",
+    )
+    parser.add_argument(
+        "--navdata-noise", type=finite_float(0.0, 5.0), default=0.0, help="navdata speed noise std (m/s)"
+    )
+    parser.add_argument(
+        "--jitter-ms",
+        type=finite_float(0.0, 10_000.0),
+        default=0.0,
+        help="emulated extra delay, uniform [0, J] ms",
+    )
+    parser.add_argument(
+        "--link-delay-ms",
+        type=finite_float(0.0, 10_000.0),
+        help="one-way delay the estimate is propagated over (default: --delay-ms + --jitter-ms / 2)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument(
         "--navdata",
@@ -167,7 +194,14 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
     from sim_backend.models.simplified import load_simplified_params
     from sim_backend.shipped import resolve_config
 
-    faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0)
+    # The rate must be a whole number of the emulator's 5 ms physics steps (checked here, with the
+    # other numbers range-checked by the parser).
+    steps = 200.0 / args.mocap_rate_hz
+    if abs(steps - round(steps)) > 1e-6:
+        raise UserError(
+            f"--mocap-rate-hz: got {args.mocap_rate_hz}, expected 200 / n Hz (a whole number of 5 ms steps)"
+        )
+    faults = FaultConfig(loss=args.loss, delay_s=args.delay_ms / 1000.0, jitter_s=args.jitter_ms / 1000.0)
     model_file = args.model_file
     if model_file is not None:
         model_file = resolve_config("models" if args.model == "simplified" else "drones", model_file)
@@ -187,6 +221,10 @@ def sim_options_from_args(args: argparse.Namespace, mission: Mission | None = No
         at_faults=faults,
         navdata_faults=faults,
         wind_mps=(float(args.wind[0]), float(args.wind[1])),
+        gust_mps=args.gust,
+        mocap_latency_s=args.mocap_latency_ms / 1000.0,
+        mocap_rate_hz=args.mocap_rate_hz,
+        navdata_noise_std_mps=args.navdata_noise,
     )
 
 
@@ -207,6 +245,18 @@ def drone_ports(args: argparse.Namespace, mocap: MocapConfig) -> tuple[int, int,
         if not 0 < value <= 65535:
             raise UserError(f"--port-offset: the {name} port would be {value}, expected 1..65535")
     return navdata, at, dataclasses.replace(mocap, command_port=command, data_port=data)
+
+
+def assumed_link_delay_s(args: argparse.Namespace) -> tuple[float, float]:
+    """(AT, navdata) one-way delays for the estimator: --link-delay-ms, else what the emulated link
+    is told to add (none for a real drone)."""
+    if args.link_delay_ms is not None:
+        d = args.link_delay_ms / 1000.0
+    elif args.backend == "drone":
+        d = 0.0
+    else:
+        d = (args.delay_ms + 0.5 * args.jitter_ms) / 1000.0
+    return d, d
 
 
 def _is_step_experiment(path: Path) -> bool:
@@ -390,7 +440,7 @@ def run(args: argparse.Namespace) -> int:
             design_model,
             backend,
             log=console.attach(sink) if console is not None else sink,
-            options=RunnerOptions(navdata_mode=args.navdata),
+            options=RunnerOptions(navdata_mode=args.navdata, link_delay_s=assumed_link_delay_s(args)),
             progress=progress,
             operator=operator,
             on_tick=None if args.no_keys else poll_keys,

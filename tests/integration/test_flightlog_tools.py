@@ -52,6 +52,21 @@ def flight_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.mark.timeout(300)
+def test_a_console_flight_logs_operator_records_matching_their_schema(tmp_path: Path) -> None:
+    path = tmp_path / "console.mcap"
+    argv = ["fly", "line_short", "--backend", "lockstep", "--quiet", "--no-keys", "--log", str(path)]
+    assert main([*argv, "--console", "--console-port", "0"]) == 0
+    info = read_flight_log_info(path)
+    validator = jsonschema.Draft202012Validator(info.json_schemas["/operator"])
+    operator = [payload for channel, _, payload in read_flight_log(path) if channel == "/operator"]
+    assert len(operator) > 10
+    for payload in operator:
+        errors = [e.message for e in validator.iter_errors(payload)]
+        assert not errors, (payload, errors)
+    assert {p["phase"] for p in operator} >= {"mission"}
+
+
+@pytest.mark.timeout(300)
 def test_every_message_matches_its_declared_schema(flight_log: Path) -> None:
     info = read_flight_log_info(flight_log)
     validators = {
@@ -64,7 +79,8 @@ def test_every_message_matches_its_declared_schema(flight_log: Path) -> None:
         errors = [e.message for e in validators[channel].iter_errors(payload)]
         assert not errors, (channel, payload, errors)
         counts[channel] += 1
-    assert set(counts) == set(CHANNEL_SCHEMAS)  # every channel was exercised by the flight
+    # Every channel was exercised by the flight; /operator only exists with a console (next test).
+    assert set(counts) == set(CHANNEL_SCHEMAS) - {"/operator"}
     assert info.json_schemas == {c: CHANNEL_SCHEMAS[c] for c in counts}
     # The Foxglove well-known channels are there too, with their schemas.
     for topic, schema in WELL_KNOWN_TOPICS.items():
