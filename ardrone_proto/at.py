@@ -65,6 +65,28 @@ _U32 = struct.Struct("<I")
 
 _REF_KNOWN_BITS = REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
 
+# Fast paths (the control loop builds a REF and a PCMD per tick): the four PCMD fractions are
+# rounded to float32 and read as int32 with one pack of all four, plain ints stand in for the
+# IntFlag members, and a REF without extra bits takes its argument text from a table.
+_F4 = struct.Struct("<4f")
+_I4 = struct.Struct("<4i")
+_PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
+_PCMD_PROGRESSIVE_COMBINED = int(PcmdFlag.PROGRESSIVE | PcmdFlag.COMBINED_YAW)
+# Indexed by takeoff + 2 * emergency + 4 * base_bits (bools are ints).
+_REF_WIRES = tuple(
+    f",{(REF_BASE if i & 4 else 0) | (REF_EMERGENCY_BIT if i & 2 else 0) | (REF_TAKEOFF_BIT if i & 1 else 0)}"
+    for i in range(8)
+)
+
+
+def _at_format(name: str, wire: str) -> bytes:
+    """The whole command as a bytes %-template of its sequence number (``_fmt % seq``)."""
+    return f"AT*{name}=%d{wire.replace('%', '%%')}\r".encode("ascii")
+
+
+# ``_fmt % seq`` is about half the cost of an f-string and an encode per command sent.
+_REF_FORMATS = tuple(_at_format("REF", w) for w in _REF_WIRES)
+
 
 class AtUnknownCommandError(AtDecodeError):
     """A well-formed command whose name this codec does not know (``name`` holds it)."""
@@ -155,6 +177,12 @@ def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
 
 
+def _plain_ascii(value: object) -> bool:
+    """The cheap test behind :func:`_check_string` (which explains a failure)."""
+    # For ASCII text, isprintable() is exactly " " <= ch <= "~".
+    return type(value) is str and value.isascii() and value.isprintable() and '"' not in value
+
+
 def _fmt_f(x: float) -> str:
     return str(_I32.unpack(_F32.pack(x))[0])
 
@@ -174,17 +202,35 @@ class Ref:
     emergency: bool = False
     base_bits: bool = True
     other_bits: int = 0
+    # The argument text and the command's template, built once (the link re-sends them every 30 ms).
+    _wire: str = field(init=False, repr=False, compare=False)
+    _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "REF"
 
-    def __post_init__(self) -> None:
-        _set(self, "takeoff", bool(self.takeoff))
-        _set(self, "emergency", bool(self.emergency))
-        _set(self, "base_bits", bool(self.base_bits))
-        other = _check_int("other_bits", self.other_bits, 0, UINT32_MAX)
+    # Written by hand (the dataclass keeps an __init__ defined in the class) because a frozen
+    # dataclass __init__ goes through object.__setattr__ per field: the instance dict is filled
+    # directly instead, which a frozen class permits for its own construction.
+    def __init__(
+        self, takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
+    ) -> None:
+        d = self.__dict__
+        t = d["takeoff"] = takeoff is True or (takeoff is not False and bool(takeoff))
+        e = d["emergency"] = emergency is True or (emergency is not False and bool(emergency))
+        b = d["base_bits"] = base_bits is True or (base_bits is not False and bool(base_bits))
+        if other_bits == 0 and type(other_bits) is int:
+            d["other_bits"] = 0
+            i = t + 2 * e + 4 * b
+            d["_wire"] = _REF_WIRES[i]
+            d["_fmt"] = _REF_FORMATS[i]
+            return
+        other = _check_int("other_bits", other_bits, 0, UINT32_MAX)
         if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
             raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
-        if (other & REF_BASE) == REF_BASE or (self.base_bits and other & REF_BASE):
+        if (other & REF_BASE) == REF_BASE or (b and other & REF_BASE):
             raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
+        d["other_bits"] = other
+        d["_wire"] = wire = f",{self.value}"
+        d["_fmt"] = _at_format("REF", wire)
 
     @property
     def value(self) -> int:
@@ -210,7 +256,7 @@ class Ref:
         )
 
     def wire_args(self) -> str:
-        return f",{self.value}"
+        return self._wire
 
 
 @dataclass(frozen=True)
@@ -225,16 +271,38 @@ class Pcmd:
     pitch: float
     gaz: float
     yaw: float
-    # The argument text, built once: the link re-sends the same PCMD every 30 ms.
-    _wire: str = field(init=False, repr=False, compare=False)
+    # The command's template, built once: the link re-sends the same PCMD every 30 ms.
+    _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "PCMD"
 
-    def __post_init__(self) -> None:
-        _set(self, "flag", _check_int("flag", self.flag))
-        for f in ("roll", "pitch", "gaz", "yaw"):
-            _set(self, f, _check_unit_float(f, getattr(self, f)))
-        floats = ",".join(_fmt_f(v) for v in (self.roll, self.pitch, self.gaz, self.yaw))
-        _set(self, "_wire", f",{self.flag},{floats}")
+    # By hand for speed, as Ref.__init__ (why there).
+    def __init__(self, flag: int, roll: float, pitch: float, gaz: float, yaw: float) -> None:
+        d = self.__dict__
+        if (
+            type(flag) is int
+            and type(roll) is float
+            and type(pitch) is float
+            and type(gaz) is float
+            and type(yaw) is float
+            and INT32_MIN <= flag <= INT32_MAX
+            # False for NaN too: those take the checked path below, which raises.
+            and -1.0 <= roll <= 1.0
+            and -1.0 <= pitch <= 1.0
+            and -1.0 <= gaz <= 1.0
+            and -1.0 <= yaw <= 1.0
+        ):
+            packed = _F4.pack(roll, pitch, gaz, yaw)
+            d["flag"] = flag
+            d["roll"], d["pitch"], d["gaz"], d["yaw"] = _F4.unpack(packed)
+            d["_fmt"] = b"AT*PCMD=%%d,%d,%d,%d,%d,%d\r" % (flag, *_I4.unpack(packed))
+            return
+        d["flag"] = _check_int("flag", flag)
+        d["roll"] = _check_unit_float("roll", roll)
+        d["pitch"] = _check_unit_float("pitch", pitch)
+        d["gaz"] = _check_unit_float("gaz", gaz)
+        d["yaw"] = _check_unit_float("yaw", yaw)
+        floats = ",".join(_fmt_f(v) for v in (d["roll"], d["pitch"], d["gaz"], d["yaw"]))
+        d["_fmt"] = _at_format("PCMD", f",{d['flag']},{floats}")
 
     @classmethod
     def hover(cls) -> Pcmd:
@@ -246,11 +314,11 @@ class Pcmd:
         cls, roll: float, pitch: float, gaz: float, yaw: float, *, combined_yaw: bool = False
     ) -> Pcmd:
         """Flag 1 (progressive), optionally with bit 1 (combined yaw)."""
-        flag = PcmdFlag.PROGRESSIVE | (PcmdFlag.COMBINED_YAW if combined_yaw else 0)
-        return cls(int(flag), roll, pitch, gaz, yaw)
+        return cls(_PCMD_PROGRESSIVE_COMBINED if combined_yaw else _PCMD_PROGRESSIVE, roll, pitch, gaz, yaw)
 
     def wire_args(self) -> str:
-        return self._wire
+        # The template without "AT*PCMD=%d" and "\r" (PCMD text holds no '%').
+        return self._fmt[10:-1].decode("ascii")
 
 
 @dataclass(frozen=True)
@@ -308,14 +376,23 @@ class Config:
 
     key: str
     value: str
+    _wire: str = field(init=False, repr=False, compare=False)
+    _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "CONFIG"
 
-    def __post_init__(self) -> None:
-        _check_string("key", self.key)
-        _check_string("value", self.value)
+    # By hand for speed, as Ref.__init__ (why there).
+    def __init__(self, key: str, value: str) -> None:
+        if not (_plain_ascii(key) and _plain_ascii(value)):
+            _check_string("key", key)  # raises, naming the argument and the character
+            _check_string("value", value)
+        d = self.__dict__
+        d["key"] = key
+        d["value"] = value
+        d["_wire"] = wire = f',"{key}","{value}"'
+        d["_fmt"] = _at_format("CONFIG", wire)
 
     def wire_args(self) -> str:
-        return f',"{self.key}","{self.value}"'
+        return self._wire
 
 
 @dataclass(frozen=True)
@@ -496,6 +573,14 @@ def encode_command(cmd: AtCommand, seq: int) -> bytes:
     return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
 
 
+def _one(cmd: AtCommand, seq: int) -> bytes:
+    """:func:`encode_command` for a sequence number known to be valid."""
+    fmt: bytes | None = getattr(cmd, "_fmt", None)  # REF, PCMD and CONFIG carry their template
+    if fmt is not None:
+        return fmt % seq
+    return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
+
+
 @dataclass
 class AtEncoder:
     """Assigns consecutive sequence numbers and packs commands into datagrams of <= 1024 bytes.
@@ -516,6 +601,20 @@ class AtEncoder:
         self.next_seq = self.first_seq
 
     def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
+        seq = self.next_seq
+        # A control tick sends one or two commands: no batching then, one datagram.
+        if type(commands) is list or type(commands) is tuple:
+            n = len(commands)
+            if 0 < n <= 2 and type(seq) is int and seq + n - 1 <= SEQ_MAX:
+                wire = _one(commands[0], seq)
+                if n == 2:
+                    wire += _one(commands[1], seq + 1)
+                if len(wire) <= self.max_datagram_bytes:
+                    self.next_seq = seq + n
+                    return [wire]
+        return self._encode_batch(commands)
+
+    def _encode_batch(self, commands: Iterable[AtCommand]) -> list[bytes]:
         seq = self.next_seq
         wires: list[bytes] = []
         for cmd in commands:

@@ -1,25 +1,68 @@
 """Benchmark of the AT codec: one REF+PCMD datagram per control tick, encode and decode.
 
-Run: ``python bench/bench_at.py [iterations]``. The baseline is a naive inline f-string + struct
-implementation of the same datagram, timed in the same run with the same iteration count, so the
-printed ratio (ours / baseline) is comparable across machines. Nothing here is asserted.
+Run: ``python bench/bench_at.py [iterations]``. Two baselines, timed in the same run with the same
+iteration count, so the printed ratios (ours / baseline) are comparable across machines:
+
+- a naive inline f-string + struct implementation of the same datagram;
+- node-ar-drone 0.3.3's own encoder (``AtCommandCreator`` + ``AtCommand.serialize``, run by
+  ``node_encode_at.js`` from ``.peers/node``), building and encoding one PCMD, REF or CONFIG per
+  call as a client does per tick. Both sides are timed in windows of ``WINDOW`` calls and the best
+  window is kept, so time descheduled on a loaded machine is not counted; node is timed on its
+  string (the stricter baseline) and, as its UdpControl sends it, on ``Buffer`` bytes too.
+
+Nothing here is asserted.
 """
 
 from __future__ import annotations
 
+import json
+import shutil
 import struct
+import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-try:
-    from ardrone_proto.at import AtEncoder, Pcmd, Ref, decode_datagram
-except ImportError:  # run from a checkout without installing the package
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from ardrone_proto.at import AtEncoder, Pcmd, Ref, decode_datagram
+# The checkout this script lives in, not whichever copy the venv has installed.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from ardrone_proto.at import AtEncoder, Config, Pcmd, Ref, decode_datagram
 
 ROLL, PITCH, GAZ, YAW = 0.1, -0.25, 0.0, 0.5
+WINDOW = 500
+ROUNDS = 3
+NODE_PREFIX = Path(__file__).resolve().parent.parent / ".peers" / "node"
+NODE_DRIVER = Path(__file__).resolve().parent / "node_encode_at.js"
+NODE_MODULE = NODE_PREFIX / "node_modules" / "ar-drone" / "lib" / "control" / "AtCommandCreator.js"
+
+
+def _best_window_ns(fn: Callable[[int], object], iterations: int, window: int = WINDOW) -> float:
+    """Best ns/call over windows of ``window`` calls, as node_encode_at.js measures node."""
+    for i in range(min(iterations, 2000)):
+        fn(i)
+    best = float("inf")
+    for done in range(0, iterations, window):
+        start = time.perf_counter_ns()
+        for i in range(done, done + window):
+            fn(i)
+        best = min(best, (time.perf_counter_ns() - start) / window)
+    return best
+
+
+def node_encode_ns(iterations: int, window: int = WINDOW) -> dict[str, dict[str, object]]:
+    """node-ar-drone's figures per case (PCMD, REF, CONFIG); empty when node or the module is absent."""
+    if shutil.which("node") is None or not NODE_MODULE.exists():
+        print(f"node or {NODE_MODULE} absent: skipping the node-ar-drone comparison", file=sys.stderr)
+        return {}
+    out = subprocess.run(
+        ["node", str(NODE_DRIVER), str(NODE_PREFIX), str(iterations), str(window)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
+    rows = [json.loads(line) for line in out.stdout.splitlines() if line.strip()]
+    return {str(r["case"]): r for r in rows}
 
 
 def _best_ns_per_call(fn: Callable[[int], object], iterations: int, repeats: int = 5) -> float:
@@ -61,6 +104,7 @@ def naive_decode(data: bytes) -> list[tuple[str, int, list[object]]]:
 
 def main(argv: list[str]) -> int:
     iterations = int(argv[1]) if len(argv) > 1 else 20000
+    iterations = max(WINDOW, iterations // WINDOW * WINDOW)
     encoder = AtEncoder()
     ref = Ref(takeoff=True)
     pcmd = Pcmd.progressive(ROLL, PITCH, GAZ, YAW)
@@ -96,7 +140,41 @@ def main(argv: list[str]) -> int:
         t_ours = _best_ns_per_call(ours, iterations)
         t_base = _best_ns_per_call(base, iterations)
         print(f"{label:45s} {t_ours:13.0f} {t_base:17.0f} {t_ours / t_base:7.2f}")
+    _versus_node(iterations)
     return 0
+
+
+def _versus_node(iterations: int) -> None:
+    encoder = AtEncoder()
+    # Node's pcmd({right, back, up, clockwise}) gives the same four values on the wire.
+    ours: dict[str, Callable[[int], object]] = {
+        "PCMD": lambda _: encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)]),
+        "REF": lambda _: encoder.encode([Ref(takeoff=True)]),
+        "CONFIG": lambda _: encoder.encode([Config("general:navdata_demo", "TRUE")]),
+    }
+    # Node and Python alternate, ROUNDS times, best of each: load on a shared machine comes and
+    # goes, and both sides should see the same moments.
+    node: dict[str, dict[str, float]] = {}
+    t_ours: dict[str, float] = {}
+    for _ in range(ROUNDS):
+        rows = node_encode_ns(iterations)
+        if not rows:
+            return
+        for name, row in rows.items():
+            best = node.setdefault(name, {"str": float("inf"), "buf": float("inf")})
+            best["str"] = min(best["str"], float(row["ns_per_call"]))
+            best["buf"] = min(best["buf"], float(row["buffer_ns_per_call"]))
+        for name, fn in ours.items():
+            t_ours[name] = min(t_ours.get(name, float("inf")), _best_window_ns(fn, iterations))
+    print(
+        f"\nbuild + encode one command vs node-ar-drone 0.3.3, {iterations} calls, best window of {WINDOW},"
+        f" best of {ROUNDS} alternating rounds"
+    )
+    header = f"{'command':8s} {'ours ns':>9s} {'node ns':>9s} {'node+Buffer':>12s} {'ours/node':>10s}"
+    print(f"{header} {'ours/node+Buffer':>17s}")
+    for name in ours:
+        t, n_str, n_buf = t_ours[name], node[name]["str"], node[name]["buf"]
+        print(f"{name:8s} {t:9.0f} {n_str:9.0f} {n_buf:12.0f} {t / n_str:10.2f} {t / n_buf:17.2f}")
 
 
 if __name__ == "__main__":
