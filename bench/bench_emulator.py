@@ -6,7 +6,11 @@ full navdata built by the codec, ``encode_navdata`` for every option of every pa
 emulator did before its template-and-patch packet builder). The bare loop steps the model with
 the very inputs the emulated flight gave it (take-off, then hover), recorded in an untimed run
 of the same script, so that both integrate the same flight and differ only by the emulator.
-Targets: lockstep full-navdata RTF >= 100x; real-time navdata period jitter p99 < 2 ms.
+The real-time jitter is measured quiet and loaded: loaded runs a lockstep benchmark beside it
+(``python -m groundstation fly cea2012 --backend lockstep --no-log --quiet`` in a loop, each one
+killed when the measurement ends). "Quiet" means no load of this script's own; on a shared
+machine other work may still be running (the load average is printed).
+Targets: lockstep full-navdata RTF >= 100x; real-time navdata period jitter p99 < 1 ms.
 """
 
 from __future__ import annotations
@@ -14,14 +18,23 @@ from __future__ import annotations
 import argparse
 import contextlib
 import itertools
+import os
 import socket
 import statistics
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
-from sim_backend.emulator import CodecPathEmulator, Emulator, EmulatorConfig
-from sim_backend.models.common import VehicleInput
-from sim_backend.server import EmulatorServer
+# The checkout this script lives in, not whichever copy the venv has installed.
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from sim_backend.emulator import CodecPathEmulator, Emulator, EmulatorConfig  # noqa: E402
+from sim_backend.models.common import VehicleInput  # noqa: E402
+from sim_backend.server import EmulatorServer  # noqa: E402
 
 CLIENT = ("127.0.0.1", 40999)
 FULL = [
@@ -88,9 +101,27 @@ def bare_physics(model: str, inputs: list[VehicleInput]) -> float:
     return len(inputs) * 0.005 / (time.perf_counter() - t0)
 
 
-def realtime_jitter(model: str, seconds: float) -> tuple[list[float], int]:
+class SelectorOnlyServer(EmulatorServer):
+    """The baseline: the server's poll as it was, trusting the selector's (millisecond) timeout."""
+
+    def poll(self, max_wait_s: float = 0.0) -> None:
+        sel = self._sel
+        if sel is None:
+            self.open()
+            sel = self._sel
+            assert sel is not None
+        timer = self.emulator.get_timer()
+        wait = max(0.0, min(max_wait_s, timer - self.clock()))
+        for key, events in sel.select(wait):
+            self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
+        self._flush(self.clock())
+
+
+def realtime_jitter(
+    model: str, seconds: float, cls: type[EmulatorServer] = EmulatorServer
+) -> tuple[list[float], int]:
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
-    server = EmulatorServer(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
+    server = cls(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
     ports = server.open()
     stop = threading.Event()
 
@@ -126,6 +157,51 @@ def realtime_jitter(model: str, seconds: float) -> tuple[list[float], int]:
     return [abs(p - 5.0) for p in periods_ms], len(times)
 
 
+LOAD_CMD = [
+    sys.executable,
+    "-m",
+    "groundstation",
+    "fly",
+    "cea2012",
+    "--backend",
+    "lockstep",
+    "--no-log",
+    "--quiet",
+]
+
+
+@contextlib.contextmanager
+def lockstep_load() -> Iterator[list[int]]:
+    """Lockstep flights back to back in a thread until the block ends; yields the flight count."""
+    stop = threading.Event()
+    flights = [0]
+    current: list[subprocess.Popen[bytes]] = []
+
+    def loop() -> None:
+        while not stop.is_set():
+            proc = subprocess.Popen(LOAD_CMD, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            current[:] = [proc]
+            while proc.poll() is None and not stop.is_set():
+                time.sleep(0.05)
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+            flights[0] += 1
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    time.sleep(1.0)  # let the first flight get past its imports into flying
+    try:
+        yield flights
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+        for proc in current:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
 def pct(values: list[float], q: float) -> float:
     s = sorted(values)
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
@@ -155,14 +231,24 @@ def main() -> None:
     )
     if a.no_realtime:
         return
-    jitter, n = realtime_jitter(a.model, a.realtime)
-    p50, p99 = pct(jitter, 0.5), pct(jitter, 0.99)
-    print(
-        f"real time, full navdata: {n} packets in {a.realtime:.1f} s ({n / a.realtime:.0f} Hz);"
-        f" |period - 5 ms| p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {max(jitter):.3f} ms,"
-        f" mean {statistics.fmean(jitter):.3f} ms   target p99 < 2 ms:"
-        f" {'OK' if p99 < 2 else 'MISSED'}"
-    )
+    print(f"load average before the real-time runs: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
+    for label in ("quiet", "loaded"):
+        load = lockstep_load() if label == "loaded" else contextlib.nullcontext([0])
+        with load as flights:
+            # The baseline and ours alternately, so that both see the same load.
+            runs = [
+                (name, cls, realtime_jitter(a.model, a.realtime, cls))
+                for name, cls in (("selector only (before)", SelectorOnlyServer), ("server", EmulatorServer))
+            ]
+        extra = f", {flights[0]} lockstep flight(s) beside it" if label == "loaded" else ""
+        for name, _, (jitter, n) in runs:
+            p50, p99 = pct(jitter, 0.5), pct(jitter, 0.99)
+            target = f"   target p99 < 1 ms: {'OK' if p99 < 1 else 'MISSED'}" if name == "server" else ""
+            print(
+                f"real time ({label}{extra}) {name}: {n} packets in {a.realtime:.1f} s"
+                f" ({n / a.realtime:.0f} Hz); |period - 5 ms| p50 {p50:.3f} ms, p99 {p99:.3f} ms,"
+                f" max {max(jitter):.3f} ms, mean {statistics.fmean(jitter):.3f} ms{target}"
+            )
 
 
 if __name__ == "__main__":

@@ -330,8 +330,17 @@ class EmulatorServer:
         if self.video_source is not None:
             timer = min(timer, self.video_source.get_timer())
         wait = max(0.0, min(max_wait_s, timer - self.clock()))
-        for key, events in sel.select(wait):
+        # epoll/poll take whole milliseconds and round a timeout up (a 0.3 ms wait sleeps 1 ms,
+        # making 200 Hz periods 4.5/5.5 ms): wait on the sockets for the whole milliseconds only,
+        # then, if nothing came, sleep off the sub-millisecond rest (nanosleep keeps microseconds).
+        coarse = math.floor(wait * 1000.0) / 1000.0
+        ready = sel.select(coarse)
+        for key, events in ready:
             self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
+        if not ready and wait > coarse:
+            rest = timer - self.clock()
+            if 0.0 < rest <= wait - coarse:
+                time.sleep(rest)
         self._flush(self.clock())
 
     def _on_ready(self, sock: socket.socket, what: object, events: int = selectors.EVENT_READ) -> None:
