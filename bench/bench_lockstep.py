@@ -10,7 +10,9 @@ Run: ``.venv/bin/python bench/bench_lockstep.py [--model simplified|physical] [-
   The runner hard-codes ``navdata_mode="demo"``; this script flies full mode by overriding the
   runner's link configuration in a subclass (no option exposes it yet);
 * how it grows with the mission length: cea2012 (56.9 m) versus the route flown forth and back
-  (2x) and twice forth and back (4x).
+  (2x) and twice forth and back (4x). Each longer flight gets a mission timeout scaled with its
+  length; a growth figure is printed only when both its flight and the 1x flight completed (a
+  flight cut short by the timeout or a failsafe would compare against an unfinished flight).
 
 Times are CPU seconds of this process (``time.process_time``): on a shared machine wall time
 measures the neighbours. Prints ratios against the baselines; nothing is asserted (not a test).
@@ -24,8 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim_backend.shipped import shipped_file
-
+# The checkout this script lives in, not whichever copy the venv has installed (imported first).
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -37,6 +38,7 @@ from groundstation.runner import FlightRunner, RunnerOptions  # noqa: E402
 from sim_backend.emulator import Emulator, EmulatorConfig  # noqa: E402
 from sim_backend.models.common import VehicleInput  # noqa: E402
 from sim_backend.models.simplified import load_simplified_params  # noqa: E402
+from sim_backend.shipped import shipped_file  # noqa: E402
 
 MISSION = shipped_file("missions", "cea2012")
 
@@ -62,13 +64,18 @@ def longer(mission: Mission, factor: int) -> Mission:
     return longer_mission
 
 
-def fly(mission: Mission, model: str, full: bool) -> tuple[float, float, dict[str, object]]:
+MISSION_TIMEOUT_S = 200.0  # for the 1x route; a longer route gets this times its factor
+
+
+def fly(
+    mission: Mission, model: str, full: bool, timeout_s: float = MISSION_TIMEOUT_S
+) -> tuple[float, float, dict[str, object]]:
     """One lockstep flight; returns (simulated s, CPU s, report)."""
     profile, _ = resolve_profile(mission.controller)
     design = load_simplified_params(mission.design_model_path())
     backend = LockstepBackend(SimOptions(model=model, seed=1))  # type: ignore[arg-type]
     cls = FullNavdataRunner if full else FlightRunner
-    runner = cls(mission, profile, design, backend, options=RunnerOptions(mission_timeout_s=200.0))
+    runner = cls(mission, profile, design, backend, options=RunnerOptions(mission_timeout_s=timeout_s))
     t0 = time.process_time()
     report = runner.run()
     wall = time.process_time() - t0
@@ -117,12 +124,18 @@ def main(argv: list[str] | None = None) -> int:
     per_m = wall_s / mission.path_length_m
     for factor in (2,) if a.quick else (2, 4):
         m = longer(mission, factor)
-        lsim, lwall, lrep = fly(m, a.model, full=False)
-        growth = (lwall / m.path_length_m) / per_m
+        lsim, lwall, lrep = fly(m, a.model, full=False, timeout_s=MISSION_TIMEOUT_S * factor)
         print(
             f"{f'route x{factor} ({m.path_length_m:.0f} m), demo navdata':44s} {lsim:7.1f} {lwall:7.2f} "
             f"{lsim / lwall:7.0f}x {(lsim / lwall) / bare_rtf:7.2f}   completed {lrep['completed']}"
         )
+        if lrep["completed"] is not True or report["completed"] is not True:
+            print(
+                f"route x{factor}: growth not reported (x{factor} completed {lrep['completed']},"
+                f" x1 completed {report['completed']}; failsafe {lrep.get('failsafe')})"
+            )
+            continue
+        growth = (lwall / m.path_length_m) / per_m
         print(f"RATIO route_x{factor}_cpu_per_metre_vs_x1 {growth:.3f} (1.0 = linear in the route length)")
     return 0
 

@@ -2,8 +2,11 @@
 
 Both decoders get the same bytes in the same run: the real demo-mode capture (500 B) and a full
 packet (all tags 0..27) rebuilt with tag 27 as the 216-byte GPS block, because node-ar-drone 0.3.3
-throws on the 12-byte zimmu_3000 block of the SDK 2.0 capture. Installs ``ar-drone@0.3.3`` from the
-npm registry into ``.peers/node`` when absent. Prints ns/call for each and the ratio. Not a test.
+throws on the 12-byte zimmu_3000 block of the SDK 2.0 capture. That full packet (2120 B) is
+rebuilt, not captured: ``../shared/vectors`` holds no firmware 2.4.8 capture, so its label says
+so (only tag 27 has fw 2.4.8's size; pwm 92 B and tags 28/29 of fw >= 2.4.8 are absent).
+Installs ``ar-drone@0.3.3`` from the npm registry into ``.peers/node`` when absent. Prints ns/call
+for each and the ratio. Not a test.
 
 Both sides time the same number of calls the same way: in windows of ``--window`` calls, keeping the
 best window (timeit's rule), so that time spent descheduled on a shared machine is not counted; the
@@ -95,7 +98,7 @@ def main() -> int:
     full_gps = full_packet_with_gps((VECTORS / "navdata_full_sdk20.bin").read_bytes())
     assert "gps" in decode_navdata(full_gps).options and navdata_to_json(decode_navdata(full_gps))
     with tempfile.TemporaryDirectory() as tmp:
-        cases = {"demo (500 B)": demo, f"full + GPS ({len(full_gps)} B)": full_gps}
+        cases = {"demo (500 B, capture)": demo, f"full+GPS ({len(full_gps)} B, rebuilt)": full_gps}
         files = []
         for i, data in enumerate(cases.values()):
             path = Path(tmp) / f"case{i}.bin"
@@ -104,7 +107,7 @@ def main() -> int:
         node = node_ns_per_call(files, args.n, args.window)
         node_sdk20 = node_ns_per_call([VECTORS / "navdata_full_sdk20.bin"], 10, args.window)
         print(f"{args.n} calls in windows of {args.window}: best window (median window)")
-        print(f"{'packet':<22} {'python ns/call':>18} {'node ns/call':>18} {'python/node':>12}")
+        print(f"{'packet':<26} {'python ns/call':>18} {'node ns/call':>18} {'python/node':>12}")
         for (label, data), path in zip(cases.items(), files, strict=True):
             py, py_median = python_ns_per_call(data, args.n, args.window)
             res = node.get(str(path), {})
@@ -112,9 +115,9 @@ def main() -> int:
             py_text = f"{py:.0f} ({py_median:.0f})"
             if isinstance(ns, (int, float)) and isinstance(ns_median, (int, float)):
                 node_text = f"{ns:.0f} ({ns_median:.0f})"
-                print(f"{label:<22} {py_text:>18} {node_text:>18} {py / ns:>12.2f}")
+                print(f"{label:<26} {py_text:>18} {node_text:>18} {py / ns:>12.2f}")
             else:
-                print(f"{label:<22} {py_text:>18} {'n/a':>18} {res.get('error', ''):>12}")
+                print(f"{label:<26} {py_text:>18} {'n/a':>18} {res.get('error', ''):>12}")
     for result in node_sdk20.values():
         if "error" in result:
             print(f"node-ar-drone on navdata_full_sdk20.bin (12-byte tag 27): throws {result['error']!r}")
