@@ -72,11 +72,6 @@ _F4 = struct.Struct("<4f")
 _I4 = struct.Struct("<4i")
 _PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
 _PCMD_PROGRESSIVE_COMBINED = int(PcmdFlag.PROGRESSIVE | PcmdFlag.COMBINED_YAW)
-# Indexed by takeoff + 2 * emergency + 4 * base_bits (bools are ints).
-_REF_WIRES = tuple(
-    f",{(REF_BASE if i & 4 else 0) | (REF_EMERGENCY_BIT if i & 2 else 0) | (REF_TAKEOFF_BIT if i & 1 else 0)}"
-    for i in range(8)
-)
 
 
 def _at_format(name: str, wire: str) -> bytes:
@@ -85,7 +80,10 @@ def _at_format(name: str, wire: str) -> bytes:
 
 
 # ``_fmt % seq`` is about half the cost of an f-string and an encode per command sent.
-_REF_FORMATS = tuple(_at_format("REF", w) for w in _REF_WIRES)
+
+# The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
+# filled right after the class (empty while it builds them).
+_REF_SHARED: tuple[Ref, ...] = ()
 
 
 class AtUnknownCommandError(AtDecodeError):
@@ -177,12 +175,6 @@ def _set(obj: object, name: str, value: object) -> None:
     object.__setattr__(obj, name, value)
 
 
-def _plain_ascii(value: object) -> bool:
-    """The cheap test behind :func:`_check_string` (which explains a failure)."""
-    # For ASCII text, isprintable() is exactly " " <= ch <= "~".
-    return type(value) is str and value.isascii() and value.isprintable() and '"' not in value
-
-
 def _fmt_f(x: float) -> str:
     return str(_I32.unpack(_F32.pack(x))[0])
 
@@ -190,7 +182,7 @@ def _fmt_f(x: float) -> str:
 # --- commands ----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Ref:
     """``AT*REF``: take-off (bit 9 held), emergency (bit 8), on the always-set base 0x11540000.
 
@@ -207,30 +199,38 @@ class Ref:
     _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "REF"
 
-    # Written by hand (the dataclass keeps an __init__ defined in the class) because a frozen
-    # dataclass __init__ goes through object.__setattr__ per field: the instance dict is filled
-    # directly instead, which a frozen class permits for its own construction.
-    def __init__(
-        self, takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
-    ) -> None:
+    # Built in __new__ (the class has no __init__, see the decorator's init=False): a REF without
+    # other_bits is one of eight values, and those eight instances are made once and shared (they
+    # are immutable), so the REF sent every tick costs a table lookup. Others are built as usual,
+    # filling the instance dict directly (a frozen dataclass's own __init__ would go through
+    # object.__setattr__ per field).
+    def __new__(
+        cls, takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
+    ) -> Ref:
+        t = takeoff is True or (takeoff is not False and bool(takeoff))
+        e = emergency is True or (emergency is not False and bool(emergency))
+        b = base_bits is True or (base_bits is not False and bool(base_bits))
+        plain = other_bits == 0 and type(other_bits) is int
+        if plain and cls is Ref and _REF_SHARED:
+            return _REF_SHARED[t + 2 * e + 4 * b]
+        other = 0
+        if not plain:
+            other = _check_int("other_bits", other_bits, 0, UINT32_MAX)
+            if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
+                raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
+            if (other & REF_BASE) == REF_BASE or (b and other & REF_BASE):
+                raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
+        self = object.__new__(cls)
         d = self.__dict__
-        t = d["takeoff"] = takeoff is True or (takeoff is not False and bool(takeoff))
-        e = d["emergency"] = emergency is True or (emergency is not False and bool(emergency))
-        b = d["base_bits"] = base_bits is True or (base_bits is not False and bool(base_bits))
-        if other_bits == 0 and type(other_bits) is int:
-            d["other_bits"] = 0
-            i = t + 2 * e + 4 * b
-            d["_wire"] = _REF_WIRES[i]
-            d["_fmt"] = _REF_FORMATS[i]
-            return
-        other = _check_int("other_bits", other_bits, 0, UINT32_MAX)
-        if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
-            raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
-        if (other & REF_BASE) == REF_BASE or (b and other & REF_BASE):
-            raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
-        d["other_bits"] = other
+        d["takeoff"], d["emergency"], d["base_bits"], d["other_bits"] = t, e, b, other
         d["_wire"] = wire = f",{self.value}"
         d["_fmt"] = _at_format("REF", wire)
+        return self
+
+    def __reduce__(self) -> tuple[type[Ref], tuple[bool, bool, bool, int]]:
+        # copy/pickle would otherwise make the object with cls.__new__(cls), which may return a
+        # shared instance, and then overwrite its state.
+        return (type(self), (self.takeoff, self.emergency, self.base_bits, self.other_bits))
 
     @property
     def value(self) -> int:
@@ -257,6 +257,9 @@ class Ref:
 
     def wire_args(self) -> str:
         return self._wire
+
+
+_REF_SHARED = tuple(Ref(bool(i & 1), bool(i & 2), bool(i & 4)) for i in range(8))
 
 
 @dataclass(frozen=True)
@@ -307,7 +310,7 @@ class Pcmd:
     @classmethod
     def hover(cls) -> Pcmd:
         """Flag 0: the drone ignores the values and holds its position."""
-        return cls(0, 0.0, 0.0, 0.0, 0.0)
+        return _PCMD_HOVER if cls is Pcmd else cls(0, 0.0, 0.0, 0.0, 0.0)
 
     @classmethod
     def progressive(
@@ -319,6 +322,9 @@ class Pcmd:
     def wire_args(self) -> str:
         # The template without "AT*PCMD=%d" and "\r" (PCMD text holds no '%').
         return self._fmt[10:-1].decode("ascii")
+
+
+_PCMD_HOVER = Pcmd(0, 0.0, 0.0, 0.0, 0.0)  # immutable, so one instance serves every hover
 
 
 @dataclass(frozen=True)
@@ -376,23 +382,35 @@ class Config:
 
     key: str
     value: str
-    _wire: str = field(init=False, repr=False, compare=False)
+    # The command's template, built once (a CONFIG is re-sent until the drone acknowledges it).
     _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "CONFIG"
 
     # By hand for speed, as Ref.__init__ (why there).
     def __init__(self, key: str, value: str) -> None:
-        if not (_plain_ascii(key) and _plain_ascii(value)):
+        # For ASCII text, isprintable() is exactly " " <= ch <= "~" (what _check_string allows).
+        if not (
+            type(key) is str
+            and type(value) is str
+            and key.isascii()
+            and value.isascii()
+            and key.isprintable()
+            and value.isprintable()
+            and '"' not in key
+            and '"' not in value
+        ):
             _check_string("key", key)  # raises, naming the argument and the character
             _check_string("value", value)
         d = self.__dict__
         d["key"] = key
         d["value"] = value
-        d["_wire"] = wire = f',"{key}","{value}"'
-        d["_fmt"] = _at_format("CONFIG", wire)
+        if "%" in key or "%" in value:
+            d["_fmt"] = _at_format("CONFIG", self.wire_args())
+        else:
+            d["_fmt"] = f'AT*CONFIG=%d,"{key}","{value}"\r'.encode("ascii")
 
     def wire_args(self) -> str:
-        return self._wire
+        return f',"{self.key}","{self.value}"'
 
 
 @dataclass(frozen=True)
@@ -606,7 +624,9 @@ class AtEncoder:
         if type(commands) is list or type(commands) is tuple:
             n = len(commands)
             if 0 < n <= 2 and type(seq) is int and seq + n - 1 <= SEQ_MAX:
-                wire = _one(commands[0], seq)
+                c = commands[0]
+                fmt: bytes | None = getattr(c, "_fmt", None)
+                wire = fmt % seq if fmt is not None else _one(c, seq)
                 if n == 2:
                     wire += _one(commands[1], seq + 1)
                 if len(wire) <= self.max_datagram_bytes:

@@ -1,6 +1,7 @@
 """Benchmark of the AT codec: one REF+PCMD datagram per control tick, encode and decode.
 
-Run: ``python bench/bench_at.py [iterations]``. Two baselines, timed in the same run with the same
+Run: ``python bench/bench_at.py [iterations] [--node-prefix DIR]`` (DIR holds
+``node_modules/ar-drone``, 0.3.3; default ``.peers/node``). Two baselines, timed in the same run with the same
 iteration count, so the printed ratios (ours / baseline) are comparable across machines:
 
 - a naive inline f-string + struct implementation of the same datagram;
@@ -33,7 +34,6 @@ WINDOW = 500
 ROUNDS = 3
 NODE_PREFIX = Path(__file__).resolve().parent.parent / ".peers" / "node"
 NODE_DRIVER = Path(__file__).resolve().parent / "node_encode_at.js"
-NODE_MODULE = NODE_PREFIX / "node_modules" / "ar-drone" / "lib" / "control" / "AtCommandCreator.js"
 
 
 def _best_window_ns(fn: Callable[[int], object], iterations: int, window: int = WINDOW) -> float:
@@ -49,13 +49,14 @@ def _best_window_ns(fn: Callable[[int], object], iterations: int, window: int = 
     return best
 
 
-def node_encode_ns(iterations: int, window: int = WINDOW) -> dict[str, dict[str, object]]:
+def node_encode_ns(iterations: int, prefix: Path, window: int = WINDOW) -> dict[str, dict[str, object]]:
     """node-ar-drone's figures per case (PCMD, REF, CONFIG); empty when node or the module is absent."""
-    if shutil.which("node") is None or not NODE_MODULE.exists():
-        print(f"node or {NODE_MODULE} absent: skipping the node-ar-drone comparison", file=sys.stderr)
+    module = prefix / "node_modules" / "ar-drone" / "lib" / "control" / "AtCommandCreator.js"
+    if shutil.which("node") is None or not module.exists():
+        print(f"node or {module} absent: skipping the node-ar-drone comparison", file=sys.stderr)
         return {}
     out = subprocess.run(
-        ["node", str(NODE_DRIVER), str(NODE_PREFIX), str(iterations), str(window)],
+        ["node", str(NODE_DRIVER), str(prefix), str(iterations), str(window)],
         capture_output=True,
         text=True,
         timeout=600,
@@ -103,6 +104,14 @@ def naive_decode(data: bytes) -> list[tuple[str, int, list[object]]]:
 
 
 def main(argv: list[str]) -> int:
+    prefix = NODE_PREFIX
+    if "--node-prefix" in argv:
+        at = argv.index("--node-prefix")
+        if at + 1 >= len(argv):
+            print("--node-prefix needs a directory", file=sys.stderr)
+            return 2
+        prefix = Path(argv[at + 1])
+        argv = argv[:at] + argv[at + 2 :]
     iterations = int(argv[1]) if len(argv) > 1 else 20000
     iterations = max(WINDOW, iterations // WINDOW * WINDOW)
     encoder = AtEncoder()
@@ -140,11 +149,11 @@ def main(argv: list[str]) -> int:
         t_ours = _best_ns_per_call(ours, iterations)
         t_base = _best_ns_per_call(base, iterations)
         print(f"{label:45s} {t_ours:13.0f} {t_base:17.0f} {t_ours / t_base:7.2f}")
-    _versus_node(iterations)
+    _versus_node(iterations, prefix)
     return 0
 
 
-def _versus_node(iterations: int) -> None:
+def _versus_node(iterations: int, prefix: Path) -> None:
     encoder = AtEncoder()
     # Node's pcmd({right, back, up, clockwise}) gives the same four values on the wire.
     ours: dict[str, Callable[[int], object]] = {
@@ -157,7 +166,7 @@ def _versus_node(iterations: int) -> None:
     node: dict[str, dict[str, float]] = {}
     t_ours: dict[str, float] = {}
     for _ in range(ROUNDS):
-        rows = node_encode_ns(iterations)
+        rows = node_encode_ns(iterations, prefix)
         if not rows:
             return
         for name, row in rows.items():
@@ -175,6 +184,9 @@ def _versus_node(iterations: int) -> None:
     for name in ours:
         t, n_str, n_buf = t_ours[name], node[name]["str"], node[name]["buf"]
         print(f"{name:8s} {t:9.0f} {n_str:9.0f} {n_buf:12.0f} {t / n_str:10.2f} {t / n_buf:17.2f}")
+    for name in ours:
+        t, n_str, n_buf = t_ours[name], node[name]["str"], node[name]["buf"]
+        print(f"RATIO at_encode_{name.lower()}_vs_node {t / n_str:.3f} (vs node + Buffer {t / n_buf:.3f})")
 
 
 if __name__ == "__main__":

@@ -122,3 +122,25 @@ def test_two_commands_over_the_limit_split_as_before() -> None:
     assert out == [encode_command(a, 1), encode_command(b, 2)]
     with pytest.raises(AtEncodeError, match="over the 10-byte"):
         AtEncoder(max_datagram_bytes=10).encode([b])
+
+
+def test_shared_ref_instances_survive_copy_pickle_and_replace() -> None:
+    import copy
+    import dataclasses
+    import pickle
+
+    takeoff = Ref(takeoff=True)
+    assert takeoff is Ref(True) and Ref() is Ref(False, False, True, 0)
+    for clone in (
+        copy.copy(takeoff),
+        copy.deepcopy(takeoff),
+        pickle.loads(pickle.dumps(takeoff)),
+        dataclasses.replace(Ref(), takeoff=True),
+    ):
+        assert clone == takeoff and encode_command(clone, 3) == b"AT*REF=3,290718208\r"
+    landed = dataclasses.replace(takeoff, takeoff=False)
+    assert landed == Ref() and takeoff.takeoff is True  # the shared instance is untouched
+    assert Ref(takeoff=True).takeoff is True and encode_command(Ref(), 1) == b"AT*REF=1,290717696\r"
+    odd = Ref(other_bits=1)
+    assert pickle.loads(pickle.dumps(odd)) == odd and odd is not Ref(other_bits=1)
+    assert Pcmd.hover() is Pcmd.hover() and Pcmd.hover() == Pcmd(0, 0.0, 0.0, 0.0, 0.0)
