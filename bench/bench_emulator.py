@@ -241,6 +241,7 @@ def main() -> None:
                 for name, cls in (("selector only (before)", SelectorOnlyServer), ("server", EmulatorServer))
             ]
         extra = f", {flights[0]} lockstep flight(s) beside it" if label == "loaded" else ""
+        p99s = {name: pct(jitter, 0.99) for name, _, (jitter, _) in runs}
         for name, _, (jitter, n) in runs:
             p50, p99 = pct(jitter, 0.5), pct(jitter, 0.99)
             target = f"   target p99 < 1 ms: {'OK' if p99 < 1 else 'MISSED'}" if name == "server" else ""
@@ -249,6 +250,9 @@ def main() -> None:
                 f" ({n / a.realtime:.0f} Hz); |period - 5 ms| p50 {p50:.3f} ms, p99 {p99:.3f} ms,"
                 f" max {max(jitter):.3f} ms, mean {statistics.fmean(jitter):.3f} ms{target}"
             )
+        ours, before = p99s["server"], p99s["selector only (before)"]
+        ratio = f"{ours / before:.3f} ({ours:.3f} / {before:.3f} ms)"
+        print(f"RATIO realtime_jitter_p99_{label}_vs_selector_only {ratio}")
 
 
 if __name__ == "__main__":

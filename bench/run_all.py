@@ -6,9 +6,9 @@ Run: ``.venv/bin/python bench/run_all.py [--quick] [--only NAME ...]``.
 | script | figure | baseline |
 |---|---|---|
 | bench_navdata.py | navdata decode ns/call | node-ar-drone 0.3.3 parseNavdata on the same bytes |
-| bench_at.py | AT REF+PCMD encode / decode ns/call | a naive inline f-string + struct codec |
-| bench_emulator.py | emulator lockstep RTF (demo, full navdata); real-time jitter | bare physics loop |
-| bench_lockstep.py | full cea2012 flight RTF; full vs demo navdata; 2x / 4x routes | bare physics loop; x1 |
+| bench_at.py | AT encode / decode; PCMD, REF, CONFIG build + encode | naive f-string codec; node-ar-drone |
+| bench_emulator.py | lockstep RTF; real-time jitter, quiet and loaded | bare physics; selector-only wait |
+| bench_lockstep.py | flight RTF; full vs demo navdata; 2x / 4x routes if completed | bare physics loop; x1 |
 | bench_tick.py | ground-station compute per control tick (p50 / p99) | navdata decode; AT encode |
 
 Each script runs in its own process, one after the other (they time themselves; running them in
