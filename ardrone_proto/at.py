@@ -67,7 +67,8 @@ _REF_KNOWN_BITS = REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
 
 # Fast paths (the control loop builds a REF and a PCMD per tick): the four PCMD fractions are
 # rounded to float32 and read as int32 with one pack of all four, plain ints stand in for the
-# IntFlag members, and a REF without extra bits takes its argument text from a table.
+# IntFlag members, a REF without extra bits is a shared instance, and REF, PCMD and CONFIG keep
+# their whole command as a bytes template: ``_fmt % seq`` costs about half an f-string + encode.
 _F4 = struct.Struct("<4f")
 _I4 = struct.Struct("<4i")
 _PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
@@ -78,8 +79,6 @@ def _at_format(name: str, wire: str) -> bytes:
     """The whole command as a bytes %-template of its sequence number (``_fmt % seq``)."""
     return f"AT*{name}=%d{wire.replace('%', '%%')}\r".encode("ascii")
 
-
-# ``_fmt % seq`` is about half the cost of an f-string and an encode per command sent.
 
 # The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
 # filled right after the class (empty while it builds them).
@@ -278,7 +277,7 @@ class Pcmd:
     _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "PCMD"
 
-    # By hand for speed, as Ref.__init__ (why there).
+    # By hand: the instance dict filled directly, as in Ref.__new__ (why there).
     def __init__(self, flag: int, roll: float, pitch: float, gaz: float, yaw: float) -> None:
         d = self.__dict__
         if (
@@ -386,7 +385,7 @@ class Config:
     _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "CONFIG"
 
-    # By hand for speed, as Ref.__init__ (why there).
+    # By hand: the instance dict filled directly, as in Ref.__new__ (why there).
     def __init__(self, key: str, value: str) -> None:
         # For ASCII text, isprintable() is exactly " " <= ch <= "~" (what _check_string allows).
         if not (
