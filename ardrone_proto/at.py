@@ -592,10 +592,10 @@ def encode_command(cmd: AtCommand, seq: int) -> bytes:
 
 def _one(cmd: AtCommand, seq: int) -> bytes:
     """:func:`encode_command` for a sequence number known to be valid."""
-    fmt: bytes | None = getattr(cmd, "_fmt", None)  # REF, PCMD and CONFIG carry their template
-    if fmt is not None:
-        return fmt % seq
-    return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
+    try:  # REF, PCMD and CONFIG carry their template
+        return cmd._fmt % seq  # type: ignore[union-attr]
+    except AttributeError:
+        return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
 
 
 @dataclass
@@ -620,12 +620,13 @@ class AtEncoder:
     def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
         seq = self.next_seq
         # A control tick sends one or two commands: no batching then, one datagram.
-        if type(commands) is list or type(commands) is tuple:
+        if type(commands) is list and type(seq) is int:
             n = len(commands)
-            if 0 < n <= 2 and type(seq) is int and seq + n - 1 <= SEQ_MAX:
-                c = commands[0]
-                fmt: bytes | None = getattr(c, "_fmt", None)
-                wire = fmt % seq if fmt is not None else _one(c, seq)
+            if (n == 1 or n == 2) and seq + n <= SEQ_MAX + 1:
+                try:  # REF, PCMD and CONFIG carry their template
+                    wire = commands[0]._fmt % seq
+                except AttributeError:
+                    wire = _one(commands[0], seq)
                 if n == 2:
                     wire += _one(commands[1], seq + 1)
                 if len(wire) <= self.max_datagram_bytes:
