@@ -329,17 +329,18 @@ class EmulatorServer:
         timer = self.emulator.get_timer()
         if self.video_source is not None:
             timer = min(timer, self.video_source.get_timer())
-        wait = max(0.0, min(max_wait_s, timer - self.clock()))
+        now = self.clock()
+        wait = max(0.0, min(max_wait_s, timer - now))
         # epoll/poll take whole milliseconds and round a timeout up (a 0.3 ms wait sleeps 1 ms,
         # making 200 Hz periods 4.5/5.5 ms): wait on the sockets for the whole milliseconds only,
         # then, if nothing came, sleep off the sub-millisecond rest (nanosleep keeps microseconds).
-        coarse = math.floor(wait * 1000.0) / 1000.0
+        coarse = math.floor(wait * 1000.0 + 1e-6) / 1000.0  # + 1 ns: 5 ms minus float noise is 5 ms
         ready = sel.select(coarse)
         for key, events in ready:
             self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
-        if not ready and wait > coarse:
+        if not ready and timer - now <= max_wait_s:  # the deadline set the wait, not the cap
             rest = timer - self.clock()
-            if 0.0 < rest <= wait - coarse:
+            if 0.0 < rest < 0.001:
                 time.sleep(rest)
         self._flush(self.clock())
 
