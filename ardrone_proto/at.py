@@ -66,11 +66,11 @@ _U32 = struct.Struct("<I")
 _REF_KNOWN_BITS = REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
 
 # Fast paths (the control loop builds a REF and a PCMD per tick): the four PCMD fractions are
-# rounded to float32 and read as int32 with one pack of all four, plain ints stand in for the
+# rounded to float32 and read as int32 with one pack of all four and the flag, plain ints stand in for the
 # IntFlag members, a REF without extra bits is a shared instance, and REF, PCMD and CONFIG keep
 # their whole command as a bytes template: ``_fmt % seq`` costs about half an f-string + encode.
-_F4 = struct.Struct("<4f")
-_I4 = struct.Struct("<4i")
+_IF4 = struct.Struct("<i4f")  # flag, then the four fractions as float32
+_I5 = struct.Struct("<5i")  # the same bytes read as the five ints the wire carries
 _PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
 _PCMD_PROGRESSIVE_COMBINED = int(PcmdFlag.PROGRESSIVE | PcmdFlag.COMBINED_YAW)
 
@@ -293,10 +293,9 @@ class Pcmd:
             and -1.0 <= gaz <= 1.0
             and -1.0 <= yaw <= 1.0
         ):
-            packed = _F4.pack(roll, pitch, gaz, yaw)
-            d["flag"] = flag
-            d["roll"], d["pitch"], d["gaz"], d["yaw"] = _F4.unpack(packed)
-            d["_fmt"] = b"AT*PCMD=%%d,%d,%d,%d,%d,%d\r" % (flag, *_I4.unpack(packed))
+            packed = _IF4.pack(flag, roll, pitch, gaz, yaw)
+            d["flag"], d["roll"], d["pitch"], d["gaz"], d["yaw"] = _IF4.unpack(packed)
+            d["_fmt"] = b"AT*PCMD=%%d,%d,%d,%d,%d,%d\r" % _I5.unpack(packed)
             return
         d["flag"] = _check_int("flag", flag)
         d["roll"] = _check_unit_float("roll", roll)
