@@ -19,7 +19,6 @@ import argparse
 import contextlib
 import itertools
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -117,40 +116,50 @@ class SelectorOnlyServer(EmulatorServer):
         self._flush(self.clock())
 
 
+# The real-time run's client: subscribes to full navdata, keeps the watchdog fed every 100 ms,
+# reads every packet; runs until killed (argv: navdata port, AT port).
+CLIENT_CODE = """
+import socket, sys, time
+nav_port, at_port = int(sys.argv[1]), int(sys.argv[2])
+nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+at = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+nav.bind(("127.0.0.1", 0))
+nav.settimeout(0.01)
+nav.sendto(b"\\x01\\x00\\x00\\x00", ("127.0.0.1", nav_port))
+for data in FULL_SETUP:
+    at.sendto(data, ("127.0.0.1", at_port))
+seq = 3
+while True:
+    at.sendto(b"AT*COMWDG=%d\\r" % seq, ("127.0.0.1", at_port))
+    seq += 1
+    end = time.monotonic() + 0.1
+    while time.monotonic() < end:
+        try:
+            nav.recvfrom(65535)
+        except TimeoutError:
+            pass
+""".replace("FULL_SETUP", repr(FULL))
+
+
 def realtime_jitter(
     model: str, seconds: float, cls: type[EmulatorServer] = EmulatorServer
 ) -> tuple[list[float], int]:
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
     server = cls(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
     ports = server.open()
-    stop = threading.Event()
-
-    def client() -> None:
-        nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        at = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        nav.bind(("127.0.0.1", 0))
-        nav.settimeout(0.01)
-        nav.sendto(b"\x01\x00\x00\x00", ("127.0.0.1", ports.navdata))
-        for data in FULL:
-            at.sendto(data, ("127.0.0.1", ports.at))
-        seq = 3
-        while not stop.is_set():
-            at.sendto(b"AT*COMWDG=%d\r" % seq, ("127.0.0.1", ports.at))
-            seq += 1
-            end = time.monotonic() + 0.1
-            while time.monotonic() < end:
-                with contextlib.suppress(TimeoutError):
-                    nav.recvfrom(65535)
-        nav.close()
-        at.close()
-
-    thread = threading.Thread(target=client, daemon=True)
-    thread.start()
+    # The client is its own process, as a ground station is: a client thread here would share
+    # the GIL with the server, and whenever the OS preempted it while it held the GIL the server
+    # waited a whole time slice (~4 ms late sends, every ~50 ms, on this loaded machine).
+    client = subprocess.Popen(
+        [sys.executable, "-c", CLIENT_CODE, str(ports.navdata), str(ports.at)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         server.run_for(seconds)
     finally:
-        stop.set()
-        thread.join(timeout=2)
+        client.kill()
+        client.wait()
         server.close()
     times = server.navdata_send_times[20:]  # skip start-up
     periods_ms = [(b - a) * 1000 for a, b in itertools.pairwise(times)]
