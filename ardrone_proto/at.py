@@ -65,6 +65,25 @@ _U32 = struct.Struct("<I")
 
 _REF_KNOWN_BITS = REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
 
+# Fast paths (the control loop builds a REF and a PCMD per tick): the four PCMD fractions are
+# rounded to float32 and read as int32 with one pack of all four and the flag, plain ints stand in for the
+# IntFlag members, a REF without extra bits is a shared instance, and REF, PCMD and CONFIG keep
+# their whole command as a bytes template: ``_fmt % seq`` costs about half an f-string + encode.
+_IF4 = struct.Struct("<i4f")  # flag, then the four fractions as float32
+_I5 = struct.Struct("<5i")  # the same bytes read as the five ints the wire carries
+_PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
+_PCMD_PROGRESSIVE_COMBINED = int(PcmdFlag.PROGRESSIVE | PcmdFlag.COMBINED_YAW)
+
+
+def _at_format(name: str, wire: str) -> bytes:
+    """The whole command as a bytes %-template of its sequence number (``_fmt % seq``)."""
+    return f"AT*{name}=%d{wire.replace('%', '%%')}\r".encode("ascii")
+
+
+# The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
+# filled right after the class (empty while it builds them).
+_REF_SHARED: tuple[Ref, ...] = ()
+
 
 class AtUnknownCommandError(AtDecodeError):
     """A well-formed command whose name this codec does not know (``name`` holds it)."""
@@ -162,7 +181,7 @@ def _fmt_f(x: float) -> str:
 # --- commands ----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Ref:
     """``AT*REF``: take-off (bit 9 held), emergency (bit 8), on the always-set base 0x11540000.
 
@@ -174,17 +193,43 @@ class Ref:
     emergency: bool = False
     base_bits: bool = True
     other_bits: int = 0
+    # The argument text and the command's template, built once (the link re-sends them every 30 ms).
+    _wire: str = field(init=False, repr=False, compare=False)
+    _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "REF"
 
-    def __post_init__(self) -> None:
-        _set(self, "takeoff", bool(self.takeoff))
-        _set(self, "emergency", bool(self.emergency))
-        _set(self, "base_bits", bool(self.base_bits))
-        other = _check_int("other_bits", self.other_bits, 0, UINT32_MAX)
-        if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
-            raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
-        if (other & REF_BASE) == REF_BASE or (self.base_bits and other & REF_BASE):
-            raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
+    # Built in __new__ (the class has no __init__, see the decorator's init=False): a REF without
+    # other_bits is one of eight values, and those eight instances are made once and shared (they
+    # are immutable), so the REF sent every tick costs a table lookup. Others are built as usual,
+    # filling the instance dict directly (a frozen dataclass's own __init__ would go through
+    # object.__setattr__ per field).
+    def __new__(
+        cls, takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
+    ) -> Ref:
+        t = takeoff is True or (takeoff is not False and bool(takeoff))
+        e = emergency is True or (emergency is not False and bool(emergency))
+        b = base_bits is True or (base_bits is not False and bool(base_bits))
+        plain = other_bits == 0 and type(other_bits) is int
+        if plain and cls is Ref and _REF_SHARED:
+            return _REF_SHARED[t + 2 * e + 4 * b]
+        other = 0
+        if not plain:
+            other = _check_int("other_bits", other_bits, 0, UINT32_MAX)
+            if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
+                raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
+            if (other & REF_BASE) == REF_BASE or (b and other & REF_BASE):
+                raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
+        self = object.__new__(cls)
+        d = self.__dict__
+        d["takeoff"], d["emergency"], d["base_bits"], d["other_bits"] = t, e, b, other
+        d["_wire"] = wire = f",{self.value}"
+        d["_fmt"] = _at_format("REF", wire)
+        return self
+
+    def __reduce__(self) -> tuple[type[Ref], tuple[bool, bool, bool, int]]:
+        # copy/pickle would otherwise make the object with cls.__new__(cls), which may return a
+        # shared instance, and then overwrite its state.
+        return (type(self), (self.takeoff, self.emergency, self.base_bits, self.other_bits))
 
     @property
     def value(self) -> int:
@@ -210,7 +255,10 @@ class Ref:
         )
 
     def wire_args(self) -> str:
-        return f",{self.value}"
+        return self._wire
+
+
+_REF_SHARED = tuple(Ref(bool(i & 1), bool(i & 2), bool(i & 4)) for i in range(8))
 
 
 @dataclass(frozen=True)
@@ -225,32 +273,56 @@ class Pcmd:
     pitch: float
     gaz: float
     yaw: float
-    # The argument text, built once: the link re-sends the same PCMD every 30 ms.
-    _wire: str = field(init=False, repr=False, compare=False)
+    # The command's template, built once: the link re-sends the same PCMD every 30 ms.
+    _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "PCMD"
 
-    def __post_init__(self) -> None:
-        _set(self, "flag", _check_int("flag", self.flag))
-        for f in ("roll", "pitch", "gaz", "yaw"):
-            _set(self, f, _check_unit_float(f, getattr(self, f)))
-        floats = ",".join(_fmt_f(v) for v in (self.roll, self.pitch, self.gaz, self.yaw))
-        _set(self, "_wire", f",{self.flag},{floats}")
+    # By hand: the instance dict filled directly, as in Ref.__new__ (why there).
+    def __init__(self, flag: int, roll: float, pitch: float, gaz: float, yaw: float) -> None:
+        d = self.__dict__
+        if (
+            type(flag) is int
+            and type(roll) is float
+            and type(pitch) is float
+            and type(gaz) is float
+            and type(yaw) is float
+            and INT32_MIN <= flag <= INT32_MAX
+            # False for NaN too: those take the checked path below, which raises.
+            and -1.0 <= roll <= 1.0
+            and -1.0 <= pitch <= 1.0
+            and -1.0 <= gaz <= 1.0
+            and -1.0 <= yaw <= 1.0
+        ):
+            packed = _IF4.pack(flag, roll, pitch, gaz, yaw)
+            d["flag"], d["roll"], d["pitch"], d["gaz"], d["yaw"] = _IF4.unpack(packed)
+            d["_fmt"] = b"AT*PCMD=%%d,%d,%d,%d,%d,%d\r" % _I5.unpack(packed)
+            return
+        d["flag"] = _check_int("flag", flag)
+        d["roll"] = _check_unit_float("roll", roll)
+        d["pitch"] = _check_unit_float("pitch", pitch)
+        d["gaz"] = _check_unit_float("gaz", gaz)
+        d["yaw"] = _check_unit_float("yaw", yaw)
+        floats = ",".join(_fmt_f(v) for v in (d["roll"], d["pitch"], d["gaz"], d["yaw"]))
+        d["_fmt"] = _at_format("PCMD", f",{d['flag']},{floats}")
 
     @classmethod
     def hover(cls) -> Pcmd:
         """Flag 0: the drone ignores the values and holds its position."""
-        return cls(0, 0.0, 0.0, 0.0, 0.0)
+        return _PCMD_HOVER if cls is Pcmd else cls(0, 0.0, 0.0, 0.0, 0.0)
 
     @classmethod
     def progressive(
         cls, roll: float, pitch: float, gaz: float, yaw: float, *, combined_yaw: bool = False
     ) -> Pcmd:
         """Flag 1 (progressive), optionally with bit 1 (combined yaw)."""
-        flag = PcmdFlag.PROGRESSIVE | (PcmdFlag.COMBINED_YAW if combined_yaw else 0)
-        return cls(int(flag), roll, pitch, gaz, yaw)
+        return cls(_PCMD_PROGRESSIVE_COMBINED if combined_yaw else _PCMD_PROGRESSIVE, roll, pitch, gaz, yaw)
 
     def wire_args(self) -> str:
-        return self._wire
+        # The template without "AT*PCMD=%d" and "\r" (PCMD text holds no '%').
+        return self._fmt[10:-1].decode("ascii")
+
+
+_PCMD_HOVER = Pcmd(0, 0.0, 0.0, 0.0, 0.0)  # immutable, so one instance serves every hover
 
 
 @dataclass(frozen=True)
@@ -308,11 +380,32 @@ class Config:
 
     key: str
     value: str
+    # The command's template, built once (a CONFIG is re-sent until the drone acknowledges it).
+    _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "CONFIG"
 
-    def __post_init__(self) -> None:
-        _check_string("key", self.key)
-        _check_string("value", self.value)
+    # By hand: the instance dict filled directly, as in Ref.__new__ (why there).
+    def __init__(self, key: str, value: str) -> None:
+        # For ASCII text, isprintable() is exactly " " <= ch <= "~" (what _check_string allows).
+        if not (
+            type(key) is str
+            and type(value) is str
+            and key.isascii()
+            and value.isascii()
+            and key.isprintable()
+            and value.isprintable()
+            and '"' not in key
+            and '"' not in value
+        ):
+            _check_string("key", key)  # raises, naming the argument and the character
+            _check_string("value", value)
+        d = self.__dict__
+        d["key"] = key
+        d["value"] = value
+        if "%" in key or "%" in value:
+            d["_fmt"] = _at_format("CONFIG", self.wire_args())
+        else:
+            d["_fmt"] = f'AT*CONFIG=%d,"{key}","{value}"\r'.encode("ascii")
 
     def wire_args(self) -> str:
         return f',"{self.key}","{self.value}"'
@@ -496,6 +589,14 @@ def encode_command(cmd: AtCommand, seq: int) -> bytes:
     return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
 
 
+def _one(cmd: AtCommand, seq: int) -> bytes:
+    """:func:`encode_command` for a sequence number known to be valid."""
+    try:  # REF, PCMD and CONFIG carry their template
+        return cmd._fmt % seq  # type: ignore[union-attr]
+    except AttributeError:
+        return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
+
+
 @dataclass
 class AtEncoder:
     """Assigns consecutive sequence numbers and packs commands into datagrams of <= 1024 bytes.
@@ -516,6 +617,23 @@ class AtEncoder:
         self.next_seq = self.first_seq
 
     def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
+        seq = self.next_seq
+        # A control tick sends one or two commands: no batching then, one datagram.
+        if type(commands) is list and type(seq) is int:
+            n = len(commands)
+            if (n == 1 or n == 2) and seq + n <= SEQ_MAX + 1:
+                try:  # REF, PCMD and CONFIG carry their template
+                    wire = commands[0]._fmt % seq
+                except AttributeError:
+                    wire = _one(commands[0], seq)
+                if n == 2:
+                    wire += _one(commands[1], seq + 1)
+                if len(wire) <= self.max_datagram_bytes:
+                    self.next_seq = seq + n
+                    return [wire]
+        return self._encode_batch(commands)
+
+    def _encode_batch(self, commands: Iterable[AtCommand]) -> list[bytes]:
         seq = self.next_seq
         wires: list[bytes] = []
         for cmd in commands:

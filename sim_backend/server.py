@@ -393,8 +393,17 @@ class EmulatorServer:
             else:
                 timer = min(timer, until)
         wait = max(0.0, min(max_wait_s, timer - now))
-        for key, events in sel.select(wait):
+        # epoll/poll take whole milliseconds and round a timeout up (a 0.3 ms wait sleeps 1 ms,
+        # making 200 Hz periods 4.5/5.5 ms): wait on the sockets for the whole milliseconds only,
+        # then, if nothing came, sleep off the sub-millisecond rest (nanosleep keeps microseconds).
+        coarse = math.floor(wait * 1000.0 + 1e-6) / 1000.0  # + 1 ns: 5 ms minus float noise is 5 ms
+        ready = sel.select(coarse)
+        for key, events in ready:
             self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
+        if not ready and timer - now <= max_wait_s:  # the deadline set the wait, not the cap
+            rest = timer - self.clock()
+            if 0.0 < rest < 0.001:
+                time.sleep(rest)
         self._flush(self.clock())
 
     def _on_ready(self, sock: socket.socket, what: object, events: int = selectors.EVENT_READ) -> None:
