@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Protocol
 
-from ardrone_proto.constants import AT_PORT, DRONE_DEFAULT_IP, NAVDATA_PORT
+from ardrone_proto.constants import AT_PORT, DRONE_DEFAULT_IP, NAVDATA_PORT, VIDEO_PORT
 from ardrone_proto.link import Channel
 from groundstation.clock import Clock, RealClock, SimClock
 from groundstation.errors import UserError
@@ -69,6 +69,10 @@ class SimOptions:
     # Builds the vehicle model instead of ``model``/``model_file`` (robustness studies use it to fly
     # perturbed plants); must be picklable for process-pool sweeps (a module-level callable).
     model_factory: ModelFactory | None = None
+    video: bool = False  # serve the emulator's camera on a free TCP port (fly --video)
+    # A real room (issue 11): gusts on top of the wind, navdata speed noise (total std).
+    gust_mps: float = 0.0
+    navdata_noise_std_mps: float = 0.0
 
     def emulator_config(self) -> EmulatorConfig:
         return EmulatorConfig(
@@ -100,11 +104,15 @@ class SimOptions:
         )
 
     def build_emulator(self, *, command_port: int = 1510, data_port: int = 1511) -> Emulator:
+        from sim_backend.models.disturbances import DisturbanceFactory
         from sim_backend.motive import FakeMotive
 
+        factory = self.model_factory
+        if self.gust_mps > 0.0 or self.navdata_noise_std_mps > 0.0:
+            factory = DisturbanceFactory(factory, self.gust_mps, self.navdata_noise_std_mps)
         emulator = Emulator(
             self.emulator_config(),
-            model_factory=self.model_factory,
+            model_factory=factory,
             motive=FakeMotive(self.motive_config(command_port=command_port, data_port=data_port)),
         )
         if self.wind_mps != (0.0, 0.0):
@@ -151,6 +159,7 @@ class _SocketBackend:
         self.navdata_port = navdata_port
         self.at_port = at_port
         self.mocap_config = mocap_config
+        self.video_port: int | None = VIDEO_PORT  # TCP live video (None: not served)
         self._nav_sock: socket.socket | None = None
         self._at_sock: socket.socket | None = None
         self._sel: selectors.BaseSelector | None = None
@@ -232,8 +241,16 @@ class DroneBackend(_SocketBackend):
 
     name = "drone"
 
-    def __init__(self, drone_ip: str, mocap_config: MocapConfig) -> None:
-        super().__init__(drone_ip, NAVDATA_PORT, AT_PORT, mocap_config)
+    def __init__(
+        self,
+        drone_ip: str,
+        mocap_config: MocapConfig,
+        *,
+        navdata_port: int = NAVDATA_PORT,
+        at_port: int = AT_PORT,
+    ) -> None:
+        # Other ports than 5554/5556: an emulator started with --port-offset or its own ports.
+        super().__init__(drone_ip, navdata_port, at_port, mocap_config)
 
 
 class SimBackend(_SocketBackend):
@@ -248,6 +265,7 @@ class SimBackend(_SocketBackend):
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._emulator: Emulator | None = None
+        self.video_port = None  # bound by open() when options.video
 
     def open(self) -> None:
         # Port 0 everywhere: the OS picks free ports, so several runs can share the machine.
@@ -260,10 +278,14 @@ class SimBackend(_SocketBackend):
             control_port=0,
             mocap_command_port=0,
             mocap_data_port=0,
+            video_port=0 if self.options.video else None,
         )
         ports = server.open()
+        wait_camera = getattr(server.video_source, "wait_ready", None)
+        if wait_camera is not None:
+            wait_camera(30.0)  # the camera's worker is up before the flight starts, as on a drone
         self._emulator, self._server = emulator, server
-        self.navdata_port, self.at_port = ports.navdata, ports.at
+        self.navdata_port, self.at_port, self.video_port = ports.navdata, ports.at, ports.video
         assert ports.mocap_command is not None and ports.mocap_data is not None
         self.mocap_config = MocapConfig(
             source="natnet",
@@ -368,8 +390,20 @@ class LockstepBackend:
 BackendFactory = Callable[..., Backend]
 
 
-def _drone(*, drone_ip: str = DRONE_DEFAULT_IP, mocap: MocapConfig | None = None, **_: object) -> Backend:
-    return DroneBackend(drone_ip, mocap if mocap is not None else MocapConfig())
+def _drone(
+    *,
+    drone_ip: str = DRONE_DEFAULT_IP,
+    mocap: MocapConfig | None = None,
+    navdata_port: int = NAVDATA_PORT,
+    at_port: int = AT_PORT,
+    **_: object,
+) -> Backend:
+    return DroneBackend(
+        drone_ip,
+        mocap if mocap is not None else MocapConfig(),
+        navdata_port=navdata_port,
+        at_port=at_port,
+    )
 
 
 def _sim(*, sim: SimOptions | None = None, **_: object) -> Backend:
@@ -389,9 +423,13 @@ def create_backend(
     drone_ip: str = DRONE_DEFAULT_IP,
     mocap: MocapConfig | None = None,
     sim: SimOptions | None = None,
+    navdata_port: int = NAVDATA_PORT,
+    at_port: int = AT_PORT,
 ) -> Backend:
-    """The backend called ``name``; a wrong name is a :class:`UserError` listing the valid ones."""
+    """The backend called ``name``; a wrong name is a :class:`UserError` listing the valid ones.
+
+    ``navdata_port``/``at_port``: the drone's UDP ports (``drone`` backend only)."""
     factory = BACKENDS.get(name)
     if factory is None:
         raise UserError(f"unknown backend {name!r}; expected one of: {', '.join(sorted(BACKENDS))}")
-    return factory(drone_ip=drone_ip, mocap=mocap, sim=sim)
+    return factory(drone_ip=drone_ip, mocap=mocap, sim=sim, navdata_port=navdata_port, at_port=at_port)

@@ -18,8 +18,7 @@ paper's own Fig. 6 model (profiles ``*_fig6`` that name it as their ``design_mod
 physical profile on the physical model. Robustness plants are variants of the profile's design model.
 
 Stable (for the robustness study) means: the mission completed, every waypoint was reached, no
-failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (1 m: the last edge of the
-benchmark's ``d_max`` preference row, beyond which a run is "out of all consideration").
+failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (0.5 m, issue 11).
 """
 
 from __future__ import annotations
@@ -27,29 +26,28 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
-import importlib
 import json
 import math
 import os
 import statistics
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from groundstation import executors
 from groundstation.backends import LockstepBackend, ModelName, SimOptions
-from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time
+from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time, plant_limits
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.flightlog import FlightLogWriter, read_flight_log
 from groundstation.metrics import RouteIndexAccumulator, controller_preferences, gpp_detail
 from groundstation.mission import Mission, load_mission, resolve_controller_path
 from groundstation.runner import FlightRunner, RunnerOptions
-from sim_backend.configfile import load_config
+from sim_backend.configfile import ConfigFileError, load_config
 from sim_backend.faults import FaultConfig
 from sim_backend.models.simplified import load_simplified_params
 from sim_backend.models.variants import FastPoles, PlantVariant, sample_sign_combinations
@@ -57,8 +55,9 @@ from sim_backend.shipped import resolve_config, shipped_dir
 
 DEFAULT_MISSION = "cea2012"
 
-D_MAX_BOUND_M = 1.0
-"""``d_max`` above this is unstable (the last edge of the kit's d_max preference row)."""
+D_MAX_BOUND_M = 0.5
+"""``d_max`` above this is unstable (issue 11: the kit's "undesirable" edge; 1 m, its last edge,
+let runs at GPP in the thousands pass)."""
 
 # Sensor noise and link timing of the Table 2 rows (and the base of every robustness case).
 MOCAP_NOISE_STD_M = 0.002
@@ -88,8 +87,8 @@ TARGETS: Mapping[str, Mapping[str, float]] = {
     "simplified": {"d_mean_m": 0.03, "d_max_m": 0.10, "v_mean_mps": 1.5},
     "physical": {"d_mean_m": 0.06, "d_max_m": 0.20, "v_mean_mps": 1.5},
 }
-ROUTE_TIME_TARGET_RATIO = 1.2
-"""Route time within 20 % of the computed lower bound."""
+ROUTE_TIME_TARGET_RATIO = 1.3
+"""Route time within 30 % of the lower bound with the plant's own identified limits (issue 11)."""
 
 FIG6_MODEL = "paper_fig6"
 """The paper's own Fig. 6 model: the plant and design model of the Table 2 reproduction rows."""
@@ -130,6 +129,12 @@ class EpisodeSpec:
     link_jitter_s: float = LINK_JITTER_S
     navdata_loss: float = 0.0
     wind_mps: tuple[float, float] = (0.0, 0.0)
+    # The evaluation set's real-room conditions (groundstation/evaluation.py).
+    at_loss: float = 0.0
+    gust_mps: float = 0.0
+    navdata_noise_std_mps: float = 0.0
+    mocap_latency_s: float = 0.0
+    mocap_rate_hz: float = 100.0
     record_trace: bool = False
     description: str = ""
     # ~4x the bound: a run still flying then is stuck (and lands in the "undesirable" time zone).
@@ -152,7 +157,7 @@ class EpisodeSpec:
         return self.model
 
     def sim_options(self, seed: int, model_file: Path | None = None) -> SimOptions:
-        at = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s)
+        at = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s, loss=self.at_loss)
         nav = FaultConfig(delay_s=self.link_delay_s, jitter_s=self.link_jitter_s, loss=self.navdata_loss)
         return SimOptions(
             model=self.model,
@@ -163,21 +168,32 @@ class EpisodeSpec:
             navdata_faults=nav,
             wind_mps=self.wind_mps,
             model_factory=self.plant,
+            gust_mps=self.gust_mps,
+            navdata_noise_std_mps=self.navdata_noise_std_mps,
+            mocap_latency_s=self.mocap_latency_s,
+            mocap_rate_hz=self.mocap_rate_hz,
         )
+
+    @property
+    def assumed_delay_s(self) -> tuple[float, float]:
+        """(AT, navdata) delays the estimate is propagated over: the link's mean one-way delay."""
+        d = self.link_delay_s + 0.5 * self.link_jitter_s
+        return d, d
 
 
 # --- profiles --------------------------------------------------------------------------------------
 
 
 def resolve_profile(controller: str) -> tuple[ControllerProfile, str]:
-    """The profile and where it came from; an absent ``configs/controllers/<name>.yaml`` falls back
-    to the built-in defaults of :class:`ControllerProfile` (reported as ``"defaults"``)."""
-    path = resolve_controller_path(controller)
-    if path.exists():
-        return load_config(path, ControllerProfile), str(path)
-    if "/" in controller or controller.endswith((".yaml", ".yml")):
+    """The profile and where it came from: a shipped profile's name or a path; an unknown name is an
+    error listing the shipped ones (never a silent fall-back to defaults)."""
+    try:
+        path = resolve_controller_path(controller)
+    except ConfigFileError as exc:
+        raise UserError(f"controller profile {controller!r}: {exc.detail}") from None
+    if not path.exists():
         raise UserError(f"controller profile {controller!r}: no such file")
-    return ControllerProfile(name=controller), "defaults"
+    return load_config(path, ControllerProfile), _rel(path)
 
 
 def repo_path(name: str) -> Path:
@@ -293,7 +309,9 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
                 design_model,
                 backend,
                 log=log,
-                options=RunnerOptions(mission_timeout_s=case.mission_timeout_s),
+                options=RunnerOptions(
+                    mission_timeout_s=case.mission_timeout_s, link_delay_s=case.assumed_delay_s
+                ),
                 on_tick=on_tick if case.record_trace else None,
             )
             # The runner feeds these exactly as its own accumulators (same samples, same order).
@@ -326,6 +344,9 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         "indices": _indices_dict(measured, completed),
         "indices_quirk": _indices_dict(measured.quirk, completed),
         "truth_indices": _indices_dict(truth, completed),
+        "true_checkpoints_entered": report.get("truth", {}).get("checkpoints_entered"),
+        "start_hover_max_m": report.get("truth", {}).get("start_hover_max_m"),
+        "hover_timeouts": getattr(getattr(runner.controller, "fsm", None), "hover_timeouts", 0),
         "link": report["link"],
         "mocap": report["mocap"],
         "control_ticks": report["control_ticks"],
@@ -545,29 +566,21 @@ def _run_job(job: Job) -> dict[str, Any]:
 
 
 def run_local(
-    jobs: Sequence[Job], workers: int, during: Callable[[], None] | None = None
+    jobs: Sequence[Job], workers: int, during: Callable[[], None] | None = None, progress: bool = False
 ) -> list[dict[str, Any]]:
     """Run the jobs on a process pool (in this process when ``workers`` is 1), in job order.
 
     ``during`` runs in this process while the workers fly (the route bound: otherwise idle time).
+    The workers die with this process (:mod:`groundstation.executors`).
     """
     if workers < 1:
         raise UserError(f"--workers: got {workers}, expected at least 1")
-    if workers == 1 or len(jobs) <= 1:
-        results = [_run_job(job) for job in jobs]
-        if during is not None:
-            during()
-        return results
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        futures = [pool.submit(_run_job, job) for job in jobs]
-        if during is not None:
-            during()
-        return [f.result() for f in futures]
+    return executors.run_pool(_run_job, jobs, workers, during=during, progress=progress, desc="flights")
 
 
 def dask_available() -> bool:
     try:
-        importlib.import_module("dask.distributed")
+        executors.dask_module()
     except ImportError:
         return False
     return True
@@ -578,45 +591,55 @@ def run_dask(
     workers: int,
     scheduler: str | None = None,
     during: Callable[[], None] | None = None,
+    progress: bool = False,
 ) -> list[dict[str, Any]]:
-    """The same sweep on Dask: a LocalCluster of ``workers`` processes, or a given scheduler."""
-    try:
-        # Imported as an untyped module: dask is an optional extra (strict mypy with or without it).
-        distributed: Any = importlib.import_module("dask.distributed")
-    except ImportError:
-        raise UserError("--executor dask needs the optional extra: pip install .[dask]") from None
-    cluster: Any = None
-    if scheduler:
-        client: Any = distributed.Client(scheduler)
-    else:
-        cluster = distributed.LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        client = distributed.Client(cluster)
-    try:
-        futures = client.map(run_episode, [j[0] for j in jobs], [j[1] for j in jobs], pure=False)
-        if during is not None:
-            during()
-        results: list[dict[str, Any]] = client.gather(futures)
-        return results
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    """The same sweep on Dask: a LocalCluster of ``workers`` processes on loopback, or a given scheduler."""
+    if not dask_available():
+        raise UserError("--executor dask needs the optional extra: pip install .[dask]")
+    return executors.run_dask(
+        _run_job, jobs, workers, scheduler=scheduler, during=during, progress=progress, desc="flights"
+    )
 
 
 # --- the physical limit -----------------------------------------------------------------------------------
 
 
-def route_bound(mission: Mission, steps: int = 120) -> RouteBound:
-    """Minimum route time of ``mission`` under its kinematic limits (free final speed)."""
+def route_bound(mission: Mission, steps: int = 120, progress: bool = False) -> RouteBound:
+    """Minimum route time of ``mission`` under its kinematic limits (free final speed).
+
+    ``progress``: a tqdm bar on stderr over the search's refinement rounds (it takes seconds to
+    minutes on a loaded machine)."""
     lim = mission.limits
+    rounds = 6
+    with executors.progress_bar(rounds + 1, progress, "route-time bound", unit="round") as tick:
+        return minimum_route_time(
+            list(mission.checkpoints),
+            radius_m=mission.checkpoint_radius_m,
+            x_limits=AxisLimits(lim.vx_max_mps, lim.ax_max_mps2),
+            y_limits=AxisLimits(lim.vy_max_mps, lim.ay_max_mps2),
+            steps=steps,
+            search_rounds=rounds,
+            on_round=lambda _i: tick(),
+        )
+
+
+def _mission_design(mission: Mission) -> Any:
+    return load_simplified_params(mission.design_model_path())
+
+
+def plant_route_bound(mission: Mission, steps: int = 120) -> RouteBound:
+    """The bound with the mission's design model's own limits (:func:`plant_limits`)."""
+    x, y = plant_limits(_mission_design(mission))
     return minimum_route_time(
-        list(mission.checkpoints),
-        radius_m=mission.checkpoint_radius_m,
-        x_limits=AxisLimits(lim.vx_max_mps, lim.ax_max_mps2),
-        y_limits=AxisLimits(lim.vy_max_mps, lim.ay_max_mps2),
-        steps=steps,
+        list(mission.checkpoints), radius_m=mission.checkpoint_radius_m, x_limits=x, y_limits=y, steps=steps
+    )
+
+
+def _fmt_limits(limits: Sequence[Mapping[str, float]]) -> str:
+    x, y = limits
+    return (
+        f"|vx| <= {x['v_max_mps']:.2f}, |vy| <= {y['v_max_mps']:.2f} m/s, |ax| <= {x['a_max_mps2']:.2f}, "
+        f"|ay| <= {y['a_max_mps2']:.2f} m/s²"
     )
 
 
@@ -720,6 +743,7 @@ class BenchmarkConfig:
     bound_steps: int = 120
     plots: bool = True
     extra: Mapping[str, Any] = field(default_factory=dict)
+    progress_bars: bool = False  # tqdm bars on stderr (the CLI: when stderr is a terminal)
 
 
 def _group(results: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -757,13 +781,16 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
 
     def compute_bound() -> None:
         say("computing the route-time lower bound while the flights run")
-        bounds.append(route_bound(mission, config.bound_steps))
+        bounds.append(route_bound(mission, config.bound_steps, progress=config.progress_bars))
+        bounds.append(plant_route_bound(mission, config.bound_steps))
 
     if config.executor == "dask":
-        results = run_dask(jobs, config.workers, config.scheduler, during=compute_bound)
+        results = run_dask(
+            jobs, config.workers, config.scheduler, during=compute_bound, progress=config.progress_bars
+        )
     else:
-        results = run_local(jobs, config.workers, during=compute_bound)
-    bound = bounds[0]
+        results = run_local(jobs, config.workers, during=compute_bound, progress=config.progress_bars)
+    bound, bound_plant = bounds[0], bounds[1]
 
     by_case = _group(results)
     table_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in table]
@@ -771,6 +798,9 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
     for row in table_rows:
         t = row.get("route_time_s")
         row["route_time_ratio"] = (
+            {k: t[k] / bound_plant.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
+        )
+        row["route_time_ratio_planner_limits"] = (
             {k: t[k] / bound.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
         )
         paper = PAPER_TABLE2.get(str(row.get("paper_row") or row["case"]))
@@ -805,6 +835,13 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
             "visit_times_s": list(bound.visit_times_s),
             "steps": bound.steps,
             "limits": dataclasses.asdict(mission.limits),
+        },
+        # The same bound with the plant's own limits (the design model's top speed and its peak
+        # acceleration from rest): T / T_min is stated against this one.
+        "bound_plant": {
+            "time_s": bound_plant.time_s,
+            "v_mean_mps": bound_plant.v_mean_mps,
+            "limits": [dataclasses.asdict(a) for a in plant_limits(_mission_design(mission))],
         },
         "paper": {
             "table2": {k: list(v) for k, v in PAPER_TABLE2.items()},
@@ -841,7 +878,11 @@ def format_report_markdown(summary: Mapping[str, Any]) -> str:
         "",
         "## Table 2",
         "",
-        format_table2_markdown(summary["table2"], bound["time_s"]),
+        f"With the plant's own limits ({_fmt_limits(summary['bound_plant']['limits'])}): "
+        f"{summary['bound_plant']['time_s']:.1f} s; T / T_min below is against this bound, the "
+        "route-time target is 1.3 x it.",
+        "",
+        format_table2_markdown(summary["table2"], summary["bound_plant"]["time_s"]),
         "## Robustness (paper 4.2 and a real drone's link)",
         "",
         f"Stable = completed, every waypoint, no failsafe, d_max <= {cfg['d_max_bound_m']:g} m. "

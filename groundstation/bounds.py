@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,8 +103,11 @@ def minimum_route_time(
     stop_at_end: bool = False,
     steps: int = 120,
     search_rounds: int = 6,
+    on_round: Callable[[int], None] | None = None,
 ) -> RouteBound:
-    """Lower bound on the time to fly ``route`` (first point = start, at rest)."""
+    """Lower bound on the time to fly ``route`` (first point = start, at rest).
+
+    ``on_round(i)`` is called after the initial split (i = 0) and after each search round (progress)."""
     if len(route) < 2:
         raise ValueError("a route needs at least two points")
     if steps < 2 * (len(route) - 1):
@@ -146,6 +149,8 @@ def minimum_route_time(
     ]
     visits[-1] = steps
     best_dt = min_dt(visits, dt_hi_default)
+    if on_round is not None:
+        on_round(0)
     for round_index in range(search_rounds):
         shift = max(1, steps // (10 * (round_index + 1)))
         improved = True
@@ -161,9 +166,38 @@ def minimum_route_time(
                     dt = min_dt(candidate, best_dt)
                     if dt < best_dt - 1e-9:
                         best_dt, visits, improved = dt, candidate, True
+        if on_round is not None:
+            on_round(round_index + 1)
     return RouteBound(
         time_s=best_dt * steps,
         path_length_m=total,
         visit_times_s=tuple(v * best_dt for v in visits),
         steps=steps,
     )
+
+
+def plant_limits(params: object, duration_s: float = 6.0, dt: float = 0.005) -> tuple[AxisLimits, AxisLimits]:
+    """The plant's own (x, y) limits from its identified simplified model: top speed = the largest
+    steady speed of its map, top acceleration = the peak of dv/dt after the strongest command step
+    from rest (the rate the plant reaches, not the planner's assumption).
+
+    ``params`` is a :class:`sim_backend.models.simplified.SimplifiedParams`.
+    """
+    from sim_backend.models.simplified import SimplifiedParams, simulate_open_loop
+
+    if not isinstance(params, SimplifiedParams):
+        raise TypeError("params: expected SimplifiedParams")
+    t = np.arange(0.0, duration_s, dt)
+    out: list[AxisLimits] = []
+    for axis_name in ("x", "y"):
+        axis = getattr(params, axis_name)
+        speeds = np.abs(np.asarray(axis.map_speed_mps, dtype=float))
+        k = int(np.argmax(speeds))
+        u = np.full_like(t, float(axis.map_command[k]))
+        zero = np.zeros_like(t)
+        pitch, roll = (u, zero) if axis_name == "x" else (zero, u)
+        vx, vy, _, _ = simulate_open_loop(params, t, pitch, roll)
+        v = np.abs(vx if axis_name == "x" else vy)
+        a = float(np.max(np.abs(np.diff(v)) / dt))
+        out.append(AxisLimits(float(speeds[k] * axis.K), a))
+    return out[0], out[1]

@@ -25,7 +25,8 @@ from __future__ import annotations
 import json
 import math
 import socket
-from collections.abc import Mapping
+import sys
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -86,7 +87,7 @@ def _is_ipv4(text: str) -> bool:
 class MocapConfig:
     """Where motion capture comes from and how to read it. Staleness thresholds live in safety."""
 
-    source: Literal["natnet", "json_udp", "none"] = "natnet"
+    source: Literal["natnet", "json_udp", "motioncapture", "qtm", "none"] = "natnet"
     server_ip: str = "127.0.0.1"  # datagrams from any other host are ignored ("0.0.0.0": any)
     local_ip: str = "127.0.0.1"  # interface to bind / join multicast on
     command_port: int = DEFAULT_COMMAND_PORT
@@ -100,6 +101,10 @@ class MocapConfig:
     natnet_version: str | None = None  # None: learn it from SERVERINFO (frames before are ignored)
     keepalive_period_s: float = 1.0
     retry_period_s: float = 1.0  # resend CONNECT / REQUEST_MODELDEF until answered
+    # source motioncapture / qtm (groundstation.mocap_sources): the libmotioncapture system and the
+    # server's host name or address (None: server_ip); command_port is its command/base port.
+    system: Literal["vicon", "qualisys", "vrpn", "optitrack"] | None = None
+    host: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("server_ip", "local_ip", "multicast_group"):
@@ -121,6 +126,10 @@ class MocapConfig:
                 raise ValueError(f"natnet_version: {exc}") from None
             if version.major < 3:
                 raise ValueError(f"natnet_version: 3.0 or later is supported, got {self.natnet_version}")
+        if self.source == "motioncapture" and self.system is None:
+            raise ValueError("system: source motioncapture needs one of vicon, qualisys, vrpn, optitrack")
+        if self.source in ("motioncapture", "qtm") and not self.rigid_body_name:
+            raise ValueError(f"rigid_body_name: source {self.source} finds bodies by name; give one")
         for name in ("keepalive_period_s", "retry_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -230,6 +239,12 @@ class NatNetReceiver:
             self.counters.ignored += 1
             return None
         self.last_frame_number = frame.frame_number
+        if body.tracking_valid and not plausible_sample(
+            (body.x, body.y, body.z), (body.qx, body.qy, body.qz, body.qw), self.config.units
+        ):
+            # A "valid" NaN or absurd coordinate is bad input, not a measurement (issue 18).
+            self.counters.bad += 1
+            return None
         if not body.tracking_valid:
             self.counters.invalid += 1
         self.counters.poses += 1
@@ -241,6 +256,22 @@ class NatNetReceiver:
             body.tracking_valid,
             frame.timestamp_s,
         )
+
+
+# No motion-capture volume is 10 km across: a coordinate past this is a corrupt or hostile frame.
+MAX_COORDINATE_M = 10_000.0
+
+
+def plausible_sample(position: Sequence[float], quaternion: Sequence[float], units: str) -> bool:
+    """A streamed pose the estimator may see: finite, within ``MAX_COORDINATE_M`` of the origin,
+    and a quaternion of about unit norm (Motive streams unit quaternions)."""
+    scale = 1e-3 if units == "mm" else 1.0
+    if not all(math.isfinite(v) and abs(v * scale) <= MAX_COORDINATE_M for v in position):
+        return False
+    if not all(math.isfinite(v) for v in quaternion):
+        return False
+    norm2 = sum(v * v for v in quaternion)
+    return 0.25 <= norm2 <= 4.0
 
 
 def _floats(value: object, n: int) -> tuple[float, ...] | None:
@@ -305,7 +336,7 @@ class JsonUdpReceiver:
             return None
         p = _floats(body.get("p"), 3)
         q = _floats(body.get("q"), 4)
-        if valid and (p is None or q is None):
+        if valid and (p is None or q is None or not plausible_sample(p, q, self.config.units)):
             self.counters.bad += 1
             return None
         if not valid:
@@ -326,6 +357,18 @@ class MocapClient(Protocol):
 
 
 _MAX_DATAGRAMS_PER_POLL = 512
+
+
+def _multicast_bind_address(group: str) -> str:
+    """Where the multicast data socket binds: the group itself where the platform allows it, so
+    that only the group's datagrams reach it (never unicast to the port from any host, issue 18).
+
+    Linux and the BSDs (macOS) accept a bind to a multicast address and filter on it; binding the
+    interface IP instead would drop the multicast on Linux. Windows refuses a bind to a multicast
+    address (WSAEADDRNOTAVAIL), so there the port is bound on every address and the receiver's
+    source check (``server_ip``) is what keeps foreign datagrams out.
+    """
+    return "" if sys.platform == "win32" else group
 
 
 def _drain(sock: socket.socket) -> list[tuple[bytes, Address]]:
@@ -375,8 +418,7 @@ class NatNetClient:
                 data.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # several clients share it
                 data.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
                 data.setblocking(False)
-                # Bind to the port on any address, not the interface IP (Linux drops multicast there).
-                data.bind(("", self.config.data_port))
+                data.bind((_multicast_bind_address(self.config.multicast_group), self.config.data_port))
                 membership = socket.inet_aton(self.config.multicast_group) + socket.inet_aton(
                     self.config.local_ip
                 )
@@ -506,4 +548,10 @@ def open_mocap(config: MocapConfig) -> MocapClient | None:
         return NatNetClient(config)
     if config.source == "json_udp":
         return JsonUdpClient(config)
+    if config.source in ("motioncapture", "qtm"):
+        from groundstation import mocap_sources  # imports this module: resolved at call time
+
+        if config.source == "qtm":
+            return mocap_sources.QtmSource(config)
+        return mocap_sources.MotionCaptureSource(config)
     return None

@@ -28,7 +28,7 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Literal, Protocol, TextIO
+from typing import TYPE_CHECKING, Any, Literal, Protocol, TextIO
 
 from ardrone_proto.at import Pcmd
 from ardrone_proto.constants import ArdroneState, CtrlState
@@ -46,13 +46,28 @@ from ardrone_proto.navdata import Navdata
 from groundstation.backends import Backend
 from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
 from groundstation.control.fsm import FsmState
+from groundstation.crashonly import GuardedSink, minimal_report, recover
 from groundstation.estimation import Estimator, StateEstimate
+from groundstation.flightlog import (
+    estimate_record,
+    link_record,
+    navdata_record,
+    pose_record,
+    references_record,
+    truth_record,
+)
 from groundstation.metrics import RouteIndexAccumulator
 from groundstation.mission import Mission
 from groundstation.mocap import Pose
 from groundstation.observers import RecordSink
 from groundstation.safety import Action, Decision, Health, Supervisor
 from sim_backend.models.simplified import SimplifiedParams
+
+if TYPE_CHECKING:
+    from groundstation.operator import OperatorControl
+
+# Failsafe entries that record an outcome, not a command sent to the drone.
+_NOTHING_SENT = ("LINK_LOST_END", "LANDING_UNCONFIRMED", "CRASH")
 
 
 class Phase(enum.Enum):
@@ -70,11 +85,17 @@ class RunnerOptions:
     preflight_timeout_s: float = 10.0
     takeoff_timeout_s: float = 15.0
     landing_timeout_s: float = 20.0
-    mission_timeout_s: float = 240.0
+    mission_timeout_s: float | None = None  # None: the mission's (Mission.mission_timeout_s)
+    # With navdata lost this long and the landing not confirmed, the flight ends (exit 1): the
+    # drone is on its own watchdog and nothing sent reaches it (docs/safety.md).
+    link_lost_end_s: float = 30.0
     altitude_kp_per_s: float = 1.2  # climb-rate command per metre of altitude error
     progress_period_s: float = 1.0
     navdata_mode: Literal["demo", "full"] = "demo"  # 15 Hz demo, or 200 Hz full (options below)
     navdata_options: int | None = None  # None: the link's default mask for the mode
+    # One-way link delays (AT, navdata) the estimate is propagated over (issue 11): configured, or
+    # what the link is known to have (the sim's fault settings).
+    link_delay_s: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclasses.dataclass
@@ -130,12 +151,14 @@ class FlightRunner:
         on_tick: Callable[[FlightRunner, float], None] | None = None,
         controller: MissionController | None = None,
         targets: Sequence[tuple[float, float]] | None = None,
+        control: OperatorControl | None = None,
     ) -> None:
         self.mission = mission
         self.profile = profile
         self.design_model = design_model
         self.backend = backend
-        self.log = log
+        # Crash-only (groundstation/crashonly.py): a failing sink is named as such in the report.
+        self.log: RecordSink | None = GuardedSink(log) if log is not None else None
         self.options = options if options is not None else RunnerOptions()
         self.progress = progress
         self.operator = operator if operator is not None else OperatorInput()
@@ -156,6 +179,9 @@ class FlightRunner:
         self.mission_start_s: float | None = None
         self.mission_end_s: float | None = None
         self.failsafe: dict[str, Any] | None = None
+        self.failsafe_actions: list[dict[str, Any]] = []  # every failsafe action, in order
+        self.crash: dict[str, Any] | None = None  # set when a stage of the tick raised
+        self._stage = "start"  # the stage of the tick running now, named if it raises
         self.events: list[dict[str, Any]] = []
         self.stats = _Stats()
         self._pose: Pose | None = None
@@ -167,9 +193,20 @@ class FlightRunner:
         self._fsm_state: FsmState | None = None
         self._next_progress = 0.0
         self._operator_seen = 0
-        self._emergency_sent = False
+        self.emergency_sent = False
         self._config_failures: list[str] = []
         self._logged_pcmd: Pcmd | None = None
+        self.control = control  # console / API requests, drained by the tick
+        self._next_operator_status = 0.0
+        self._navdata_raw: bytes | None = None
+        self._mocap_clock_offset: float | None = None  # min(receive - frame time): the fastest delivery
+        # Per checkpoint: did the true path enter its circle (watched from its approach until the
+        # next one is counted, as the measured count may come a sample before the truth's entry).
+        self._true_entered = [False] * len(self.targets)
+        # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
+        # the start point; ours first has to get back there from wherever take-off put it).
+        self.route_start_s: float | None = None
+        self.start_hover_max_m = 0.0
 
     # --- set-up ---------------------------------------------------------------------------------
 
@@ -216,29 +253,51 @@ class FlightRunner:
         period = self.profile.control_period_s
         next_control = now
         while self.phase is not Phase.DONE:
-            deadline = min(link.get_timer(), next_control)
-            received = backend.wait(deadline)
-            now = clock.now()
-            for data, source in received.navdata:
-                self._on_events(link.receive_navdata(data, source, now), now)
-            for pose in received.poses:
-                self._on_pose(pose, now)
-            if now >= link.get_timer():
-                self._on_events(link.handle_timer(now), now)
-            if now >= next_control:
-                self._control_tick(now)
-                next_control += period
-                if next_control <= now:  # fell behind (a slow machine): no burst of ticks
-                    next_control = now + period
-            for channel, data in link.datagrams_to_send(now):
-                backend.send(channel, data, now)
-                if channel == "at":
-                    self.stats.at_datagrams += 1
-                    if self.log is not None:
-                        self.log.log("/commands", now, {"raw": data.decode("ascii", "replace")})
-            if self.on_tick is not None:
-                self.on_tick(self, now)
-        return self.report(clock.now())
+            try:
+                next_control = self._tick(now, next_control, period)
+                now = clock.now()
+            except Exception as exc:  # crash-only: any defect lands the drone and is reported
+                recover(self, clock.now(), exc, self._stage)
+                break
+        try:
+            return self.report(clock.now())
+        except Exception as exc:  # the report itself must not be what is lost
+            return minimal_report(self, clock.now(), exc)
+
+    def _tick(self, now: float, next_control: float, period: float) -> float:
+        backend, link = self.backend, self.link
+        assert link is not None
+        self._stage = "backend"
+        received = backend.wait(min(link.get_timer(), next_control))
+        now = backend.clock.now()
+        for data, source in received.navdata:
+            self._stage = "link"
+            self._navdata_raw = data  # logged with the decoded packet: replay feeds it back
+            self._on_events(link.receive_navdata(data, source, now), now)
+        self._stage = "mocap"
+        for pose in received.poses:
+            self._on_pose(pose, now)
+        if now >= link.get_timer():
+            self._stage = "link"
+            self._on_events(link.handle_timer(now), now)
+        if now >= next_control:
+            self._stage = "control tick"
+            self._control_tick(now)
+            next_control += period
+            if next_control <= now:  # fell behind (a slow machine): no burst of ticks
+                next_control = now + period
+        self._stage = "link"
+        for channel, data in link.datagrams_to_send(now):
+            self._stage = "backend"
+            backend.send(channel, data, now)
+            if channel == "at":
+                self.stats.at_datagrams += 1
+                if self.log is not None:
+                    self.log.log("/commands", now, {"raw": data.decode("ascii", "replace")})
+        if self.on_tick is not None:
+            self._stage = "operator input"
+            self.on_tick(self, now)
+        return next_control
 
     # --- inputs ---------------------------------------------------------------------------------
 
@@ -258,24 +317,7 @@ class FlightRunner:
         if navdata.demo is not None:
             self._velocity_fresh = True
         if self.log is not None:
-            demo = navdata.demo
-            self.log.log(
-                "/navdata",
-                now,
-                {
-                    "sequence": navdata.sequence,
-                    "state": int(navdata.state),
-                    "flight_state": demo.flight_state if demo else None,
-                    "battery_percent": demo.battery_percent if demo else None,
-                    "theta_rad": demo.theta_rad if demo else None,
-                    "phi_rad": demo.phi_rad if demo else None,
-                    "psi_rad": demo.psi_rad if demo else None,
-                    "altitude_m": demo.altitude_m if demo else None,
-                    "vx_mps": demo.vx_mps if demo else None,
-                    "vy_mps": demo.vy_mps if demo else None,
-                    "vz_mps": demo.vz_mps if demo else None,
-                },
-            )
+            self.log.log("/navdata", now, navdata_record(now, navdata, self._navdata_raw))
 
     def _on_pose(self, pose: Pose, now: float) -> None:
         self.stats.mocap_poses += 1
@@ -284,19 +326,29 @@ class FlightRunner:
         self._pose = pose
         self._pose_fresh = True
         if self.log is not None:
-            self.log.log("/mocap", now, dataclasses.asdict(pose))
-        if self.phase is Phase.MISSION and pose.valid:
+            self.log.log("/mocap", now, pose_record(now, pose))
+        if self.phase is Phase.MISSION and pose.valid and math.isfinite(pose.x_m) and math.isfinite(pose.y_m):
             self._competition_sample(now, pose.x_m, pose.y_m)
 
     def _competition_sample(self, now: float, x: float, y: float) -> None:
         """The benchmark's bookkeeping on the measured position (the organisers' mocap)."""
+        if self.route_start_s is None:
+            truth = self.backend.truth()
+            if truth is not None:  # how far take-off put it (reported, not scored)
+                off = math.dist((truth.x_m, truth.y_m), self.mission.start)
+                self.start_hover_max_m = max(self.start_hover_max_m, off)
+            return
         if self.target_index >= len(self.targets):
             return
         self.indices.add(now, x, y, self.target_index)
         truth = self.backend.truth()
+        radius = self.mission.checkpoint_radius_m
         if truth is not None:
             self.truth_indices.add(now, truth.x_m, truth.y_m, self.target_index)
-        if math.dist((x, y), self.targets[self.target_index]) <= self.mission.checkpoint_radius_m:
+            for k in (self.target_index - 1, self.target_index):
+                if k >= 0 and math.dist((truth.x_m, truth.y_m), self.targets[k]) <= radius:
+                    self._true_entered[k] = True
+        if math.dist((x, y), self.targets[self.target_index]) <= radius:
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
             if self.target_index == len(self.targets):
@@ -320,7 +372,7 @@ class FlightRunner:
             mocap_pose=self._pose,
             position_m=position,
             operator_requests=self.operator.requests,
-            operator_cut=False,
+            operator_cut=self.control is not None and self.control.cut_requested,
         )
 
     def _altitude(self) -> float:
@@ -347,6 +399,15 @@ class FlightRunner:
         link = self.link
         assert link is not None
         self.stats.control_ticks += 1
+        if self.log is not None:
+            # The tick's time (replay ticks at it) and the emulated drone's truth (3D views).
+            self.log.log("/tick", now, {"t_s": now, "phase": self.phase.value})
+            truth = self.backend.truth()
+            if truth is not None:
+                self.log.log("/truth", now, truth_record(truth))
+        if self.control is not None:
+            self._stage = "operator"
+            self._drain_operator_requests(now)
         navdata = link.navdata
         flying = navdata is not None and navdata.has(ArdroneState.FLY)
         elapsed = now - self.phase_since
@@ -368,8 +429,11 @@ class FlightRunner:
             if self.operator.requests:
                 self._abort(now, "operator", "operator stop before take-off")
                 return
+            self._stage = "supervisor"
             allowed, reason = self.supervisor.takeoff_allowed(now, health)
-            if allowed:
+            if self.control is not None and self.control.holds_on_ground():
+                self.phase_since = now  # a manual flight waits for the operator's take-off
+            elif allowed:
                 link.ftrim()
                 link.takeoff()
                 self._set_phase(Phase.TAKEOFF, now, "take-off gate passed")
@@ -380,7 +444,10 @@ class FlightRunner:
 
         if self.phase is Phase.DONE:
             return
+        if self._link_lost_too_long(now):
+            return
 
+        self._stage = "supervisor"
         decision = self.supervisor.update(now, health)
         # Every fresh valid pose goes to the filter, even one the supervisor found implausible: the
         # filter's own innovation gate rejects outliers and re-acquires after a run of rejections.
@@ -388,6 +455,7 @@ class FlightRunner:
         # jump gate compares poses with that very estimate, so it would never clear).
         self._update_estimate(now)
         self._apply_decision(now, decision)
+        self._answer_operator(now, decision)
 
         if self.phase is Phase.TAKEOFF:
             self._set_pcmd(now, Pcmd.hover())
@@ -411,8 +479,51 @@ class FlightRunner:
                 self._set_phase(Phase.DONE, now, "navdata shows landed")
             elif elapsed > opts.landing_timeout_s:
                 self._event(now, "landing", "timeout", "navdata did not confirm the landing")
+                last = link.last_navdata_time
+                if last is None or now - last > self.mission.safety.navdata_lost_s:
+                    why = f"landing not confirmed, navdata lost for {now - (last or now):.1f} s"
+                    self.record_failsafe(now, "LANDING_UNCONFIRMED", [why])
                 self._set_phase(Phase.DONE, now, "landing not confirmed")
         self._progress(now)
+
+    def _answer_operator(self, now: float, decision: Decision) -> None:
+        """Say, once per press, what the press actually did on the wire (issue 18: "landing now"
+        was printed while nothing could reach the drone)."""
+        requests = self.operator.requests
+        if requests <= self._operator_seen:
+            return
+        self._operator_seen = requests
+        asked = "LAND" if requests == 1 else "EMERGENCY_STOP"
+        link = self.link
+        last = link.last_navdata_time if link is not None else None
+        lost = last is None or now - last > self.mission.safety.navdata_lost_s
+        if decision.action.name == asked and not lost:
+            detail = f"{asked} sent"
+        elif decision.action.name == asked:
+            detail = f"{asked} sent, but the link is lost: the drone may not receive it"
+        else:
+            detail = (
+                f"{asked} not sent: the link is lost, holding (hover) until navdata returns"
+                if lost
+                else f"{asked} not sent: {decision.action.name} in force"
+            )
+        self._event(now, "operator", f"request {requests}", detail)
+
+    def _link_lost_too_long(self, now: float) -> bool:
+        """End the flight once navdata has been lost ``link_lost_end_s`` with the landing
+        unconfirmed: what is sent no longer reaches the drone, which is on its own watchdog."""
+        link = self.link
+        last = link.last_navdata_time if link is not None else None
+        if last is None or now - last <= self.options.link_lost_end_s:
+            return False
+        why = (
+            f"navdata lost for {now - last:.1f} s (> {self.options.link_lost_end_s:g} s), landing not "
+            "confirmed: the drone is on its own watchdog (hover, then land on a low battery)"
+        )
+        self.record_failsafe(now, "LINK_LOST_END", [why])
+        self._event(now, "safety", "LINK_LOST_END", why)
+        self._set_phase(Phase.DONE, now, "link lost, landing unconfirmed")
+        return True
 
     def _update_estimate(self, now: float) -> None:
         estimator = self.estimator
@@ -427,16 +538,26 @@ class FlightRunner:
             demo = link.navdata.demo
             velocity = (demo.vx_mps, -demo.vy_mps)  # SDK vy is to the right
         self._pose_fresh = self._velocity_fresh = False
+        mocap_age = self._mocap_age(pose, now) if mocap_xy is not None and pose is not None else 0.0
         out = self._last_output
         pitch, roll = (
             (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
         )
-        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw())
+        self._stage = "estimator"
+        self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
-            record = dataclasses.asdict(est)
-            record["filter"] = dataclasses.asdict(estimator.output)
-            self.log.log("/estimate", now, record)
+            self.log.log("/estimate", now, estimate_record(est, estimator))
+
+    def _mocap_age(self, pose: Pose, now: float) -> float:
+        """How old the pose's frame is, from its own timestamp: the sender's clock is offset by
+        the fastest delivery seen (so the age is the latency beyond the fastest one)."""
+        if pose.source_time_s is None:
+            return max(0.0, now - pose.t_rx)
+        offset = pose.t_rx - pose.source_time_s
+        if self._mocap_clock_offset is None or offset < self._mocap_clock_offset:
+            self._mocap_clock_offset = offset
+        return max(0.0, now - (pose.source_time_s + self._mocap_clock_offset))
 
     def _start_mission(self, now: float) -> None:
         x0, y0 = self.mission.start
@@ -446,9 +567,12 @@ class FlightRunner:
         self.estimator = Estimator(
             self.design_model, self.profile.estimator, self.profile.control_period_s, x0, y0
         )
+        self.estimator.set_delays(*self.options.link_delay_s)
         self.controller = self._controller_override or TrajectoryController(
             self.mission, self.profile, self.design_model
         )
+        if isinstance(self.controller, TrajectoryController):
+            self.controller.link_delay_s = sum(self.options.link_delay_s)
         self.controller.reset(now)
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")
@@ -462,11 +586,24 @@ class FlightRunner:
             link.land()
             self._set_phase(Phase.LANDING, now, "mission complete")
             return
-        if now - (self.mission_start_s or now) > self.options.mission_timeout_s:
+        timeout = self.options.mission_timeout_s
+        if timeout is None:
+            timeout = self.mission.mission_timeout_s
+        if now - (self.mission_start_s or now) > timeout:
             self._abort(now, "mission", "mission timeout", land=True)
             return
-        out = controller.step(now, est, self._yaw())
+        if self.control is not None and self.control.overrides_mission:
+            self._stage = "operator"
+            self._fly_operator(now, decision)
+            return
+        self._stage = "controller"
+        # The command acts after the AT delay: control the state predicted to then.
+        ahead = self.estimator.ahead(self._yaw()) if self.estimator is not None else est
+        out = controller.step(now, ahead, self._yaw())
         self._last_output = out
+        if self.route_start_s is None and (out.fsm_state is not FsmState.HOVER or not self.targets):
+            self.route_start_s = now
+            self._event(now, "mission", "route_start", "left the start hover")
         if not self.targets and controller.done:
             self.mission_end_s = now
             self._event(now, "mission", "complete", "the controller finished its schedule")
@@ -481,7 +618,7 @@ class FlightRunner:
                 )
             self._fsm_state = out.fsm_state
         if self.log is not None:
-            self.log.log("/references", now, dataclasses.asdict(out))
+            self.log.log("/references", now, references_record(out))
         if decision.action is Action.CONTINUE and out.hover:
             self._set_pcmd(now, Pcmd.hover())
         elif decision.action is Action.CONTINUE:
@@ -490,6 +627,60 @@ class FlightRunner:
         else:
             self.stats.hold_ticks += 1
             self._set_pcmd(now, Pcmd.hover())
+
+    def _drain_operator_requests(self, now: float) -> None:
+        """Apply the operator's queued requests (console, API) here in the tick; log each as an event,
+        and publish the operator's state on ``/operator`` at 25 Hz."""
+        control = self.control
+        assert control is not None
+        for request in control.drain():
+            accepted, detail = control.apply(request, now, self.phase.value)
+            if accepted and detail == "teleop":
+                continue  # a stick refresh is not an event; the commands it gives are logged
+            kind = request.action if accepted else f"{request.action} refused"
+            self._event(now, "operator", kind, f"{detail} (by {request.client}, {request.source})")
+            if accepted and request.action == "land" and self.operator.requests == 0:
+                self.operator.press()  # the supervisor lands, as for the stop key
+        if self.log is not None and now >= self._next_operator_status:
+            self._next_operator_status = now + 0.04
+            status = control.status(now)
+            truth = self.backend.truth()
+            status.update(
+                phase=self.phase.value,
+                fsm_state=self._fsm_state.value if self._fsm_state is not None else None,
+                target_index=self.target_index,
+                truth=[truth.x_m, truth.y_m, truth.z_m] if truth is not None else None,
+            )
+            self.log.log("/operator", now, status)
+
+    def _fly_operator(self, now: float, decision: Decision) -> None:
+        """Paused or manual: hover, or the operator's clamped sticks while the supervisor allows."""
+        control = self.control
+        assert control is not None
+        sticks = control.command(now, self._altitude(), self.mission, self._estimate, self._yaw())
+        if decision.action is not Action.CONTINUE:
+            self.stats.hold_ticks += 1
+            sticks = None
+        if sticks is None:
+            self._set_pcmd(now, Pcmd.hover())
+            pitch = roll = 0.0
+        else:
+            pitch, wire_roll, gaz, yaw = sticks
+            self._set_pcmd(now, Pcmd.progressive(roll=wire_roll, pitch=pitch, gaz=gaz, yaw=yaw))
+            roll = -wire_roll
+        # The filter predicts with what is flown (world senses: roll > 0 towards +y).
+        self._last_output = ControlOutput(
+            pitch=pitch,
+            roll=roll,
+            fsm_state=self._fsm_state or FsmState.HOVER,
+            dx_ref=0.0,
+            dy_ref=0.0,
+            vx_ref=0.0,
+            vy_ref=0.0,
+            target_index=self.target_index,
+            done=False,
+            hover=sticks is None,
+        )
 
     def _set_pcmd(self, now: float, pcmd: Pcmd) -> None:
         """Set the command repeated every AT tick; log it when it changes, in the world's senses
@@ -522,8 +713,8 @@ class FlightRunner:
         action = decision.action
         if action is not self._last_action:
             self._event(now, "safety", action.name, "; ".join(decision.reasons) or "recovered")
-            if action > Action.HOLD and self.failsafe is None:
-                self.failsafe = {"time_s": now, "action": action.name, "reasons": list(decision.reasons)}
+            if action > Action.HOLD:
+                self.record_failsafe(now, action.name, list(decision.reasons))
             self._last_action = action
         if action is Action.HOLD:
             self._set_pcmd(now, Pcmd.hover())
@@ -533,15 +724,14 @@ class FlightRunner:
                 link.land()
                 self._set_phase(Phase.LANDING, now, "failsafe: " + "; ".join(decision.reasons))
         elif action is Action.EMERGENCY_STOP:
-            if not self._emergency_sent:
+            if not self.emergency_sent:
                 link.emergency_stop()
-                self._emergency_sent = True
+                self.emergency_sent = True
             if self.phase is not Phase.LANDING:
                 self._set_phase(Phase.LANDING, now, "emergency stop: " + "; ".join(decision.reasons))
 
     def _abort(self, now: float, where: str, reason: str, *, land: bool = False) -> None:
-        if self.failsafe is None:
-            self.failsafe = {"time_s": now, "action": "ABORT", "reasons": [f"{where}: {reason}"]}
+        self.record_failsafe(now, "ABORT", [f"{where}: {reason}"])
         self._event(now, where, "abort", reason)
         link = self.link
         if land and link is not None:
@@ -553,6 +743,26 @@ class FlightRunner:
 
     # --- output -----------------------------------------------------------------------------------
 
+    def record_failsafe(self, now: float, action: str, reasons: list[str]) -> None:
+        """Append to ``failsafe_actions``; ``failsafe`` keeps the first (the report's old key)."""
+        entry: dict[str, Any] = {"time_s": now, "action": action, "reasons": reasons}
+        link = self.link
+        last = link.last_navdata_time if link is not None else None
+        entry["link_up"] = last is not None and now - last <= self.mission.safety.navdata_lost_s
+        if not entry["link_up"] and last is not None and action not in _NOTHING_SENT:
+            # Say what the wire can and cannot do: queued and sent, but nothing confirms it.
+            ago = "never" if last is None else f"{now - last:.1f} s ago"
+            self._event(
+                now, "safety", "unconfirmed", f"{action} sent with the link lost (last navdata {ago}): "
+                "the drone may not receive it"
+            )
+        self.failsafe_actions.append(entry)
+        if self.failsafe is None:
+            self.failsafe = entry
+
+    def event(self, now: float, source: str, kind: str, detail: str) -> None:
+        self._event(now, source, kind, detail)
+
     def _event(self, now: float, source: str, kind: str, detail: str) -> None:
         record = {"time_s": round(now, 4), "source": source, "kind": kind, "detail": detail}
         self.events.append(record)
@@ -560,11 +770,14 @@ class FlightRunner:
             self.log.log("/events", now, record)
         if self.progress is not None and source in (
             "safety",
+            "crash",
+            "operator",
             "phase",
             "mission",
             "link",
             "connect",
             "preflight",
+            "operator",
         ):
             print(f"[{now:7.2f} s] {source}: {kind} - {detail}", file=self.progress)
 
@@ -573,7 +786,7 @@ class FlightRunner:
             return
         self._next_progress = now + self.options.progress_period_s
         if self.log is not None and self.link is not None:
-            self.log.log("/link", now, dataclasses.asdict(self.link.counters))
+            self.log.log("/link", now, link_record(self.link.counters))
         if self.progress is None:
             return
         est = self._estimate
@@ -601,16 +814,19 @@ class FlightRunner:
             "waypoints_reached": self.target_index,
             "waypoints_total": len(self.targets),
             "route_time_s": (
-                (self.mission_end_s - self.mission_start_s)
-                if completed and self.mission_end_s is not None and self.mission_start_s is not None
+                (self.mission_end_s - self.route_start_s)
+                if completed and self.mission_end_s is not None and self.route_start_s is not None
                 else None
             ),
+            "route_start_s": self.route_start_s,
             "path_length_m": self.mission.path_length_m,
             "v_mean_mps": indices.v_mean_mps if indices and completed else None,
             "d_mean_m": indices.d_mean_m if indices else None,
             "d_max_m": indices.d_max_m if indices else None,
             "gpp": indices.gpp if indices and completed else None,
             "failsafe": self.failsafe,
+            "failsafe_actions": self.failsafe_actions,
+            "crash": self.crash,
             "link": {
                 "navdata_received": counters.navdata_received if counters else 0,
                 "navdata_dropped": (
@@ -631,7 +847,14 @@ class FlightRunner:
         }
         if self.truth_indices.samples:
             truth = self.truth_indices.result()
-            report["truth"] = {"d_mean_m": truth.d_mean_m, "d_max_m": truth.d_max_m}
+            report["truth"] = {
+                "d_mean_m": truth.d_mean_m,
+                "d_max_m": truth.d_max_m,
+                # Checkpoints counted on the measured position; did the true path enter each?
+                "checkpoints_entered": self._true_entered[: self.target_index],
+                # Before the route starts: the farthest the drone was from the start point.
+                "start_hover_max_m": self.start_hover_max_m,
+            }
         if indices is not None:
             report["zones"] = list(indices.zones)
         return report

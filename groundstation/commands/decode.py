@@ -9,25 +9,25 @@ decode, or a file that cannot be read, is a user error (exit 2).
 
 ``--kind pave``: FILE is a raw TCP 5555 byte stream; one object per PaVE frame with its header
 fields and payload length. Resynchronisations are reported on stderr.
+
+``--kind auto`` (the default) tells them apart by content: a file that starts with the PaVE
+signature ``PaVE`` is a video stream, anything else navdata (a datagram or a capture).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from ardrone_proto.constants import NAVDATA_PORT
-from ardrone_proto.errors import NavdataError
-from ardrone_proto.navdata import MAX_NAVDATA_BYTES, decode_navdata, navdata_to_json
-from ardrone_proto.pave import PaveReassembler
+from ardrone_proto.constants import NAVDATA_PORT, PAVE_SIGNATURE
 from groundstation.errors import UserError
-from groundstation.pcap import PcapError, capture_format, read_udp_datagrams
 
-KINDS = ("navdata", "pave")
+KINDS = ("auto", "navdata", "pave")
+log = logging.getLogger("groundstation.decode")
 _PAVE_CHUNK = 65536  # fed in TCP-sized pieces, as a socket would deliver them
 
 
@@ -39,7 +39,12 @@ def register(subparsers: Any) -> None:
         "PaVE stream, printing one JSON object per packet.",
     )
     parser.add_argument("file", metavar="FILE", type=Path, help="raw datagram, pcap/pcapng capture or stream")
-    parser.add_argument("--kind", choices=KINDS, default="navdata", help="what FILE holds (default navdata)")
+    parser.add_argument(
+        "--kind",
+        choices=KINDS,
+        default="auto",
+        help="what FILE holds (default auto: a file starting with 'PaVE' is video, else navdata)",
+    )
     parser.add_argument(
         "--no-verify-checksum",
         dest="verify_checksum",
@@ -49,15 +54,21 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
+# A capture is read whole: cap it so /dev/zero or a huge file is a one-line error, not a MemoryError.
+MAX_INPUT_BYTES = 256 << 20
+
+
 def _read(path: Path) -> bytes:
+    from sim_backend.safeio import InputFileError, read_capped
+
+    if not path.exists():
+        raise UserError(f"{path}: no such file")
+    if path.is_dir():
+        raise UserError(f"{path}: is a directory")
     try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise UserError(f"{path}: is a directory") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        return read_capped(path, MAX_INPUT_BYTES)
+    except InputFileError as exc:
+        raise UserError(f"{path}: {exc}") from None
 
 
 def _emit(obj: dict[str, object]) -> None:
@@ -66,6 +77,10 @@ def _emit(obj: dict[str, object]) -> None:
 
 
 def _decode_navdata_file(path: Path, data: bytes, verify: bool) -> int:
+    from ardrone_proto.errors import NavdataError
+    from ardrone_proto.navdata import MAX_NAVDATA_BYTES, decode_navdata, navdata_to_json
+    from groundstation.pcap import PcapError, capture_format, read_udp_datagrams
+
     if capture_format(data) is None:
         if len(data) > MAX_NAVDATA_BYTES:
             raise UserError(f"{path}: {len(data)} bytes is neither a capture nor one navdata datagram")
@@ -98,9 +113,7 @@ def _decode_navdata_file(path: Path, data: bytes, verify: bool) -> int:
     except PcapError as exc:
         raise UserError(f"{path}: {exc}") from None
     if count == 0:
-        print(
-            f"groundstation decode: {path}: no UDP datagram to or from port {NAVDATA_PORT}", file=sys.stderr
-        )
+        log.warning("groundstation decode: %s: no UDP datagram to or from port %d", path, NAVDATA_PORT)
     return 0
 
 
@@ -111,6 +124,8 @@ def _json_field(name: str, value: object) -> object:
 
 
 def _decode_pave_file(path: Path, data: bytes) -> int:
+    from ardrone_proto.pave import PaveReassembler
+
     reassembler = PaveReassembler()
     index = 0
     for start in range(0, len(data), _PAVE_CHUNK):
@@ -123,11 +138,13 @@ def _decode_pave_file(path: Path, data: bytes) -> int:
     if index == 0:
         raise UserError(f"{path}: no PaVE frame found")
     if reassembler.resyncs or reassembler.pending:
-        print(
-            f"groundstation decode: {path}: {reassembler.resyncs} resync(s), "
-            f"{reassembler.bytes_skipped} byte(s) skipped, {reassembler.pending} byte(s) of an incomplete "
+        log.warning(
+            "groundstation decode: %s: %d resync(s), %d byte(s) skipped, %d byte(s) of an incomplete "
             "frame at the end",
-            file=sys.stderr,
+            path,
+            reassembler.resyncs,
+            reassembler.bytes_skipped,
+            reassembler.pending,
         )
     return 0
 
@@ -135,6 +152,9 @@ def _decode_pave_file(path: Path, data: bytes) -> int:
 def run(args: argparse.Namespace) -> int:
     path: Path = args.file
     data = _read(path)
-    if args.kind == "pave":
+    kind = args.kind
+    if kind == "auto":
+        kind = "pave" if data.startswith(PAVE_SIGNATURE) else "navdata"
+    if kind == "pave":
         return _decode_pave_file(path, data)
     return _decode_navdata_file(path, data, args.verify_checksum)

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from groundstation.commands._args import finite_float, input_file, int_range, output_file, progress_enabled
 from groundstation.errors import UserError
 
 if TYPE_CHECKING:
@@ -42,11 +43,13 @@ def register(subparsers: Any) -> None:
         "flight data: the CEA 7-column text (t x vx y vy RefPitch RefRoll) or a flight log (MCAP). "
         "Candidate methods are scored on contiguous held-out folds; the best one is written.",
     )
-    parser.add_argument("data", metavar="DATA", type=Path, help="data file")
+    parser.add_argument("data", metavar="DATA", type=input_file, help="data file")
     parser.add_argument("--format", choices=("auto", "cea", "flightlog"), default="auto")
-    parser.add_argument("--out", metavar="MODEL.yaml", type=Path, required=True, help="model file to write")
-    parser.add_argument("--report", metavar="FILE.json", type=Path, help="write a JSON report")
-    parser.add_argument("--plot", metavar="FILE.png", type=Path, help="write a PNG plot")
+    parser.add_argument(
+        "--out", metavar="MODEL.yaml", type=output_file, required=True, help="model file to write"
+    )
+    parser.add_argument("--report", metavar="FILE.json", type=output_file, help="write a JSON report")
+    parser.add_argument("--plot", metavar="FILE.png", type=output_file, help="write a PNG plot")
     parser.add_argument(
         "--cv",
         choices=("full", "quick", "none"),
@@ -54,7 +57,7 @@ def register(subparsers: Any) -> None:
         help="cross-validation: full (70/30, both halves, --folds blocked folds, every candidate), "
         "quick (the three splits, a smaller grid), none (fit --candidate only)",
     )
-    parser.add_argument("--folds", type=int, default=5, help="number of blocked folds (full CV)")
+    parser.add_argument("--folds", type=int_range(2, 20), default=5, help="number of blocked folds (full CV)")
     parser.add_argument(
         "--candidate",
         metavar="NAME",
@@ -69,10 +72,27 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--no-zero-x", action="store_true", help="never fit a zero on the x axis' G(s)")
     parser.add_argument("--no-zero-y", action="store_true", help="never fit a zero on the y axis' G(s)")
-    parser.add_argument("--max-delay-samples", type=int, default=4, help="input delays tried in step 2")
-    parser.add_argument("--min-run-s", type=float, default=4.0, help="steady-state runs last at least this")
-    parser.add_argument("--window-s", type=float, default=1.5, help="steady-state window at a run's end")
-    parser.add_argument("--sample-time-s", type=float, default=0.06, help="resampling period of a flight log")
+    parser.add_argument(
+        "--max-delay-samples", type=int_range(0, 20), default=4, help="input delays tried in step 2"
+    )
+    parser.add_argument(
+        "--min-run-s",
+        type=finite_float(0.0, 600.0, low_open=True),
+        default=4.0,
+        help="steady-state runs last at least this (s)",
+    )
+    parser.add_argument(
+        "--window-s",
+        type=finite_float(0.0, 600.0, low_open=True),
+        default=1.5,
+        help="steady-state window at a run's end (s)",
+    )
+    parser.add_argument(
+        "--sample-time-s",
+        type=finite_float(0.001, 10.0),
+        default=0.06,
+        help="resampling period of a flight log (s)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
         "--base",
@@ -391,7 +411,7 @@ def run(args: argparse.Namespace) -> int:
             desc="identify",
             unit="fit",
             file=sys.stderr,
-            disable=args.quiet or not sys.stderr.isatty(),
+            disable=not progress_enabled(args),
         )
         try:
             cv = cross_validate(

@@ -149,6 +149,18 @@ class FrictionMap:
         f = (speed - v[j - 1]) / (v[j] - v[j - 1])
         return self._inv_u[j - 1] + f * (self._inv_u[j] - self._inv_u[j - 1])
 
+    def beyond(self, excess_mps: float) -> float:
+        """Command increment for a speed ``excess_mps`` beyond the range's end it points to, along
+        the slope of the map's last segment there (0 for no excess)."""
+        if excess_mps == 0.0:
+            return 0.0
+        v, u = self._inv_v, self._inv_u
+        if excess_mps > 0.0:
+            dv, du = v[-1] - v[-2], u[-1] - u[-2]
+        else:
+            dv, du = v[1] - v[0], u[1] - u[0]
+        return excess_mps * du / dv if dv > 0.0 else 0.0
+
     def slope_at_zero(self) -> float:
         """d(speed)/d(command) at the origin (m/s per unit of command)."""
         h = 1e-3
@@ -188,6 +200,19 @@ class MidLevelParams:
     use_map_inverse: bool = True  # False: a linear map with the slope at the origin
     accel_ff_gain: float = 1.0  # acceleration feed-forward: u += gain * lag * a (0: off)
     speed_fraction_of_limits: float = 1.0  # clip the total speed reference to this x box limits
+    # Disturbance rejection (issue 11): the filter's wind states, as the steady-speed offset they
+    # cause, are subtracted from the speed loop's output (1: full feed-forward, 0: off), and the
+    # hover position loop integrates its error so a residual (a plant gain error) cannot hold it
+    # outside the settle radius for ever.
+    wind_ff_gain: float = 1.0
+    hover_pos_ki: float = 0.5  # 1/s
+    hover_integral_max_mps: float = 0.5
+    hover_integral_zone_m: float = 0.15  # integrate only this close (no wind-up on a long return)
+    # Beyond the map's monotonic range (where the design model's map folds back) a plant that is
+    # weaker there than the design model (the physical one, quadratic drag) still has authority:
+    # a demand beyond the range extends the command along the map's edge slope, times this
+    # (0: clip at the range, as before).
+    saturation_extension: float = 0.0
 
     def __post_init__(self) -> None:
         nonneg = (
@@ -198,6 +223,11 @@ class MidLevelParams:
             "derivative_tau_s",
             "command_tau_s",
             "accel_ff_gain",
+            "wind_ff_gain",
+            "hover_pos_ki",
+            "hover_integral_max_mps",
+            "hover_integral_zone_m",
+            "saturation_extension",
         )
         for name in nonneg:
             if getattr(self, name) < 0.0:
@@ -279,6 +309,7 @@ class MidLevelController:
     def reset(self) -> None:
         self._last_now: float | None = None
         self._i_pos = [0.0, 0.0]
+        self._i_hover = [0.0, 0.0]
         self._i_spd = [0.0, 0.0]
         self._cmd = (0.0, 0.0)
         for d in (*self._d_pos, *self._d_spd):
@@ -297,7 +328,10 @@ class MidLevelController:
         yaw_rad: float,
         ax_ff_mps2: float = 0.0,
         ay_ff_mps2: float = 0.0,
+        disturbance_b: tuple[float, float] = (0.0, 0.0),
     ) -> MidLevelOutput:
+        """``disturbance_b``: the steady speed (body axes, m/s of LTI input) the filter's wind
+        states add to the commanded one; the speed loop subtracts it (``wind_ff_gain``)."""
         prm = self.params
         dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
         self._last_now = now
@@ -308,9 +342,15 @@ class MidLevelController:
             de = self._d_pos[i].update(err[i], dt)
             corr[i] = prm.pos_kp * err[i] + prm.pos_kd * de + prm.pos_ki * self._i_pos[i]
         if along is None:
+            if prm.hover_pos_ki > 0.0 and dt > 0.0 and math.hypot(*err) <= prm.hover_integral_zone_m:
+                lim = prm.hover_integral_max_mps / prm.hover_pos_ki
+                for i in range(2):
+                    self._i_hover[i] = max(-lim, min(lim, self._i_hover[i] + err[i] * dt))
+            corr = [corr[i] + prm.hover_pos_ki * self._i_hover[i] for i in range(2)]
             cx, cy = _norm_limit(corr[0], corr[1], prm.hover_speed_max_mps)
             fx, fy = 0.0, 0.0
         else:
+            self._i_hover = [0.0, 0.0]
             # Keep the correction across the track (the error is orthogonal by construction,
             # the derivative need not be) and limit it; the feed-forward carries the along part.
             along_c = corr[0] * along[0] + corr[1] * along[1]
@@ -346,6 +386,7 @@ class MidLevelController:
             # A first-order lag T needs u = v + T dv/dt to follow the planned speed change.
             ff = prm.accel_ff_gain * self.lags_s[i] * a_b[i]
             u_b[i] = vref_b[i] + ff + g.kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
+            u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
         # --- map inverse on the monotonic, most linear part ---
         lo_x, hi_x = self.map_x.speed_range
@@ -353,8 +394,10 @@ class MidLevelController:
         f = prm.linear_fraction
         ubx_c = max(lo_x * f, min(hi_x * f, ubx))
         uby_c = max(lo_y * f, min(hi_y * f, uby))
-        pitch = self.map_x.inverse(ubx_c)
-        roll = self.map_y.inverse(uby_c)
+        pitch = self.map_x.inverse(ubx_c) + prm.saturation_extension * self.map_x.beyond(ubx - ubx_c)
+        roll = self.map_y.inverse(uby_c) + prm.saturation_extension * self.map_y.beyond(uby - uby_c)
+        pitch = max(-1.0, min(1.0, pitch))
+        roll = max(-1.0, min(1.0, roll))
         norm = math.hypot(pitch, roll)
         tilt_sat = norm > 1.0
         if tilt_sat:

@@ -6,11 +6,20 @@ and of ``general:navdata_options``, a watchdog trip, a magnetometer calibration,
 landing, an emergency and its reset, a CTRL 4 dump, a link loss and a re-trigger) and hashes
 
 * ``navdata``: sha256 of the concatenated navdata packets, in the order they were sent;
-* ``aux``: sha256 of the TCP 5559 output, the firmware counters and the final truth state.
+* ``aux``: sha256 of what is exact: the TCP 5559 output, the firmware counters (integers), the
+  navdata sequence, the packet count and the firmware state;
+* ``truth``: the final truth state, compared as floats with a tolerance. Its last float64 digits
+  differ between CPUs and BLAS builds (a repr hash of it failed on other machines); the navdata
+  bytes (float32 fields, the wire's precision) do not.
 
-The goldens were produced by the code before the optimisations (commit b2f75ec, checked out in a
-separate git worktree) with ``python tests/unit/test_perf_equivalence.py`` run from that worktree,
-which prints the table below; they are not computed by the code under test.
+The navdata goldens were produced by the code before the optimisations (commit b2f75ec, checked out
+in a separate git worktree) with ``python tests/unit/test_perf_equivalence.py`` run from that
+worktree, which prints the table below; they are not computed by the code under test. The exact
+``aux`` digests and the ``truth`` values were recorded later (commit of issue 10), on a machine where
+the earlier digests of the old code, truth repr included, still matched bit for bit. All were
+regenerated at the merge of issue 16's intended firmware changes (full mode carries every tag unless
+the client wrote the mask, magneto headings follow psi, combined yaw needs control:control_level bit
+1, the CTRL 4 dump holds the fw 2.4.8 key set); their navdata digests equal issue 16's own.
 """
 
 from __future__ import annotations
@@ -115,8 +124,12 @@ def _commands(sc: Scenario) -> Iterator[tuple[float, list[AtCommand]]]:
         yield t, cmds
 
 
-def fly(sc: Scenario) -> tuple[str, str, int]:
-    """The two digests of a scenario (see the module docstring) and the number of packets."""
+TRUTH_FIELDS = ("t", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "roll_rad", "pitch_rad", "yaw_rad")
+
+
+def fly(sc: Scenario) -> tuple[str, str, int, tuple[float, ...]]:
+    """The two digests of a scenario (see the module docstring), the number of packets and the
+    final truth state (:data:`TRUTH_FIELDS`)."""
     emu = Emulator(
         EmulatorConfig(
             model=sc.model,  # type: ignore[arg-type]
@@ -154,89 +167,276 @@ def fly(sc: Scenario) -> tuple[str, str, int]:
     for chunk in emu.take_control_output():
         aux.update(chunk)
     aux.update(repr(emu.firmware.counters).encode())
-    aux.update(repr(emu.truth()).encode())
     aux.update(repr((emu.navdata_sequence, emu.packets_built, int(emu.firmware.state))).encode())
-    return nav.hexdigest(), aux.hexdigest(), packets
+    truth = emu.truth()
+    return nav.hexdigest(), aux.hexdigest(), packets, tuple(float(getattr(truth, f)) for f in TRUTH_FIELDS)
 
 
-# Produced by the unchanged code (see the module docstring): name -> (navdata sha256, aux sha256).
-GOLDEN: dict[str, tuple[str, str]] = {
+# navdata: produced by the unchanged code (module docstring); aux (exact parts) and truth: recorded
+# with issue 10. name -> (navdata sha256, aux sha256, final truth state).
+GOLDEN: dict[str, tuple[str, str, tuple[float, ...]]] = {
     "physical-full-s0": (
-        "d1a9f3ba7cec72fcc39e00a789f3caa0e3d21287b6f7b1c318c6f07957fdd388",
-        "ff00cf73d8e107fdc787b6c760f6050697e4ae46c6bb6cae93c365613f046c3d",
+        "2f72d9bb4d874486b5c74d5b1bf46364c5e141111bad6427fd5b77a3db272a9f",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.20375596606,
+            -0.526652988993,
+            0.0180646280483,
+            -0.000474808164134,
+            -0.00198128125503,
+            -0.700352244961,
+            -1.15238827943e-06,
+            2.25481582449e-06,
+            -2.27860175466,
+        ),
     ),  # 3949 packets
     "physical-full-s1": (
-        "32753cce673159a9e0af683f291fca2eff4aeeec8de4b80943df73d77accb133",
-        "157b2f1a3c0784b669c6e558208dcc483a88b364c7bff9ddb96327e029bbe8f5",
+        "d2d992fd690671410890febe641c727c25b354ffe53b0ecdf13514d4dd72f183",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.25708480173,
+            -0.499530312077,
+            0.018061182163,
+            -0.00166584549333,
+            0.000684089965086,
+            -0.700351860239,
+            3.2488795297e-06,
+            -8.29303200526e-07,
+            -2.27863979893,
+        ),
     ),  # 3949 packets
     "physical-full-s7": (
-        "4b5878d7ba1e5171604b9c5b4ed663e6c139e5733e8f3762808e89ba01d69c2a",
-        "3b54b7c346c2c8a808d07771dee5226834b8bd4cbd190bb496b9817db5d9d109",
+        "0d92ce867a5e6c30c1c4e6cf9289fe8a09a5eeb562f5cedd303d5d89e73c3573",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.21636674485,
+            -0.505157446078,
+            0.0130769095059,
+            -0.000886172109919,
+            0.00188695888591,
+            -0.700351981718,
+            2.95559322643e-06,
+            -3.04602012724e-07,
+            -2.27840258484,
+        ),
     ),  # 3949 packets
     "physical-demo-s0": (
-        "01e99f97ad33f6d63b17f9f1949cfcb3bec3122b8c0877f8cc2e8627ad477c45",
-        "749c10cc6400120dd8ad52dcecf4acfb80732442be2860c0ff2633fb356cc02e",
+        "99c9896f71e705c1b43b6d301ac78b03e9781cd0c62a380626602e0c3e169d6e",
+        "04aac9713f8ca421fe097b17b66edadd1a6698d8249cc55ec3eda723929bc5d8",
+        (
+            20.5,
+            3.20375596606,
+            -0.526652988993,
+            0.0180646280483,
+            -0.000474808164134,
+            -0.00198128125503,
+            -0.700352244961,
+            -1.15238827943e-06,
+            2.25481582449e-06,
+            -2.27860175466,
+        ),
     ),  # 306 packets
     "physical-demo-s1": (
-        "ad93c684f7f30f895c790eecc27fe05dd2f40444ad43b4a2ff03479a6b6fae90",
-        "096de2aee703455edccb07e2d470cf2b8a787351e173953dbecd0177d3cfa7c4",
+        "e345ed81115286a39866953b1db2b8e4c16a50755eabc755ff83e93c60233a18",
+        "04aac9713f8ca421fe097b17b66edadd1a6698d8249cc55ec3eda723929bc5d8",
+        (
+            20.5,
+            3.25708480173,
+            -0.499530312077,
+            0.018061182163,
+            -0.00166584549333,
+            0.000684089965086,
+            -0.700351860239,
+            3.2488795297e-06,
+            -8.29303200526e-07,
+            -2.27863979893,
+        ),
     ),  # 306 packets
     "physical-demo-s7": (
-        "041d72d521de908d79a36249fd5a3fcbd9a6061bd362623ef844f78cb48f08ba",
-        "d9315b6a6d3e009b531bea052a0358295661b34d8e6c02ca1034c3a7096b968a",
+        "5c8563e08c576b1bc29f5fb07e47244d74212f5e92bcf5e1cadc824df57ed4ec",
+        "04aac9713f8ca421fe097b17b66edadd1a6698d8249cc55ec3eda723929bc5d8",
+        (
+            20.5,
+            3.21636674485,
+            -0.505157446078,
+            0.0130769095059,
+            -0.000886172109919,
+            0.00188695888591,
+            -0.700351981718,
+            2.95559322643e-06,
+            -3.04602012724e-07,
+            -2.27840258484,
+        ),
     ),  # 306 packets
     "simplified-full-s0": (
-        "cdba515ae74f995bdb7e7cdf343b6cec3bde23210947b6eeddf8b10b211d0ed0",
-        "41822de7402fcb346dadd1a1e0cf54ce8c7c57690c3c2a06a982e428adf5b115",
+        "c1f0ffeac41390f4b8c2b7e1f28ff4069233ba21dc0635b93d1a881b7148ed8c",
+        "863791f3927424cd4de08be66df17e8c590ac93ca4aa34cf40a091850254f287",
+        (
+            20.5,
+            4.1399662529,
+            -1.97714601826,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 3949 packets
     "simplified-full-s1": (
-        "a802d738569cf66d249da1e9cceca3a93475af92cbd5607aa11f2fb1d8737814",
-        "5325b7d5ea8e51c49af68f081f593614bf5a85e591f61bb74656983f1f715026",
+        "0b5bf013d8fcc4ba82601c3e4b6d20ab9d93b133602906e0ac5714e1fa078cb4",
+        "863791f3927424cd4de08be66df17e8c590ac93ca4aa34cf40a091850254f287",
+        (
+            20.5,
+            4.16738514024,
+            -1.97598878157,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 3949 packets
     "simplified-full-s7": (
-        "f5013e8064dac4c3e2e8dba330a5d1370906c662caedc7d1410d11a5c22f4e37",
-        "f612e6b1d64c7daaeab567634b4d86eb9a6fed8100fdc6ab752b592a062c63fb",
+        "dafbabe7042e4e8dd754fda240c8ac79a6c6ddc48d8ef57f6c3e4852f9ecb4e0",
+        "863791f3927424cd4de08be66df17e8c590ac93ca4aa34cf40a091850254f287",
+        (
+            20.5,
+            4.1543518548,
+            -1.9773577381,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 3949 packets
     "simplified-demo-s0": (
-        "9a4fa399216973db9360998c2e23e69a13cb0a7e5e01e9f3b6cbd62764f6aaa7",
-        "2bb3b917613f5d056b190306bac3326512049c419f0ec9d6db75245f0a01f08e",
+        "91ca71c49dff8a43c5678acdd748497c77f479a5aee6a34638444f2a8c275279",
+        "8964df3c478343ae8fad27df56c8423db636b0eebd09e5a248c6b991c24a0e89",
+        (
+            20.5,
+            4.1399662529,
+            -1.97714601826,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
     "simplified-demo-s1": (
-        "d2a4721948bf49f33d06845c936e34c98226442bdf7f47780612c1d38f816a2e",
-        "bf9757fa3661f7e975f840bdf273efaa113d3f5ca0f30df8d2029896848666cb",
+        "59aa9c854917e29671c5285e477f90536ddec8414597137546fb686604252b6c",
+        "8964df3c478343ae8fad27df56c8423db636b0eebd09e5a248c6b991c24a0e89",
+        (
+            20.5,
+            4.16738514024,
+            -1.97598878157,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
     "simplified-demo-s7": (
-        "004c4ad93782879716da6e6f447518c302ad56e2b3f27c9c2b1c8b29d0566217",
-        "6bf3f4911f482948b61de7348505783a49186f42b1c05425d133fd100596a336",
+        "77092d0b917b1396ca59db9fb5fcd50042655a4352ba39f628c4cb0e26765df5",
+        "8964df3c478343ae8fad27df56c8423db636b0eebd09e5a248c6b991c24a0e89",
+        (
+            20.5,
+            4.1543518548,
+            -1.9773577381,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
     "physical-full-s3-dt0.0025": (
-        "c67a6e4a3446ae900250b12220a9a34d54748dafa4ef0f486e85707905a7c31b",
-        "598ae5968c2c7d3d9bd7cb26468ad928e287cc5eb795a57f62a265fc7f11d3a5",
+        "b49720af812f4091892bcf5d8b0396f11e44de50e108aefc7316839e03dddc6d",
+        "85267a2688f556d59d80e3822f8a38957b20668cf96ad67283fa44e135103ad2",
+        (
+            20.5,
+            3.25072427539,
+            -0.509539252985,
+            0.00402001702566,
+            0.00403385057824,
+            0.00360912730459,
+            -0.700358200152,
+            -1.57103560932e-06,
+            -1.20807904295e-06,
+            -2.2787642922,
+        ),
     ),  # 3949 packets
     "physical-full-s5-bat20.4": (
-        "17f5076e4b6704763e189c98961d4446c524df0867fd86bed8e2ee5da91dd01e",
-        "90907e7703345e7dc447b5f81033521e76b4c076f02db358d5e8753084a073e0",
+        "66de78dfcc33fc1ea99a13cd65d2e5e7920264faedb1f74fd948dab1e357f67b",
+        "abb58e8eb258739c747214d5e8d2b171914bc01ddf22769c5d1da36f5f4bdfa5",
+        (
+            20.5,
+            3.20921887164,
+            -0.512231533268,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.27876284116,
+        ),
     ),  # 3949 packets
     "simplified-demo-s5-bat20.4": (
-        "12796a26b0f52c6174121084f8711e7f65fb382c63c35ccd45a215b9334577cb",
-        "714be37f2efff6bd908cd9bb7e1f4081170f7a33ab2ad95c00b2c50473619e01",
+        "0e1df5e1a6cbd63a4c4de515bbf5480ba59277ac6f1aa401d272952f85e6a6ef",
+        "781746b56f7691d6d410f7ca4bb7b16039ec434f53f42c4826595b33f829c53e",
+        (
+            20.5,
+            4.14775210802,
+            -1.97767451835,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -2.24009732355,
+        ),
     ),  # 306 packets
 }
 
 
 @pytest.mark.parametrize("sc", SCENARIOS, ids=lambda s: s.name)
 def test_scripted_flight_bytes_unchanged(sc: Scenario) -> None:
-    nav_hex, aux_hex, packets = fly(sc)
+    nav_hex, aux_hex, packets, truth = fly(sc)
     assert packets > 300
-    assert (nav_hex, aux_hex) == GOLDEN[sc.name]
+    golden_nav, golden_aux, golden_truth = GOLDEN[sc.name]
+    assert (nav_hex, aux_hex) == (golden_nav, golden_aux)
+    # Metres, m/s, radians after 20 s of simulation: 1e-7 (0.1 um) is far below any behaviour and
+    # at the precision of the navdata's float32 fields, which match bit for bit.
+    for name, value, expected in zip(TRUTH_FIELDS, truth, golden_truth, strict=True):
+        assert value == pytest.approx(expected, rel=1e-7, abs=1e-7), name
 
 
 def test_scenarios_differ() -> None:
     """The goldens are not degenerate: each scenario's packets are its own."""
-    assert len({nav_hex for nav_hex, _aux in GOLDEN.values()}) == len(SCENARIOS)
+    assert len({nav_hex for nav_hex, _aux, _truth in GOLDEN.values()}) == len(SCENARIOS)
 
 
 if __name__ == "__main__":
     for scenario in SCENARIOS:
-        n, a, k = fly(scenario)
-        print(f'    "{scenario.name}": ("{n}", "{a}"),  # {k} packets', file=sys.stdout)
+        n, a, k, truth = fly(scenario)
+        values = ", ".join(f"{v:.12g}" for v in truth)
+        print(f'    "{scenario.name}": ("{n}", "{a}", ({values})),  # {k} packets', file=sys.stdout)

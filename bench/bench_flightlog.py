@@ -1,0 +1,125 @@
+"""What the flight log costs a lockstep flight: CPU with the MCAP log against the same flight without.
+
+Run: ``/work/venv/bin/python bench/bench_flightlog.py [--mission line_short] [--repeat 3]``.
+
+The same deterministic lockstep flight (same seed) is flown in this process with ``log=None`` and
+with a :class:`groundstation.flightlog.FlightLogWriter` (every channel, the Foxglove well-known
+channels included), alternating, ``--repeat`` times each. CPU time is the process's
+(``time.process_time``: every thread, so a writer thread's work counts too). Prints the least CPU
+seconds of each and the ratio ``log / no log`` (issue 17's target: <= 1.15). Nothing is asserted.
+
+CPU seconds on a shared, loaded machine vary by tens of percent from run to run; ``--instructions``
+counts instructions instead (every user-space instruction, native code included, under valgrind's
+callgrind; minutes per flight): three child processes do the imports and one warm-up flight, then
+nothing, a flight without log, a flight with log; the ratio is (log - base) / (none - base).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from groundstation.backends import LockstepBackend, SimOptions  # noqa: E402
+from groundstation.commands.fly import load_design_model, load_profile  # noqa: E402
+from groundstation.flightlog import FlightLogWriter  # noqa: E402
+from groundstation.mission import load_mission, resolve_mission_path  # noqa: E402
+from groundstation.runner import FlightRunner  # noqa: E402
+
+
+def fly_once(mission_name: str, log_dir: Path | None) -> tuple[float, int, bool]:
+    """CPU seconds of one flight (set-up included), messages logged, completed."""
+    path = resolve_mission_path(mission_name)
+    mission = load_mission(path)
+    profile = load_profile(mission.controller_path())
+    design = load_design_model(mission)
+    backend = LockstepBackend(SimOptions(model_file=mission.design_model_path(), seed=0))
+    start = time.process_time()
+    log = None
+    if log_dir is not None:
+        log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"))
+    try:
+        report = FlightRunner(mission, profile, design, backend, log=log).run()
+    finally:
+        if log is not None:
+            log.close()
+    cpu = time.process_time() - start
+    return cpu, (log.message_count if log is not None else 0), bool(report["completed"])
+
+
+def count_instructions(mission: str) -> int:
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        print("--instructions: valgrind is not installed", file=sys.stderr)
+        return 2
+    counts: dict[str, int] = {}
+    for mode in ("base", "none", "log"):
+        cmd = [valgrind, "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, __file__]
+        done = subprocess.run(
+            [*cmd, "--mission", mission, "--child", mode], capture_output=True, text=True, check=True
+        )
+        match = re.search(r"Collected : (\d+)", done.stderr)
+        if match is None:
+            print(f"no instruction count from valgrind: {done.stderr[-500:]}", file=sys.stderr)
+            return 1
+        counts[mode] = int(match.group(1))
+    flight = counts["none"] - counts["base"]
+    logged = counts["log"] - counts["base"]
+    print(f"mission {mission}: instructions of one lockstep flight (imports and a warm-up flight subtracted)")
+    print(f"without log: {flight / 1e9:.3f} G")
+    print(f"with log:    {logged / 1e9:.3f} G")
+    print(f"ratio log / no log: {logged / flight:.3f}  (target <= 1.15)")
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mission", default="line_short")
+    parser.add_argument("--repeat", type=int, default=6)
+    parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
+    parser.add_argument("--child", choices=("base", "none", "log"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child is not None:
+        fly_once(args.mission, None)
+        if args.child != "base":
+            with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
+                fly_once(args.mission, Path(tmp) if args.child == "log" else None)
+        return 0
+    if args.instructions:
+        return count_instructions(args.mission)
+    without: list[float] = []
+    with_log: list[float] = []
+    messages = 0
+    fly_once(args.mission, None)  # warm-up: imports, caches
+    for _ in range(args.repeat):
+        cpu, _, ok = fly_once(args.mission, None)
+        without.append(cpu)
+        with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
+            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp))
+        with_log.append(cpu_log)
+        if not (ok and ok_log):
+            print("warning: a flight did not complete", file=sys.stderr)
+    a, b = min(without), min(with_log)
+    print(f"mission {args.mission}, {args.repeat} flights each, {messages} log messages per flight")
+    print(f"without log: {a:.3f} CPU-s (least of the runs: the machine is shared)")
+    print(
+        f"with log:    {b:.3f} CPU-s (least of the runs: the machine is shared), "
+        f"{1e6 * (b - a) / max(messages, 1):.1f} us per message"
+    )
+    print(f"ratio log / no log: {b / a:.3f}  (target <= 1.15)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
