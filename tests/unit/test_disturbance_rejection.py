@@ -176,8 +176,10 @@ def test_disturbed_model_adds_gusts_and_navdata_noise() -> None:
 
 def test_plant_limits_are_the_identified_ones() -> None:
     x, y = plant_limits(CEA2013)
-    assert x.a_max_mps2 == pytest.approx(2.57, abs=0.05) and y.a_max_mps2 == pytest.approx(1.65, abs=0.05)
-    assert x.v_max_mps > 3.0 and 2.0 < y.v_max_mps < 2.4
+    # cea2013 as identified by the cross-validating tool (odd map + disturbance model; the earlier
+    # free-map model gave 2.57 / 1.65 m/s^2).
+    assert x.a_max_mps2 == pytest.approx(2.34, abs=0.05) and y.a_max_mps2 == pytest.approx(1.19, abs=0.05)
+    assert x.v_max_mps > 3.0 and 1.9 < y.v_max_mps < 2.4
 
 
 def test_evaluation_set_is_disjoint_from_the_tuning_set_and_covers_the_issue() -> None:
