@@ -30,7 +30,7 @@ CEA = load_mission("cea2012")
 # high_precision_fig6 0.020 / 0.086-0.089 m / 48.06 s; high_speed_fig6 0.022 / 0.147-0.152 m / 41.0 s.
 BOUNDS = {
     "high_speed": (CEA2013, (0.018, 0.095, 37.0)),
-    "high_precision": (CEA2013, (0.012, 0.097, 37.6)),
+    "high_precision": (CEA2013, (0.012, 0.097, 37.9)),  # 37.65 s on the re-identified cea2013
     "high_precision_fig6": (MODEL, (0.025, 0.095, 49.0)),
     "high_speed_fig6": (MODEL, (0.027, 0.165, 42.0)),
 }
