@@ -140,17 +140,17 @@ CASES: dict[str, tuple[Argv, tuple[str, ...]]] = {
         lambda t: ["identify", str(t / "nope.txt"), "--out", str(t / "m.yaml")],
         ("nope.txt", "no such file"),
     ),
-    "identify-test-fraction": (
-        lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--test-fraction", "0.95"],
-        ("argument --test-fraction", "< 0.9"),
+    "identify-fit-range": (
+        lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--fit-range", "0.5:0.2"],
+        ("--fit-range", "0 <= A < B"),
     ),
     "identify-min-run-nan": (
         lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--min-run-s", "nan"],
         ("argument --min-run-s", "finite"),
     ),
-    "identify-max-nfev": (
-        lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--max-nfev", "0"],
-        ("argument --max-nfev", ">= 1"),
+    "identify-folds": (
+        lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--folds", "1"],
+        ("argument --folds", ">= 2"),
     ),
     "identify-sample-time-inf": (
         lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--sample-time-s", "inf"],
