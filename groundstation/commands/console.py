@@ -77,6 +77,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--wind", type=finite_float(-20.0, 20.0), nargs=2, default=(0.0, 0.0), help=argparse.SUPPRESS
     )
+    # fly's room conditions (issue 11), at their defaults: the console's emulated drone is nominal.
+    parser.set_defaults(
+        gust=0.0, mocap_latency_ms=0.0, mocap_rate_hz=100.0, navdata_noise=0.0, jitter_ms=0.0, video=None
+    )
     add_console_options(parser, switch=False)
     parser.set_defaults(func=run)
 

@@ -85,7 +85,11 @@ def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict
         assert row["completed"] == 1
         assert 0.0 < row["d_mean_m"]["mean"] < row["d_max_m"]["mean"] < 1.0
         assert row["route_time_ratio"]["mean"] > 1.0  # nothing beats the physical limit
+        # T / T_min is stated against the plant's own limits; the planner-limit ratio is kept beside it.
         assert row["route_time_ratio"]["mean"] == pytest.approx(
+            row["route_time_s"]["mean"] / summary["bound_plant"]["time_s"]
+        )
+        assert row["route_time_ratio_planner_limits"]["mean"] == pytest.approx(
             row["route_time_s"]["mean"] / summary["bound"]["time_s"]
         )
     assert summary["robustness"], "quick mode still flies robustness cases"
