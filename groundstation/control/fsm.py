@@ -328,7 +328,14 @@ class TrajectoryFsm:
             if v_nominal > 0.0:
                 a *= v / v_nominal
             if proj.s_m > seg.length_m:
-                v = a = 0.0  # past the checkpoint: the position loop brings the drone back to it
+                # Past the checkpoint: hold it with the whole position loop (hover semantics, no
+                # along-track direction). Along the track only the plan's feed-forward acts, which is
+                # zero here, so a following wind would otherwise hold the drone short of the overshoot
+                # test, outside the circle, for ever (seen: 0.25 m past the last checkpoint).
+                end = seg.end
+                return Reference(
+                    self.state, end[0] - p[0], end[1] - p[1], 0.0, 0.0, None, 0.0, 0.0, target, i, False
+                )
             ref = proj.nearest
             return Reference(
                 self.state,

@@ -140,3 +140,16 @@ def test_pivot_corner_needs_the_checkpoint() -> None:
     fsm2.step(0.0, 0.0, 0.0, 0.0, 0.0)
     ref = fsm2.step(1.0, 3.35, 0.12, 0.5, 0.0)
     assert ref.state is FsmState.HOVER and fsm2.hover_point == (3.0, 0.0)
+
+
+def test_past_the_last_checkpoint_the_whole_position_loop_brings_it_back() -> None:
+    """A following wind can hold the drone just past the last checkpoint, short of the overshoot
+    test and outside its circle: the reference must pull it back along the track too (it stayed
+    0.25 m past cea2012's last checkpoint for ever in a 0.5 m/s draught)."""
+    fsm = _fsm([(0.0, 0.0), (4.0, 0.0)])
+    fsm.step(0.0, 0.0, 0.0, 0.0, 0.0)
+    ref = fsm.step(0.1, 4.2, 0.05, 0.0, 0.0)  # 0.2 m past the end, outside the 0.1 m circle
+    assert ref.state is FsmState.STRAIGHT and not ref.done
+    assert ref.along is None  # no along-track projection of the correction
+    assert (ref.dx_m, ref.dy_m) == pytest.approx((-0.2, -0.05))  # back to the checkpoint itself
+    assert (ref.vx_mps, ref.vy_mps) == (0.0, 0.0)
