@@ -731,13 +731,26 @@ class IdentificationIndices:
     stop_s: float
 
 
+def delayed(u: FloatArray, delay: int) -> FloatArray:
+    """``u`` delayed by ``delay`` samples (held at its first value before)."""
+    if delay <= 0:
+        return u
+    out: FloatArray = np.concatenate((np.full(delay, u[0]), u[:-delay]))
+    return out
+
+
 def identification_indices(
-    params: SimplifiedParams, record: FlightRecord, start: int = 0, stop: int | None = None
+    params: SimplifiedParams,
+    record: FlightRecord,
+    start: int = 0,
+    stop: int | None = None,
+    delay_samples: int = 0,
 ) -> IdentificationIndices:
     """Drive ``params`` open loop by the recorded commands over ``[start, stop)`` and score it.
 
     The simulation starts at the measured position (and, past the record's start, in equilibrium at
-    the measured speed), as the kit's comparator starts the model with the experiment.
+    the measured speed), as the kit's comparator starts the model with the experiment;
+    ``delay_samples`` delays the commands (an identified input delay).
     """
     end = len(record) if stop is None else stop
     if end - start < 2:
@@ -747,8 +760,8 @@ def identification_indices(
     vx, vy, x, y = simulate_open_loop(
         params,
         record.t_s[sl],
-        record.pitch[sl],
-        record.roll[sl],
+        delayed(np.asarray(record.pitch[sl]), delay_samples),
+        delayed(np.asarray(record.roll[sl]), delay_samples),
         x0_m=float(record.x_m[start]),
         y0_m=float(record.y_m[start]),
         vx0_mps=float(record.vx_mps[start]) if moving else 0.0,

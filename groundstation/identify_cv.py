@@ -67,14 +67,16 @@ from groundstation.identify import (
     _knot_weights,
     _tilt_scale,
     decoupling_check,
+    delayed,
     fit_lti,
     fit_sine_map,
+    identification_indices,
     interpolant_knots,
     saturation_speeds,
     steady_state_pairs,
 )
 from groundstation.metrics import IDENTIFICATION_PREFERENCES, gpp_detail
-from sim_backend.models.simplified import AxisParams, SimplifiedParams, discretise_axis, simulate_open_loop
+from sim_backend.models.simplified import AxisParams, SimplifiedParams, discretise_axis
 
 __all__ = [
     "CANDIDATE_FAMILIES",
@@ -141,13 +143,6 @@ def blocked_folds(n: int, k: int = 5, *, quick: bool = False) -> tuple[Fold, ...
 # --- scoring ---------------------------------------------------------------------------------------
 
 
-def _delayed(u: FloatArray, delay: int) -> FloatArray:
-    if delay <= 0:
-        return u
-    out: FloatArray = np.concatenate((np.full(delay, u[0]), u[:-delay]))
-    return out
-
-
 def segment_indices(
     params: SimplifiedParams, record: FlightRecord, start: int, stop: int, delay_samples: int = 0
 ) -> IdentificationIndices:
@@ -157,31 +152,7 @@ def segment_indices(
     starts at rest (as the kit does) and any other at the measured speed; ``delay_samples`` delays
     the commands.
     """
-    sl = slice(start, stop)
-    moving = start > 0
-    vx, vy, x, y = simulate_open_loop(
-        params,
-        record.t_s[sl],
-        _delayed(np.asarray(record.pitch[sl]), delay_samples),
-        _delayed(np.asarray(record.roll[sl]), delay_samples),
-        x0_m=float(record.x_m[start]),
-        y0_m=float(record.y_m[start]),
-        vx0_mps=float(record.vx_mps[start]) if moving else 0.0,
-        vy0_mps=float(record.vy_mps[start]) if moving else 0.0,
-    )
-    ex = np.abs(record.x_m[sl] - x)
-    ey = np.abs(record.y_m[sl] - y)
-    values = (float(ex.mean()), float(ey.mean()), float(ex.max()), float(ey.max()))
-    score = gpp_detail(values, IDENTIFICATION_PREFERENCES)
-    return IdentificationIndices(
-        *values,
-        gpp=score.total,
-        zones=score.zones,
-        vx_rms_mps=float(np.sqrt(np.mean((record.vx_mps[sl] - vx) ** 2))),
-        vy_rms_mps=float(np.sqrt(np.mean((record.vy_mps[sl] - vy) ** 2))),
-        start_s=float(record.t_s[start]),
-        stop_s=float(record.t_s[stop - 1]),
-    )
+    return identification_indices(params, record, start, stop, delay_samples)
 
 
 def _pooled(parts: Sequence[tuple[IdentificationIndices, int]]) -> IdentificationIndices:
@@ -454,7 +425,7 @@ def _design(
     for k, (a, b) in enumerate(segments):
         sl = slice(a, b)
         cmd = np.clip(record.command(axis)[sl], -1.0, 1.0) * _tilt_scale(record.pitch[sl], record.roll[sl])
-        w = _knot_weights(_delayed(np.asarray(cmd), delay), knots)
+        w = _knot_weights(delayed(np.asarray(cmd), delay), knots)
         moving = a > 0
         v0 = float(record.speed(axis)[a]) if moving else 0.0
         u0 = v0 / lti.K
