@@ -490,3 +490,30 @@ class ManualController:
             done=False,
             hover=True,
         )
+
+
+
+def key_poller(operator: OperatorInput) -> tuple[KeyStop, Any]:
+    """The terminal's stop keys and the runner's ``on_tick`` hook that polls them."""
+    keys = KeyStop(operator, out=sys.stderr)
+
+    def poll_keys(runner: Any, now: float) -> None:
+        keys.poll(now)
+
+    return keys, poll_keys
+
+
+def run_with_stop_keys(
+    runner: Any, operator: OperatorInput, keys: KeyStop | None, progress: IO[str] | None, *, hint: bool = True
+) -> dict[str, Any]:
+    """Run ``runner`` (a :class:`~groundstation.runner.FlightRunner`) with Ctrl-C / SIGTERM and, when
+    ``keys`` is given, the terminal's stop keys feeding ``operator``: how ``fly`` and ``console`` fly."""
+    with operator_signals(operator, sys.stderr):
+        if keys is None:
+            report: dict[str, Any] = runner.run()
+            return report
+        with keys:
+            if hint and keys.active and progress is not None:
+                print("press any key to land, a second key to cut the motors", file=progress)
+            report = runner.run()
+        return report

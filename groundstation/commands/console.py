@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.console import open_console
     from groundstation.flightlog import FlightLogWriter
     from groundstation.mission import load_mission, resolve_mission_path
-    from groundstation.operator import KeyStop, ManualController, OperatorControl, operator_signals
+    from groundstation.operator import ManualController, OperatorControl, key_poller, run_with_stop_keys
     from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
 
     mission_path = resolve_mission_path(args.mission)
@@ -142,11 +142,7 @@ def run(args: argparse.Namespace) -> int:
             out=sys.stderr,
             manual_flight=True,
         )
-        keys = KeyStop(operator, out=sys.stderr)
-
-        def poll_keys(runner: FlightRunner, now: float) -> None:
-            keys.poll(now)
-
+        keys, poll_keys = key_poller(operator)
         runner = FlightRunner(
             mission,
             profile,
@@ -161,12 +157,7 @@ def run(args: argparse.Namespace) -> int:
             targets=(),
             control=control,
         )
-        with operator_signals(operator, sys.stderr):
-            if args.no_keys:
-                report = runner.run()
-            else:
-                with keys:
-                    report = runner.run()
+        report = run_with_stop_keys(runner, operator, None if args.no_keys else keys, progress, hint=False)
     finally:
         if console is not None:
             console.close()

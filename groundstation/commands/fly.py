@@ -343,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.flight_outputs import close_sinks, flight_sink, open_flight_log, start_live
     from groundstation.identify import load_step_experiment
     from groundstation.mission import load_mission, resolve_controller_path, resolve_mission_path
-    from groundstation.operator import KeyStop, OperatorControl, operator_signals
+    from groundstation.operator import OperatorControl, key_poller, run_with_stop_keys
     from groundstation.runner import (
         FlightRunner,
         MissionController,
@@ -429,11 +429,7 @@ def run(args: argparse.Namespace) -> int:
             )
             if video is not None:
                 video.feed_console(console.server.video)
-        keys = KeyStop(operator, out=sys.stderr)
-
-        def poll_keys(runner: FlightRunner, now: float) -> None:
-            keys.poll(now)
-
+        keys, poll_keys = key_poller(operator)
         runner = FlightRunner(
             mission,
             profile,
@@ -448,14 +444,7 @@ def run(args: argparse.Namespace) -> int:
             targets=targets,
             control=control,
         )
-        with operator_signals(operator, sys.stderr):
-            if args.no_keys:
-                report = runner.run()
-            else:
-                with keys:
-                    if keys.active and progress is not None:
-                        print("press any key to land, a second key to cut the motors", file=progress)
-                    report = runner.run()
+        report = run_with_stop_keys(runner, operator, None if args.no_keys else keys, progress)
     finally:
         if video is not None:
             video.close()
