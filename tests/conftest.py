@@ -15,6 +15,20 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 SHARED_DIR = REPO_ROOT.parent / "shared"
 
 
+REGEN_ENV = "GROUNDSTATION_REGEN"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The ``regen`` tier (regenerating the shipped models: ~15 CPU-minutes) runs only when
+    GROUNDSTATION_REGEN=1, which ``.ci/run`` sets for its second step; the suite stays fast."""
+    if os.environ.get(REGEN_ENV) == "1":
+        return
+    skip = pytest.mark.skip(reason=f"model regeneration (~15 CPU-min): set {REGEN_ENV}=1 (.ci/run does)")
+    for item in items:
+        if "regen" in item.keywords:
+            item.add_marker(skip)
+
+
 def _require(path: Path) -> Path:
     if not path.exists():
         pytest.skip(f"{path} is absent: this test reads real captures/data from ../shared")

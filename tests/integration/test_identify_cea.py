@@ -97,12 +97,9 @@ def _close(a: object, b: object, rel: float) -> bool:
     return a == b
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(3600)
-@pytest.mark.parametrize("name", ["cea2013", "cea2013_alt"])
-def test_regenerating_the_shipped_model_reproduces_it(cea_data: Path, tmp_path: Path, name: str) -> None:
-    shipped = shipped_file("models", name)
-    text = shipped.read_text()
+def _regenerate_argv(cea_data: Path, tmp_path: Path, name: str) -> tuple[str, list[str]]:
+    """The shipped file's text and the command in its header, pointed at tmp_path."""
+    text = shipped_file("models", name).read_text()
     match = re.search(r"^#   (groundstation identify .*)$", text, flags=re.MULTILINE)
     assert match is not None, "the header must say how to regenerate the file"
     argv = match.group(1).split()[2:]
@@ -111,17 +108,41 @@ def test_regenerating_the_shipped_model_reproduces_it(cea_data: Path, tmp_path: 
     out_at = argv.index("--out") + 1
     assert argv[out_at] == f"sim_backend/configs/models/{name}.yaml"
     argv[out_at] = str(tmp_path / f"{name}.yaml")
-    proc = _identify([*argv, "--quiet"], 3500)
-    assert proc.returncode == 0, proc.stderr
-    again = (tmp_path / f"{name}.yaml").read_text()
-    h_shipped, body_shipped = _split_header(text)
-    h_again, body_again = _split_header(again)
-    # Values are written to 5 significant digits; allow one unit of the last digit.
-    assert _close(body_again, body_shipped, 2e-4), "regenerated model differs from the shipped one"
-    assert len(h_again) == len(h_shipped)
+    return text, [sys.executable, "-m", "groundstation", "identify", *argv, "--quiet"]
+
+
+@pytest.mark.slow
+@pytest.mark.regen
+@pytest.mark.timeout(3600)
+def test_regenerating_the_shipped_models_reproduces_them(cea_data: Path, tmp_path: Path) -> None:
+    """Both shipped models from their header commands, the two full cross-validations side by side
+    (one core each: about 10 + 5 CPU-minutes)."""
+    names = ("cea2013", "cea2013_alt")
+    jobs = {name: _regenerate_argv(cea_data, tmp_path, name) for name in names}
+    procs = {
+        name: subprocess.Popen(
+            cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for name, (_, cmd) in jobs.items()
+    }
+    try:
+        outputs = {name: proc.communicate(timeout=3500) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():  # nothing outlives the test, whatever happened
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     number = re.compile(r"-?\d+\.?\d*(?:e[-+]?\d+)?")
-    for a, b in zip(h_again, h_shipped, strict=True):
-        assert number.sub("#", a) == number.sub("#", b)  # the same candidates, folds and words
+    for name, (text, _) in jobs.items():
+        assert procs[name].returncode == 0, outputs[name][1]
+        again = (tmp_path / f"{name}.yaml").read_text()
+        h_shipped, body_shipped = _split_header(text)
+        h_again, body_again = _split_header(again)
+        # Values are written to 5 significant digits; allow one unit of the last digit.
+        assert _close(body_again, body_shipped, 2e-4), f"regenerated {name} differs from the shipped one"
+        assert len(h_again) == len(h_shipped)
+        for a, b in zip(h_again, h_shipped, strict=True):
+            assert number.sub("#", a) == number.sub("#", b)  # the same candidates, folds and words
 
 
 def test_shipped_models_load_and_say_how_to_regenerate() -> None:
