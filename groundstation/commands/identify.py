@@ -44,7 +44,12 @@ def register(subparsers: Any) -> None:
         "Candidate methods are scored on contiguous held-out folds; the best one is written.",
     )
     parser.add_argument("data", metavar="DATA", type=input_file, help="data file")
-    parser.add_argument("--format", choices=("auto", "cea", "flightlog"), default="auto")
+    parser.add_argument(
+        "--format",
+        choices=("auto", "cea", "flightlog"),
+        default="auto",
+        help="data format: the organisers' CEA text file, an MCAP flight log, or auto (by content)",
+    )
     parser.add_argument(
         "--out", metavar="MODEL.yaml", type=output_file, required=True, help="model file to write"
     )
