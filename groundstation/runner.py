@@ -545,6 +545,10 @@ class FlightRunner:
         )
         self._stage = "estimator"
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
+        observe = getattr(self.controller, "observe", None)  # online plant identification (issue 11)
+        if observe is not None:
+            flown = self.phase is Phase.MISSION and self.mission_end_s is None and out is not None and not out.hover
+            observe(now, est, pitch, roll, flown and self._last_action is Action.CONTINUE)
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
             self.log.log("/estimate", now, estimate_record(est, estimator))
@@ -573,6 +577,7 @@ class FlightRunner:
         )
         if isinstance(self.controller, TrajectoryController):
             self.controller.link_delay_s = sum(self.options.link_delay_s)
+            self.controller.at_delay_s = self.options.link_delay_s[0]
         self.controller.reset(now)
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")

@@ -25,6 +25,7 @@ import dataclasses
 import math
 from typing import TYPE_CHECKING, Literal
 
+from groundstation.control.adaptation import AdaptationParams, AxisFit, PlantAdaptation
 from groundstation.control.fsm import FsmParams, FsmState, TrajectoryFsm
 from groundstation.control.geometry import Route, build_route
 from groundstation.control.midlevel import FrictionMap, MidLevelController, MidLevelParams, SineMap
@@ -85,6 +86,7 @@ class ControllerProfile:
     fsm: FsmParams = dataclasses.field(default_factory=FsmParams)
     midlevel: MidLevelParams = dataclasses.field(default_factory=MidLevelParams)
     estimator: EstimatorConfig = dataclasses.field(default_factory=EstimatorConfig)
+    adaptation: AdaptationParams = dataclasses.field(default_factory=AdaptationParams)
     map_x: SineMap | None = None
     map_y: SineMap | None = None
     map_x_knots: MapKnots | None = None
@@ -144,11 +146,80 @@ class TrajectoryController:
         self.link_delay_s = 0.0  # the delay the estimate is propagated over (set by the runner)
         lags = (self.drives[0].lag_s, self.drives[1].lag_s)
         self.midlevel = MidLevelController(profile.midlevel, mission.limits, map_x, map_y, lags)
+        # Online identification of the plant flown (issue 11): the inverse map, the feed-forward
+        # lag and the planner's limits follow it once it has evidence.
+        self.adaptation = PlantAdaptation(profile.adaptation, map_x, map_y, (design_model.x, design_model.y))
+        self._design_drives = self.drives
+        self._plan_drives = self.drives
+        self._plan_limits = mission.limits
+        self._replanned_at: float | None = None
+        self.replans = 0
+
+    @property
+    def at_delay_s(self) -> float:
+        return self.adaptation.at_delay_s
+
+    @at_delay_s.setter
+    def at_delay_s(self, value: float) -> None:
+        self.adaptation.at_delay_s = float(value)
+
+    def observe(self, now: float, estimate: StateEstimate, pitch: float, roll: float, active: bool) -> None:
+        """The filter's current estimate and the command in effect since the last one (runner
+        hook, once per estimate): feeds the online identification."""
+        self.adaptation.observe(now, estimate.vx_body_mps, estimate.vy_body_mps, pitch, roll, active)
+
+    def plant_fits(self) -> tuple[AxisFit, AxisFit]:
+        return self.adaptation.fits()
+
+    def _adapt(self, now: float) -> None:
+        """Hand the identified gains and lags to the cascade; re-plan when the limits moved."""
+        if not self.profile.adaptation.enabled:
+            return
+        fx, fy = self.adaptation.fits()
+        design_lags = (self._design_drives[0].lag_s, self._design_drives[1].lag_s)
+        self.midlevel.set_plant((fx.gain, fy.gain), design_lags)
+        prm = self.profile.adaptation
+        if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
+            return
+        # A weaker plant: less reach and proportionally less acceleration (a stronger one is not
+        # planned faster than designed: the margins were tuned there).
+        auth = (min(1.0, fx.gain), min(1.0, fy.gain))
+        drives = tuple(
+            AxisDrive(design.lag_s, design.speed_max_mps * a)
+            for a, design in zip(auth, self._design_drives, strict=True)
+        )
+        lim = self.mission.limits
+        limits = dataclasses.replace(
+            lim, ax_max_mps2=lim.ax_max_mps2 * auth[0], ay_max_mps2=lim.ay_max_mps2 * auth[1]
+        )
+
+        def moved(a: float, b: float) -> bool:
+            return abs(a - b) > prm.replan_change * abs(b)
+
+        old_d, old_l = self._plan_drives, self._plan_limits
+        changed = any(
+            moved(n.lag_s, o.lag_s) or moved(n.speed_max_mps, o.speed_max_mps)
+            for n, o in zip(drives, old_d, strict=True)
+        ) or moved(limits.ax_max_mps2, old_l.ax_max_mps2) or moved(limits.ay_max_mps2, old_l.ay_max_mps2)
+        if not changed:
+            return
+        pair = (drives[0], drives[1])
+        self.plan = SpeedPlan(self.route, limits, self.profile.planner, pair)
+        self.fsm.plan = self.plan
+        self.fsm.drives = pair
+        self._plan_drives, self._plan_limits = pair, limits
+        self._replanned_at = now
+        self.replans += 1
 
     def reset(self, now: float) -> None:
         self.fsm.reset()
         self.fsm.start(now)
         self.midlevel.reset()
+        self.adaptation.reset()
+        if self.replans:
+            self.plan = SpeedPlan(self.route, self.mission.limits, self.profile.planner, self._design_drives)
+            self.fsm.plan, self.fsm.drives = self.plan, self._design_drives
+            self._plan_drives, self._plan_limits = self._design_drives, self.mission.limits
 
     @property
     def done(self) -> bool:
@@ -162,6 +233,7 @@ class TrajectoryController:
         return (c * wx + s * wy, -s * wx + c * wy)
 
     def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
+        self._adapt(now)
         self.fsm.set_conditions(self._disturbance_body(estimate, yaw_rad), self.link_delay_s, yaw_rad)
         ref = self.fsm.step(now, estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps)
         out = self.midlevel.step(

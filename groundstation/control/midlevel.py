@@ -302,9 +302,40 @@ class MidLevelController:
             sx, sy = map_x.slope_at_zero(), map_y.slope_at_zero()
             self.map_x = FrictionMap([-1.0, 1.0], [-sx, sx])
             self.map_y = FrictionMap([-1.0, 1.0], [-sy, sy])
+        self._design_lags_s = lags_s
+        self._gain = (1.0, 1.0)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
+
+    def set_plant(self, gains: tuple[float, float], lags_s: tuple[float, float]) -> None:
+        """The plant's identified gain relative to the map and its lag, per body axis (online
+        identification, :mod:`groundstation.control.adaptation`): the inverse map asks the map for
+        ``u / gain`` and the feed-forward uses the identified lag. ``(1, 1)`` and the design lags:
+        as designed."""
+        if min(gains) <= 0.0 or min(lags_s) <= 0.0:
+            raise ValueError("gains: expected positive gains and lags")
+        self._gain = gains
+        self.lags_s = lags_s
+
+    def _command(self, fmap: FrictionMap, speed: float, gain: float) -> tuple[float, float]:
+        """PCMD fraction for the steady plant speed ``speed`` and the speed it is clipped to."""
+        lo, hi = fmap.speed_range
+        f = self.params.linear_fraction
+        ext = self.params.saturation_extension
+        want = speed / gain
+        if gain < 1.0:
+            # A plant weaker than the map still has authority beyond the map's edge (it may not
+            # fold back there): continue along the edge slope up to the full command.
+            ext = max(ext, 1.0)
+        got = max(lo * f, min(hi * f, want))
+        edge = fmap.inverse(got)
+        u = edge + ext * fmap.beyond(want - got)
+        clipped = max(-1.0, min(1.0, u))
+        if u != edge:
+            # The part of the excess the (clipped) extension reaches.
+            got += (want - got) * (clipped - edge) / (u - edge)
+        return clipped, speed if got == want else got * gain
 
     def reset(self) -> None:
         self._last_now: float | None = None
@@ -388,16 +419,18 @@ class MidLevelController:
             u_b[i] = vref_b[i] + ff + g.kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
             u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
-        # --- map inverse on the monotonic, most linear part ---
-        lo_x, hi_x = self.map_x.speed_range
-        lo_y, hi_y = self.map_y.speed_range
-        f = prm.linear_fraction
-        ubx_c = max(lo_x * f, min(hi_x * f, ubx))
-        uby_c = max(lo_y * f, min(hi_y * f, uby))
-        pitch = self.map_x.inverse(ubx_c) + prm.saturation_extension * self.map_x.beyond(ubx - ubx_c)
-        roll = self.map_y.inverse(uby_c) + prm.saturation_extension * self.map_y.beyond(uby - uby_c)
-        pitch = max(-1.0, min(1.0, pitch))
-        roll = max(-1.0, min(1.0, roll))
+        # --- map inverse on the monotonic, most linear part (scaled by the identified gain) ---
+        if self._gain == (1.0, 1.0) and prm.saturation_extension == 0.0:
+            lo_x, hi_x = self.map_x.speed_range
+            lo_y, hi_y = self.map_y.speed_range
+            f = prm.linear_fraction
+            ubx_c = max(lo_x * f, min(hi_x * f, ubx))
+            uby_c = max(lo_y * f, min(hi_y * f, uby))
+            pitch = max(-1.0, min(1.0, self.map_x.inverse(ubx_c)))
+            roll = max(-1.0, min(1.0, self.map_y.inverse(uby_c)))
+        else:
+            pitch, ubx_c = self._command(self.map_x, ubx, self._gain[0])
+            roll, uby_c = self._command(self.map_y, uby, self._gain[1])
         norm = math.hypot(pitch, roll)
         tilt_sat = norm > 1.0
         if tilt_sat:
