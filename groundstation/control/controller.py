@@ -185,7 +185,7 @@ class TrajectoryController:
         # planned faster than designed: the margins were tuned there).
         auth = (min(1.0, fx.gain), min(1.0, fy.gain))
         drives = tuple(
-            AxisDrive(design.lag_s, design.speed_max_mps * a)
+            AxisDrive(design.lag_s / a, design.speed_max_mps * a)
             for a, design in zip(auth, self._design_drives, strict=True)
         )
         lim = self.mission.limits

@@ -7,14 +7,17 @@
 # 5 runs: d_mean 0.011-0.012 m, d_max 0.095-0.098 m, route 37.0 s (v_mean 1.54 m/s); all 22
 # robustness cases stable. speed_y.kp 3.4 and pos_kp 1.0 (the search's 4.6 / 1.65 gave 0.011 /
 # 0.096 m) keep the 5x fast-pole plant (zeta 0.3) stable: with them it circled checkpoint 4.
+# Session 3 (issue 11): accel_fraction, turn_accel_fraction and model_accel_fraction raised to 1.0
+# on the tuning rows (seeds of `benchmark --runs 2`: v_mean 1.489 -> 1.503-1.507 m/s, d_max 0.095-0.099 m).
+# The online gain identification (control/adaptation.py, defaults) is on.
 # With 200 Hz full navdata (RunnerOptions(navdata_mode="full")) d_max rises to 0.100-0.101 m.
 version: 1
 kind: controller
 name: high_precision
 control_period_s: 0.03
 arc_d_m: 0.0484
-planner: {speed_fraction: 1.0, accel_fraction: 0.9708, turn_accel_fraction: 0.9576, min_arc_radius_m: 0.1022, min_turn_speed_mps: 0.1,
-  pivot_speed_mps: 0.3551, start_speed_mps: 0.3, end_speed_mps: 2.5, speed_lag_s: 0.5284, model_accel: true, model_accel_fraction: 0.9233}
+planner: {speed_fraction: 1.0, accel_fraction: 1.0, turn_accel_fraction: 1.0, min_arc_radius_m: 0.1022, min_turn_speed_mps: 0.1,
+  pivot_speed_mps: 0.3551, start_speed_mps: 0.3, end_speed_mps: 2.5, speed_lag_s: 0.5284, model_accel: true, model_accel_fraction: 1.0}
 fsm: {max_cross_track_m: 1.0, max_behind_m: 1.0, overshoot_m: 0.3, settle_radius_m: 0.05, settle_speed_mps: 0.3}
 midlevel:
   pos_kp: 1.0
