@@ -547,7 +547,8 @@ class FlightRunner:
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
         observe = getattr(self.controller, "observe", None)  # online plant identification (issue 11)
         if observe is not None:
-            flown = self.phase is Phase.MISSION and self.mission_end_s is None and out is not None and not out.hover
+            flown = self.phase is Phase.MISSION and self.mission_end_s is None
+            flown = flown and out is not None and not out.hover
             observe(now, est, pitch, roll, flown and self._last_action is Action.CONTINUE)
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.

@@ -1,32 +1,40 @@
 """Online identification of the plant's speed response to the command (issue 11).
 
 The cascade inverts the design model's static map and the planner brakes with the design model's
-lag: on a plant that answers the command more weakly or more slowly (the physical model's
+limits: on a plant that answers the command more weakly or more slowly (the physical model's
 quadratic drag and tilt-limited acceleration, the paper's Fig. 6 model's 2.5x slower y axis) the
-drone overshoots every corner. Here each body axis is fitted online, in flight, with the
-first-order model
+drone overshoots every corner. Here each body axis's gain is identified in flight:
 
-    dv/dt = (g F(u) - v + c) / T
+    v(t) = g v_twin(t) + c
 
-with ``u`` the PCMD fraction acting on the drone (the one sent one AT delay earlier), ``F`` the
+``v`` is the filter's body speed, ``v_twin`` the design model's (its LTI block, exact steps)
+response to the very commands flown, each acting one AT delay after it was sent, through the
 controller's own static map (the one its inverse uses, continued beyond its monotonic range along
-its edge slope), ``v`` the filter's body speed, ``g`` the plant's gain relative to that map, ``T``
-its lag and ``c`` a steady offset (wind, trim) that must not be mistaken for gain. Linear in
-``theta = (g/T, -1/T, c/T)``, it is fitted by recursive least squares with exponential forgetting
-on windows of ``sample_s`` (speed difference quotient against the window's mean command and
-speed).
+its edge slope); ``g`` is the plant's gain relative to the design (1: as designed; a slower plant
+shows as a lower ``g`` too, it answers less within the time that matters) and ``c`` a steady offset
+(wind, trim) that must not be mistaken for gain. Fitted by recursive least squares with
+exponential forgetting, one sample per ``sample_s``. On the design model itself ``g`` is 1
+whatever the flight's excitation (the twin sees the same commands).
 
 Guards, so it does nothing harmful before it has evidence:
 
-* the covariance is capped at its prior (no wind-up while nothing excites the axis), and the
-  estimate's confidence is how far the information on ``g/T`` and ``1/T`` has grown past the
-  prior; the values handed out blend the prior (g = 1, T = the design lag) with the fit by it;
+* the covariance is capped at its prior (no wind-up while nothing excites the axis: hovering at
+  rest the gain stays at the prior), and the confidence is how far the information on ``g`` grew
+  past the prior; the gain handed out blends 1 with the fit by it;
 * residuals are clipped at ``outlier_sigmas`` times a running robust scale (Huber), so a mocap
-  glitch or a lost-navdata jump cannot throw the fit;
-* ``g`` and ``T`` are bounded, and within a dead band of the prior the prior is handed out
-  unchanged (the tuned plant flies exactly as tuned);
-* windows in which the drone flew on its own hover (PCMD flag 0, a supervisor hold) are skipped.
+  glitch or a lost-navdata jump cannot throw the fit; ``g`` is bounded to [gain_min, gain_max];
+* within ``gain_deadband`` of 1 the prior is handed out unchanged (the tuned plant flies exactly
+  as tuned);
+* while the drone flies its own hover (PCMD flag 0, a supervisor hold) no sample is taken and the
+  twin restarts from the filter's speed afterwards.
+
+The controller (:class:`~groundstation.control.controller.TrajectoryController`) hands ``g`` to
+the cascade (the inverse map asks for ``u / g``) and re-plans with the drive reach and the box
+accelerations scaled by ``min(1, g)`` and the drive lag by ``1 / min(1, g)``.
 """
+
+# Recursive-least-squares textbook names (P) are kept upper case on purpose.
+# ruff: noqa: N806
 
 from __future__ import annotations
 
@@ -86,7 +94,9 @@ class AdaptationParams:
         if not 0.0 < self.confidence_full <= 1.0:
             raise ValueError(f"confidence_full: got {self.confidence_full!r}, expected a fraction in (0, 1]")
         if not self.gain_max > 1.0 > self.gain_min:
-            raise ValueError(f"gain_max: expected gain_min < 1 < gain_max, got {self.gain_min!r}, {self.gain_max!r}")
+            raise ValueError(
+                f"gain_max: expected gain_min < 1 < gain_max, got {self.gain_min!r}, {self.gain_max!r}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,7 +193,10 @@ class _Twin:
         (a11, a12), (a21, a22) = self.d.ad
         b1, b2 = self.d.bd
         # The block's input is the map's steady speed itself (steady output K u).
-        self.s1, self.s2 = a11 * self.s1 + a12 * self.s2 + b1 * u_mps, a21 * self.s1 + a22 * self.s2 + b2 * u_mps
+        self.s1, self.s2 = (
+            a11 * self.s1 + a12 * self.s2 + b1 * u_mps,
+            a21 * self.s1 + a22 * self.s2 + b2 * u_mps,
+        )
 
     def settle(self, speed_mps: float) -> None:
         """The steady state of ``speed_mps``."""
@@ -243,7 +256,9 @@ class PlantAdaptation:
         _, fx, fy, active = self._commands[i]
         return fx, fy, active
 
-    def observe(self, now: float, vbx_mps: float, vby_mps: float, pitch: float, roll: float, active: bool) -> None:
+    def observe(
+        self, now: float, vbx_mps: float, vby_mps: float, pitch: float, roll: float, active: bool
+    ) -> None:
         if not self.params.enabled:
             return
         if self._times and now <= self._times[-1]:

@@ -176,8 +176,7 @@ class TrajectoryController:
         if not self.profile.adaptation.enabled:
             return
         fx, fy = self.adaptation.fits()
-        design_lags = (self._design_drives[0].lag_s, self._design_drives[1].lag_s)
-        self.midlevel.set_plant((fx.gain, fy.gain), design_lags)
+        self.midlevel.set_plant((fx.gain, fy.gain))
         prm = self.profile.adaptation
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             return
@@ -197,10 +196,14 @@ class TrajectoryController:
             return abs(a - b) > prm.replan_change * abs(b)
 
         old_d, old_l = self._plan_drives, self._plan_limits
-        changed = any(
-            moved(n.lag_s, o.lag_s) or moved(n.speed_max_mps, o.speed_max_mps)
-            for n, o in zip(drives, old_d, strict=True)
-        ) or moved(limits.ax_max_mps2, old_l.ax_max_mps2) or moved(limits.ay_max_mps2, old_l.ay_max_mps2)
+        changed = (
+            any(
+                moved(n.lag_s, o.lag_s) or moved(n.speed_max_mps, o.speed_max_mps)
+                for n, o in zip(drives, old_d, strict=True)
+            )
+            or moved(limits.ax_max_mps2, old_l.ax_max_mps2)
+            or moved(limits.ay_max_mps2, old_l.ay_max_mps2)
+        )
         if not changed:
             return
         pair = (drives[0], drives[1])

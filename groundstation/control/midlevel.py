@@ -302,21 +302,18 @@ class MidLevelController:
             sx, sy = map_x.slope_at_zero(), map_y.slope_at_zero()
             self.map_x = FrictionMap([-1.0, 1.0], [-sx, sx])
             self.map_y = FrictionMap([-1.0, 1.0], [-sy, sy])
-        self._design_lags_s = lags_s
         self._gain = (1.0, 1.0)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
 
-    def set_plant(self, gains: tuple[float, float], lags_s: tuple[float, float]) -> None:
-        """The plant's identified gain relative to the map and its lag, per body axis (online
+    def set_plant(self, gains: tuple[float, float]) -> None:
+        """The plant's identified gain relative to the design model, per body axis (online
         identification, :mod:`groundstation.control.adaptation`): the inverse map asks the map for
-        ``u / gain`` and the feed-forward uses the identified lag. ``(1, 1)`` and the design lags:
-        as designed."""
-        if min(gains) <= 0.0 or min(lags_s) <= 0.0:
-            raise ValueError("gains: expected positive gains and lags")
+        ``u / gain``. ``(1, 1)``: as designed."""
+        if not min(gains) > 0.0:
+            raise ValueError(f"gains: got {gains!r}, expected positive gains")
         self._gain = gains
-        self.lags_s = lags_s
 
     def _command(self, fmap: FrictionMap, speed: float, gain: float) -> tuple[float, float]:
         """PCMD fraction for the steady plant speed ``speed`` and the speed it is clipped to."""
