@@ -137,6 +137,7 @@ class Estimator:
         self.kf = KalmanFilter(dim_x=DIM_X, dim_z=2, dim_u=2)
         self.at_delay_s = 0.0
         self.navdata_delay_s = 0.0
+        self.input_gain = (1.0, 1.0)  # the plant's identified gain per body axis (control/adaptation.py)
         self.reset(x0_m, y0_m)
 
     def set_delays(self, at_delay_s: float, navdata_delay_s: float) -> None:
@@ -326,7 +327,8 @@ class Estimator:
     def _input(self, pitch: float, roll: float) -> FloatArray:
         """Map-linearised command: the steady speed each body axis is driven towards."""
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
-        return np.array([[self.model.x.static_speed(pitch)], [self.model.y.static_speed(roll)]])
+        gx, gy = self.input_gain
+        return np.array([[gx * self.model.x.static_speed(pitch)], [gy * self.model.y.static_speed(roll)]])
 
     def _command_at(self, t: float) -> tuple[float, float]:
         """The command the drone executes at ``t``: the last one sent at or before it (0, 0 before

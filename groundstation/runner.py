@@ -544,6 +544,9 @@ class FlightRunner:
             (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
         )
         self._stage = "estimator"
+        gain = getattr(self.controller, "plant_gain", None)  # the identified plant (issue 11)
+        if gain is not None:
+            estimator.input_gain = gain
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
         observe = getattr(self.controller, "observe", None)  # online plant identification (issue 11)
         if observe is not None:

@@ -154,6 +154,7 @@ class TrajectoryController:
         self._plan_limits = mission.limits
         self._replanned_at: float | None = None
         self.replans = 0
+        self._gains = (1.0, 1.0)
 
     @property
     def at_delay_s(self) -> float:
@@ -168,6 +169,11 @@ class TrajectoryController:
         hook, once per estimate): feeds the online identification."""
         self.adaptation.observe(now, estimate.vx_body_mps, estimate.vy_body_mps, pitch, roll, active)
 
+    @property
+    def plant_gain(self) -> tuple[float, float]:
+        """The identified gain per body axis (1, 1: the design model), for the filter's input."""
+        return self._gains
+
     def plant_fits(self) -> tuple[AxisFit, AxisFit]:
         return self.adaptation.fits()
 
@@ -176,7 +182,8 @@ class TrajectoryController:
         if not self.profile.adaptation.enabled:
             return
         fx, fy = self.adaptation.fits()
-        self.midlevel.set_plant((fx.gain, fy.gain))
+        self._gains = (fx.gain, fy.gain)
+        self.midlevel.set_plant(self._gains)
         prm = self.profile.adaptation
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             return
@@ -219,6 +226,8 @@ class TrajectoryController:
         self.fsm.start(now)
         self.midlevel.reset()
         self.adaptation.reset()
+        self._gains = (1.0, 1.0)
+        self.midlevel.set_plant(self._gains)
         if self.replans:
             self.plan = SpeedPlan(self.route, self.mission.limits, self.profile.planner, self._design_drives)
             self.fsm.plan, self.fsm.drives = self.plan, self._design_drives
