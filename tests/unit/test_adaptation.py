@@ -215,3 +215,19 @@ def test_a_held_out_plant_flies_within_the_target() -> None:
     result = run_episode(spec, episode_seeds(2013, 1)[0])
     assert result["completed"] and result["waypoints_reached"] == 6
     assert result["truth_indices"]["d_max_m"] <= 0.25
+
+
+def test_the_filter_predicts_with_the_identified_gain() -> None:
+    from groundstation.estimation import Estimator, EstimatorConfig
+
+    speeds = []
+    for gain in (1.0, 0.5):
+        est = Estimator(DESIGN, EstimatorConfig(), 0.03)
+        est.input_gain = (gain, gain)
+        out = est.step(0.0, 0.0, 0.0, None, None, 0.0)
+        for k in range(1, 400):  # 12 s of a constant command, prediction only
+            out = est.step(0.03 * k, -0.2, 0.2, None, None, 0.0)
+        speeds.append((out.vx_body_mps, out.vy_body_mps))
+    assert speeds[0][0] == pytest.approx(DESIGN.x.K * DESIGN.x.static_speed(-0.2), rel=0.02)
+    assert speeds[1][0] == pytest.approx(0.5 * speeds[0][0], rel=1e-6)
+    assert speeds[1][1] == pytest.approx(0.5 * speeds[0][1], rel=1e-6)
