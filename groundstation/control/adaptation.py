@@ -69,7 +69,7 @@ class AdaptationParams:
     confidence_full: float = 0.8  # information fraction at which the fit is fully trusted
     gain_min: float = 0.4
     gain_max: float = 1.6
-    gain_deadband: float = 0.15  # |g - 1| below this: the prior (the tuned plant flies as tuned)
+    gain_deadband: float = 0.15  # |g - 1| below this: the prior (tuned plant, gust-misled fits)
     replan_change: float = 0.1  # the planner re-plans when a limit moved this much (relative)
     replan_interval_s: float = 1.0
 
