@@ -55,6 +55,7 @@ from groundstation.errors import UserError
 from groundstation.metrics import IDENTIFICATION_PREFERENCES, gpp_detail
 from sim_backend.configfile import config_from_mapping, read_yaml
 from sim_backend.models.simplified import AxisParams, SimplifiedParams, simulate_open_loop
+from sim_backend.safeio import InputFileError, read_capped
 
 __all__ = [
     "CEA_COLUMNS",
@@ -205,12 +206,16 @@ def parse_cea_text(text: str, name: str = "<text>") -> FlightRecord:
     return FlightRecord(**cols, source=name)
 
 
+CEA_TEXT_LIMIT_BYTES = 256 << 20
+"""A competition text file is ~1 MB per 17 min of flight; 256 MB is hours of it, /dev/zero is refused."""
+
+
 def read_cea_text(path: str | Path) -> FlightRecord:
     """Read a competition data file (:func:`parse_cea_text`); unreadable files are UserErrors."""
     try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raw = read_capped(path, CEA_TEXT_LIMIT_BYTES)
+    except InputFileError as exc:
+        raise UserError(f"{path}: {exc}") from None
     if raw.startswith(MCAP_MAGIC):
         raise UserError(f"{path}: is an MCAP flight log, expected the 7-column text (use --format flightlog)")
     try:

@@ -150,7 +150,18 @@ def input_file(text: str) -> Path:
         raise argparse.ArgumentTypeError(f"{path} is a folder, expected a file")
     if not path.exists():
         raise argparse.ArgumentTypeError(f"{path}: no such file")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{path} is a device, FIFO or socket, expected a regular file")
     return path
+
+
+def missing_file_message(path: Path) -> str:
+    """Why ``path`` cannot be read as an input file (for paths not checked by :func:`input_file`)."""
+    if path.is_dir():
+        return f"{path} is a folder, expected a file"
+    if path.exists():
+        return f"{path} is a device, FIFO or socket, expected a regular file"
+    return f"{path}: no such file"
 
 
 def progress_enabled(args: argparse.Namespace) -> bool:

@@ -14,7 +14,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from groundstation.commands._args import output_dir
+from groundstation.commands._args import missing_file_message, output_dir
 from groundstation.errors import UserError
 
 
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.csv and args.rosbag2 is None:
         raise UserError("choose an export format: --csv or --rosbag2 DIR")
     if not log.is_file():
-        raise UserError(f"{log}: no such file")
+        raise UserError(missing_file_message(log))
     out: Path = args.out
     if out is None and args.csv:  # the default folder is checked as --out is (before any work)
         default = log.with_name(f"{log.stem}_csv")

@@ -20,7 +20,14 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from groundstation.commands._args import finite_float, input_file, int_range, output_file, progress_enabled
+from groundstation.commands._args import (
+    finite_float,
+    input_file,
+    int_range,
+    missing_file_message,
+    output_file,
+    progress_enabled,
+)
 from groundstation.errors import UserError
 
 if TYPE_CHECKING:
@@ -379,7 +386,7 @@ def write_plot(outcome: Outcome, models: dict[str, SimplifiedParams], path: Path
 def run(args: argparse.Namespace) -> int:
     data: Path = args.data
     if not data.is_file():
-        raise UserError(f"{data}: no such file")
+        raise UserError(missing_file_message(data))
     fr_a, fr_b = _fit_range(args.fit_range)
     if not 2 <= args.folds <= 20:
         raise UserError(f"--folds: got {args.folds}, expected 2 ... 20")

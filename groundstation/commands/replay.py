@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from groundstation.commands._args import missing_file_message
 from groundstation.errors import UserError
 
 
@@ -37,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.replay import replay
 
     if not args.log.is_file():
-        raise UserError(f"{args.log}: no such file")
+        raise UserError(missing_file_message(args.log))
     result = replay(args.log, args.controller)
     for diff in result.diffs:
         row = dataclasses.asdict(diff)

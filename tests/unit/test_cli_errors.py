@@ -140,6 +140,14 @@ CASES: dict[str, tuple[Argv, tuple[str, ...]]] = {
         lambda t: ["identify", str(t / "nope.txt"), "--out", str(t / "m.yaml")],
         ("nope.txt", "no such file"),
     ),
+    "identify-data-device": (
+        lambda t: ["identify", "/dev/zero", "--format", "cea", "--out", str(t / "m.yaml")],
+        ("/dev/zero", "regular file"),
+    ),
+    "identify-data-folder": (
+        lambda t: ["identify", str(t), "--format", "cea", "--out", str(t / "m.yaml")],
+        ("is a folder", "expected a file"),
+    ),
     "identify-fit-range": (
         lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--fit-range", "0.5:0.2"],
         ("--fit-range", "0 <= A < B"),
@@ -156,6 +164,12 @@ CASES: dict[str, tuple[Argv, tuple[str, ...]]] = {
         lambda t: ["identify", _data(t), "--out", str(t / "m.yaml"), "--sample-time-s", "inf"],
         ("argument --sample-time-s", "finite"),
     ),
+    # export, replay: a device is not a flight log
+    "export-log-device": (
+        lambda t: ["export", "/dev/null", "--csv", "--out", str(t / "csv")],
+        ("/dev/null", "regular file"),
+    ),
+    "replay-log-device": (lambda t: ["replay", "/dev/null"], ("/dev/null", "regular file")),
     # export
     "export-out-is-file": (
         lambda t: ["export", _existing_file(t), "--csv", "--out", _existing_file(t)],
