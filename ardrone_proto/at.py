@@ -12,11 +12,12 @@ inputs real clients produce (section 2.1); it never raises, it reports.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from ardrone_proto.constants import (
     AT_MAX_DATAGRAM_BYTES,
@@ -78,6 +79,20 @@ _PCMD_PROGRESSIVE_COMBINED = int(PcmdFlag.PROGRESSIVE | PcmdFlag.COMBINED_YAW)
 def _at_format(name: str, wire: str) -> bytes:
     """The whole command as a bytes %-template of its sequence number (``_fmt % seq``)."""
     return f"AT*{name}=%d{wire.replace('%', '%%')}\r".encode("ascii")
+
+
+class _Interned(type):
+    """Metaclass of the immutable commands a link re-sends unchanged (REF, CONFIG): interned.
+
+    ``Ref(takeoff=True)`` or ``Config(key, value)`` with arguments seen before returns the
+    instance built then: a C-level lookup, where a class call through Python ``__new__`` /
+    ``__init__`` and their validation costs several times more. Arguments are keyed with their
+    types (``typed=True``), so ``1.0`` never stands in for ``1`` nor a ``str`` subclass for a
+    ``str``; a call that raises caches nothing, so a bad value raises every time. Bounded (LRU).
+    """
+
+    if not TYPE_CHECKING:  # mypy keeps reading the classes' own __new__/__init__ signatures
+        __call__ = functools.lru_cache(maxsize=256, typed=True)(type.__call__)
 
 
 # The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
@@ -182,7 +197,7 @@ def _fmt_f(x: float) -> str:
 
 
 @dataclass(frozen=True, init=False)
-class Ref:
+class Ref(metaclass=_Interned):
     """``AT*REF``: take-off (bit 9 held), emergency (bit 8), on the always-set base 0x11540000.
 
     ``other_bits`` keeps whatever else a client set (bits 0-7, a partial base), so that decoding
@@ -375,7 +390,7 @@ class Calib:
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(metaclass=_Interned):
     """``AT*CONFIG``: set one configuration key; the value is always sent as a quoted string."""
 
     key: str
@@ -597,7 +612,7 @@ def _one(cmd: AtCommand, seq: int) -> bytes:
         return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
 
 
-@dataclass
+@dataclass(slots=True)
 class AtEncoder:
     """Assigns consecutive sequence numbers and packs commands into datagrams of <= 1024 bytes.
 
@@ -610,26 +625,36 @@ class AtEncoder:
     next_seq: int = field(init=False)
 
     def __post_init__(self) -> None:
-        if isinstance(self.first_seq, bool) or not 0 <= self.first_seq <= SEQ_MAX:
-            raise AtEncodeError(f"first_seq must be in [0, {SEQ_MAX}], got {self.first_seq!r}")
-        if self.max_datagram_bytes < 1:
-            raise AtEncodeError("max_datagram_bytes must be positive")
+        # An exact int, so that encode() can trust next_seq without checking it per call.
+        if type(self.first_seq) is not int or not 0 <= self.first_seq <= SEQ_MAX:
+            raise AtEncodeError(f"first_seq must be an int in [0, {SEQ_MAX}], got {self.first_seq!r}")
+        if type(self.max_datagram_bytes) is not int or self.max_datagram_bytes < 1:
+            raise AtEncodeError(f"max_datagram_bytes must be a positive int, got {self.max_datagram_bytes!r}")
         self.next_seq = self.first_seq
 
     def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
         seq = self.next_seq
-        # A control tick sends one or two commands: no batching then, one datagram.
-        if type(commands) is list and type(seq) is int:
+        # A control tick sends one or two commands: no batching then, one datagram. next_seq is
+        # an int in [0, SEQ_MAX + 1] (set only here and in __post_init__).
+        if type(commands) is list:
             n = len(commands)
-            if (n == 1 or n == 2) and seq + n <= SEQ_MAX + 1:
-                try:  # REF, PCMD and CONFIG carry their template
+            if n == 1:
+                if seq <= SEQ_MAX:
+                    try:  # REF, PCMD and CONFIG carry their template
+                        wire = commands[0]._fmt % seq
+                    except AttributeError:
+                        wire = _one(commands[0], seq)
+                    if len(wire) <= self.max_datagram_bytes:
+                        self.next_seq = seq + 1
+                        return [wire]
+            elif n == 2 and seq < SEQ_MAX:
+                try:
                     wire = commands[0]._fmt % seq
                 except AttributeError:
                     wire = _one(commands[0], seq)
-                if n == 2:
-                    wire += _one(commands[1], seq + 1)
+                wire += _one(commands[1], seq + 1)
                 if len(wire) <= self.max_datagram_bytes:
-                    self.next_seq = seq + n
+                    self.next_seq = seq + 2
                     return [wire]
         return self._encode_batch(commands)
 

@@ -142,5 +142,27 @@ def test_shared_ref_instances_survive_copy_pickle_and_replace() -> None:
     assert landed == Ref() and takeoff.takeoff is True  # the shared instance is untouched
     assert Ref(takeoff=True).takeoff is True and encode_command(Ref(), 1) == b"AT*REF=1,290717696\r"
     odd = Ref(other_bits=1)
-    assert pickle.loads(pickle.dumps(odd)) == odd and odd is not Ref(other_bits=1)
+    assert pickle.loads(pickle.dumps(odd)) == odd and odd is Ref(other_bits=1)  # interned
     assert Pcmd.hover() is Pcmd.hover() and Pcmd.hover() == Pcmd(0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_interned_commands_still_validate_every_call() -> None:
+    """REF and CONFIG are interned (the same arguments give the same instance), but a bad value
+    is never cached: it raises on every call, and a look-alike of another type is not taken for
+    a cached good value."""
+    good = Config("general:navdata_demo", "TRUE")
+    assert Config("general:navdata_demo", "TRUE") is good
+    for _ in range(3):
+        with pytest.raises(AtEncodeError, match="value"):
+            Config("general:navdata_demo", 'TR"UE')
+        with pytest.raises(AtEncodeError, match="other_bits"):
+            Ref(other_bits=1 << 9)  # the takeoff bit belongs to its field
+    assert Ref(other_bits=1) is Ref(other_bits=1)
+    with pytest.raises(AtEncodeError, match="other_bits must be an int"):
+        Ref(other_bits=1.0)  # type: ignore[arg-type]  # equal to 1 and same hash, but a float
+
+    class Text(str):
+        pass
+
+    assert type(Config(Text("general:navdata_demo"), "TRUE").key) is Text  # its own instance
+    assert Ref(takeoff=1) == Ref(takeoff=True) and Ref(takeoff=1).takeoff is True  # type: ignore[arg-type]
