@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import operator
 import struct
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any, TypeVar
 from zlib import adler32 as _adler32
@@ -60,6 +60,7 @@ __all__ = [
     "Magneto",
     "Navdata",
     "NavdataOption",
+    "NavdataOptions",
     "PhysMeasures",
     "PressureRaw",
     "Pwm",
@@ -1205,15 +1206,77 @@ class Navdata:
         return value if isinstance(value, cls) else None
 
 
+class NavdataOptions(Mapping[str, object]):
+    """The options of one datagram by SDK name, in wire order, each decoded when first read.
+
+    :func:`decode_navdata` checks the header, the option framing and the checksum before it
+    returns, so every malformed datagram is still refused there; what it defers is building the
+    option dataclasses, most of which a ground station never reads (it reads ``demo``). An
+    option's object is built on first access from the datagram's bytes (kept, immutable) and
+    cached: reading it twice gives the same instance. Compares equal to a dict of the same
+    options; pickles (and ``repr``) as that dict.
+    """
+
+    __slots__ = ("_cache", "_data", "_spans")
+
+    def __init__(self, data: bytes, spans: Mapping[str, tuple[_Decoder, int]]) -> None:
+        self._data = data
+        self._spans = spans  # name -> (decoder, payload offset); shared by packets of one layout
+        self._cache: dict[str, object] = {}
+
+    def __getitem__(self, name: str) -> object:
+        cache = self._cache
+        try:
+            return cache[name]
+        except KeyError:
+            pass
+        decode, offset = self._spans[name]  # a KeyError here is the Mapping's own
+        value = cache[name] = decode(self._data, offset)
+        return value
+
+    def get(self, name: str, default: object = None, /) -> object:
+        try:
+            return self._cache[name]
+        except KeyError:
+            pass
+        span = self._spans.get(name)
+        if span is None:
+            return default
+        value = self._cache[name] = span[0](self._data, span[1])
+        return value
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._spans
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._spans)
+
+    def __len__(self) -> int:
+        return len(self._spans)
+
+    def __repr__(self) -> str:
+        return repr(dict(self.items()))
+
+    def __reduce__(self) -> tuple[type[dict[str, object]], tuple[dict[str, object]]]:
+        return (dict, (dict(self.items()),))
+
+    def decoded(self) -> tuple[str, ...]:
+        """The names of the options built so far (diagnostics and tests of the laziness)."""
+        return tuple(self._cache)
+
+
 def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: bool = True) -> Navdata:
     """Decode one datagram; raises only :class:`NavdataError` (and its :class:`ChecksumError`).
 
     ``verify_checksum=False`` is for diagnostics: a mismatching or missing checksum is then
     reported through ``checksum_ok`` instead of raising.
 
-    A drone sends the same option layout in every packet, so a layout seen twice gets a decoder
-    compiled for it (see :func:`_compile_layout`); every call still decodes all of its bytes.
+    Header, option framing and checksum are checked here; the option objects are built when read
+    (:class:`NavdataOptions`). A drone sends the same option layout in every packet, so a layout
+    seen twice gets a checker compiled for it (see :func:`_compile_layout`).
     """
+    if type(data) is not bytes:
+        data = bytes(data)  # the lazy options read these bytes later: never a mutable buffer
     fast = _FAST_BY_LENGTH.get(len(data))
     if fast is not None:
         nav = fast(data, verify_checksum)
@@ -1222,7 +1285,38 @@ def decode_navdata(data: bytes | bytearray | memoryview, *, verify_checksum: boo
     return _decode_walking(data, verify_checksum)
 
 
-def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
+def _navdata(
+    magic: int,
+    state_word: int,
+    sequence: int,
+    vision_flag: int,
+    options: NavdataOptions,
+    unknown: dict[int, bytes],
+    received: int | None,
+    ok: bool,
+    short: int,
+    trailing: int,
+) -> Navdata:
+    # The frozen __init__ (one object.__setattr__ per field) is bypassed: every field is set here,
+    # in field order, as __init__ would.
+    nav: Navdata = _new(Navdata)
+    state = _STATE_CACHE.get(state_word)
+    nav.__dict__.update(
+        header=magic,
+        state=_state(state_word) if state is None else state,
+        sequence=sequence,
+        vision_flag=vision_flag,
+        options=options,
+        unknown_options=unknown,
+        checksum=received,
+        checksum_ok=ok,
+        short_options=short,
+        trailing_bytes=trailing,
+    )
+    return nav
+
+
+def _decode_walking(data: bytes, verify_checksum: bool) -> Navdata:
     """The general decoder: walks the options one by one (first packets, unusual layouts)."""
     n = len(data)
     if n > MAX_NAVDATA_BYTES:
@@ -1232,7 +1326,7 @@ def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
     magic, state_word, sequence, vision_flag = _HEADER.unpack_from(data, 0)
     if magic not in _MAGICS:
         raise NavdataError(f"bad navdata magic 0x{magic:08X}")
-    options: dict[str, object] = {}
+    spans: dict[str, tuple[_Decoder, int]] = {}
     unknown: dict[int, bytes] = {}
     short = 0
     received: int | None = None
@@ -1240,8 +1334,6 @@ def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
     ok = False
     pos = NAVDATA_HEADER_SIZE
     unpack_option = _OPTION_HEADER.unpack_from
-    table = _DECODE_TABLE
-    ntable = len(table)
     layout: list[tuple[int, int]] = []
     while pos < n:
         if pos + 4 > n:
@@ -1253,17 +1345,7 @@ def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
                 raise NavdataError(f"option tag {tag} at offset {pos} has invalid size {size}")
             raise NavdataError(f"option tag {tag} at offset {pos} (size {size}) runs past the end ({n})")
         layout.append((tag, size))
-        if tag < ntable:
-            name, known, decode = table[tag]
-            if tag == _TAG_27 and size >= _GPS_SIZE:
-                name, known, decode = _GPS_ENTRY
-            if size >= known:
-                options[name] = decode(data, pos + 4)
-            else:
-                # Too short for its layout: keeping the bytes is the only sound reading.
-                unknown[tag] = bytes(data[pos + 4 : end])
-                short += 1
-        elif tag == NAVDATA_CKS_TAG:
+        if tag == NAVDATA_CKS_TAG:
             if size != NAVDATA_CKS_SIZE:
                 raise NavdataError(f"checksum option at offset {pos} has size {size}, expected 8")
             received = _U32.unpack_from(data, pos + 4)[0]
@@ -1271,8 +1353,15 @@ def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
             ok = received == computed
             pos = end
             break
+        entry = _entry(tag, size)
+        if entry is None:
+            unknown[tag] = data[pos + 4 : end]
+        elif entry[1] <= size:
+            spans[entry[0]] = (entry[2], pos + 4)
         else:
-            unknown[tag] = bytes(data[pos + 4 : end])
+            # Too short for its layout: keeping the bytes is the only sound reading.
+            unknown[tag] = data[pos + 4 : end]
+            short += 1
         pos = end
     if received is None:
         if verify_checksum:
@@ -1282,42 +1371,30 @@ def _decode_walking(data: _Buffer, verify_checksum: bool) -> Navdata:
         _remember_layout(n, tuple(layout))
         if not ok and verify_checksum:
             raise ChecksumError(f"navdata checksum mismatch: received {received}, computed {computed}")
-    # Same bypass of the frozen __init__ as for the options: every field is set here.
-    nav: Navdata = _new(Navdata)
-    nav.__dict__.update(
-        header=magic,
-        state=_state(state_word),
-        sequence=sequence,
-        vision_flag=vision_flag,
-        options=options,
-        unknown_options=unknown,
-        checksum=received,
-        checksum_ok=ok,
-        short_options=short,
-        trailing_bytes=n - pos,
-    )
-    return nav
+    options = NavdataOptions(data, spans)
+    return _navdata(magic, state_word, sequence, vision_flag, options, unknown, received, ok, short, n - pos)
+
+
+def _entry(tag: int, size: int) -> _DecodeEntry | None:
+    """The (name, known size, decoder) of an option tag; tag 27 by its size (zimmu or GPS)."""
+    if tag >= len(_DECODE_TABLE):
+        return None
+    if tag == _TAG_27 and size >= _GPS_SIZE:
+        return _GPS_ENTRY
+    return _DECODE_TABLE[tag]
 
 
 # ---------------------------------------------------------------------------------------------
-# Per-layout decoders
+# Per-layout checkers
 #
 # The walk above depends only on the packet length and on the (tag, size) pair of each option it
-# visits; everything else (header words, payloads, checksum) is read fresh from the bytes. So for
-# one (length, layout) the walk always takes the same path, and a decoder compiled for it can read
-# the whole packet with ONE struct (option headers included) and build every dataclass from the
-# unpacked values (locals ``v0``, ``v1``...). Before a compiled decoder is trusted with a packet of
-# its length, the option headers it unpacked are compared with the layout's: any difference falls
-# back to the walk.
+# visits. So for one (length, layout) it always takes the same path and records the same option
+# offsets: a checker compiled for it reads every option header (and the checksum) with ONE struct
+# that skips the payloads, compares them with the layout's, and reuses the layout's offsets. Any
+# difference falls back to the walk.
 # ---------------------------------------------------------------------------------------------
 
-_FastDecoder = Callable[[_Buffer, bool], "Navdata | None"]
-# How one field is read from the unpacked values ``v<i>``: an index, a slice (an array), row slices
-# (an array of arrays) or a Python expression over them (the SI conversions of Demo, Time's bits).
-_FieldRead = int | slice | tuple[slice, ...] | str
-_FieldReads = Callable[[int], list[tuple[str, _FieldRead]]]
-# (option name, known size, dataclass, struct codes of the known prefix, value count, field reads)
-_FastEntry = tuple[str, int, type[Any], str, int, _FieldReads]
+_FastDecoder = Callable[[bytes, bool], "Navdata | None"]
 
 _FAST_BY_LENGTH: dict[int, _FastDecoder] = {}
 _FAST_BY_LAYOUT: dict[tuple[int, tuple[tuple[int, int], ...]], _FastDecoder] = {}
@@ -1334,7 +1411,7 @@ def _clear_layout_cache() -> None:
 
 
 def _remember_layout(n: int, layout: tuple[tuple[int, int], ...]) -> None:
-    """Compile a decoder for a layout the second time it is seen (a one-off costs only a dict entry)."""
+    """Compile a checker for a layout the second time it is seen (a one-off costs only a dict entry)."""
     key = (n, layout)
     fast = _FAST_BY_LAYOUT.get(key)
     if fast is None:
@@ -1351,235 +1428,83 @@ def _remember_layout(n: int, layout: tuple[tuple[int, int], ...]) -> None:
     _FAST_BY_LENGTH[n] = fast
 
 
-_BUILDERS: dict[type[Any], type[Any]] = {}
-
-
-def _builder_class(cls: type[Any]) -> type[Any]:
-    """A plain class with the same instance layout as the frozen dataclass ``cls``.
-
-    A compiled decoder fills an instance of it with plain attribute stores (which the frozen
-    ``__setattr__`` of ``cls`` refuses; filling the instance ``__dict__`` key by key costs up to a
-    third more), then assigns ``__class__ = cls``, which Python allows between classes of the same
-    layout: the result is an ordinary ``cls`` instance whose ``__dict__`` holds exactly the fields,
-    in field order, as the dataclass ``__init__`` would have set them.
-    """
-    builder = _BUILDERS.get(cls)
-    if builder is None:
-        builder = type(f"_{cls.__name__}Builder", (), {"__module__": __name__})
-        _BUILDERS[cls] = builder
-    return builder
-
-
-def _layout_reads(layout: _Layout) -> _FieldReads:
-    plan = layout.plan
-
-    def reads(base: int) -> list[tuple[str, _FieldRead]]:
-        out: list[tuple[str, _FieldRead]] = []
-        for fname, start, outer, inner in plan:
-            i = base + start
-            if outer == 0:
-                out.append((fname, i))
-            elif inner == 0:
-                out.append((fname, slice(i, i + outer)))
-            else:
-                out.append((fname, tuple(slice(i + r * inner, i + (r + 1) * inner) for r in range(outer))))
-        return out
-
-    return reads
-
-
-def _demo_reads(base: int) -> list[tuple[str, _FieldRead]]:
-    """What :func:`_decode_demo` computes, on the unpacked values from ``v<base>`` on."""
-    to_rad = f"* {_MDEG_TO_RAD!r}"  # repr round-trips: the same float as the constant
-
-    def at(k: int) -> str:
-        return f"v{base + k}"
-
-    def span(a: int, b: int) -> slice:
-        return slice(base + a, base + b)
-
-    return [
-        ("flight_state", f"{at(0)} >> 16"),
-        ("minor_state", f"{at(0)} & 0xFFFF"),
-        ("battery_percent", base + 1),
-        ("theta_rad", f"{at(2)} {to_rad}"),
-        ("phi_rad", f"{at(3)} {to_rad}"),
-        ("psi_rad", f"{at(4)} {to_rad}"),
-        ("altitude_m", f"{at(5)} / 1000.0"),
-        ("vx_mps", f"{at(6)} / 1000.0"),
-        ("vy_mps", f"{at(7)} / 1000.0"),
-        ("vz_mps", f"{at(8)} / 1000.0"),
-        ("num_frames", base + 9),
-        ("detection_camera_rot", span(10, 19)),
-        ("detection_camera_trans", span(19, 22)),
-        ("detection_tag_index", base + 22),
-        ("detection_camera_type", base + 23),
-        ("drone_camera_rot", span(24, 33)),
-        ("drone_camera_trans", span(33, 36)),
-    ]
-
-
-def _time_reads(base: int) -> list[tuple[str, _FieldRead]]:
-    return [("seconds", f"v{base} >> 21"), ("microseconds", f"v{base} & 0x1FFFFF")]
-
-
-def _values(key: slice) -> str:
-    """The tuple display of the values ``v<i>`` in ``key``."""
-    return "(" + "".join(f"v{i}, " for i in range(key.start, key.stop)) + ")"
-
-
-def _field_lines(reads: list[tuple[str, _FieldRead]], target: str) -> list[str]:
-    """Statements setting the attributes of ``target`` in field order, from the locals ``v<i>``.
-
-    Arrays are tuple displays of those locals: building a small tuple from locals costs a few
-    times less than slicing it out of the unpacked tuple.
-    """
-    lines: list[str] = []
-    for fname, read in reads:
-        if isinstance(read, int):
-            value = f"v{read}"
-        elif isinstance(read, slice):
-            value = _values(read)
-        elif isinstance(read, str):
-            value = read
-        else:
-            value = "(" + "".join(f"{_values(row)}, " for row in read) + ")"
-        lines.append(f"    {target}.{fname} = {value}")
-    return lines
-
-
-def _fast_entry(name: str, known: int, cls: type[Any], codes: str, reads: _FieldReads) -> _FastEntry:
-    prefix = struct.Struct("<" + codes)
-    if 4 + prefix.size != known:
-        raise TypeError(f"navdata fast layout of {name} disagrees with its size")
-    return (name, known, cls, codes, len(prefix.unpack(bytes(prefix.size))), reads)
-
-
-def _layout_entry(layout: _Layout) -> _FastEntry:
-    codes = layout.struct.format.lstrip("<")
-    return _fast_entry(layout.name, layout.size, layout.cls, codes, _layout_reads(layout))
-
-
-_FAST_TABLE: tuple[_FastEntry, ...] = tuple(
-    _fast_entry("demo", _DEMO_SIZE, Demo, _DEMO_STRUCT.format.lstrip("<"), _demo_reads)
-    if tag == NavdataTag.DEMO
-    else _fast_entry("time", _TIME_SIZE, Time, "I", _time_reads)
-    if tag == NavdataTag.TIME
-    else _layout_entry(_LAYOUT_BY_TAG[tag])
-    for tag in range(NavdataTag.HOST + 1)
-)
-_FAST_GPS_ENTRY = _layout_entry(_GPS_LAYOUT)
-if [(e[0], e[1]) for e in _FAST_TABLE] != [(e[0], e[1]) for e in _DECODE_TABLE]:
-    raise TypeError("navdata fast table disagrees with the decode table")
-
-
-def _layout_source(n: int, layout: tuple[tuple[int, int], ...]) -> tuple[str, dict[str, Any]]:
-    """The source of the decoder of one (length, layout), mirroring :func:`_decode_walking` step by step.
-
-    The generated function unpacks the whole packet with one struct into locals: header, then per
-    option its tag and size, the known prefix of its payload and a pad over any growth (or the
-    payload as ``Ns`` bytes when it is kept raw), then the checksum. It returns None when the option
-    headers of the packet are not those of ``layout``, so that the walk decides.
-    """
+def _compile_layout(n: int, layout: tuple[tuple[int, int], ...]) -> _FastDecoder:
+    """The checker of one (length, layout), mirroring :func:`_decode_walking` step by step."""
     codes = ["<IIII"]
-    header_indices: list[int] = []
     expected: list[int] = []
-    body: list[str] = []
-    names: list[tuple[str, str]] = []  # (option name, variable), wire order, repeats kept
-    unknown: list[tuple[int, str]] = []
+    spans: dict[str, tuple[_Decoder, int]] = {}
+    unknown_spans: list[tuple[int, int, int]] = []
+    short = 0
+    pos = NAVDATA_HEADER_SIZE
+    cks_pos = -1
+    for tag, size in layout:
+        expected += (tag, size)
+        if tag == NAVDATA_CKS_TAG:
+            codes.append("HHI")
+            cks_pos = pos
+            pos += size
+            break
+        codes.append(f"HH{size - 4}x")  # the payload is skipped, not unpacked
+        entry = _entry(tag, size)
+        if entry is not None and entry[1] <= size:
+            spans[entry[0]] = (entry[2], pos + 4)
+        else:
+            unknown_spans.append((tag, pos + 4, pos + size))
+            short += entry is not None
+        pos += size
+    if cks_pos < 0 or pos > n:
+        raise ValueError("a compiled navdata layout must end with its checksum option, within the packet")
+    # Generated rather than a closure: the checksum chunks unrolled, the objects filled with plain
+    # attribute stores (see _builder_class) and no call per packet cost half the time of a loop.
     namespace: dict[str, Any] = {
-        "_new": _new,
+        "_unpack_from": struct.Struct("".join(codes)).unpack_from,
+        "_WANT": tuple(expected),
+        "_SPANS": spans,
         "_adler32": _adler32,
+        "_new": _new,
         "_STATE_CACHE": _STATE_CACHE,
         "_state": _state,
+        "NavdataOptions": NavdataOptions,
         "Navdata": Navdata,
         "NavdataBuilder": _builder_class(Navdata),
         "NavdataError": NavdataError,
         "ChecksumError": ChecksumError,
     }
-    short = 0
-    index = 4  # next unpacked value
-    pos = NAVDATA_HEADER_SIZE
-    cks_index = -1
-    cks_pos = -1
-    ntable = len(_FAST_TABLE)
-    for k, (tag, size) in enumerate(layout):
-        # As two u16: tags and most sizes are small ints, which Python does not allocate.
-        header_indices += (index, index + 1)
-        expected += (tag, size)
-        codes.append("HH")
-        index += 2
-        if tag == NAVDATA_CKS_TAG:
-            codes.append("I")
-            cks_index, cks_pos = index, pos
-            index += 1
-            pos += size
-            break
-        entry: _FastEntry | None = None
-        if tag < ntable:
-            entry = _FAST_GPS_ENTRY if tag == _TAG_27 and size >= _GPS_SIZE else _FAST_TABLE[tag]
-        if entry is not None and size >= entry[1]:
-            name, known, cls, option_codes, count, reads = entry
-            codes.append(option_codes)
-            if size > known:
-                codes.append(f"{size - known}x")
-            var = f"o{k}"
-            namespace[f"C{k}"] = cls
-            namespace[f"B{k}"] = _builder_class(cls)
-            body.append(f"    {var} = _new(B{k})")
-            body.extend(_field_lines(reads(index), var))
-            body.append(f"    {var}.__class__ = C{k}")
-            names.append((name, var))
-            index += count
-        else:
-            codes.append(f"{size - 4}s")
-            unknown.append((tag, f"v{index}"))
-            index += 1
-            if entry is not None:
-                short += 1
-        pos += size
-    if cks_index < 0 or pos > n:
-        raise ValueError("a compiled navdata layout must end with its checksum option, within the packet")
-    packet = struct.Struct("".join(codes))
-    if len(packet.unpack(bytes(packet.size))) != index:
-        raise AssertionError("navdata layout compiler miscounted the values")
-    namespace["_unpack_from"] = packet.unpack_from
-    namespace["_EXPECTED"] = tuple(expected)
-    headers = "".join(f"v{i}, " for i in header_indices)
-    every_value = ", ".join(f"v{i}" for i in range(index))
     # The checksum as in checksum_of: exact adler32 sums of at most 256 bytes (no modulo wrap).
     chunks = " + ".join(
         f"(_adler32(data[{a}:{min(a + _CKS_CHUNK, cks_pos)}], 0) & 0xFFFF)"
         for a in range(0, cks_pos, _CKS_CHUNK)
     )
-    options = ", ".join(f"{name!r}: {var}" for name, var in names)
-    unknowns = ", ".join(f"{tag}: {expr}" for tag, expr in unknown)
+    unknowns = ", ".join(f"{tag}: data[{a}:{b}]" for tag, a, b in unknown_spans)
     source = "\n".join(
         [
             "def decode(data, verify):",
-            f"    {every_value}, = _unpack_from(data, 0)",
-            f"    if ({headers}) != _EXPECTED:",
+            "    v = _unpack_from(data)",
+            "    if v[4:-1] != _WANT:",
             "        return None",
-            "    magic = v0",
+            "    magic = v[0]",
             f"    if magic != {NAVDATA_HEADER} and magic != {NAVDATA_HEADER_DIFFERENTIAL}:",
             "        raise NavdataError(f'bad navdata magic 0x{magic:08X}')",
-            f"    received = v{cks_index}",
+            "    received = v[-1]",
             f"    computed = ({chunks}) & 0xFFFFFFFF",
             "    ok = received == computed",
             "    if not ok and verify:",
             "        raise ChecksumError(",
             "            f'navdata checksum mismatch: received {received}, computed {computed}'",
             "        )",
-            "    state = _STATE_CACHE.get(v1)",
+            "    state = _STATE_CACHE.get(v[1])",
             "    if state is None:",
-            "        state = _state(v1)",
-            *body,
+            "        state = _state(v[1])",
+            "    options = _new(NavdataOptions)",
+            "    options._data = data",
+            "    options._spans = _SPANS",
+            "    options._cache = {}",
             "    nav = _new(NavdataBuilder)",
             "    nav.header = magic",
             "    nav.state = state",
-            "    nav.sequence = v2",
-            "    nav.vision_flag = v3",
-            f"    nav.options = {{{options}}}",
+            "    nav.sequence = v[2]",
+            "    nav.vision_flag = v[3]",
+            "    nav.options = options",
             f"    nav.unknown_options = {{{unknowns}}}",
             "    nav.checksum = received",
             "    nav.checksum_ok = ok",
@@ -1589,15 +1514,28 @@ def _layout_source(n: int, layout: tuple[tuple[int, int], ...]) -> tuple[str, di
             "    return nav",
         ]
     )
-    return source, namespace
-
-
-def _compile_layout(n: int, layout: tuple[tuple[int, int], ...]) -> _FastDecoder:
-    """The decoder of one (length, layout): :func:`_layout_source` compiled in its namespace."""
-    source, namespace = _layout_source(n, layout)
     exec(compile(source, f"<navdata layout {n} B, {len(layout)} options>", "exec"), namespace)
     decoder: _FastDecoder = namespace["decode"]
     return decoder
+
+
+_BUILDERS: dict[type[Any], type[Any]] = {}
+
+
+def _builder_class(cls: type[Any]) -> type[Any]:
+    """A plain class with the same instance layout as the frozen dataclass ``cls``.
+
+    A compiled checker fills an instance of it with plain attribute stores (which the frozen
+    ``__setattr__`` of ``cls`` refuses; filling the instance ``__dict__`` by ``update`` costs
+    more), then assigns ``__class__ = cls``, which Python allows between classes of the same
+    layout: the result is an ordinary ``cls`` instance whose ``__dict__`` holds exactly the fields,
+    in field order, as the dataclass ``__init__`` would have set them.
+    """
+    builder = _BUILDERS.get(cls)
+    if builder is None:
+        builder = type(f"_{cls.__name__}Builder", (), {"__module__": __name__})
+        _BUILDERS[cls] = builder
+    return builder
 
 
 # ---------------------------------------------------------------------------------------------
