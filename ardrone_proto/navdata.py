@@ -1224,25 +1224,24 @@ class NavdataOptions(Mapping[str, object]):
         self._spans = spans  # name -> (decoder, payload offset); shared by packets of one layout
         self._cache: dict[str, object] = {}
 
+    # Each datagram gets its own view, so the first read of a name (a miss) is the common case:
+    # tested with ``in``, not by catching a KeyError (raising costs more than the decode).
     def __getitem__(self, name: str) -> object:
         cache = self._cache
-        try:
+        if name in cache:
             return cache[name]
-        except KeyError:
-            pass
         decode, offset = self._spans[name]  # a KeyError here is the Mapping's own
         value = cache[name] = decode(self._data, offset)
         return value
 
     def get(self, name: str, default: object = None, /) -> object:
-        try:
-            return self._cache[name]
-        except KeyError:
-            pass
+        cache = self._cache
+        if name in cache:
+            return cache[name]
         span = self._spans.get(name)
         if span is None:
             return default
-        value = self._cache[name] = span[0](self._data, span[1])
+        value = cache[name] = span[0](self._data, span[1])
         return value
 
     def __contains__(self, name: object) -> bool:
@@ -1447,7 +1446,7 @@ def _compile_layout(n: int, layout: tuple[tuple[int, int], ...]) -> _FastDecoder
         codes.append(f"HH{size - 4}x")  # the payload is skipped, not unpacked
         entry = _entry(tag, size)
         if entry is not None and entry[1] <= size:
-            spans[entry[0]] = (entry[2], pos + 4)
+            spans[entry[0]] = (_compiled_option(tag, size), pos + 4)
         else:
             unknown_spans.append((tag, pos + 4, pos + size))
             short += entry is not None
@@ -1536,6 +1535,154 @@ def _builder_class(cls: type[Any]) -> type[Any]:
         builder = type(f"_{cls.__name__}Builder", (), {"__module__": __name__})
         _BUILDERS[cls] = builder
     return builder
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-option compiled decoders
+#
+# The walk's option decoders (above) are generic. An option a compiled layout carries gets a
+# decoder generated for its class instead, the first time such a layout is compiled: one unpack
+# into locals ``v0``, ``v1``..., plain attribute stores on a builder instance (see
+# _builder_class), arrays as tuple displays of those locals. Same objects, about half the time.
+# ---------------------------------------------------------------------------------------------
+
+# How one field is read from the unpacked values ``v<i>``: an index, a slice (an array), row slices
+# (an array of arrays) or a Python expression over them (the SI conversions of Demo, Time's bits).
+_FieldRead = int | slice | tuple[slice, ...] | str
+_FieldReads = Callable[[int], list[tuple[str, _FieldRead]]]
+# (option name, known size, dataclass, struct codes of the known prefix, field reads)
+_FastEntry = tuple[str, int, type[Any], str, _FieldReads]
+
+def _layout_reads(layout: _Layout) -> _FieldReads:
+    plan = layout.plan
+
+    def reads(base: int) -> list[tuple[str, _FieldRead]]:
+        out: list[tuple[str, _FieldRead]] = []
+        for fname, start, outer, inner in plan:
+            i = base + start
+            if outer == 0:
+                out.append((fname, i))
+            elif inner == 0:
+                out.append((fname, slice(i, i + outer)))
+            else:
+                out.append((fname, tuple(slice(i + r * inner, i + (r + 1) * inner) for r in range(outer))))
+        return out
+
+    return reads
+
+
+def _demo_reads(base: int) -> list[tuple[str, _FieldRead]]:
+    """What :func:`_decode_demo` computes, on the unpacked values from ``v<base>`` on."""
+    to_rad = f"* {_MDEG_TO_RAD!r}"  # repr round-trips: the same float as the constant
+
+    def at(k: int) -> str:
+        return f"v{base + k}"
+
+    def span(a: int, b: int) -> slice:
+        return slice(base + a, base + b)
+
+    return [
+        ("flight_state", f"{at(0)} >> 16"),
+        ("minor_state", f"{at(0)} & 0xFFFF"),
+        ("battery_percent", base + 1),
+        ("theta_rad", f"{at(2)} {to_rad}"),
+        ("phi_rad", f"{at(3)} {to_rad}"),
+        ("psi_rad", f"{at(4)} {to_rad}"),
+        ("altitude_m", f"{at(5)} / 1000.0"),
+        ("vx_mps", f"{at(6)} / 1000.0"),
+        ("vy_mps", f"{at(7)} / 1000.0"),
+        ("vz_mps", f"{at(8)} / 1000.0"),
+        ("num_frames", base + 9),
+        ("detection_camera_rot", span(10, 19)),
+        ("detection_camera_trans", span(19, 22)),
+        ("detection_tag_index", base + 22),
+        ("detection_camera_type", base + 23),
+        ("drone_camera_rot", span(24, 33)),
+        ("drone_camera_trans", span(33, 36)),
+    ]
+
+
+def _time_reads(base: int) -> list[tuple[str, _FieldRead]]:
+    return [("seconds", f"v{base} >> 21"), ("microseconds", f"v{base} & 0x1FFFFF")]
+
+
+def _values(key: slice) -> str:
+    """The tuple display of the values ``v<i>`` in ``key``."""
+    return "(" + "".join(f"v{i}, " for i in range(key.start, key.stop)) + ")"
+
+
+def _field_lines(reads: list[tuple[str, _FieldRead]], target: str) -> list[str]:
+    """Statements setting the attributes of ``target`` in field order, from the locals ``v<i>``.
+
+    Arrays are tuple displays of those locals: building a small tuple from locals costs a few
+    times less than slicing it out of the unpacked tuple.
+    """
+    lines: list[str] = []
+    for fname, read in reads:
+        if isinstance(read, int):
+            value = f"v{read}"
+        elif isinstance(read, slice):
+            value = _values(read)
+        elif isinstance(read, str):
+            value = read
+        else:
+            value = "(" + "".join(f"{_values(row)}, " for row in read) + ")"
+        lines.append(f"    {target}.{fname} = {value}")
+    return lines
+
+
+def _fast_entry(name: str, known: int, cls: type[Any], codes: str, reads: _FieldReads) -> _FastEntry:
+    if 4 + struct.calcsize("<" + codes) != known:
+        raise TypeError(f"navdata fast layout of {name} disagrees with its size")
+    return (name, known, cls, codes, reads)
+
+
+def _layout_entry(layout: _Layout) -> _FastEntry:
+    codes = layout.struct.format.lstrip("<")
+    return _fast_entry(layout.name, layout.size, layout.cls, codes, _layout_reads(layout))
+
+
+_FAST_TABLE: tuple[_FastEntry, ...] = tuple(
+    _fast_entry("demo", _DEMO_SIZE, Demo, _DEMO_STRUCT.format.lstrip("<"), _demo_reads)
+    if tag == NavdataTag.DEMO
+    else _fast_entry("time", _TIME_SIZE, Time, "I", _time_reads)
+    if tag == NavdataTag.TIME
+    else _layout_entry(_LAYOUT_BY_TAG[tag])
+    for tag in range(NavdataTag.HOST + 1)
+)
+_FAST_GPS_ENTRY = _layout_entry(_GPS_LAYOUT)
+if [(e[0], e[1]) for e in _FAST_TABLE] != [(e[0], e[1]) for e in _DECODE_TABLE]:
+    raise TypeError("navdata fast table disagrees with the decode table")
+
+_COMPILED_OPTIONS: dict[str, _Decoder] = {}
+
+
+def _compiled_option(tag: int, size: int) -> _Decoder:
+    """The generated decoder of the option ``tag`` (of ``size`` >= its known size); cached by name."""
+    entry = _FAST_GPS_ENTRY if tag == _TAG_27 and size >= _GPS_SIZE else _FAST_TABLE[tag]
+    name, _known, cls, codes, reads = entry
+    decoder = _COMPILED_OPTIONS.get(name)
+    if decoder is None:
+        count = len(struct.unpack("<" + codes, bytes(struct.calcsize("<" + codes))))
+        namespace: dict[str, Any] = {
+            "_unpack_from": struct.Struct("<" + codes).unpack_from,
+            "_new": _new,
+            "B": _builder_class(cls),
+            "C": cls,
+        }
+        source = "\n".join(
+            [
+                "def decode(data, offset):",
+                f"    {''.join(f'v{i}, ' for i in range(count))}= _unpack_from(data, offset)",
+                "    o = _new(B)",
+                *_field_lines(reads(0), "o"),
+                "    o.__class__ = C",
+                "    return o",
+            ]
+        )
+        exec(compile(source, f"<navdata option {name}>", "exec"), namespace)
+        decoder = _COMPILED_OPTIONS[name] = namespace["decode"]
+    return decoder
 
 
 # ---------------------------------------------------------------------------------------------
