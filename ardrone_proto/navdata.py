@@ -14,9 +14,14 @@ known prefix and the growth is ignored; unknown tags (and options shorter than t
 are kept as raw bytes; a size below 4 or an option running past the end is a ``NavdataError``; the
 walker always advances by at least 4 bytes, so it cannot loop.
 
-Speed: a drone repeats one option layout, so from its second sighting a layout gets a decoder
-generated for it (one struct for the whole packet, dataclasses built from its values), checked
-against each packet's option headers before use; every call still decodes all of its bytes.
+Laziness: :func:`decode_navdata` checks the header, every option's framing and the checksum (so a
+malformed datagram is refused there, never later), records where each option's payload starts,
+and builds an option's dataclass only when it is read (:class:`NavdataOptions`, cached per
+datagram). A ground station reads ``demo`` and seldom anything else.
+
+Speed: a drone repeats one option layout, so from its second sighting a layout gets a checker
+generated for it (one struct reading only the option headers and the checksum, compared with the
+layout's), and its options get generated decoders (one unpack, plain attribute stores).
 
 Option dataclasses keep the wire values and the SDK field names (``alim3V3``, ``est_bias_PWM``...
 hence the ``noqa: N815``). Only ``Demo`` converts to SI at this boundary (mdeg -> rad, mm -> m,
@@ -1173,9 +1178,11 @@ def _state(word: int) -> ArdroneState:
 class Navdata:
     """One decoded navdata datagram.
 
-    ``options`` maps SDK option names to their dataclasses, in wire order. ``unknown_options`` keeps
-    the payload (after the 4-byte option header) of every option that was not decoded: unknown tags
-    and known tags shorter than their layout (those are also counted in ``short_options``).
+    ``options`` maps SDK option names to their dataclasses, in wire order (a :class:`NavdataOptions`
+    from :func:`decode_navdata`: each built on first read; any Mapping when constructed by hand).
+    ``unknown_options`` keeps the payload (after the 4-byte option header) of every option that was
+    not decoded: unknown tags and known tags shorter than their layout (those are also counted in
+    ``short_options``).
     ``checksum`` is the received value (None when the packet had no checksum option, accepted only
     with ``verify_checksum=False``); ``checksum_ok`` whether it matched.
     """
