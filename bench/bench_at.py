@@ -7,7 +7,8 @@ iteration count, so the printed ratios (ours / baseline) are comparable across m
 - a naive inline f-string + struct implementation of the same datagram;
 - node-ar-drone 0.3.3's own encoder (``AtCommandCreator`` + ``AtCommand.serialize``, run by
   ``node_encode_at.js`` from ``.peers/node``), building and encoding one PCMD, REF or CONFIG per
-  call as a client does per tick. Both sides are timed in windows of ``WINDOW`` calls and the best
+  call as a client does per tick (REF and CONFIG are interned, so those rows are a command re-sent;
+  CONFIG_NEW builds one never seen before). Both sides are timed in windows of ``WINDOW`` calls and the best
   window is kept, so time descheduled on a loaded machine is not counted; node is timed on its
   string (the stricter baseline) and, as its UdpControl sends it, on ``Buffer`` bytes too.
 
@@ -34,6 +35,7 @@ WINDOW = 500
 ROUNDS = 3
 NODE_PREFIX = Path(__file__).resolve().parent.parent / ".peers" / "node"
 NODE_DRIVER = Path(__file__).resolve().parent / "node_encode_at.js"
+CONFIG_VALUES = tuple(str(1000 + i) for i in range(1000))  # as node_encode_at.js's values
 
 
 def _best_window_ns(fn: Callable[[int], object], iterations: int, window: int = WINDOW) -> float:
@@ -160,6 +162,9 @@ def _versus_node(iterations: int, prefix: Path) -> None:
         "PCMD": lambda _: encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)]),
         "REF": lambda _: encoder.encode([Ref(takeoff=True)]),
         "CONFIG": lambda _: encoder.encode([Config("general:navdata_demo", "TRUE")]),
+        # REF and CONFIG are interned: the rows above are what a re-sent command costs; this one
+        # builds a CONFIG never seen before (1000 values, more than the intern cache holds).
+        "CONFIG_NEW": lambda i: encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])]),
     }
     # Node and Python alternate, ROUNDS times, best of each: load on a shared machine comes and
     # goes, and both sides should see the same moments.

@@ -13,12 +13,15 @@ const AtCommandCreator = require(path.resolve(prefix, 'node_modules', 'ar-drone'
 const n = Number(nArg);
 const window = Math.max(1, Number(windowArg));
 const creator = new AtCommandCreator();
+const values = Array.from({ length: 1000 }, (_, i) => String(1000 + i));
 
 // The same values as bench_at.py: roll 0.1, pitch -0.25, gaz 0, yaw 0.5 (node's aliases).
 const cases = {
   PCMD: (seq) => creator.pcmd({ right: 0.1, back: -0.25, up: 0, clockwise: 0.5 }).serialize(seq),
   REF: (seq) => creator.ref({ fly: true }).serialize(seq),
   CONFIG: (seq) => creator.config('general:navdata_demo', 'TRUE').serialize(seq),
+  // A new value every call (bench_at.py's CONFIG_NEW: 1000 values, more than its intern cache holds).
+  CONFIG_NEW: (seq) => creator.config('control:altitude_max', values[seq % values.length]).serialize(seq),
 };
 
 function bestWindow(fn) {
