@@ -401,26 +401,19 @@ class Config(metaclass=_Interned):
 
     # By hand: the instance dict filled directly, as in Ref.__new__ (why there).
     def __init__(self, key: str, value: str) -> None:
-        # For ASCII text, isprintable() is exactly " " <= ch <= "~" (what _check_string allows).
-        if not (
-            type(key) is str
-            and type(value) is str
-            and key.isascii()
-            and value.isascii()
-            and key.isprintable()
-            and value.isprintable()
-            and '"' not in key
-            and '"' not in value
-        ):
-            _check_string("key", key)  # raises, naming the argument and the character
-            _check_string("value", value)
         d = self.__dict__
-        d["key"] = key
-        d["value"] = value
-        if "%" in key or "%" in value:
-            d["_fmt"] = _at_format("CONFIG", self.wire_args())
-        else:
-            d["_fmt"] = f'AT*CONFIG=%d,"{key}","{value}"\r'.encode("ascii")
+        if type(key) is str and type(value) is str:
+            # Both checked at once on the argument text: for ASCII, isprintable() is exactly
+            # " " <= ch <= "~" (what _check_string allows), and the only quotes are our four.
+            args = f'"{key}","{value}"'
+            if args.isascii() and args.isprintable() and args.count('"') == 4 and "%" not in args:
+                d["key"], d["value"] = key, value
+                d["_fmt"] = f"AT*CONFIG=%d,{args}\r".encode("ascii")
+                return
+        _check_string("key", key)  # raises, naming the argument and the character
+        _check_string("value", value)
+        d["key"], d["value"] = key, value
+        d["_fmt"] = _at_format("CONFIG", self.wire_args())  # (a '%' in the text, escaped)
 
     def wire_args(self) -> str:
         return f',"{self.key}","{self.value}"'
