@@ -18,13 +18,16 @@ from __future__ import annotations
 import argparse
 import contextlib
 import itertools
+import json
+import math
 import os
-import statistics
+import signal
 import subprocess
 import sys
-import threading
+import tempfile
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 # The checkout this script lives in, not whichever copy the venv has installed.
@@ -33,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim_backend.emulator import CodecPathEmulator, Emulator, EmulatorConfig  # noqa: E402
 from sim_backend.models.common import VehicleInput  # noqa: E402
+from sim_backend.pacing import DEFAULT_PRIORITY, disable_realtime, enable_realtime  # noqa: E402
 from sim_backend.server import EmulatorServer  # noqa: E402
 
 CLIENT = ("127.0.0.1", 40999)
@@ -116,11 +120,16 @@ class SelectorOnlyServer(EmulatorServer):
         self._flush(self.clock())
 
 
-# The real-time run's client: subscribes to full navdata, keeps the watchdog fed every 100 ms,
-# reads every packet; runs until killed (argv: navdata port, AT port).
+# The real-time run's client, its own process as a ground station is (a client thread here would
+# share the GIL with the server: an OS preemption while it held the GIL delayed the server a whole
+# time slice). It subscribes to full navdata, keeps the watchdog fed every 100 ms, stamps every
+# packet on arrival, and when the stream has been silent for 0.5 s (the server stopped) prints the
+# arrival times as JSON and exits. argv: navdata port, AT port, SCHED_FIFO priority (0: default).
 CLIENT_CODE = """
-import socket, sys, time
-nav_port, at_port = int(sys.argv[1]), int(sys.argv[2])
+import json, os, socket, sys, time
+nav_port, at_port, prio = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+if prio:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # the same priority as the server
 nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 at = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 nav.bind(("127.0.0.1", 0))
@@ -128,44 +137,81 @@ nav.settimeout(0.01)
 nav.sendto(b"\\x01\\x00\\x00\\x00", ("127.0.0.1", nav_port))
 for data in FULL_SETUP:
     at.sendto(data, ("127.0.0.1", at_port))
-seq = 3
-while True:
+seq, times, clock = 3, [], time.monotonic
+give_up = clock() + 120.0
+while clock() < give_up:
     at.sendto(b"AT*COMWDG=%d\\r" % seq, ("127.0.0.1", at_port))
     seq += 1
-    end = time.monotonic() + 0.1
-    while time.monotonic() < end:
+    end = clock() + 0.1
+    while clock() < end:
         try:
             nav.recvfrom(65535)
         except TimeoutError:
-            pass
+            continue
+        times.append(clock())
+    if times and clock() - times[-1] > 0.5:
+        break
+print(json.dumps(times))
 """.replace("FULL_SETUP", repr(FULL))
 
 
-def realtime_jitter(
-    model: str, seconds: float, cls: type[EmulatorServer] = EmulatorServer
-) -> tuple[list[float], int]:
+@dataclass(frozen=True)
+class RealtimeRun:
+    """One real-time serving run: |period - 5 ms| (ms) at the server's send and at the receiver."""
+
+    send: list[float]
+    receive: list[float]
+    packets: int
+    fifo: bool  # SCHED_FIFO was granted (only asked for with --realtime)
+
+
+def deviations_ms(times: list[float], skip: int = 20) -> list[float]:
+    """|period - 5 ms| in ms of consecutive ``times`` (s), the first ``skip`` (start-up) left out."""
+    return [abs((b - a) * 1000.0 - 5.0) for a, b in itertools.pairwise(times[skip:])]
+
+
+def realtime_run(
+    model: str, seconds: float, cls: type[EmulatorServer] = EmulatorServer, realtime: bool = False
+) -> RealtimeRun:
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
     server = cls(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
     ports = server.open()
-    # The client is its own process, as a ground station is: a client thread here would share
-    # the GIL with the server, and whenever the OS preempted it while it held the GIL the server
-    # waited a whole time slice (~4 ms late sends, every ~50 ms, on this loaded machine).
+    prio = DEFAULT_PRIORITY if realtime else 0
     client = subprocess.Popen(
-        [sys.executable, "-c", CLIENT_CODE, str(ports.navdata), str(ports.at)],
-        stdout=subprocess.DEVNULL,
+        [sys.executable, "-c", CLIENT_CODE, str(ports.navdata), str(ports.at), str(prio)],
+        stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
+        text=True,
     )
+    fifo = False
     try:
-        server.run_for(seconds)
+        if realtime:  # this thread only (Linux policies are per thread); undone below
+            fifo = enable_realtime(DEFAULT_PRIORITY).fifo
+        try:
+            server.run_for(seconds)
+        finally:
+            if realtime:
+                disable_realtime()
+            server.close()
+        out, _ = client.communicate(timeout=30)
+        received = json.loads(out) if out.strip() else []
     finally:
-        client.kill()
+        if client.poll() is None:
+            client.kill()
         client.wait()
-        server.close()
-    times = server.navdata_send_times[20:]  # skip start-up
-    periods_ms = [(b - a) * 1000 for a, b in itertools.pairwise(times)]
-    return [abs(p - 5.0) for p in periods_ms], len(times)
+    sent = server.navdata_send_times
+    return RealtimeRun(deviations_ms(sent), deviations_ms(received), len(sent), fifo)
 
 
+# The load: lockstep flights back to back, in a process of their own (a load thread in this
+# process would hold the GIL at times the server needs it, a priority inversion with --realtime).
+LOAD_CODE = """
+import subprocess, sys
+cmd = sys.argv[1:]
+while True:
+    subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    print("flight", flush=True)
+"""
 LOAD_CMD = [
     sys.executable,
     "-m",
@@ -181,87 +227,115 @@ LOAD_CMD = [
 
 @contextlib.contextmanager
 def lockstep_load() -> Iterator[list[int]]:
-    """Lockstep flights back to back in a thread until the block ends; yields the flight count."""
-    stop = threading.Event()
+    """Lockstep flights back to back until the block ends (all killed); yields [flights finished]."""
     flights = [0]
-    current: list[subprocess.Popen[bytes]] = []
-
-    def loop() -> None:
-        while not stop.is_set():
-            proc = subprocess.Popen(LOAD_CMD, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            current[:] = [proc]
-            while proc.poll() is None and not stop.is_set():
-                time.sleep(0.05)
-            if proc.poll() is None:
-                proc.kill()
+    with tempfile.TemporaryFile("w+") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", LOAD_CODE, *LOAD_CMD],
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,  # its own process group: the flight in progress dies with it
+        )
+        try:
+            time.sleep(1.5)  # let the first flight get past its imports into flying
+            yield flights
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-            flights[0] += 1
-
-    thread = threading.Thread(target=loop, daemon=True)
-    thread.start()
-    time.sleep(1.0)  # let the first flight get past its imports into flying
-    try:
-        yield flights
-    finally:
-        stop.set()
-        thread.join(timeout=10)
-        for proc in current:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            out.seek(0)
+            flights[0] = out.read().count("flight")
 
 
 def pct(values: list[float], q: float) -> float:
+    if not values:
+        return math.nan
     s = sorted(values)
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
+
+
+# (label, key in RESULT, server class, --realtime)
+MODES: tuple[tuple[str, str, type[EmulatorServer], bool], ...] = (
+    ("selector only (baseline)", "baseline", SelectorOnlyServer, False),
+    ("server", "server", EmulatorServer, False),
+    ("server --realtime", "server_rt", EmulatorServer, True),
+)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per lockstep run")
-    ap.add_argument("--realtime", type=float, default=3.0, help="real seconds of socket serving")
+    ap.add_argument("--realtime", type=float, default=3.0, help="real seconds of socket serving per run")
     ap.add_argument("--model", default="physical", choices=("physical", "simplified"))
-    ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket run")
+    ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket runs")
+    ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep speed runs")
     a = ap.parse_args()
-    bare = bare_physics(a.model, flight_inputs(a.model, a.seconds, FULL))
-    demo, n_demo = lockstep(a.model, a.seconds, DEMO)
-    full, n_full = lockstep(a.model, a.seconds, FULL)
-    codec, _ = lockstep(a.model, a.seconds, FULL, CodecPathEmulator)
-    print(f"model {a.model}, {a.seconds:.0f} s simulated per run")
-    print(f"bare physics loop (200 Hz)      RTF {bare:8.1f}x  (same inputs as the emulated flight)")
-    print(f"emulator, demo navdata 15 Hz    RTF {demo:8.1f}x  ({n_demo} packets)  {demo / bare:.2f} of bare")
-    print(
-        f"emulator, full navdata 200 Hz   RTF {full:8.1f}x  ({n_full} packets)  {full / bare:.2f} of bare,"
-        f" {full / demo:.2f} of demo   target >= 100x: {'OK' if full >= 100 else 'MISSED'}"
-    )
-    print(
-        f"  same, packets via encode_navdata RTF {codec:8.1f}x  {codec / bare:.2f} of bare;"
-        f" packet builder speed-up of the whole loop {full / codec:.2f}x"
-    )
-    if a.no_realtime:
-        return
-    print(f"load average before the real-time runs: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
-    for label in ("quiet", "loaded"):
-        load = lockstep_load() if label == "loaded" else contextlib.nullcontext([0])
-        with load as flights:
-            # The baseline and ours alternately, so that both see the same load.
-            runs = [
-                (name, cls, realtime_jitter(a.model, a.realtime, cls))
-                for name, cls in (("selector only (before)", SelectorOnlyServer), ("server", EmulatorServer))
-            ]
-        extra = f", {flights[0]} lockstep flight(s) beside it" if label == "loaded" else ""
-        p99s = {name: pct(jitter, 0.99) for name, _, (jitter, _) in runs}
-        for name, _, (jitter, n) in runs:
-            p50, p99 = pct(jitter, 0.5), pct(jitter, 0.99)
-            target = f"   target p99 < 1 ms: {'OK' if p99 < 1 else 'MISSED'}" if name == "server" else ""
-            print(
-                f"real time ({label}{extra}) {name}: {n} packets in {a.realtime:.1f} s"
-                f" ({n / a.realtime:.0f} Hz); |period - 5 ms| p50 {p50:.3f} ms, p99 {p99:.3f} ms,"
-                f" max {max(jitter):.3f} ms, mean {statistics.fmean(jitter):.3f} ms{target}"
-            )
-        ours, before = p99s["server"], p99s["selector only (before)"]
-        ratio = f"{ours / before:.3f} ({ours:.3f} / {before:.3f} ms)"
-        print(f"RATIO realtime_jitter_p99_{label}_vs_selector_only {ratio}")
+    result: dict[str, object] = {}
+    if not a.no_lockstep:
+        bare = bare_physics(a.model, flight_inputs(a.model, a.seconds, FULL))
+        demo, n_demo = lockstep(a.model, a.seconds, DEMO)
+        full, n_full = lockstep(a.model, a.seconds, FULL)
+        codec, _ = lockstep(a.model, a.seconds, FULL, CodecPathEmulator)
+        print(f"model {a.model}, {a.seconds:.0f} s simulated per run")
+        print(f"bare physics loop (200 Hz)      RTF {bare:8.1f}x  (same inputs as the emulated flight)")
+        ratio = demo / bare
+        print(f"emulator, demo navdata 15 Hz    RTF {demo:8.1f}x  ({n_demo} packets)  {ratio:.2f} of bare")
+        print(
+            f"emulator, full navdata 200 Hz   RTF {full:8.1f}x  ({n_full} packets)"
+            f"  {full / bare:.2f} of bare,"
+            f" {full / demo:.2f} of demo   target >= 100x: {'OK' if full >= 100 else 'MISSED'}"
+        )
+        print(
+            f"  same, packets via encode_navdata RTF {codec:8.1f}x  {codec / bare:.2f} of bare;"
+            f" packet builder speed-up of the whole loop {full / codec:.2f}x"
+        )
+        result.update(lockstep_rtf_full=full, lockstep_rtf_demo=demo, bare_rtf=bare, full_vs_bare=full / bare)
+    if not a.no_realtime:
+        print(f"load average before the real-time runs: {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)")
+        print("|period - 5 ms| of 200 Hz navdata, at the server's send and at the receiver (same priority)")
+        for label in ("quiet", "loaded"):
+            load = lockstep_load() if label == "loaded" else contextlib.nullcontext([0])
+            with load as flights:
+                # The baseline and ours one after the other under the same load.
+                runs = [(name, key, realtime_run(a.model, a.realtime, c, rt)) for name, key, c, rt in MODES]
+            extra = f", {flights[0]} lockstep flight(s) finished beside it" if label == "loaded" else ""
+            base = runs[0][2]
+            for name, key, run in runs:
+                figures = {
+                    side: (pct(dev, 0.5), pct(dev, 0.99), max(dev, default=math.nan))
+                    for side, dev in (("send", run.send), ("receive", run.receive))
+                }
+                fifo = "" if key != "server_rt" else f" (SCHED_FIFO {'on' if run.fifo else 'REFUSED'})"
+                target = ""
+                if key != "baseline":
+                    ok = max(figures["send"][1], figures["receive"][1]) < 1.0
+                    target = f"   target p99 < 1 ms: {'OK' if ok else 'MISSED'}"
+                print(
+                    f"real time ({label}{extra}) {name}{fifo}: {run.packets} packets in {a.realtime:.1f} s;"
+                    + "".join(
+                        f" {side} p50 {p50:.3f} p99 {p99:.3f} max {mx:.3f} ms;"
+                        for side, (p50, p99, mx) in figures.items()
+                    )
+                    + target
+                )
+                for side, (p50, p99, _mx) in figures.items():
+                    result[f"navdata_period_{label}_{key}_{side}_p50_ms"] = round(p50, 4)
+                    result[f"navdata_period_{label}_{key}_{side}_p99_ms"] = round(p99, 4)
+                if key == "server_rt":
+                    result[f"realtime_fifo_{label}"] = run.fifo
+            for _name, key, run in runs[1:]:
+                tag = "realtime" if key == "server_rt" else "server"
+                for side in ("send", "receive"):
+                    ours = pct(getattr(run, side), 0.99)
+                    before = pct(getattr(base, side), 0.99)
+                    print(
+                        f"RATIO navdata_period_p99_{label}_{tag}_{side}_vs_selector_only"
+                        f" {ours / before:.3f} ({ours:.3f} / {before:.3f} ms)"
+                    )
+            result[f"load_flights_{label}"] = flights[0]
+        result["loadavg_after"] = round(os.getloadavg()[0], 2)
+    print("RESULT " + json.dumps(result, allow_nan=False, default=str).replace("NaN", "null"))
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from ardrone_proto.constants import AT_PORT, CONTROL_PORT, FTP_PORT, NAVDATA_PORT, VIDEO_PORT
 from sim_backend.emulator import Emulator
 from sim_backend.ftp import Close, FtpAction, FtpSession, OpenPassive, Reply, Transfer
+from sim_backend.pacing import SPIN_S, Sleep, finish_wait, select_timeout
 from sim_backend.video import VideoConfig, VideoSession, make_video_source
 
 Clock = Callable[[], float]
@@ -143,6 +144,8 @@ class EmulatorServer:
         video_send_buffer_bytes: int | None = None,
         video_camera: bool | None = None,
         clock: Clock = time.monotonic,
+        sleep: Sleep = time.sleep,
+        spin_s: float = SPIN_S,
         record_navdata_times: bool = False,
     ) -> None:
         if not 0 <= port_offset <= MAX_PORT_OFFSET:
@@ -180,7 +183,11 @@ class EmulatorServer:
                 else mocap_command_port,
                 motive.config.data_port + port_offset if mocap_data_port is None else mocap_data_port,
             )
+        if not 0.0 <= spin_s <= 0.002:
+            raise ValueError(f"spin_s: expected 0..0.002 s, got {spin_s}")
         self.clock = clock
+        self.sleep = sleep  # with clock: the loop's time, replaceable together in tests
+        self.spin_s = spin_s
         self._sel: selectors.BaseSelector | None = None
         self._nav_sock: socket.socket | None = None
         self._at_sock: socket.socket | None = None
@@ -393,17 +400,14 @@ class EmulatorServer:
             else:
                 timer = min(timer, until)
         wait = max(0.0, min(max_wait_s, timer - now))
-        # epoll/poll take whole milliseconds and round a timeout up (a 0.3 ms wait sleeps 1 ms,
-        # making 200 Hz periods 4.5/5.5 ms): wait on the sockets for the whole milliseconds only,
-        # then, if nothing came, sleep off the sub-millisecond rest (nanosleep keeps microseconds).
-        coarse = math.floor(wait * 1000.0 + 1e-6) / 1000.0  # + 1 ns: 5 ms minus float noise is 5 ms
-        ready = sel.select(coarse)
+        deadline_set_wait = timer - now <= max_wait_s  # a deadline, not the idle cap, ends this wait
+        # Absolute deadline (sim_backend.pacing): whole milliseconds on the selector (epoll rounds
+        # up), stopping spin_s short of the deadline; then, if no input came, sleep + spin to it.
+        ready = sel.select(select_timeout(wait, self.spin_s if deadline_set_wait else 0.0))
         for key, events in ready:
             self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
-        if not ready and timer - now <= max_wait_s:  # the deadline set the wait, not the cap
-            rest = timer - self.clock()
-            if 0.0 < rest < 0.001:
-                time.sleep(rest)
+        if not ready and deadline_set_wait:
+            finish_wait(timer, self.clock, self.sleep, self.spin_s)
         self._flush(self.clock())
 
     def _on_ready(self, sock: socket.socket, what: object, events: int = selectors.EVENT_READ) -> None:

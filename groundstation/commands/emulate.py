@@ -154,6 +154,12 @@ def register(subparsers: Any) -> None:
         "--drone-spacing", type=finite_float(0.0, 100.0), default=1.0, help="start positions apart in x (m)"
     )
     p.add_argument("--qtm-port", type=port, help="--mocap qtm: the fake QTM's RT port (22223 + offset)")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="serve under SCHED_FIFO (priority 10) with memory locked, for 200 Hz navdata within ~0.2 ms "
+        "on a loaded machine; needs root or CAP_SYS_NICE, else one warning and the default policy",
+    )
     p.add_argument("--foxglove", action="store_true", help="stream the true state to Foxglove (127.0.0.1)")
     p.add_argument("--foxglove-port", type=port, default=8765, metavar="PORT", help="default 8765 (0: free)")
     p.set_defaults(func=run)
@@ -253,6 +259,10 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.realtime:  # before any serving thread starts: threads inherit the policy
+        from sim_backend.pacing import enable_realtime
+
+        enable_realtime()
     if args.drones != 1 or args.drone_hosts or args.mocap == "qtm":
         if args.mocap == "none":
             raise UserError("--drones: several drones are served with --mocap natnet or qtm (one body each)")

@@ -1,0 +1,70 @@
+"""``emulate --realtime``: the option parses, and a refusal of SCHED_FIFO / mlockall is one
+warning and a normal run (never a timing assertion; the machine's own policy is never changed
+here: the kernel calls are replaced by refusing or recording fakes)."""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import pytest
+
+import sim_backend.pacing as pacing
+from groundstation.cli import build_parser, main
+
+
+def _refuse(pid: int, policy: int, param: os.sched_param) -> None:
+    raise PermissionError(1, "Operation not permitted")
+
+
+def test_realtime_option_parses() -> None:
+    parser = build_parser()
+    assert parser.parse_args(["emulate", "--realtime"]).realtime is True
+    assert parser.parse_args(["emulate"]).realtime is False
+
+
+def test_refused_is_one_warning_and_the_default_policy(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO, logger="sim_backend.pacing"):
+        status = pacing.enable_realtime(10, setscheduler=_refuse, mlockall=lambda: "Operation not permitted")
+    assert status == pacing.RealtimeStatus(
+        fifo=False,
+        priority=0,
+        locked=False,
+        refused="SCHED_FIFO priority 10: Operation not permitted; mlockall: Operation not permitted",
+    )
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "refused" in warnings[0].getMessage()
+
+
+def test_granted_asks_for_fifo_at_the_priority(caplog: pytest.LogCaptureFixture) -> None:
+    calls: list[tuple[int, int, int]] = []
+
+    def record(pid: int, policy: int, param: os.sched_param) -> None:
+        calls.append((pid, policy, param.sched_priority))
+
+    with caplog.at_level(logging.INFO, logger="sim_backend.pacing"):
+        status = pacing.enable_realtime(12, setscheduler=record, mlockall=lambda: "")
+    assert calls == [(0, os.SCHED_FIFO, 12)]  # 0: this thread
+    assert status == pacing.RealtimeStatus(fifo=True, priority=12, locked=True)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+@pytest.mark.parametrize("priority", [0, 100])
+def test_priority_out_of_range_is_a_value_error(priority: int) -> None:
+    with pytest.raises(ValueError, match=r"priority: expected 1\.\.99"):
+        pacing.enable_realtime(priority, setscheduler=_refuse, mlockall=lambda: "")
+
+
+@pytest.mark.timeout(120)
+def test_emulate_realtime_refused_still_serves(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(pacing.os, "sched_setscheduler", _refuse)
+    monkeypatch.setattr(pacing, "_mlockall", lambda: "Operation not permitted")
+    argv = ["emulate", "--realtime", "--no-video", "--no-ftp", "--duration", "0.3"]
+    argv += ["--navdata-port", "0", "--at-port", "0", "--control-port", "0"]
+    with caplog.at_level(logging.INFO):
+        assert main(argv) == 0
+    refused = [r for r in caplog.records if r.levelno == logging.WARNING and r.name == "sim_backend.pacing"]
+    assert len(refused) == 1
+    assert any("served" in r.getMessage() for r in caplog.records)  # it ran to its --duration
