@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -112,6 +113,13 @@ def main(argv: list[str] | None = None) -> int:
     print(line.format("bare physics loop (200 Hz), baseline", sim_s, bare_wall, bare_rtf, 1.0))
     print(line.format("full flight, demo navdata 15 Hz", sim_s, wall_s, rtf, rtf / bare_rtf))
     print(f"RATIO lockstep_rtf_vs_bare_physics {rtf / bare_rtf:.3f} (RTF {rtf:.0f}x, bare {bare_rtf:.0f}x)")
+    # The machine-readable last line (bench/run_all.py's contract): growth figures only with
+    # route_xN_completed and x1_completed true.
+    result: dict[str, object] = {
+        "lockstep_rtf": round(rtf, 2),
+        "lockstep_rtf_vs_bare_physics": round(rtf / bare_rtf, 4),
+        "x1_completed": report["completed"] is True,
+    }
 
     fsim, fwall, freport = fly(mission, a.model, full=True)
     frtf = fsim / fwall
@@ -120,11 +128,13 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"RATIO full_navdata_cost_vs_demo {(fwall / fsim) / (wall_s / sim_s):.3f} (CPU per simulated second)"
     )
+    result["full_navdata_cost_vs_demo"] = round((fwall / fsim) / (wall_s / sim_s), 4)
 
     per_m = wall_s / mission.path_length_m
     for factor in (2,) if a.quick else (2, 4):
         m = longer(mission, factor)
         lsim, lwall, lrep = fly(m, a.model, full=False, timeout_s=MISSION_TIMEOUT_S * factor)
+        result[f"route_x{factor}_completed"] = lrep["completed"] is True
         print(
             f"{f'route x{factor} ({m.path_length_m:.0f} m), demo navdata':44s} {lsim:7.1f} {lwall:7.2f} "
             f"{lsim / lwall:7.0f}x {(lsim / lwall) / bare_rtf:7.2f}   completed {lrep['completed']}"
@@ -137,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         growth = (lwall / m.path_length_m) / per_m
         print(f"RATIO route_x{factor}_cpu_per_metre_vs_x1 {growth:.3f} (1.0 = linear in the route length)")
+        result[f"route_x{factor}_cpu_per_metre_vs_x1"] = round(growth, 4)
+    print("RESULT " + json.dumps(result))
     return 0
 
 

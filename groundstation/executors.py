@@ -9,7 +9,10 @@ The rule is that no worker outlives the command that started it:
   than waiting for the queued jobs;
 * workers ignore SIGINT: Ctrl-C in a terminal reaches the whole process group, and the parent alone
   decides (it terminates them), so the terminal shows one line, not one traceback per worker;
-* a Dask LocalCluster listens on loopback only and is closed in ``finally``.
+* a Dask LocalCluster listens on loopback only and is closed in ``finally``;
+* Dask's own INFO chatter (its loggers write to stderr directly, and its teardown logs a
+  ``CommClosedError`` traceback when workers leave) is held to warnings unless ``-v`` asked for
+  debug output, in this process and in the LocalCluster's worker processes.
 
 Results come back in job order whatever the completion order; a progress bar (tqdm, stderr) counts
 completed jobs when asked for.
@@ -20,10 +23,11 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import importlib
+import logging
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
 
@@ -112,6 +116,30 @@ def dask_module() -> Any:
     return importlib.import_module("dask.distributed")
 
 
+@contextlib.contextmanager
+def _dask_logs_at_warning() -> Iterator[None]:
+    """Dask's loggers at WARNING for the block (here and in workers spawned in it), unless debug."""
+    if logging.getLogger("groundstation").getEffectiveLevel() <= logging.DEBUG:
+        yield
+        return
+    loggers = [logging.getLogger(name) for name in ("distributed", "dask")]
+    levels = [lg.level for lg in loggers]
+    env_key = "DASK_LOGGING__DISTRIBUTED"  # read by distributed's import in a spawned worker
+    env_before = os.environ.get(env_key)
+    os.environ[env_key] = "warning"
+    for lg in loggers:
+        lg.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+        if env_before is None:
+            os.environ.pop(env_key, None)
+        else:
+            os.environ[env_key] = env_before
+
+
 def run_dask(
     fn: Callable[[J], R],
     jobs: Sequence[J],
@@ -124,30 +152,31 @@ def run_dask(
 ) -> list[R]:
     """The same on Dask: a LocalCluster of ``workers`` processes on loopback, or a given scheduler."""
     distributed = dask_module()
-    cluster: Any = None
-    client: Any = None
-    try:
-        if scheduler:
-            client = distributed.Client(scheduler)
-        else:
-            cluster = distributed.LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",  # servers bind loopback unless the user names an address
-                dashboard_address=None,
-            )
-            client = distributed.Client(cluster)
-        futures = client.map(fn, list(jobs), pure=False)
-        if during is not None:
-            during()
-        with progress_bar(len(jobs), progress, desc) as tick:
-            for _future in distributed.as_completed(futures):
-                tick()
-        results: list[R] = client.gather(futures)
-        return results
-    finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+    with _dask_logs_at_warning():  # its INFO chatter and teardown tracebacks on stderr
+        cluster: Any = None
+        client: Any = None
+        try:
+            if scheduler:
+                client = distributed.Client(scheduler)
+            else:
+                cluster = distributed.LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",  # servers bind loopback unless the user names an address
+                    dashboard_address=None,
+                )
+                client = distributed.Client(cluster)
+            futures = client.map(fn, list(jobs), pure=False)
+            if during is not None:
+                during()
+            with progress_bar(len(jobs), progress, desc) as tick:
+                for _future in distributed.as_completed(futures):
+                    tick()
+            results: list[R] = client.gather(futures)
+            return results
+        finally:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
