@@ -6,10 +6,14 @@ full navdata built by the codec, ``encode_navdata`` for every option of every pa
 emulator did before its template-and-patch packet builder). The bare loop steps the model with
 the very inputs the emulated flight gave it (take-off, then hover), recorded in an untimed run
 of the same script, so that both integrate the same flight and differ only by the emulator.
-The real-time jitter is measured quiet and loaded: loaded runs a lockstep benchmark beside it
-(``python -m groundstation fly cea2012 --backend lockstep --no-log --quiet`` in a loop, each one
-killed when the measurement ends). "Quiet" means no load of this script's own; on a shared
-machine other work may still be running (the load average is printed).
+The real-time period is measured quiet and loaded, for the selector-only wait (the baseline),
+the server's pacing, and the pacing under ``SCHED_FIFO`` (``emulate --realtime``), each at the
+server's send (its own clock after ``sendto``) and at a receiver process of the same priority
+(a late receiver would otherwise count as a late emulator, or hide one). Loaded = a lockstep
+benchmark beside it: ``groundstation benchmark --quick`` on 2 workers (both cores busy;
+``--load fly``: one lockstep ``fly`` at a time), back to back, killed with its process group
+when the measurement ends. "Quiet" means no load of this script's own; on a shared machine
+other work may still be running (the load average is printed).
 Targets: lockstep full-navdata RTF >= 100x; real-time navdata period jitter p99 < 1 ms.
 """
 
@@ -212,33 +216,40 @@ while True:
     subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     print("flight", flush=True)
 """
-LOAD_CMD = [
-    sys.executable,
-    "-m",
-    "groundstation",
-    "fly",
-    "cea2012",
-    "--backend",
-    "lockstep",
-    "--no-log",
-    "--quiet",
-]
+LOAD_CMDS = {
+    "benchmark": [
+        *(sys.executable, "-m", "groundstation", "benchmark", "--quick", "--runs", "1", "--no-plots"),
+        *("--quiet", "--workers", "2", "--out", "OUT"),
+    ],
+    "fly": [
+        sys.executable,
+        "-m",
+        "groundstation",
+        "fly",
+        "cea2012",
+        "--backend",
+        "lockstep",
+        "--no-log",
+        "--quiet",
+    ],
+}
 
 
 @contextlib.contextmanager
-def lockstep_load() -> Iterator[list[int]]:
-    """Lockstep flights back to back until the block ends (all killed); yields [flights finished]."""
+def lockstep_load(kind: str = "benchmark") -> Iterator[list[int]]:
+    """Lockstep runs back to back until the block ends (all killed); yields [runs finished]."""
     flights = [0]
-    with tempfile.TemporaryFile("w+") as out:
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryDirectory() as tmp:
+        cmd = [tmp if arg == "OUT" else arg for arg in LOAD_CMDS[kind]]
         proc = subprocess.Popen(
-            [sys.executable, "-c", LOAD_CODE, *LOAD_CMD],
+            [sys.executable, "-c", LOAD_CODE, *cmd],
             cwd=ROOT,
             stdout=out,
             stderr=subprocess.DEVNULL,
             start_new_session=True,  # its own process group: the flight in progress dies with it
         )
         try:
-            time.sleep(1.5)  # let the first flight get past its imports into flying
+            time.sleep(3.0)  # let the first run get past its imports into flying
             yield flights
         finally:
             with contextlib.suppress(ProcessLookupError):
@@ -270,6 +281,7 @@ def main() -> None:
     ap.add_argument("--model", default="physical", choices=("physical", "simplified"))
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket runs")
     ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep speed runs")
+    ap.add_argument("--load", choices=tuple(LOAD_CMDS), default="benchmark", help="what runs beside 'loaded'")
     a = ap.parse_args()
     result: dict[str, object] = {}
     if not a.no_lockstep:
@@ -292,14 +304,15 @@ def main() -> None:
         )
         result.update(lockstep_rtf_full=full, lockstep_rtf_demo=demo, bare_rtf=bare, full_vs_bare=full / bare)
     if not a.no_realtime:
+        result["loadavg_before"] = round(os.getloadavg()[0], 2)
         print(f"load average before the real-time runs: {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)")
         print("|period - 5 ms| of 200 Hz navdata, at the server's send and at the receiver (same priority)")
         for label in ("quiet", "loaded"):
-            load = lockstep_load() if label == "loaded" else contextlib.nullcontext([0])
+            load = lockstep_load(a.load) if label == "loaded" else contextlib.nullcontext([0])
             with load as flights:
                 # The baseline and ours one after the other under the same load.
                 runs = [(name, key, realtime_run(a.model, a.realtime, c, rt)) for name, key, c, rt in MODES]
-            extra = f", {flights[0]} lockstep flight(s) finished beside it" if label == "loaded" else ""
+            extra = f", lockstep {a.load} beside it ({flights[0]} finished)" if label == "loaded" else ""
             base = runs[0][2]
             for name, key, run in runs:
                 figures = {
@@ -335,7 +348,10 @@ def main() -> None:
                     )
             result[f"load_flights_{label}"] = flights[0]
         result["loadavg_after"] = round(os.getloadavg()[0], 2)
-    print("RESULT " + json.dumps(result, allow_nan=False, default=str).replace("NaN", "null"))
+        result["load"] = a.load
+    # bench/run_all.py's contract: one flat JSON object on the last line (NaN: not measured).
+    clean = {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in result.items()}
+    print("RESULT " + json.dumps(clean))
 
 
 if __name__ == "__main__":
