@@ -6,8 +6,11 @@ late wake-up delays one packet and never the ones after it. What remains is waki
 * epoll takes whole milliseconds and rounds a timeout up, so the selector waits only the whole
   milliseconds that end at least ``spin_s`` before the deadline (input still wakes it at once);
 * then ``time.sleep`` (``clock_nanosleep``, microseconds) sleeps to ``spin_s`` before the deadline;
-* then a short spin on the clock absorbs the sleep's own wake-up latency (timer slack, the
-  scheduler's wake-up path): ~0.5 ms of CPU per 5 ms period, 10 % of one core.
+* then, under a real-time policy only, a short spin on the clock absorbs the sleep's own wake-up
+  latency (timer slack, the scheduler's wake-up path): ~0.5 ms of CPU per 5 ms period, 10 % of
+  one core. Under the default policy the spin is off: on a contended machine the spinning process
+  uses up its fair share and is then woken later (measured: p50 0.05 ms without the spin, 0.7 ms
+  with it, at a load average of 8 on 2 cores).
 
 On a loaded machine none of that helps when the kernel does not run the process: under the
 default policy a woken process may wait a whole scheduler slice (4-10 ms periods measured with a
@@ -60,6 +63,23 @@ def finish_wait(deadline: float, clock: Clock, sleep: Sleep, spin_s: float = SPI
     while now < deadline:
         now = clock()
     return now
+
+
+def running_realtime() -> bool:
+    """Whether the calling thread runs under a real-time policy (SCHED_FIFO or SCHED_RR)."""
+    get = getattr(os, "sched_getscheduler", None)
+    if get is None:
+        return False
+    try:
+        policy = get(0)
+    except OSError:
+        return False
+    return policy in {getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1)}
+
+
+def default_spin_s() -> float:
+    """The spin for this thread: :data:`SPIN_S` under a real-time policy, else none (see above)."""
+    return SPIN_S if running_realtime() else 0.0
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from ardrone_proto.constants import AT_PORT, CONTROL_PORT, FTP_PORT, NAVDATA_PORT, VIDEO_PORT
 from sim_backend.emulator import Emulator
 from sim_backend.ftp import Close, FtpAction, FtpSession, OpenPassive, Reply, Transfer
-from sim_backend.pacing import SPIN_S, Sleep, finish_wait, select_timeout
+from sim_backend.pacing import Sleep, default_spin_s, finish_wait, select_timeout
 from sim_backend.video import VideoConfig, VideoSession, make_video_source
 
 Clock = Callable[[], float]
@@ -145,7 +145,7 @@ class EmulatorServer:
         video_camera: bool | None = None,
         clock: Clock = time.monotonic,
         sleep: Sleep = time.sleep,
-        spin_s: float = SPIN_S,
+        spin_s: float | None = None,
         record_navdata_times: bool = False,
     ) -> None:
         if not 0 <= port_offset <= MAX_PORT_OFFSET:
@@ -183,11 +183,12 @@ class EmulatorServer:
                 else mocap_command_port,
                 motive.config.data_port + port_offset if mocap_data_port is None else mocap_data_port,
             )
-        if not 0.0 <= spin_s <= 0.002:
+        if spin_s is not None and not 0.0 <= spin_s <= 0.002:
             raise ValueError(f"spin_s: expected 0..0.002 s, got {spin_s}")
         self.clock = clock
         self.sleep = sleep  # with clock: the loop's time, replaceable together in tests
-        self.spin_s = spin_s
+        self.spin_s = spin_s  # None: spin only under a real-time policy (sim_backend.pacing)
+        self._spin = default_spin_s() if spin_s is None else spin_s
         self._sel: selectors.BaseSelector | None = None
         self._nav_sock: socket.socket | None = None
         self._at_sock: socket.socket | None = None
@@ -367,6 +368,7 @@ class EmulatorServer:
     def serve_forever(self, stop_event: threading.Event | None = None, deadline: float | None = None) -> None:
         """Serve until ``stop_event`` is set or the clock passes ``deadline`` (or forever)."""
         self.open()
+        self._spin = default_spin_s() if self.spin_s is None else self.spin_s  # this thread's policy
         while True:
             if stop_event is not None and stop_event.is_set():
                 return
@@ -403,11 +405,11 @@ class EmulatorServer:
         deadline_set_wait = timer - now <= max_wait_s  # a deadline, not the idle cap, ends this wait
         # Absolute deadline (sim_backend.pacing): whole milliseconds on the selector (epoll rounds
         # up), stopping spin_s short of the deadline; then, if no input came, sleep + spin to it.
-        ready = sel.select(select_timeout(wait, self.spin_s if deadline_set_wait else 0.0))
+        ready = sel.select(select_timeout(wait, self._spin if deadline_set_wait else 0.0))
         for key, events in ready:
             self._on_ready(key.fileobj, key.data, events)  # type: ignore[arg-type]
         if not ready and deadline_set_wait:
-            finish_wait(timer, self.clock, self.sleep, self.spin_s)
+            finish_wait(timer, self.clock, self.sleep, self._spin)
         self._flush(self.clock())
 
     def _on_ready(self, sock: socket.socket, what: object, events: int = selectors.EVENT_READ) -> None:

@@ -9,6 +9,7 @@ advances it by 1 us, a wait by its timeout plus an overshoot), never how long an
 
 from __future__ import annotations
 
+import os
 import random
 import selectors
 import socket
@@ -16,6 +17,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+import sim_backend.pacing as pacing
 import sim_backend.server as server_mod
 from sim_backend.emulator import Emulator, EmulatorConfig
 from sim_backend.pacing import SPIN_S, finish_wait, select_timeout
@@ -76,6 +78,7 @@ def server(monkeypatch: pytest.MonkeyPatch) -> Iterator[EmulatorServer]:
         ftp=False,
         clock=FAKE.clock,
         sleep=FAKE.sleep,
+        spin_s=SPIN_S,  # as under SCHED_FIFO (the default spins only under a real-time policy)
     )
     srv.open()
     try:
@@ -201,3 +204,15 @@ def test_navdata_keeps_absolute_deadlines_through_late_wakeups(server: EmulatorS
     assert late <= 4  # the packets due during the 12 ms stall, sent at once when it ended
     # No drift: the last packet is on its own absolute deadline, 400+ polls later.
     assert sent[-1] - (epoch + (first + len(sent) - 1) * 0.005) < 200 * TICK
+
+
+@pytest.mark.parametrize(
+    ("policy", "spin"), [(os.SCHED_OTHER, 0.0), (os.SCHED_FIFO, SPIN_S), (os.SCHED_RR, SPIN_S)]
+)
+def test_the_default_spins_only_under_a_realtime_policy(
+    monkeypatch: pytest.MonkeyPatch, policy: int, spin: float
+) -> None:
+    monkeypatch.setattr(pacing.os, "sched_getscheduler", lambda pid: policy)
+    assert pacing.default_spin_s() == spin
+    srv = EmulatorServer(Emulator(EmulatorConfig()), navdata_port=0, at_port=0, control_port=0)
+    assert srv._spin == spin
