@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
 
+from groundstation.errors import UserError
 from groundstation.progress import progress_bar
 
 __all__ = ["dask_module", "progress_bar", "run_dask", "run_pool", "terminate_pool"]
@@ -39,6 +40,7 @@ J = TypeVar("J")
 R = TypeVar("R")
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+SCHEDULER_CONNECT_TIMEOUT_S = 30.0  # a --scheduler that does not answer by then is an error
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -157,7 +159,13 @@ def run_dask(
         client: Any = None
         try:
             if scheduler:
-                client = distributed.Client(scheduler)
+                try:
+                    client = distributed.Client(scheduler, timeout=SCHEDULER_CONNECT_TIMEOUT_S)
+                except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
+                    raise UserError(
+                        f"--scheduler: cannot reach a Dask scheduler at {scheduler!r} ({exc}); expected "
+                        "the address of a running `dask scheduler`, e.g. tcp://127.0.0.1:8786"
+                    ) from None
             else:
                 cluster = distributed.LocalCluster(
                     n_workers=workers,

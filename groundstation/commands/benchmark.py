@@ -22,6 +22,16 @@ MAX_COMBINATIONS = 128  # 2**7: the signs of the seven +-5 % LTI changes
 log = logging.getLogger("groundstation.benchmark")
 
 
+def _scheduler_address(text: str) -> str:
+    """``[tcp|tls|ws|wss://]HOST:PORT``, checked without importing Dask (reachability: when used)."""
+    scheme, sep, rest = text.rpartition("://")
+    host, colon, port_text = rest.rpartition(":")
+    ok_scheme = not sep or scheme in ("tcp", "tls", "ws", "wss")
+    if not (ok_scheme and colon and host and port_text.isdigit() and 1 <= int(port_text) <= 65535):
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a scheduler address like tcp://127.0.0.1:8786")
+    return text
+
+
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "benchmark",
@@ -46,7 +56,11 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--executor", choices=("local", "dask"), default="local", help="process pool or Dask")
     parser.add_argument("--workers", type=int_range(1, 256), default=2, help="worker processes (default 2)")
-    parser.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster on loopback)")
+    parser.add_argument(
+        "--scheduler",
+        type=_scheduler_address,
+        help="Dask scheduler address, e.g. tcp://127.0.0.1:8786 (default: a LocalCluster on loopback)",
+    )
     parser.add_argument("--quick", action="store_true", help="few robustness cases, one profile")
     parser.add_argument("--seed", type=seed, default=2012, help="master seed (numpy SeedSequence, >= 0)")
     parser.add_argument(

@@ -197,3 +197,33 @@ def test_external_scheduler_and_local_cluster_give_the_local_table(cluster: str,
         md_local = (tmp_path / "local" / "benchmark.md").read_text(encoding="utf-8")
         md_other = tmp_path / ("localcluster" if other is on_local_cluster else "scheduler") / "benchmark.md"
         assert md_other.read_text(encoding="utf-8") == md_local  # the printed table, character for character
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("address", ["foo", "tcp://127.0.0.1:notaport", "http://127.0.0.1:8786", "tcp://:8786"])
+def test_a_malformed_scheduler_address_is_exit_2_before_any_work(address: str, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation", "benchmark", "--executor", "dask", "--scheduler", address,
+         "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=100, check=False,
+    )  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "argument --scheduler" in lines[0] and "tcp://127.0.0.1:8786" in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_an_unreachable_scheduler_is_exit_2_with_one_line(tmp_path: Path) -> None:
+    address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation", "benchmark", *SWEEP, "--executor", "dask",
+         "--scheduler", address, "--out", str(tmp_path / "out")],
+        cwd=ROOT, capture_output=True, text=True, timeout=250, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "--scheduler: cannot reach a Dask scheduler" in last and address in last
