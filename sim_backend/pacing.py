@@ -93,10 +93,22 @@ class RealtimeStatus:
 
 
 def _mlockall() -> str:
-    """Lock the process's pages in memory; an empty string, or the reason it was refused."""
+    """Lock the process's pages in memory; an empty string, or the reason it was refused.
+
+    Future pages too only when RLIMIT_MEMLOCK is unlimited: under a finite limit, MCL_FUTURE would
+    turn a later allocation past the limit into a MemoryError instead of a page fault.
+    """
+    flags = _MCL_CURRENT
+    try:
+        import resource
+
+        if resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY:
+            flags |= _MCL_FUTURE
+    except (ImportError, OSError, AttributeError):
+        pass
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+        if libc.mlockall(flags) == 0:
             return ""
         return os.strerror(ctypes.get_errno() or errno.EPERM)
     except (OSError, AttributeError) as exc:  # no libc symbol (not Linux)

@@ -215,6 +215,7 @@ def _run_multi(args: argparse.Namespace) -> int:
         f"({motive.delivery})"
     )
     log.info("%s, %d rigid bodies", mocap, count)
+    _realtime(args)  # the drones' serving threads inherit the policy
     try:
         multi.serve(None if args.duration is None else time.monotonic() + args.duration)
     except KeyboardInterrupt:
@@ -222,6 +223,14 @@ def _run_multi(args: argparse.Namespace) -> int:
     finally:
         multi.close()
     return 0
+
+
+def _realtime(args: argparse.Namespace) -> None:
+    """``--realtime``: SCHED_FIFO + mlockall for the calling thread, or one warning (sim_backend.pacing)."""
+    if args.realtime:
+        from sim_backend.pacing import enable_realtime
+
+        enable_realtime()
 
 
 def build_config(args: argparse.Namespace) -> EmulatorConfig:
@@ -259,10 +268,6 @@ def build_config(args: argparse.Namespace) -> EmulatorConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.realtime:  # before any serving thread starts: threads inherit the policy
-        from sim_backend.pacing import enable_realtime
-
-        enable_realtime()
     if args.drones != 1 or args.drone_hosts or args.mocap == "qtm":
         if args.mocap == "none":
             raise UserError("--drones: several drones are served with --mocap natnet or qtm (one body each)")
@@ -320,6 +325,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"foxglove: streaming on {live.url}", file=sys.stderr, flush=True)
             stream = EmulatorStream(emulator.truth, live)
             stream.start()
+        _realtime(args)  # this thread only: the Foxglove and camera workers keep the default policy
         if args.duration is not None:
             server.serve_forever(deadline=time.monotonic() + args.duration)
         else:

@@ -6,11 +6,17 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 import sim_backend.pacing as pacing
 from groundstation.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _refuse(pid: int, policy: int, param: os.sched_param) -> None:
@@ -68,3 +74,23 @@ def test_emulate_realtime_refused_still_serves(
     refused = [r for r in caplog.records if r.levelno == logging.WARNING and r.name == "sim_backend.pacing"]
     assert len(refused) == 1
     assert any("served" in r.getMessage() for r in caplog.records)  # it ran to its --duration
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.skipif(
+    shutil.which("setpriv") is None or os.geteuid() != 0,
+    reason="needs root and util-linux setpriv to drop CAP_SYS_NICE / CAP_IPC_LOCK for a real refusal",
+)
+def test_a_real_refusal_by_the_kernel_is_one_warning_and_exit_0() -> None:
+    """The kernel itself refuses (the capabilities dropped from the bounding set): one warning."""
+    argv = ["emulate", "--realtime", "--no-video", "--no-ftp", "--duration", "0.3"]
+    argv += ["--navdata-port", "0", "--at-port", "0", "--control-port", "0"]
+    drop = "-sys_nice,-ipc_lock"
+    proc = subprocess.run(
+        ["setpriv", "--bounding-set", drop, "--inh-caps", drop, sys.executable, "-m", "groundstation", *argv],
+        cwd=ROOT, capture_output=True, text=True, timeout=100, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    refused = [line for line in proc.stderr.splitlines() if "real-time scheduling refused" in line]
+    assert len(refused) == 1 and "SCHED_FIFO" in refused[0], proc.stderr
+    assert "Traceback" not in proc.stderr
