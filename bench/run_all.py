@@ -293,7 +293,8 @@ def figure_cell(fig: Figure, runs: dict[str, ScriptRun]) -> tuple[str, str]:
         return "–", f"not reported ({fig.script} {run.status})"
     unmet = [k for k in fig.requires if run.result.get(k) is not True]
     if unmet:
-        return "–", f"not reported ({', '.join(f'{k} {run.result.get(k)}' for k in unmet)})"
+        said = (f"{k} {run.result[k]}" if k in run.result else f"no {k}" for k in unmet)
+        return "–", f"not reported ({', '.join(said)})"
     value = run.result.get(fig.key)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         why = run.result.get(f"{fig.key}_why")
