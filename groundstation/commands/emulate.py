@@ -154,6 +154,12 @@ def register(subparsers: Any) -> None:
         "--drone-spacing", type=finite_float(0.0, 100.0), default=1.0, help="start positions apart in x (m)"
     )
     p.add_argument("--qtm-port", type=port, help="--mocap qtm: the fake QTM's RT port (22223 + offset)")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="serve under SCHED_FIFO (priority 10) with memory locked, for 200 Hz navdata within ~0.2 ms "
+        "on a loaded machine; needs root or CAP_SYS_NICE, else one warning and the default policy",
+    )
     p.add_argument("--foxglove", action="store_true", help="stream the true state to Foxglove (127.0.0.1)")
     p.add_argument("--foxglove-port", type=port, default=8765, metavar="PORT", help="default 8765 (0: free)")
     p.set_defaults(func=run)
@@ -209,6 +215,7 @@ def _run_multi(args: argparse.Namespace) -> int:
         f"({motive.delivery})"
     )
     log.info("%s, %d rigid bodies", mocap, count)
+    _realtime(args)  # the drones' serving threads inherit the policy
     try:
         multi.serve(None if args.duration is None else time.monotonic() + args.duration)
     except KeyboardInterrupt:
@@ -216,6 +223,14 @@ def _run_multi(args: argparse.Namespace) -> int:
     finally:
         multi.close()
     return 0
+
+
+def _realtime(args: argparse.Namespace) -> None:
+    """``--realtime``: SCHED_FIFO + mlockall for the calling thread, or one warning (sim_backend.pacing)."""
+    if args.realtime:
+        from sim_backend.pacing import enable_realtime
+
+        enable_realtime()
 
 
 def build_config(args: argparse.Namespace) -> EmulatorConfig:
@@ -310,6 +325,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"foxglove: streaming on {live.url}", file=sys.stderr, flush=True)
             stream = EmulatorStream(emulator.truth, live)
             stream.start()
+        _realtime(args)  # this thread only: the Foxglove and camera workers keep the default policy
         if args.duration is not None:
             server.serve_forever(deadline=time.monotonic() + args.duration)
         else:

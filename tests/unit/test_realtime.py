@@ -1,0 +1,96 @@
+"""``emulate --realtime``: the option parses, and a refusal of SCHED_FIFO / mlockall is one
+warning and a normal run (never a timing assertion; the machine's own policy is never changed
+here: the kernel calls are replaced by refusing or recording fakes)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import sim_backend.pacing as pacing
+from groundstation.cli import build_parser, main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _refuse(pid: int, policy: int, param: os.sched_param) -> None:
+    raise PermissionError(1, "Operation not permitted")
+
+
+def test_realtime_option_parses() -> None:
+    parser = build_parser()
+    assert parser.parse_args(["emulate", "--realtime"]).realtime is True
+    assert parser.parse_args(["emulate"]).realtime is False
+
+
+def test_refused_is_one_warning_and_the_default_policy(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO, logger="sim_backend.pacing"):
+        status = pacing.enable_realtime(10, setscheduler=_refuse, mlockall=lambda: "Operation not permitted")
+    assert status == pacing.RealtimeStatus(
+        fifo=False,
+        priority=0,
+        locked=False,
+        refused="SCHED_FIFO priority 10: Operation not permitted; mlockall: Operation not permitted",
+    )
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "refused" in warnings[0].getMessage()
+
+
+def test_granted_asks_for_fifo_at_the_priority(caplog: pytest.LogCaptureFixture) -> None:
+    calls: list[tuple[int, int, int]] = []
+
+    def record(pid: int, policy: int, param: os.sched_param) -> None:
+        calls.append((pid, policy, param.sched_priority))
+
+    with caplog.at_level(logging.INFO, logger="sim_backend.pacing"):
+        status = pacing.enable_realtime(12, setscheduler=record, mlockall=lambda: "")
+    assert calls == [(0, os.SCHED_FIFO, 12)]  # 0: this thread
+    assert status == pacing.RealtimeStatus(fifo=True, priority=12, locked=True)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+@pytest.mark.parametrize("priority", [0, 100])
+def test_priority_out_of_range_is_a_value_error(priority: int) -> None:
+    with pytest.raises(ValueError, match=r"priority: expected 1\.\.99"):
+        pacing.enable_realtime(priority, setscheduler=_refuse, mlockall=lambda: "")
+
+
+@pytest.mark.timeout(120)
+def test_emulate_realtime_refused_still_serves(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(pacing.os, "sched_setscheduler", _refuse)
+    monkeypatch.setattr(pacing, "_mlockall", lambda: "Operation not permitted")
+    argv = ["emulate", "--realtime", "--no-video", "--no-ftp", "--duration", "0.3"]
+    argv += ["--navdata-port", "0", "--at-port", "0", "--control-port", "0"]
+    with caplog.at_level(logging.INFO):
+        assert main(argv) == 0
+    refused = [r for r in caplog.records if r.levelno == logging.WARNING and r.name == "sim_backend.pacing"]
+    assert len(refused) == 1
+    assert any("served" in r.getMessage() for r in caplog.records)  # it ran to its --duration
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.skipif(
+    shutil.which("setpriv") is None or os.geteuid() != 0,
+    reason="needs root and util-linux setpriv to drop CAP_SYS_NICE / CAP_IPC_LOCK for a real refusal",
+)
+def test_a_real_refusal_by_the_kernel_is_one_warning_and_exit_0() -> None:
+    """The kernel itself refuses (the capabilities dropped from the bounding set): one warning."""
+    argv = ["emulate", "--realtime", "--no-video", "--no-ftp", "--duration", "0.3"]
+    argv += ["--navdata-port", "0", "--at-port", "0", "--control-port", "0"]
+    drop = "-sys_nice,-ipc_lock"
+    proc = subprocess.run(
+        ["setpriv", "--bounding-set", drop, "--inh-caps", drop, sys.executable, "-m", "groundstation", *argv],
+        cwd=ROOT, capture_output=True, text=True, timeout=100, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    refused = [line for line in proc.stderr.splitlines() if "real-time scheduling refused" in line]
+    assert len(refused) == 1 and "SCHED_FIFO" in refused[0], proc.stderr
+    assert "Traceback" not in proc.stderr
