@@ -5,6 +5,7 @@
 | ``drone`` | a real AR.Drone 2.0 (UDP 5554/5556) and the lab's motion capture | real |
 | ``sim`` | the emulator, started here, over loopback UDP on real sockets (+ a fake Motive) | real |
 | ``lockstep`` | the same emulator in this process, datagrams passed in memory | simulated |
+| ``model`` | that plant with mocap frames as objects (sweeps; :mod:`groundstation.backends_model`) | simulated |
 
 Constructors do no I/O; :meth:`Backend.open` does. Together with :mod:`groundstation.runner` these
 are the only places that own sockets, threads or a clock.
@@ -103,14 +104,17 @@ class SimOptions:
             data_port=data_port,
         )
 
-    def build_emulator(self, *, command_port: int = 1510, data_port: int = 1511) -> Emulator:
+    def build_emulator(
+        self, *, command_port: int = 1510, data_port: int = 1511, cls: type[Emulator] = Emulator
+    ) -> Emulator:
+        """The emulated drone; ``cls``: an Emulator subclass (the model backend's plant)."""
         from sim_backend.models.disturbances import DisturbanceFactory
         from sim_backend.motive import FakeMotive
 
         factory = self.model_factory
         if self.gust_mps > 0.0 or self.navdata_noise_std_mps > 0.0:
             factory = DisturbanceFactory(factory, self.gust_mps, self.navdata_noise_std_mps)
-        emulator = Emulator(
+        emulator = cls(
             self.emulator_config(),
             model_factory=factory,
             motive=FakeMotive(self.motive_config(command_port=command_port, data_port=data_port)),
@@ -414,7 +418,13 @@ def _lockstep(*, sim: SimOptions | None = None, **_: object) -> Backend:
     return LockstepBackend(sim)
 
 
-BACKENDS: dict[str, BackendFactory] = {"drone": _drone, "sim": _sim, "lockstep": _lockstep}
+def _model(*, sim: SimOptions | None = None, **_: object) -> Backend:
+    from groundstation.backends_model import ModelBackend  # imports this module
+
+    return ModelBackend(sim)
+
+
+BACKENDS: dict[str, BackendFactory] = {"drone": _drone, "sim": _sim, "lockstep": _lockstep, "model": _model}
 
 
 def create_backend(

@@ -39,7 +39,8 @@ from typing import Any, Literal
 import numpy as np
 
 from groundstation import executors
-from groundstation.backends import LockstepBackend, ModelName, SimOptions
+from groundstation.backends import Backend, LockstepBackend, ModelName, SimOptions
+from groundstation.backends_model import ModelBackend
 from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time, plant_limits
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
@@ -139,6 +140,9 @@ class EpisodeSpec:
     description: str = ""
     # ~4x the bound: a run still flying then is stuck (and lands in the "undesirable" time zone).
     mission_timeout_s: float = 120.0
+    # How the flight is simulated, not what is flown: the full protocol stack (lockstep) or the
+    # same plant with the mocap wire skipped (model, docs/model_backend.md).
+    backend: Literal["lockstep", "model"] = "lockstep"
 
     def __post_init__(self) -> None:
         if not self.case:
@@ -284,7 +288,8 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
     design_path = design_model_path(case, profile, mission)
     design_model = load_simplified_params(design_path)
     plant_file = plant_path(case, design_path)
-    backend = LockstepBackend(case.sim_options(seed, plant_file))
+    options = case.sim_options(seed, plant_file)
+    backend: Backend = LockstepBackend(options) if case.backend == "lockstep" else ModelBackend(options)
     targets = list(mission.checkpoints[1:])
     measured = _RecordingIndices(targets, mission.start, case.record_trace)
     truth = _RecordingIndices(targets, mission.start, case.record_trace)

@@ -224,6 +224,11 @@ class NatNetReceiver:
         self.counters.ignored += 1  # responses, message strings, unknown ids
         return None
 
+    def receive_frame(self, frame: FrameOfData, now: float) -> Pose | None:
+        """A frame already decoded (the model backend hands frames over without bytes)."""
+        self.counters.received += 1
+        return self._frame(frame, now)
+
     def _frame(self, frame: FrameOfData, now: float) -> Pose | None:
         if frame.tracked_models_changed:
             self.needs_modeldef = True

@@ -36,7 +36,7 @@ if TYPE_CHECKING:  # the heavy modules are imported by run(): `fly --help` stays
     from sim_backend.models.simplified import SimplifiedParams
 
 # The backend registry's names (groundstation.backends.BACKENDS; a unit test keeps them in step).
-BACKEND_NAMES = ("drone", "lockstep", "sim")
+BACKEND_NAMES = ("drone", "lockstep", "model", "sim")
 DRONE_PORT_OPTIONS = ("port_offset", "navdata_port", "at_port", "mocap_command_port", "mocap_data_port")
 log = logging.getLogger("groundstation.fly")
 

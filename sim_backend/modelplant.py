@@ -1,0 +1,152 @@
+"""The emulated drone without the motion-capture wire: the model backend's plant (issue 17).
+
+:class:`ModelPlant` *is* the :class:`~sim_backend.emulator.Emulator` (same firmware state machine,
+vehicle model, 200 Hz physics, link fault queues, fake Motive, same seeds and the same random
+draws in the same order); it differs in one place only: a motion-capture frame is handed over as
+the :class:`~ardrone_proto.natnet.FrameOfData` the fake Motive builds, instead of being encoded
+to NatNet bytes here and decoded again by the ground station, which was ~30 % of a lockstep
+flight (100 frames a second). Navdata (15 Hz) and AT commands (30 Hz) keep their wire codec: they
+cost ~2 % and keep the link's own checks (checksum, sequence rule, CONFIG handshake) exact.
+
+The fault queues draw one random number from the datagram's length (the corrupted bit), so a frame
+travels as a :class:`Carrier`: a ``bytes`` of the encoded frame's length (zeros) that carries the
+frame object. The random streams are then those of the lockstep emulator, draw for draw. A frame
+that a fault corrupts loses its payload (the queue copies the bytes) and is counted as bad, which
+is what a real receiver does with most corrupted frames (documented in ``docs/model_backend.md``).
+
+Positions and quaternions go through float32 as on the wire, so a pose is bit-equal to the one a
+NatNet receiver decodes from the lockstep emulator's datagram (tested).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from typing import Any
+
+from ardrone_proto import natnet
+from ardrone_proto.errors import NatNetError
+from ardrone_proto.natnet import FrameOfData, RigidBody
+from sim_backend.emulator import Emulator, EmulatorConfig, ModelFactory
+from sim_backend.models.common import VehicleModel
+from sim_backend.motive import FakeMotive, TruthPose, world_to_motive
+
+# x, y, z, qx, qy, qz, qw as the NatNet rigid-body block packs them.
+_F32X7 = struct.Struct("<7f")
+
+
+class Carrier(bytes):
+    """A stand-in datagram: ``len()`` is the wire length, ``payload`` the decoded object."""
+
+    payload: Any
+
+    @classmethod
+    def wrap(cls, payload: Any, length: int) -> Carrier:
+        out = cls(length)  # zeros: nobody reads these bytes, the fault queue only measures them
+        out.payload = payload
+        return out
+
+
+class FrameMotive(FakeMotive):
+    """The fake Motive, with frames kept as objects (see the module docstring).
+
+    The one-body path of :meth:`FakeMotive._sample` (the ground station's): the same noise draws
+    and dropout draw in the same order, the same validity windows, frame numbers and clock fields.
+    Several bodies (``extra_bodies``) take the wire path of the base class unchanged.
+    """
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self._wire_size: int | None = None
+
+    def _sample(self, now: float, truths: Sequence[TruthPose | None]) -> None:
+        if len(truths) != 1 or truths[0] is None:
+            super()._sample(now, truths)
+            return
+        cfg = self.config
+        self._frame_number += 1
+        self.counters.frames_sampled += 1
+        truth = truths[0]
+        x, y, z, qx, qy, qz, qw = world_to_motive(truth, cfg.z_up)
+        std = cfg.position_noise_std_m
+        if std > 0:
+            gauss = self._rng.gauss
+            x, y, z = x + gauss(0.0, std), y + gauss(0.0, std), z + gauss(0.0, std)
+        valid = not self._invalid_at(now)
+        if not valid:
+            self.counters.frames_invalid += 1
+            x = y = z = qx = qy = qz = 0.0
+            qw = 1.0
+        # The wire's float32, so the pose equals the decoded one bit for bit.
+        x, y, z, qx, qy, qz, qw = _F32X7.unpack(_F32X7.pack(x, y, z, qx, qy, qz, qw))
+        stamp = truth.t
+        clock = cfg.high_res_clock_hz
+        exposure = max(0, round(stamp * clock))
+        transmit = exposure + round(cfg.latency_s * clock)
+        frame = FrameOfData(
+            frame_number=self._frame_number,
+            rigid_bodies=(RigidBody(cfg.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),),
+            timestamp_s=stamp,
+            cam_mid_exposure=exposure,
+            cam_data_received=transmit,
+            transmit=transmit,
+        )
+        size = self._wire_size
+        if size is None:
+            # One body in a fixed version: every frame has this length (encoded once, for the
+            # fault queue's draw and for RequestFrameOfData's reply).
+            self._last_frame = natnet.encode_frame(frame, self._version)
+            size = self._wire_size = len(self._last_frame)
+        if self._rng.random() < cfg.dropout_probability:
+            self.counters.frames_dropped += 1
+            return
+        self._pending.append((now + cfg.latency_s, Carrier.wrap(frame, size)))
+
+
+class ModelPlant(Emulator):
+    """The emulator whose motion capture is delivered as frame objects (module docstring).
+
+    Drive it as the lockstep emulator (:meth:`receive` for AT and navdata-trigger datagrams,
+    :meth:`advance`, :meth:`get_timer`) and collect with :meth:`take_outputs`.
+    """
+
+    def __init__(
+        self,
+        config: EmulatorConfig | None = None,
+        *,
+        model: VehicleModel | None = None,
+        model_factory: ModelFactory | None = None,
+        motive: FakeMotive | None = None,
+    ) -> None:
+        if motive is not None and not isinstance(motive, FrameMotive):
+            motive = FrameMotive(motive.config)
+        super().__init__(config, model=model, model_factory=model_factory, motive=motive)
+        if self.motive is not None and not isinstance(self.motive, FrameMotive):
+            self.motive = FrameMotive(self.motive.config)
+        self.frames_corrupted = 0
+        self._natnet_version = self.motive.config.version if self.motive is not None else natnet.V3_0
+
+    def take_outputs(self, now: float) -> tuple[list[bytes], list[FrameOfData]]:
+        """Navdata datagrams (to the trigger's source) and mocap frames due by ``now``."""
+        self.advance(now)
+        rel = self._rel(now)
+        navdata = self.navdata_link.deliver(rel)
+        if self._dest is None:
+            navdata = []  # nobody triggered the stream yet: sent into the void, as the emulator does
+        frames: list[FrameOfData] = []
+        for data in self.mocap_link.deliver(rel):
+            payload = getattr(data, "payload", None)
+            if isinstance(payload, FrameOfData):
+                frames.append(payload)
+                continue
+            # A multi-body frame on the wire path, or a stand-in a fault corrupted (its bytes,
+            # zeros with a flipped bit, are no frame: dropped as a receiver drops a bad datagram).
+            try:
+                message = natnet.decode_packet(data, self._natnet_version)
+            except NatNetError:
+                message = None
+            if isinstance(message, FrameOfData):
+                frames.append(message)
+            else:
+                self.frames_corrupted += 1
+        return navdata, frames
