@@ -1,11 +1,11 @@
-"""Backends: what the ground station talks to. One registry, three names.
+"""Backends: what the ground station talks to. One registry, four names.
 
 | name | talks to | clock |
 |---|---|---|
 | ``drone`` | a real AR.Drone 2.0 (UDP 5554/5556) and the lab's motion capture | real |
 | ``sim`` | the emulator, started here, over loopback UDP on real sockets (+ a fake Motive) | real |
 | ``lockstep`` | the same emulator in this process, datagrams passed in memory | simulated |
-| ``model`` | that plant with mocap frames as objects (sweeps; :mod:`groundstation.backends_model`) | simulated |
+| ``model`` | that emulator with mocap frames as objects (sweeps; ``backends_model``) | simulated |
 
 Constructors do no I/O; :meth:`Backend.open` does. Together with :mod:`groundstation.runner` these
 are the only places that own sockets, threads or a clock.

@@ -749,6 +749,14 @@ class BenchmarkConfig:
     plots: bool = True
     extra: Mapping[str, Any] = field(default_factory=dict)
     progress_bars: bool = False  # tqdm bars on stderr (the CLI: when stderr is a terminal)
+    backend: Literal["lockstep", "model"] = "lockstep"  # every flight's (EpisodeSpec.backend)
+
+
+def with_backend(jobs: list[Job], backend: Literal["lockstep", "model"]) -> list[Job]:
+    """``jobs`` flown on ``backend`` (the cases themselves unchanged)."""
+    if backend == "lockstep":
+        return jobs
+    return [(dataclasses.replace(spec, backend=backend), seed) for spec, seed in jobs]
 
 
 def _group(results: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -781,6 +789,7 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
             # Only the first run of a row keeps its trace (the plots); the spread needs no samples.
             jobs.append((dataclasses.replace(spec, record_trace=spec.record_trace and i == 0), s))
     jobs.extend((spec, s) for spec in robust for s in robust_seeds)
+    jobs = with_backend(jobs, config.backend)
     say(f"{len(jobs)} flights ({len(table)} Table 2 rows x {config.runs}, {len(robust)} robustness cases)")
     bounds: list[RouteBound] = []
 

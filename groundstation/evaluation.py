@@ -35,6 +35,7 @@ from groundstation.benchmark import (
     run_dask,
     run_local,
     spread,
+    with_backend,
 )
 from groundstation.mission import load_mission
 from sim_backend.models.variants import PlantVariant
@@ -187,6 +188,7 @@ class EvaluationConfig:
     scheduler: str | None = None
     seed: int = 2013  # not the tuning set's 2012
     profiles: tuple[str, ...] = PROFILES
+    backend: Literal["lockstep", "model"] = "lockstep"  # docs/model_backend.md
 
 
 def run_evaluation(config: EvaluationConfig, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -194,7 +196,7 @@ def run_evaluation(config: EvaluationConfig, progress: Callable[[str], None] | N
     say = progress or (lambda _msg: None)
     cases = evaluation_cases(config.mission, profiles=config.profiles, quick=config.quick)
     seeds = episode_seeds(config.seed, config.runs)
-    jobs: list[Job] = [(spec, s) for spec in cases for s in seeds]
+    jobs: list[Job] = with_backend([(spec, s) for spec in cases for s in seeds], config.backend)
     say(f"evaluation set: {len(jobs)} flights ({len(cases)} cases x {config.runs})")
     if config.executor == "dask":
         results = run_dask(jobs, config.workers, config.scheduler)

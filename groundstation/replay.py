@@ -254,7 +254,8 @@ def replay(log_path: str | Path, controller: str | None = None) -> ReplayResult:
         else:
             profile = load_profile(controller)
     mode = info.metadata.get("navdata_mode", "demo")
-    backend = ReplayBackend(wakes, real_time_log=info.metadata.get("backend") not in ("lockstep", "model", None))
+    simulated = info.metadata.get("backend") in ("lockstep", "model", None)
+    backend = ReplayBackend(wakes, real_time_log=not simulated)
     sink = _Collector()
     runner = FlightRunner(
         mission,

@@ -47,6 +47,13 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--executor", choices=("local", "dask"), default="local", help="process pool or Dask")
     parser.add_argument("--workers", type=int_range(1, 256), default=2, help="worker processes (default 2)")
     parser.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster on loopback)")
+    parser.add_argument(
+        "--backend",
+        choices=("lockstep", "model"),
+        default="lockstep",
+        help="lockstep: the full protocol stack (default); model: mocap frames as objects, for large "
+        "sweeps (docs/model_backend.md)",
+    )
     parser.add_argument("--quick", action="store_true", help="few robustness cases, one profile")
     parser.add_argument("--seed", type=seed, default=2012, help="master seed (numpy SeedSequence, >= 0)")
     parser.add_argument(
@@ -87,6 +94,7 @@ def _run_evaluation(args: argparse.Namespace) -> int:
         executor=args.executor,
         workers=args.workers,
         scheduler=args.scheduler,
+        backend=args.backend,
     )
     start = time.perf_counter()
     summary = run_evaluation(config, progress=log.info)
@@ -149,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
         # Quick mode: a coarser bound (60 steps: ~1 s, ~0.2 s above the 120-step value).
         bound_steps=60 if args.quick else 120,
         progress_bars=progress_enabled(args),
+        backend=args.backend,
     )
     start = time.perf_counter()
     summary = run_benchmark(config, progress=log.info)
