@@ -352,9 +352,10 @@ _FlightGoal = Literal["takeoff", "land"]
 class DroneLink:
     """Ground-station side of the AR.Drone 2.0 link, without I/O. See the module docstring."""
 
-    def __init__(self, config: LinkConfig | None = None) -> None:
+    def __init__(self, config: LinkConfig | None = None, *, encoder: AtEncoder | None = None) -> None:
+        """``encoder``: an AtEncoder (subclass) of the caller's, starting at sequence 1."""
         self.config = config if config is not None else LinkConfig()
-        self._encoder = AtEncoder(first_seq=1)
+        self._encoder = encoder if encoder is not None else AtEncoder(first_seq=1)
         self._events: deque[LinkEvent] = deque()
         self._c: dict[str, int] = dict.fromkeys(LinkCounters.__dataclass_fields__, 0)
 

@@ -5,8 +5,10 @@ supervisor and controller as every other backend: this module only changes the p
 runner. The plant is :class:`sim_backend.modelplant.ModelPlant`, the lockstep emulator whose mocap
 frames arrive as objects; they become :class:`~groundstation.mocap.Pose` through the same
 :class:`~groundstation.mocap.NatNetReceiver` rules (frame de-duplication, body lookup, plausibility,
-axis conversion) without a NatNet encode and decode per frame. Navdata and AT datagrams keep their
-bytes (``docs/model_backend.md`` says why and what that costs).
+axis conversion) without a NatNet encode and decode per frame; AT commands reach the firmware
+through the link's :class:`~sim_backend.modelplant.TappingEncoder` without a decode (the runner
+builds its link with :attr:`ModelBackend.at_encoder`). Navdata keeps its bytes
+(``docs/model_backend.md`` says why and what that costs).
 
 Same seeds, same random draws: a flight on ``model`` follows its ``lockstep`` twin to float
 precision (tests/unit/test_model_backend.py flies both and compares the indices).
@@ -19,7 +21,7 @@ from ardrone_proto.link import Channel
 from groundstation.backends import _GS_AT_ADDR, _GS_NAVDATA_ADDR, Received, SimOptions
 from groundstation.clock import Clock, SimClock
 from groundstation.mocap import MocapConfig, NatNetReceiver
-from sim_backend.modelplant import ModelPlant
+from sim_backend.modelplant import ModelPlant, TappingEncoder
 from sim_backend.models.common import TruthState
 
 _LOOPBACK = "127.0.0.1"
@@ -48,6 +50,9 @@ class ModelBackend:
         self._plant: ModelPlant | None = None
         self._mocap: NatNetReceiver | None = None
         self._navdata_source = (_LOOPBACK, NAVDATA_PORT)
+        # The runner builds its link with this encoder (open() makes a fresh one per flight).
+        self.at_encoder: TappingEncoder | None = None
+        self.stats: dict[str, int] = {}
 
     @property
     def plant(self) -> ModelPlant:
@@ -61,8 +66,16 @@ class ModelBackend:
         plant.start(self.clock.now())
         self._plant = plant
         self._mocap = NatNetReceiver(self.mocap_config)
+        self.at_encoder = TappingEncoder(first_seq=1, tap=plant.tap)
 
     def close(self) -> None:
+        plant = self._plant
+        if plant is not None:
+            # What the skipped codecs would have seen (kept after the flight for tests and logs).
+            self.stats = {
+                "at_datagrams_tapped": plant.tap.hits,
+                "mocap_frames_corrupted": plant.frames_corrupted,
+            }
         self._plant = None
         self._mocap = None
 

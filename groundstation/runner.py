@@ -247,7 +247,8 @@ class FlightRunner:
         backend = self.backend
         clock = backend.clock
         now = clock.now()
-        link = self.link = DroneLink(self._link_config())
+        # The model backend's encoder also hands the commands to its plant (backends_model.py).
+        link = self.link = DroneLink(self._link_config(), encoder=getattr(backend, "at_encoder", None))
         self._queue_mission_config(link)
         self.phase_since = now
         period = self.profile.control_period_s

@@ -162,6 +162,8 @@ def default_model_factory(config: EmulatorConfig, limits: VehicleLimits) -> Vehi
 class Emulator:
     """One emulated drone; see the module docstring. Deterministic for a given config and inputs."""
 
+    firmware_class: type[Firmware] = Firmware  # the model backend's plant swaps in a subclass
+
     def __init__(
         self,
         config: EmulatorConfig | None = None,
@@ -171,7 +173,7 @@ class Emulator:
         motive: FakeMotive | None = None,
     ) -> None:
         self.config = cfg = config if config is not None else EmulatorConfig()
-        self.firmware = Firmware(cfg.firmware, cfg.drone_config)
+        self.firmware = self.firmware_class(cfg.firmware, cfg.drone_config)
         limits = self.firmware.take_limits_change() or self.firmware.limits
         if model is None:
             model = (model_factory or default_model_factory)(cfg, limits)

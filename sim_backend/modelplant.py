@@ -5,8 +5,10 @@ vehicle model, 200 Hz physics, link fault queues, fake Motive, same seeds and th
 draws in the same order); it differs in one place only: a motion-capture frame is handed over as
 the :class:`~ardrone_proto.natnet.FrameOfData` the fake Motive builds, instead of being encoded
 to NatNet bytes here and decoded again by the ground station, which was ~30 % of a lockstep
-flight (100 frames a second). Navdata (15 Hz) and AT commands (30 Hz) keep their wire codec: they
-cost ~2 % and keep the link's own checks (checksum, sequence rule, CONFIG handshake) exact.
+flight (100 frames a second). AT datagrams (30 Hz) are still encoded by the ground station's link
+(its log records them) but reach the firmware as the commands they were built from, through a
+:class:`CommandTap`, instead of being decoded here. Navdata (15 Hz) keeps its wire codec: it
+costs ~2 % and keeps the link's own checks and the flight log's raw packets (replay) exact.
 
 The fault queues draw one random number from the datagram's length (the corrupted bit), so a frame
 travels as a :class:`Carrier`: a ``bytes`` of the encoded frame's length (zeros) that carries the
@@ -21,13 +23,16 @@ NatNet receiver decodes from the lockstep emulator's datagram (tested).
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 from ardrone_proto import natnet
+from ardrone_proto.at import AtCommand, AtDatagram, AtEncoder, SequencedCommand
 from ardrone_proto.errors import NatNetError
 from ardrone_proto.natnet import FrameOfData, RigidBody
 from sim_backend.emulator import Emulator, EmulatorConfig, ModelFactory
+from sim_backend.firmware import Firmware
 from sim_backend.models.common import VehicleModel
 from sim_backend.motive import FakeMotive, TruthPose, world_to_motive
 
@@ -103,12 +108,77 @@ class FrameMotive(FakeMotive):
         self._pending.append((now + cfg.latency_s, Carrier.wrap(frame, size)))
 
 
+class CommandTap:
+    """The AT datagrams a link encoded, each with the commands in it: the plant's firmware looks a
+    datagram up here instead of decoding it. A datagram a fault corrupted is not found (its bytes
+    changed) and is decoded as on the wire; a duplicated one is found twice, as it is decoded twice.
+    """
+
+    def __init__(self, keep: int = 512) -> None:
+        # Insertion-ordered: the oldest is evicted; ``keep`` covers any delay the faults allow
+        # (at most a few hundred milliseconds of 30 Hz ticks in flight).
+        self._by_bytes: dict[bytes, tuple[SequencedCommand, ...]] = {}
+        self._keep = keep
+        self.hits = 0
+
+    def record(self, datagram: bytes, commands: tuple[SequencedCommand, ...]) -> None:
+        table = self._by_bytes
+        table[datagram] = commands
+        if len(table) > self._keep:
+            del table[next(iter(table))]
+
+    def get(self, datagram: bytes) -> tuple[SequencedCommand, ...] | None:
+        found = self._by_bytes.get(datagram)
+        if found is not None:
+            self.hits += 1
+        return found
+
+
+@dataclass
+class TappingEncoder(AtEncoder):
+    """The link's AT encoder, recording what went into each single-datagram batch in ``tap``.
+
+    The bytes are those of :class:`AtEncoder` (the link, its log and its counters see no change);
+    the commands are the objects the decoder would return, since every command keeps its wire
+    values (``Pcmd`` stores the float32 the wire carries). Batches spanning datagrams are not
+    recorded: the firmware decodes those.
+    """
+
+    tap: CommandTap = field(default_factory=CommandTap)
+
+    def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
+        cmds = commands if type(commands) is list else list(commands)
+        seq = self.next_seq
+        datagrams = super().encode(cmds)
+        if len(datagrams) == 1 and self.next_seq == seq + len(cmds):
+            self.tap.record(datagrams[0], tuple(SequencedCommand(seq + i, c) for i, c in enumerate(cmds)))
+        return datagrams
+
+
+class TappedFirmware(Firmware):
+    """The firmware, reading a datagram's commands from the :class:`CommandTap` when it is there."""
+
+    tap: CommandTap | None = None
+
+    def receive_at(self, data: bytes, now: float) -> AtDatagram:
+        tap = self.tap
+        commands = tap.get(data) if tap is not None else None
+        if commands is None:
+            return super().receive_at(data, now)
+        self._c["datagrams"] += 1
+        self.receive_commands(commands, now)
+        return AtDatagram(commands=commands)
+
+
 class ModelPlant(Emulator):
     """The emulator whose motion capture is delivered as frame objects (module docstring).
 
     Drive it as the lockstep emulator (:meth:`receive` for AT and navdata-trigger datagrams,
-    :meth:`advance`, :meth:`get_timer`) and collect with :meth:`take_outputs`.
+    :meth:`advance`, :meth:`get_timer`) and collect with :meth:`take_outputs`. AT datagrams
+    encoded by a :class:`TappingEncoder` on :attr:`tap` reach the firmware without a decode.
     """
+
+    firmware_class = TappedFirmware
 
     def __init__(
         self,
@@ -124,6 +194,9 @@ class ModelPlant(Emulator):
         if self.motive is not None and not isinstance(self.motive, FrameMotive):
             self.motive = FrameMotive(self.motive.config)
         self.frames_corrupted = 0
+        self.tap = CommandTap()
+        assert isinstance(self.firmware, TappedFirmware)
+        self.firmware.tap = self.tap
         self._natnet_version = self.motive.config.version if self.motive is not None else natnet.V3_0
 
     def take_outputs(self, now: float) -> tuple[list[bytes], list[FrameOfData]]:

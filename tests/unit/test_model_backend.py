@@ -13,19 +13,37 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import random
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from groundstation.backends import BACKENDS, SimOptions, create_backend
+from ardrone_proto.at import (
+    AtCommand,
+    AtEncoder,
+    Comwdg,
+    Config,
+    ConfigIds,
+    Ctrl,
+    Ftrim,
+    Pcmd,
+    PcmdMag,
+    Ref,
+    decode_datagram,
+)
+from groundstation.backends import BACKENDS, LockstepBackend, SimOptions, create_backend
 from groundstation.backends_model import ModelBackend
 from groundstation.benchmark import EpisodeSpec, run_episode, with_backend
 from groundstation.cli import main
+from groundstation.commands.fly import load_design_model, load_profile
+from groundstation.mission import load_mission
 from groundstation.mocap import MocapConfig, NatNetReceiver, Pose
+from groundstation.runner import FlightRunner
 from sim_backend.emulator import EmulatorConfig
 from sim_backend.faults import FaultConfig
-from sim_backend.modelplant import Carrier, FrameMotive, ModelPlant
+from sim_backend.firmware import Firmware
+from sim_backend.modelplant import Carrier, FrameMotive, ModelPlant, TappedFirmware, TappingEncoder
 from sim_backend.motive import FakeMotive, MotiveConfig, TruthPose
 from sim_backend.shipped import shipped_dir
 
@@ -114,6 +132,23 @@ def test_the_carrier_has_the_wire_length_and_a_corrupted_one_is_dropped() -> Non
     plant.start(0.0)
     _navdata, frames = plant.take_outputs(0.5)
     assert frames == [] and plant.frames_corrupted >= 40
+
+
+@pytest.mark.timeout(600)
+def test_a_runner_flight_on_the_model_backend_uses_both_shortcuts() -> None:
+    mission = load_mission(shipped_dir("missions") / "line_short.yaml")
+    profile = load_profile(mission.controller_path())
+    design = load_design_model(mission)
+    options = SimOptions(model_file=mission.design_model_path(), seed=6, mocap_noise_std_m=0.002)
+    model = ModelBackend(options)
+    a = FlightRunner(mission, profile, design, model).run()
+    b = FlightRunner(mission, profile, design, LockstepBackend(options)).run()
+    assert a["completed"] is True and a["backend"] == "model"
+    for key in ("route_time_s", "d_mean_m", "d_max_m", "waypoints_reached", "control_ticks", "mocap", "link"):
+        assert a[key] == b[key], key
+    # Every tick's AT datagram came through the tap (none decoded); no frame was lost on the way.
+    assert model.stats["at_datagrams_tapped"] == a["link"]["at_datagrams_sent"] > 100
+    assert model.stats["mocap_frames_corrupted"] == 0
 
 
 def test_model_is_in_the_registry() -> None:
@@ -226,3 +261,46 @@ def test_fly_cli_on_the_model_backend(tmp_path: Path) -> None:
     other = json.loads((tmp_path / "l.json").read_text(encoding="utf-8"))
     assert report["route_time_s"] == pytest.approx(other["route_time_s"], abs=INDEX_TOL)
     assert report["d_max_m"] == pytest.approx(other["d_max_m"], abs=INDEX_TOL)
+
+
+def _batches(rng: random.Random, n: int) -> list[list[AtCommand]]:
+    """What a link sends: REF + PCMD ticks (random sticks), CONFIG handshakes, CTRL, one-shots."""
+    out: list[list[AtCommand]] = [
+        [Config("general:navdata_demo", "TRUE")],
+        [ConfigIds("1a2b3c4d", "5e6f7a8b", "9c0d1e2f"), Config("control:altitude_max", "3000")],
+    ]
+    for k in range(n):
+        sticks = [rng.uniform(-1.0, 1.0) for _ in range(4)]
+        tick: list[AtCommand] = [Ref(takeoff=k % 7 != 0), Pcmd(k % 2, *sticks)]
+        if k % 5 == 0:
+            tick.append(Ctrl(5, 0))
+        if k % 11 == 0:
+            tick.append(Comwdg())
+        if k % 13 == 0:
+            tick.append(PcmdMag(1, *sticks, rng.uniform(-1.0, 1.0), 0.5))
+        out.append(tick)
+    out.append([Ftrim()])
+    return out
+
+
+def test_tapped_commands_equal_the_decoded_datagrams() -> None:
+    encoder = TappingEncoder(first_seq=1)
+    plain = AtEncoder(first_seq=1)
+    tapped_fw, wire_fw = TappedFirmware(), Firmware()
+    tapped_fw.tap = encoder.tap
+    for t, batch in enumerate(_batches(random.Random(5), 300)):
+        datagrams = encoder.encode(batch)
+        assert datagrams == plain.encode(list(batch))  # the link's bytes do not change
+        for data in datagrams:
+            found = encoder.tap.get(data)
+            assert found is not None and found == decode_datagram(data).commands
+            tapped_fw.receive_at(data, t * 0.03)
+            wire_fw.receive_at(data, t * 0.03)
+    assert tapped_fw.state_word == wire_fw.state_word
+    assert tapped_fw.counters == wire_fw.counters
+    assert tapped_fw.store.items() == wire_fw.store.items()
+    # A datagram the tap never saw (a corrupted one, another client's) is decoded as on the wire.
+    assert (
+        TappedFirmware().receive_at(b"AT*REF=1,290718208\r", 0.0).commands
+        == decode_datagram(b"AT*REF=1,290718208\r").commands
+    )
