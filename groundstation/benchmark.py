@@ -335,6 +335,7 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         "case": case.case,
         "group": case.group,
         "seed": seed,
+        "backend": case.backend,
         "controller": profile.name,
         "profile_source": profile_source,
         "plant": _plant_label(case, plant_file),

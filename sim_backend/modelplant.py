@@ -38,6 +38,8 @@ from sim_backend.motive import FakeMotive, TruthPose, world_to_motive
 
 # x, y, z, qx, qy, qz, qw as the NatNet rigid-body block packs them.
 _F32X7 = struct.Struct("<7f")
+_new = object.__new__
+_FRAME_DEFAULTS = dict(FrameOfData(frame_number=0).__dict__)
 
 
 class Carrier(bytes):
@@ -88,9 +90,27 @@ class FrameMotive(FakeMotive):
         clock = cfg.high_res_clock_hz
         exposure = max(0, round(stamp * clock))
         transmit = exposure + round(cfg.latency_s * clock)
-        frame = FrameOfData(
+        # Built as the decoder builds them (instance dict filled directly, no frozen __init__):
+        # every field is set here, the defaults from one reference instance.
+        body: RigidBody = _new(RigidBody)
+        body.__dict__.update(
+            id=cfg.rigid_body_id,
+            x=x,
+            y=y,
+            z=z,
+            qx=qx,
+            qy=qy,
+            qz=qz,
+            qw=qw,
+            mean_error=0.0,
+            tracking_valid=valid,
+            params=None,
+        )
+        frame: FrameOfData = _new(FrameOfData)
+        frame.__dict__.update(
+            _FRAME_DEFAULTS,
             frame_number=self._frame_number,
-            rigid_bodies=(RigidBody(cfg.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),),
+            rigid_bodies=(body,),
             timestamp_s=stamp,
             cam_mid_exposure=exposure,
             cam_data_received=transmit,

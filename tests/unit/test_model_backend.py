@@ -304,3 +304,41 @@ def test_tapped_commands_equal_the_decoded_datagrams() -> None:
         TappedFirmware().receive_at(b"AT*REF=1,290718208\r", 0.0).commands
         == decode_datagram(b"AT*REF=1,290718208\r").commands
     )
+
+
+class _Captured(Exception):
+    pass
+
+
+def test_benchmark_and_evaluation_fly_their_jobs_on_the_named_backend(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    import groundstation.benchmark as benchmark
+    import groundstation.evaluation as evaluation
+
+    seen: list[list[Any]] = []
+
+    def capture(jobs: list[Any], *args: Any, **kwargs: Any) -> list[Any]:
+        seen.append(jobs)
+        raise _Captured
+
+    monkeypatch.setattr(evaluation, "run_local", capture)
+    monkeypatch.setattr(benchmark, "run_local", capture)
+    for argv in (
+        ["benchmark", "--evaluation", "--quick", "--backend", "model", "--out", str(tmp_path / "e")],
+        ["benchmark", "--quick", "--no-plots", "--backend", "model", "--out", str(tmp_path / "b")],
+    ):
+        with pytest.raises(_Captured):
+            main(argv)
+    assert len(seen) == 2 and all(len(jobs) > 10 for jobs in seen)
+    assert {spec.backend for jobs in seen for spec, _seed in jobs} == {"model"}
+    # The default stays the full stack.
+    with pytest.raises(_Captured):
+        main(["benchmark", "--evaluation", "--quick", "--out", str(tmp_path / "d")])
+    assert {spec.backend for spec, _seed in seen[-1]} == {"lockstep"}
+
+
+def test_benchmark_rejects_an_unknown_backend(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["benchmark", "--backend", "moon"]) == 2
+    err = capsys.readouterr().err
+    assert "--backend" in err and "model" in err and "Traceback" not in err
