@@ -1,10 +1,11 @@
 """Sweep throughput: flights per CPU-second on the ``model`` backend against ``lockstep``, same run.
 
-Run: ``/work/venv/bin/python bench/bench_model_backend.py [--flights N]``.
+Run: ``/work/venv/bin/python bench/bench_model_backend.py [--flights N] [--repeat R]``.
 
 Flies the first ``N`` cases of the quick evaluation set (held-out plants, mocap latency / 30 Hz,
 navdata noise, wind, Wi-Fi delay, loss) with the evaluation seeds, each case on both backends one
-after the other (so a load spike on this shared machine hits both alike), through
+after the other (so a load spike on this shared machine hits both alike; with ``--repeat R`` each
+case ``R`` times per backend, interleaved, keeping the fastest flight of each), through
 :func:`groundstation.benchmark.run_episode` exactly as ``benchmark --evaluation [--backend model]``
 flies them. Prints, per backend, CPU seconds (``time.process_time``: on a shared machine wall time
 measures the neighbours) and flights per CPU-second, the ratio model / lockstep, and whether the
@@ -91,19 +92,26 @@ def _max_diff(a: tuple[Any, ...], b: tuple[Any, ...]) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--flights", type=int, default=6, help="evaluation cases flown on each backend")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="fly each case this often per backend; keep the fastest"
+    )
     args = parser.parse_args(argv)
     cases = evaluation_cases(quick=True)[: max(1, args.flights)]
     (seed,) = episode_seeds(2013, 1)
     run_episode(EpisodeSpec(case="warm-up", controller="high_speed", backend="model"), 0)  # imports, caches
-    cpu = {"lockstep": 0.0, "model": 0.0}
+    cpu = {"lockstep": 0.0, "model": 0.0}  # per case: the fastest of --repeat flights
     worst = 0.0
     for case in cases:
+        best = {"lockstep": float("inf"), "model": float("inf")}
         results = {}
-        for backend in ("lockstep", "model"):
-            spec = dataclasses.replace(case, backend=backend)
-            t0 = time.process_time()
-            results[backend] = run_episode(spec, seed)
-            cpu[backend] += time.process_time() - t0
+        for _ in range(max(1, args.repeat)):
+            for backend in ("lockstep", "model"):  # interleaved: a load spike hits both alike
+                spec = dataclasses.replace(case, backend=backend)
+                t0 = time.process_time()
+                results[backend] = run_episode(spec, seed)
+                best[backend] = min(best[backend], time.process_time() - t0)
+        for backend, seconds in best.items():
+            cpu[backend] += seconds
         worst = max(worst, _max_diff(_indices(results["lockstep"]), _indices(results["model"])))
     n = len(cases)
     rate = {b: n / s for b, s in cpu.items()}

@@ -288,7 +288,9 @@ class FlightRunner:
             if next_control <= now:  # fell behind (a slow machine): no burst of ticks
                 next_control = now + period
         self._stage = "link"
-        for channel, data in link.datagrams_to_send(now):
+        # Most wakes are a mocap frame with nothing due on the link (get_timer covers every timer).
+        due = link.datagrams_to_send(now) if now >= link.get_timer() else ()
+        for channel, data in due:
             self._stage = "backend"
             backend.send(channel, data, now)
             if channel == "at":
