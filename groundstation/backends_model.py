@@ -93,19 +93,15 @@ class ModelBackend:
         clock = self.clock
         source = self._navdata_source
         while True:
-            now = clock.now()
-            navdata, frames = plant.take_outputs(now)
-            if navdata or frames:
-                received = Received(navdata=[(data, source) for data in navdata])
-                for frame in frames:
-                    pose = mocap.receive_frame(frame, now)
-                    if pose is not None:
-                        received.poses.append(pose)
-                if received.navdata or received.poses:
-                    return received
-            if now >= until:
-                return Received()
-            clock.sleep_until(min(until, plant.get_timer()))
+            now, navdata, frames = plant.wait_outputs(clock.now(), until)
+            clock.sleep_until(now)
+            received = Received(navdata=[(data, source) for data in navdata])
+            for frame in frames:
+                pose = mocap.receive_frame(frame, now)
+                if pose is not None:
+                    received.poses.append(pose)
+            if received.navdata or received.poses or now >= until:
+                return received
 
     def truth(self) -> TruthState | None:
         return self._plant.truth() if self._plant is not None else None

@@ -222,7 +222,40 @@ class ModelPlant(Emulator):
     def take_outputs(self, now: float) -> tuple[list[bytes], list[FrameOfData]]:
         """Navdata datagrams (to the trigger's source) and mocap frames due by ``now``."""
         self.advance(now)
-        rel = self._rel(now)
+        return self._collect(self._rel(now))
+
+    def wait_outputs(self, now: float, until: float) -> tuple[float, list[bytes], list[FrameOfData]]:
+        """From ``now``, go event by event (physics ticks and deliveries: the times the lockstep
+        backend's loop visits, computed as it computes them) until navdata or a frame is due or
+        ``until``; returns the time reached and what is due then.
+
+        :meth:`take_outputs` then :meth:`get_timer` in one loop, without building empty lists on
+        the ~2 of 3 visits where nothing is delivered (the plumbing was ~10 % of a flight)."""
+        epoch = self._epoch
+        if epoch is None:
+            self.start(now)
+            epoch = now
+        dt = self._dt
+        at_due = self.at_link.next_deadline
+        nav_due = self.navdata_link.next_deadline
+        mocap_due = self.mocap_link.next_deadline
+        while True:
+            self.advance(now)
+            rel = now - epoch
+            nav_next, mocap_next = nav_due(), mocap_due()
+            if nav_next <= rel or mocap_next <= rel:
+                navdata, frames = self._collect(rel)
+                if navdata or frames:
+                    return now, navdata, frames
+                nav_next, mocap_next = nav_due(), mocap_due()
+            if now >= until:
+                return now, [], []
+            nxt = epoch + min((self._tick + 1) * dt, at_due(), nav_next, mocap_next)
+            target = until if until < nxt else nxt
+            if target > now:
+                now = target
+
+    def _collect(self, rel: float) -> tuple[list[bytes], list[FrameOfData]]:
         navdata = self.navdata_link.deliver(rel)
         if self._dest is None:
             navdata = []  # nobody triggered the stream yet: sent into the void, as the emulator does
