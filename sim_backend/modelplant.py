@@ -4,11 +4,12 @@
 vehicle model, 200 Hz physics, link fault queues, fake Motive, same seeds and the same random
 draws in the same order); it differs in one place only: a motion-capture frame is handed over as
 the :class:`~ardrone_proto.natnet.FrameOfData` the fake Motive builds, instead of being encoded
-to NatNet bytes here and decoded again by the ground station, which was ~30 % of a lockstep
-flight (100 frames a second). AT datagrams (30 Hz) are still encoded by the ground station's link
-(its log records them) but reach the firmware as the commands they were built from, through a
-:class:`CommandTap`, instead of being decoded here. Navdata (15 Hz) keeps its wire codec: it
-costs ~2 % and keeps the link's own checks and the flight log's raw packets (replay) exact.
+to NatNet bytes here and decoded again by the ground station (100 frames a second; with the AT
+decode below, ~10 % of a lockstep flight's CPU). AT datagrams (30 Hz) are still encoded by the
+ground station's link (its log records them) but reach the firmware as the commands they were
+built from, through a :class:`CommandTap`, instead of being decoded here. Navdata (15 Hz) keeps
+its wire codec: it costs ~2 % and keeps the link's own checks and the flight log's raw packets
+(replay) exact.
 
 The fault queues draw one random number from the datagram's length (the corrupted bit), so a frame
 travels as a :class:`Carrier`: a ``bytes`` of the encoded frame's length (zeros) that carries the
