@@ -25,7 +25,14 @@ history at that time (``z - h(x(t - lag))``), applied to the current state. :met
 the current estimate over ``at_delay`` with the commands already in flight, which is the state the
 next command will start acting on (a Smith predictor on the filter).
 
-Built on :class:`filterpy.kalman.KalmanFilter` with its textbook names (x, P, F, B, Q, H, R).
+Implementation (issue 17: the tick's p99 < 1 ms): the textbook Kalman filter (x, P, F, B, Q, H, R,
+Joseph-form update, as :class:`filterpy.kalman.KalmanFilter` computes it) written out for this
+model. The per-axis discretisation is a closed form of the 2x2 matrix exponential (no ``expm``, so a
+jittery real-time ``dt`` costs microseconds), F/B/Q are assembled from per-``dt`` templates and
+cached for the last few ``(dt, yaw)`` (a tick's predict and :meth:`Estimator.ahead` share them), the
+2x2 innovation covariance is inverted in closed form, and the scalars (gating, history, estimate)
+are plain Python floats. ``bench/baseline_estimator.py`` keeps the previous filterpy-based version:
+``tests/unit/test_estimation_equivalence.py`` checks both give the same estimates.
 """
 
 # Kalman-filter textbook names (F, B, Q, H, R, S, P) are kept upper case on purpose.
@@ -39,10 +46,9 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from filterpy.kalman import KalmanFilter
 
 from sim_backend.models.common import saturate_tilt
-from sim_backend.models.simplified import AxisDiscretisation, SimplifiedParams, discretise_axis
+from sim_backend.models.simplified import AxisDiscretisation, AxisParams, SimplifiedParams
 
 FloatArray = npt.NDArray[np.float64]
 DIM_X = 8
@@ -113,6 +119,111 @@ class EstimatorOutput:
     reacquisitions: int
 
 
+def closed_form_discretisation(axis: AxisParams, dt: float) -> AxisDiscretisation:
+    """The exact zero-order-hold discretisation of one axis, as
+    :func:`sim_backend.models.simplified.discretise_axis` computes it with ``expm``, in closed form.
+
+    ``A = [[0, 1], [-wn^2, 2 sigma]]`` (``sigma = -xi wn``) has ``e^{At} = e^{sigma t} (ch I + sh
+    (A - sigma I))`` with ``ch, sh = cosh(d t), sinh(d t)/d`` for ``d^2 = sigma^2 - wn^2 > 0``
+    (cos/sin when negative, ``1, t`` at critical damping); ``A`` is invertible (``det = wn^2``), so
+    ``Bd = A^-1 (Ad - I) B``, ``Pd = C A^-1 (Ad - I)`` and ``pb = C A^-1 (A^-1 (Ad - I) - t I) B``.
+    """
+    if not dt > 0.0:
+        raise ValueError(f"dt: got {dt!r}, expected a positive number")
+    wn, xi, k = axis.wn_radps, axis.xi, axis.K
+    w2 = wn * wn
+    c0 = k * w2
+    c1 = 0.0 if axis.wz_radps is None else c0 / axis.wz_radps
+    sigma = -xi * wn
+    d2 = sigma * sigma - w2
+    if d2 > 0.0:
+        d = math.sqrt(d2)
+        sh = math.sinh(d * dt) / d
+        ch_m1 = 2.0 * math.sinh(0.5 * d * dt) ** 2  # cosh - 1 without the cancellation
+    elif d2 < 0.0:
+        d = math.sqrt(-d2)
+        sh = math.sin(d * dt) / d
+        ch_m1 = -2.0 * math.sin(0.5 * d * dt) ** 2
+    else:
+        sh, ch_m1 = dt, 0.0
+    ch = 1.0 + ch_m1
+    ex_m1 = math.expm1(sigma * dt)
+    ex = 1.0 + ex_m1
+    # M = Ad - I, each diagonal term written so that its O(1) parts cancel exactly.
+    m00 = ex_m1 * (ch - sh * sigma) + ch_m1 - sh * sigma
+    m11 = ex_m1 * (ch + sh * sigma) + ch_m1 + sh * sigma
+    m01 = ex * sh
+    m10 = -ex * sh * w2
+    # A^-1 = [[2 sigma, -1], [wn^2, 0]] / wn^2
+    i00 = (2.0 * sigma * m00 - m10) / w2
+    i01 = (2.0 * sigma * m01 - m11) / w2
+    i10, i11 = m00, m01
+    pb = c0 * (2.0 * sigma * i01 - (i11 - dt)) / w2 + c1 * i01
+    return AxisDiscretisation(
+        dt=dt,
+        ad=((1.0 + m00, m01), (m10, 1.0 + m11)),
+        bd=(i01, i11),
+        c=(c0, c1),
+        pd=(c0 * i00 + c1 * i10, c0 * i01 + c1 * i11),
+        pb=pb,
+        input_per_speed=1.0 / c0,
+    )
+
+
+class _StepTemplate:
+    """What one step of ``dt`` needs that does not depend on the heading: both axes'
+    discretisations, F with its heading-free entries, B's LTI rows and the random-walk part of Q."""
+
+    __slots__ = ("B0", "F0", "Q0", "coef")
+
+    def __init__(self, model: SimplifiedParams, config: EstimatorConfig, dt: float) -> None:
+        dx = closed_form_discretisation(model.x, dt)
+        dy = closed_form_discretisation(model.y, dt)
+        F0 = np.eye(DIM_X)
+        F0[S1X, S1X], F0[S1X, S2X] = dx.ad[0]
+        F0[S2X, S1X], F0[S2X, S2X] = dx.ad[1]
+        F0[S1Y, S1Y], F0[S1Y, S2Y] = dy.ad[0]
+        F0[S2Y, S1Y], F0[S2Y, S2Y] = dy.ad[1]
+        B0 = np.zeros((DIM_X, 2))
+        B0[S1X, 0], B0[S2X, 0] = dx.bd
+        B0[S1Y, 1], B0[S2Y, 1] = dy.bd
+        Q0 = np.zeros((DIM_X, DIM_X))
+        Q0[WX, WX] = Q0[WY, WY] = config.wind_walk_mps_per_sqrt_s**2 * dt
+        Q0[PX, PX] = Q0[PY, PY] = config.position_walk_m_per_sqrt_s**2 * dt
+        self.F0, self.B0, self.Q0 = F0, B0, Q0
+        kx, ky = model.x.K, model.y.K
+        self.coef = (
+            dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], dx.pb, dy.pb,
+            dx.pb / kx, dy.pb / ky, dx.bd[0] / kx, dx.bd[1] / kx, dy.bd[0] / ky, dy.bd[1] / ky,
+        )  # fmt: skip
+
+
+def _flat(*cells: tuple[int, int]) -> list[int]:
+    return [r * DIM_X + c for r, c in cells]
+
+
+# The heading-dependent cells of F and B, in the order :meth:`Estimator.transition` fills them.
+_F_CELLS = _flat(
+    (PX, S1X), (PX, S2X), (PX, S1Y), (PX, S2Y), (PY, S1X), (PY, S2X), (PY, S1Y), (PY, S2Y),
+    (PX, WX), (PX, WY), (PY, WX), (PY, WY),
+    (S1X, WX), (S1X, WY), (S2X, WX), (S2X, WY), (S1Y, WX), (S1Y, WY), (S2Y, WX), (S2Y, WY),
+)  # fmt: skip
+_B_CELLS = [PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1]
+_I8 = np.eye(DIM_X)
+_I8.setflags(write=False)
+
+
+class _FilterState:
+    """The filter's mean ``x`` (8 x 1) and covariance ``P`` (8 x 8), under the textbook names the
+    flight log and the tests read (``estimator.kf.x``, ``estimator.kf.P``)."""
+
+    __slots__ = ("P", "x")
+
+    def __init__(self, x: FloatArray, P: FloatArray) -> None:
+        self.x = x
+        self.P = P
+
+
 class Estimator:
     """``step(now, pitch, roll, mocap_xy, velocity_body, yaw) -> StateEstimate`` once per tick.
 
@@ -133,10 +244,22 @@ class Estimator:
         self.model = design_model
         self.config = config
         self.dt = dt
-        self._disc: dict[float, tuple[AxisDiscretisation, AxisDiscretisation]] = {}
-        self.kf = KalmanFilter(dim_x=DIM_X, dim_z=2, dim_u=2)
+        self._templates: dict[float, _StepTemplate] = {}
+        self._transitions: dict[tuple[float, float], tuple[FloatArray, FloatArray, FloatArray]] = {}
+        # C of each axis does not depend on dt: the body speeds are v = C s.
+        cx = closed_form_discretisation(design_model.x, dt).c
+        cy = closed_form_discretisation(design_model.y, dt).c
+        self._cx, self._cy = cx, cy
+        Hv = np.zeros((2, DIM_X))
+        Hv[0, S1X], Hv[0, S2X] = cx
+        Hv[1, S1Y], Hv[1, S2Y] = cy
+        self._Hv, self._HvT = Hv, Hv.T.copy()
+        self._r_pos = config.mocap_std_m**2
+        self._r_vel = config.velocity_std_mps**2
+        self._var_u = config.input_std_mps**2
         self.at_delay_s = 0.0
         self.navdata_delay_s = 0.0
+        self.kf = _FilterState(np.zeros((DIM_X, 1)), np.eye(DIM_X))
         self.reset(x0_m, y0_m)
 
     def set_delays(self, at_delay_s: float, navdata_delay_s: float) -> None:
@@ -187,77 +310,74 @@ class Estimator:
             maxlen=64
         )
 
-    def _discretisations(self, dt: float) -> tuple[AxisDiscretisation, AxisDiscretisation]:
-        key = round(dt, 6)
-        pair = self._disc.get(key)
-        if pair is None:
-            if len(self._disc) > 32:  # jittery dt must not grow the cache without bound
-                self._disc.clear()
-            pair = (discretise_axis(self.model.x, key), discretise_axis(self.model.y, key))
-            self._disc[key] = pair
-        return pair
+    def _template(self, dt: float) -> _StepTemplate:
+        # Keyed to the nanosecond: lockstep steps (k * period differences) share one entry.
+        key = round(dt, 9)
+        template = self._templates.get(key)
+        if template is None:
+            if len(self._templates) > 32:  # a jittery real-time dt must not grow it without bound
+                self._templates.clear()
+            template = self._templates[key] = _StepTemplate(self.model, self.config, key)
+        return template
 
     def transition(self, dt: float, yaw_rad: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """F, B (per steady-speed input, body x/y) and Q for one step of ``dt`` at heading ``yaw``."""
-        dx, dy = self._discretisations(dt)
-        kx, ky = self.model.x.K, self.model.y.K
+        """F, B (per steady-speed input, body x/y) and Q for one step of ``dt`` at heading ``yaw``.
+
+        Cached for the last few ``(dt, yaw)``: the arrays are shared, callers must not modify them.
+        """
+        key = (round(dt, 9), yaw_rad)
+        cached = self._transitions.get(key)
+        if cached is not None:
+            return cached
+        tpl = self._template(dt)
+        pdx0, pdx1, pdy0, pdy1, pbx, pby, pbx_k, pby_k, bx0_k, bx1_k, by0_k, by1_k = tpl.coef
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        # Body-input response columns of each axis: (displacement, s1, s2) per unit input.
-        gx = np.array([dx.pb, dx.bd[0], dx.bd[1]])
-        gy = np.array([dy.pb, dy.bd[0], dy.bd[1]])
-        F = np.eye(DIM_X)
-        # LTI states: s' = Ad s + Bd (u + wind_body / K)
-        F[S1X, S1X], F[S1X, S2X] = dx.ad[0]
-        F[S2X, S1X], F[S2X, S2X] = dx.ad[1]
-        F[S1Y, S1Y], F[S1Y, S2Y] = dy.ad[0]
-        F[S2Y, S1Y], F[S2Y, S2Y] = dy.ad[1]
-        # Body displacement over the step: dpb = Pd s + pb (u + wind_body / K); world = R(yaw) dpb.
-        # wind_body = R(-yaw) w  ->  x: c wx + s wy,  y: -s wx + c wy
-        wbx = np.array([c, s]) / kx  # body-x LTI input per world wind (wx, wy)
-        wby = np.array([-s, c]) / ky
-        rot = np.array([[c, -s], [s, c]])
-        for row, (rx, ry) in zip((PX, PY), rot, strict=True):
-            F[row, S1X] = rx * dx.pd[0]
-            F[row, S2X] = rx * dx.pd[1]
-            F[row, S1Y] = ry * dy.pd[0]
-            F[row, S2Y] = ry * dy.pd[1]
-            F[row, WX] = rx * gx[0] * wbx[0] + ry * gy[0] * wby[0]
-            F[row, WY] = rx * gx[0] * wbx[1] + ry * gy[0] * wby[1]
-        F[S1X, WX], F[S1X, WY] = gx[1] * wbx
-        F[S2X, WX], F[S2X, WY] = gx[2] * wbx
-        F[S1Y, WX], F[S1Y, WY] = gy[1] * wby
-        F[S2Y, WX], F[S2Y, WY] = gy[2] * wby
+        # LTI states: s' = Ad s + Bd (u + wind_body / K); body displacement dpb = Pd s + pb (u +
+        # wind_body / K), world = R(yaw) dpb; wind_body = R(-yaw) w: x = c wx + s wy, y = -s wx + c wy.
+        cs = c * s * (pbx_k - pby_k)
+        F = tpl.F0.copy()
+        F.flat[_F_CELLS] = (
+            c * pdx0, c * pdx1, -s * pdy0, -s * pdy1, s * pdx0, s * pdx1, c * pdy0, c * pdy1,
+            c * c * pbx_k + s * s * pby_k, cs, cs, s * s * pbx_k + c * c * pby_k,
+            c * bx0_k, s * bx0_k, c * bx1_k, s * bx1_k, -s * by0_k, c * by0_k, -s * by1_k, c * by1_k,
+        )  # fmt: skip
         # B: columns = body-x and body-y steady-speed inputs.
-        B = np.zeros((DIM_X, 2))
-        B[PX, 0], B[PY, 0] = c * gx[0], s * gx[0]
-        B[PX, 1], B[PY, 1] = -s * gy[0], c * gy[0]
-        B[S1X, 0], B[S2X, 0] = gx[1], gx[2]
-        B[S1Y, 1], B[S2Y, 1] = gy[1], gy[2]
+        B = tpl.B0.copy()
+        B.flat[_B_CELLS] = (c * pbx, s * pbx, -s * pby, c * pby)
         # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
-        cfg = self.config
-        Q = B @ B.T * cfg.input_std_mps**2
-        Q[WX, WX] += cfg.wind_walk_mps_per_sqrt_s**2 * dt
-        Q[WY, WY] += cfg.wind_walk_mps_per_sqrt_s**2 * dt
-        Q[PX, PX] += cfg.position_walk_m_per_sqrt_s**2 * dt
-        Q[PY, PY] += cfg.position_walk_m_per_sqrt_s**2 * dt
+        Q = B @ B.T
+        Q *= self._var_u
+        Q += tpl.Q0
+        if len(self._transitions) > 8:  # the heading changes with every navdata packet
+            self._transitions.clear()
+        self._transitions[key] = (F, B, Q)
         return F, B, Q
 
-    def _velocity_h(self) -> FloatArray:
-        dx, dy = self._discretisations(self.dt)
-        H = np.zeros((2, DIM_X))
-        H[0, S1X], H[0, S2X] = dx.c  # v_body_x = C s_x
-        H[1, S1Y], H[1, S2Y] = dy.c
-        return H
-
-    def _gated_update(self, z: FloatArray, H: FloatArray, R: FloatArray) -> tuple[bool, FloatArray, float]:
+    def _update(
+        self, y0: float, y1: float, H: FloatArray, HT: FloatArray, r: float
+    ) -> tuple[bool, tuple[float, float], float]:
+        """Gated update with ``R = r I`` and the innovation ``(y0, y1) = z - H x``; the textbook
+        (filterpy) equations with the 2x2 ``S`` inverted in closed form."""
         kf = self.kf
-        y = z - H @ kf.x  # innovation y = z - H x
-        S = H @ kf.P @ H.T + R  # innovation covariance S = H P H^T + R
-        nis = float((y.T @ np.linalg.solve(S, y))[0, 0])  # d^2 = y^T S^-1 y
+        P = kf.P
+        PHT = P @ HT
+        s00, s01, s10, s11 = (H @ PHT).ravel().tolist()  # S = H P H^T + R
+        s00 += r
+        s11 += r
+        det = s00 * s11 - s01 * s10
+        i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+        nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)  # d^2 = y^T S^-1 y
         if self.config.gate_chi2 > 0.0 and nis > self.config.gate_chi2:
-            return False, y, nis
-        kf.update(z, R=R, H=H)  # K = P H^T S^-1; x = x + K y; P = (I - K H) P (I - K H)^T + K R K^T
-        return True, y, nis
+            return False, (y0, y1), nis
+        K = PHT @ np.array(((i00, i01), (i10, i11)))  # K = P H^T S^-1
+        kf.x = kf.x + K @ np.array(((y0,), (y1,)))
+        A = _I8 - K @ H  # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
+        KKT = K @ K.T
+        KKT *= r
+        P = A @ P @ A.T
+        P += KKT
+        kf.P = P
+        return True, (y0, y1), nis
 
     def step(
         self,
@@ -280,24 +400,24 @@ class Estimator:
             self._commands.append((now - dt, command_pitch, command_roll))
             pitch, roll = self._command_at(now - 0.5 * dt - self.at_delay_s)
             F, B, Q = self.transition(dt, yaw_rad)
-            kf.predict(u=self._input(pitch, roll), B=B, F=F, Q=Q)  # x = F x + B u;  P = F P F^T + Q
+            kf.x = F @ kf.x + B @ self._input(pitch, roll)  # x = F x + B u
+            P = F @ kf.P @ F.T  # P = F P F^T + Q
+            P += Q
+            kf.P = P
         self._innov_pos = self._innov_vel = None
         self._nis_pos = self._nis_vel = None
         self._mocap_used = False
-        if mocap_xy is None and (velocity_body is None or not cfg.use_velocity):
-            kf.update(None)  # dropout: the prior is the posterior
         if mocap_xy is None:
             self.mocap_dropouts += 1
         else:
-            z = np.array([[mocap_xy[0]], [mocap_xy[1]]])
+            zx, zy = mocap_xy
+            px, py = kf.x[PX, 0], kf.x[PY, 0]
             if mocap_age_s > 0.0:
                 then = self._past(now - mocap_age_s)
-                z = z + np.array([[kf.x[PX, 0] - then[0]], [kf.x[PY, 0] - then[1]]])
-            H = np.zeros((2, DIM_X))
-            H[0, PX] = H[1, PY] = 1.0
-            R = np.eye(2) * cfg.mocap_std_m**2
-            ok, y, nis = self._gated_update(z, H, R)
-            self._innov_pos, self._nis_pos = (float(y[0, 0]), float(y[1, 0])), nis
+                zx, zy = zx + (px - then[0]), zy + (py - then[1])
+            ok, self._innov_pos, self._nis_pos = self._update(
+                float(zx - px), float(zy - py), _H_POS, _H_POS_T, self._r_pos
+            )
             if ok:
                 self._consecutive_rejects = 0
                 self._mocap_used = True
@@ -307,26 +427,29 @@ class Estimator:
                 if self._consecutive_rejects >= cfg.reacquire_after:
                     self._reacquire(mocap_xy)
         if velocity_body is not None and cfg.use_velocity:
-            z = np.array([[velocity_body[0]], [velocity_body[1]]])
-            Hv = self._velocity_h()
+            zx, zy = velocity_body
+            vbx, vby = self._body_speeds(kf.x[:, 0].tolist())
             if self.navdata_delay_s > 0.0:
                 then = self._past(now - self.navdata_delay_s)
-                v_now = Hv @ kf.x
-                z = z + np.array([[v_now[0, 0] - then[2]], [v_now[1, 0] - then[3]]])
-            R = np.eye(2) * cfg.velocity_std_mps**2
-            ok, y, nis = self._gated_update(z, Hv, R)
-            self._innov_vel, self._nis_vel = (float(y[0, 0]), float(y[1, 0])), nis
+                zx, zy = zx + (vbx - then[2]), zy + (vby - then[3])
+            ok, self._innov_vel, self._nis_vel = self._update(
+                float(zx - vbx), float(zy - vby), self._Hv, self._HvT, self._r_vel
+            )
             if not ok:
                 self.rejected_vel += 1
-        x = kf.x[:, 0]
-        vb = self._velocity_h() @ kf.x
-        self._history.append((now, float(x[PX]), float(x[PY]), float(vb[0, 0]), float(vb[1, 0])))
-        return self.estimate(yaw_rad)
+        x = kf.x[:, 0].tolist()
+        vbx, vby = self._body_speeds(x)
+        self._history.append((now, x[PX], x[PY], vbx, vby))
+        return self._estimate_of(x, yaw_rad, now)
+
+    def _body_speeds(self, x: list[float]) -> tuple[float, float]:
+        cx, cy = self._cx, self._cy
+        return cx[0] * x[S1X] + cx[1] * x[S2X], cy[0] * x[S1Y] + cy[1] * x[S2Y]
 
     def _input(self, pitch: float, roll: float) -> FloatArray:
         """Map-linearised command: the steady speed each body axis is driven towards."""
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
-        return np.array([[self.model.x.static_speed(pitch)], [self.model.y.static_speed(roll)]])
+        return np.array(((self.model.x.static_speed(pitch),), (self.model.y.static_speed(roll),)))
 
     def _command_at(self, t: float) -> tuple[float, float]:
         """The command the drone executes at ``t``: the last one sent at or before it (0, 0 before
@@ -341,9 +464,9 @@ class Estimator:
         before it; the current state when there is no history)."""
         hist = self._history
         if not hist:
-            x = self.kf.x[:, 0]
-            vb = self._velocity_h() @ self.kf.x
-            return float(x[PX]), float(x[PY]), float(vb[0, 0]), float(vb[1, 0])
+            x = self.kf.x[:, 0].tolist()
+            vbx, vby = self._body_speeds(x)
+            return x[PX], x[PY], vbx, vby
         if t <= hist[0][0]:
             return hist[0][1:]
         prev = hist[0]
@@ -361,7 +484,7 @@ class Estimator:
         horizon = self.at_delay_s
         if horizon <= 0.0 or self._last_now is None:
             return self.estimate(yaw_rad)
-        x = self.kf.x.copy()
+        x = self.kf.x
         t, end = self._last_now, self._last_now + horizon
         step = self.dt
         while t < end - 1e-9:
@@ -370,7 +493,7 @@ class Estimator:
             F, B, _ = self.transition(h, yaw_rad)
             x = F @ x + B @ self._input(pitch, roll)
             t += h
-        return self._estimate_of(x, yaw_rad, self._t + horizon)
+        return self._estimate_of(x[:, 0].tolist(), yaw_rad, self._t + horizon)
 
     def _reacquire(self, xy: tuple[float, float]) -> None:
         kf = self.kf
@@ -383,26 +506,24 @@ class Estimator:
         self._mocap_used = True
 
     def estimate(self, yaw_rad: float) -> StateEstimate:
-        return self._estimate_of(self.kf.x, yaw_rad, self._t)
+        return self._estimate_of(self.kf.x[:, 0].tolist(), yaw_rad, self._t)
 
-    def _estimate_of(self, state: FloatArray, yaw_rad: float, t: float) -> StateEstimate:
-        x = state[:, 0]
-        dx, dy = self._discretisations(self.dt)
-        vbx = dx.c[0] * x[S1X] + dx.c[1] * x[S2X]
-        vby = dy.c[0] * x[S1Y] + dy.c[1] * x[S2Y]
+    def _estimate_of(self, x: list[float], yaw_rad: float, t: float) -> StateEstimate:
+        vbx, vby = self._body_speeds(x)
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        P = self.kf.P
         return StateEstimate(
             t=t,
-            x_m=float(x[PX]),
-            y_m=float(x[PY]),
-            vx_mps=float(c * vbx - s * vby),
-            vy_mps=float(s * vbx + c * vby),
-            wind_x=float(x[WX]),
-            wind_y=float(x[WY]),
-            vx_body_mps=float(vbx),
-            vy_body_mps=float(vby),
-            std_x_m=float(math.sqrt(max(self.kf.P[PX, PX], 0.0))),
-            std_y_m=float(math.sqrt(max(self.kf.P[PY, PY], 0.0))),
+            x_m=x[PX],
+            y_m=x[PY],
+            vx_mps=c * vbx - s * vby,
+            vy_mps=s * vbx + c * vby,
+            wind_x=x[WX],
+            wind_y=x[WY],
+            vx_body_mps=vbx,
+            vy_body_mps=vby,
+            std_x_m=math.sqrt(max(float(P[PX, PX]), 0.0)),
+            std_y_m=math.sqrt(max(float(P[PY, PY]), 0.0)),
             mocap_used=self._mocap_used,
         )
 
@@ -411,8 +532,8 @@ class Estimator:
         kf = self.kf
         return EstimatorOutput(
             t=self._t,
-            x=tuple(float(v) for v in kf.x[:, 0]),
-            P=tuple(tuple(float(v) for v in row) for row in kf.P),
+            x=tuple(kf.x[:, 0].tolist()),
+            P=tuple(tuple(row) for row in kf.P.tolist()),
             innovation_pos=self._innov_pos,
             nis_pos=self._nis_pos,
             innovation_vel=self._innov_vel,
@@ -422,3 +543,10 @@ class Estimator:
             mocap_dropouts=self.mocap_dropouts,
             reacquisitions=self.reacquisitions,
         )
+
+
+_H_POS = np.zeros((2, DIM_X))
+_H_POS[0, PX] = _H_POS[1, PY] = 1.0
+_H_POS_T = _H_POS.T.copy()
+for _a in (_H_POS, _H_POS_T):
+    _a.setflags(write=False)

@@ -1,0 +1,152 @@
+"""The optimised Kalman filter (issue 17) gives the previous implementation's estimates.
+
+The reference is the filterpy-based estimator as it was before the optimisation, kept verbatim in
+``bench/baseline_estimator.py`` (also the baseline of ``bench/bench_tick.py``). Both are fed the
+same synthetic input sequences: jittery and regular tick times, steps and random commands, a
+changing heading, mocap dropouts, a mocap outlier and a wrong initial position (gating and
+re-acquisition), lagged fixes (mocap age, navdata delay) and the AT-delay prediction ``ahead``.
+Estimates, covariances, innovations, NIS and counters must agree within tolerances (never bit
+for bit: the closed forms round differently from ``expm`` and filterpy's general matrix code).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.estimation import Estimator, EstimatorConfig, closed_form_discretisation
+from sim_backend.models.simplified import discretise_axis, load_simplified_params
+from sim_backend.shipped import shipped_file
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+from baseline_estimator import BaselineEstimator
+
+DT = 0.03
+FIELDS = ("x_m", "y_m", "vx_mps", "vy_mps", "wind_x", "wind_y", "vx_body_mps", "vy_body_mps")
+
+
+def _close(a: float | None, b: float | None, tol: float) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return abs(a - b) <= tol * max(1.0, abs(b))
+
+
+@pytest.mark.parametrize("model", ["paper_fig6", "cea2013"])
+@pytest.mark.parametrize("dt", [1e-4, 0.005, 0.03, 0.0317, 0.5, 3.0])
+def test_closed_form_discretisation_matches_expm(model: str, dt: float) -> None:
+    """Both damping regimes are covered: paper_fig6's y axis is overdamped (xi 1.35), the others
+    underdamped; cea2013's x axis has no zero."""
+    params = load_simplified_params(shipped_file("models", model))
+    for axis in (params.x, params.y):
+        a, b = closed_form_discretisation(axis, dt), discretise_axis(axis, dt)
+        got = [*a.ad[0], *a.ad[1], *a.bd, *a.c, *a.pd, a.pb, a.input_per_speed]
+        want = [*b.ad[0], *b.ad[1], *b.bd, *b.c, *b.pd, b.pb, b.input_per_speed]
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-15)
+
+
+def test_closed_form_discretisation_at_critical_damping() -> None:
+    params = load_simplified_params(shipped_file("models", "paper_fig6"))
+    import dataclasses
+
+    axis = dataclasses.replace(params.x, xi=1.0)
+    a, b = closed_form_discretisation(axis, DT), discretise_axis(axis, DT)
+    assert [*a.ad[0], *a.ad[1], *a.bd, *a.pd, a.pb] == pytest.approx(
+        [*b.ad[0], *b.ad[1], *b.bd, *b.pd, b.pb], rel=1e-9, abs=1e-15
+    )
+    with pytest.raises(ValueError, match="dt"):
+        closed_form_discretisation(axis, 0.0)
+
+
+def _inputs(seed: int, steps: int, jitter_s: float) -> list[tuple]:  # type: ignore[type-arg]
+    rng = np.random.default_rng(seed)
+    rows = []
+    t = 0.0
+    for k in range(steps):
+        # Tick times on a 1 us grid: the reference keys its discretisations to the microsecond.
+        t = round(t + DT + (float(rng.uniform(-jitter_s, jitter_s)) if jitter_s else 0.0), 6) if k else 0.0
+        if k % 90 < 45:  # steps on both axes, then random commands
+            pitch, roll = (-0.2, 0.15) if (k // 90) % 2 else (0.25, -0.1)
+        else:
+            pitch, roll = float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.6, 0.6))
+        truth = (math.sin(0.01 * k), 0.5 * math.cos(0.013 * k))
+        mocap: tuple[float, float] | None = (
+            truth[0] + 0.004 * float(rng.standard_normal()),
+            truth[1] + 0.004 * float(rng.standard_normal()),
+        )
+        if k % 23 == 5 or 200 <= k < 215:
+            mocap = None  # dropouts, a long one
+        if k == 400:
+            mocap = (truth[0] + 1.5, truth[1])  # an outlier: gated
+        velocity: tuple[float, float] | None = (
+            0.3 * float(rng.standard_normal()),
+            0.3 * float(rng.standard_normal()),
+        )
+        if k % 2:
+            velocity = None  # navdata at half the tick rate
+        if k == 300:
+            velocity = (9.0, -9.0)  # gated
+        yaw = 0.4 * math.sin(0.003 * k) if k % 2 == 0 else 0.4 * math.sin(0.003 * (k - 1))
+        age = float(rng.uniform(0.0, 0.04)) if k % 3 else 0.0
+        rows.append((t, pitch, roll, mocap, velocity, yaw, age))
+    return rows
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize(
+    ("model", "delays", "jitter_s", "start"),
+    [
+        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0)),
+        ("paper_fig6", (0.06, 0.045), 0.0, (0.1, -0.2)),
+        ("cea2013", (0.08, 0.03), 0.002, (0.0, 0.0)),
+        ("cea2013", (0.0, 0.0), 0.003, (3.0, 0.0)),  # wrong start: rejections, then re-acquisition
+    ],
+)
+def test_same_estimates_as_the_previous_implementation(
+    model: str, delays: tuple[float, float], jitter_s: float, start: tuple[float, float]
+) -> None:
+    params = load_simplified_params(shipped_file("models", model))
+    config = EstimatorConfig(reacquire_after=5)
+    new = Estimator(params, config, DT, *start)
+    ref = BaselineEstimator(params, config, DT, *start)
+    new.set_delays(*delays)
+    ref.set_delays(*delays)
+    tol = 1e-8
+    for k, (t, pitch, roll, mocap, velocity, yaw, age) in enumerate(_inputs(7, 900, jitter_s)):
+        got = new.step(t, pitch, roll, mocap, velocity, yaw, age)
+        want = ref.step(t, pitch, roll, mocap, velocity, yaw, age)
+        got_ahead, want_ahead = new.ahead(yaw), ref.ahead(yaw)
+        for name in FIELDS:
+            for g, w in ((got, want), (got_ahead, want_ahead)):
+                assert abs(getattr(g, name) - getattr(w, name)) <= tol, (k, name)
+        assert got.mocap_used == want.mocap_used, k
+        assert got.std_x_m == pytest.approx(want.std_x_m, rel=1e-8)
+        assert got_ahead.t == pytest.approx(want_ahead.t, abs=1e-12)
+        o, r = new.output, ref.output
+        assert np.allclose(o.P, r.P, rtol=1e-7, atol=1e-14), k
+        assert np.allclose(o.x, r.x, rtol=0.0, atol=tol), k
+        for g, w in ((o.nis_pos, r.nis_pos), (o.nis_vel, r.nis_vel)):
+            assert _close(g, w, 1e-6), (k, g, w)
+        for g2, w2 in ((o.innovation_pos, r.innovation_pos), (o.innovation_vel, r.innovation_vel)):
+            assert (g2 is None) == (w2 is None), k
+            if g2 is not None and w2 is not None:
+                assert g2 == pytest.approx(w2, abs=tol), k
+        counters = (o.rejected_pos, o.rejected_vel, o.mocap_dropouts, o.reacquisitions)
+        assert counters == (r.rejected_pos, r.rejected_vel, r.mocap_dropouts, r.reacquisitions), k
+    # The sequence exercised what it is meant to (otherwise the comparison proves little).
+    assert new.rejected_pos >= 1 and new.rejected_vel >= 1 and new.mocap_dropouts >= 30
+    if start != (0.0, 0.0) and start[0] > 1.0:
+        assert new.reacquisitions >= 1
+
+
+def test_the_reference_is_the_filterpy_implementation() -> None:
+    """Guard against the reference silently becoming the new code."""
+    params = load_simplified_params(shipped_file("models", "paper_fig6"))
+    ref = BaselineEstimator(params, EstimatorConfig(), DT)
+    from filterpy.kalman import KalmanFilter
+
+    assert isinstance(ref.kf, KalmanFilter)
+    assert not isinstance(Estimator(params, EstimatorConfig(), DT).kf, KalmanFilter)
