@@ -25,13 +25,13 @@ history at that time (``z - h(x(t - lag))``), applied to the current state. :met
 the current estimate over ``at_delay`` with the commands already in flight, which is the state the
 next command will start acting on (a Smith predictor on the filter).
 
-Implementation (issue 17: the tick's p99 < 1 ms): the textbook Kalman filter (x, P, F, B, Q, H, R,
-Joseph-form update, as :class:`filterpy.kalman.KalmanFilter` computes it) written out for this
-model. The per-axis discretisation is a closed form of the 2x2 matrix exponential (no ``expm``, so a
-jittery real-time ``dt`` costs microseconds), F/B/Q are assembled from per-``dt`` templates and
-cached for the last few ``(dt, yaw)`` (a tick's predict and :meth:`Estimator.ahead` share them), the
-2x2 innovation covariance is inverted in closed form, and the scalars (gating, history, estimate)
-are plain Python floats. ``bench/baseline_estimator.py`` keeps the previous filterpy-based version:
+Implementation (issue 17: the tick's p99 < 1 ms): the textbook Kalman filter (x, P, F, B, Q, H, R)
+written out for this model, without filterpy. The per-axis discretisation is a closed form of the
+2x2 matrix exponential (no ``expm``, so a jittery real-time ``dt`` costs microseconds), F/B/Q are
+assembled from per-``dt`` templates and cached for the last few ``(dt, yaw)`` (a tick's predict and
+:meth:`Estimator.ahead` share them), the 2x2 innovation covariance is inverted in closed form, the
+update keeps filterpy's Joseph form, and the scalars (gating, history, estimate) are plain Python floats.
+``bench/baseline_estimator.py`` keeps the previous filterpy-based version;
 ``tests/unit/test_estimation_equivalence.py`` checks both give the same estimates.
 """
 
@@ -40,6 +40,7 @@ are plain Python floats. ``bench/baseline_estimator.py`` keeps the previous filt
 
 from __future__ import annotations
 
+import bisect
 import collections
 import dataclasses
 import math
@@ -209,6 +210,12 @@ _F_CELLS = _flat(
     (S1X, WX), (S1X, WY), (S2X, WX), (S2X, WY), (S1Y, WX), (S1Y, WY), (S2Y, WX), (S2Y, WY),
 )  # fmt: skip
 _B_CELLS = [PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1]
+
+
+def _time_of(record: tuple[float, ...]) -> float:
+    return record[0]
+
+
 _I8 = np.eye(DIM_X)
 _I8.setflags(write=False)
 
@@ -257,6 +264,8 @@ class Estimator:
         self._r_pos = config.mocap_std_m**2
         self._r_vel = config.velocity_std_mps**2
         self._var_u = config.input_std_mps**2
+        self._input_key: tuple[float, float] | None = None
+        self._input_value = np.zeros((2, 1))
         self.at_delay_s = 0.0
         self.navdata_delay_s = 0.0
         self.kf = _FilterState(np.zeros((DIM_X, 1)), np.eye(DIM_X))
@@ -354,14 +363,19 @@ class Estimator:
         return F, B, Q
 
     def _update(
-        self, y0: float, y1: float, H: FloatArray, HT: FloatArray, r: float
+        self, y0: float, y1: float, H: FloatArray | None, HT: FloatArray | None, r: float
     ) -> tuple[bool, tuple[float, float], float]:
-        """Gated update with ``R = r I`` and the innovation ``(y0, y1) = z - H x``; the textbook
-        (filterpy) equations with the 2x2 ``S`` inverted in closed form."""
+        """Gated update with ``R = r I`` and the innovation ``(y0, y1) = z - H x`` (``H`` None: the
+        position, the first two states): filterpy's equations with the 2x2 ``S`` inverted in
+        closed form."""
         kf = self.kf
         P = kf.P
-        PHT = P @ HT
-        s00, s01, s10, s11 = (H @ PHT).ravel().tolist()  # S = H P H^T + R
+        if H is None or HT is None:
+            PHT = P[:, :2]
+            s00, s01, s10, s11 = P[:2, :2].ravel().tolist()
+        else:
+            PHT = P @ HT
+            s00, s01, s10, s11 = (H @ PHT).ravel().tolist()  # S = H P H^T + R
         s00 += r
         s11 += r
         det = s00 * s11 - s01 * s10
@@ -371,11 +385,15 @@ class Estimator:
             return False, (y0, y1), nis
         K = PHT @ np.array(((i00, i01), (i10, i11)))  # K = P H^T S^-1
         kf.x = kf.x + K @ np.array(((y0,), (y1,)))
-        A = _I8 - K @ H  # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
-        KKT = K @ K.T
-        KKT *= r
+        # Joseph form P = (I - K H) P (I - K H)^T + K R K^T, as filterpy: P - K S K^T is cheaper
+        # but measurably less accurate here (the first mocap fix shrinks P 1000-fold).
+        if H is None:
+            A = _I8.copy()
+            A[:, :2] -= K
+        else:
+            A = _I8 - K @ H
         P = A @ P @ A.T
-        P += KKT
+        P += (r * K) @ K.T
         kf.P = P
         return True, (y0, y1), nis
 
@@ -416,7 +434,7 @@ class Estimator:
                 then = self._past(now - mocap_age_s)
                 zx, zy = zx + (px - then[0]), zy + (py - then[1])
             ok, self._innov_pos, self._nis_pos = self._update(
-                float(zx - px), float(zy - py), _H_POS, _H_POS_T, self._r_pos
+                float(zx - px), float(zy - py), None, None, self._r_pos
             )
             if ok:
                 self._consecutive_rejects = 0
@@ -448,8 +466,14 @@ class Estimator:
 
     def _input(self, pitch: float, roll: float) -> FloatArray:
         """Map-linearised command: the steady speed each body axis is driven towards."""
+        key = (pitch, roll)
+        if key == self._input_key:  # a command stays in effect over several steps
+            return self._input_value
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
-        return np.array(((self.model.x.static_speed(pitch),), (self.model.y.static_speed(roll),)))
+        u = np.array(((self.model.x.static_speed(pitch),), (self.model.y.static_speed(roll),)))
+        u.setflags(write=False)
+        self._input_key, self._input_value = key, u
+        return u
 
     def _command_at(self, t: float) -> tuple[float, float]:
         """The command the drone executes at ``t``: the last one sent at or before it (0, 0 before
@@ -469,14 +493,18 @@ class Estimator:
             return x[PX], x[PY], vbx, vby
         if t <= hist[0][0]:
             return hist[0][1:]
-        prev = hist[0]
-        for rec in hist:
-            if rec[0] >= t:
-                span = rec[0] - prev[0]
-                f = 0.0 if span <= 0.0 else (t - prev[0]) / span
-                return tuple(a + f * (b - a) for a, b in zip(prev[1:], rec[1:], strict=True))  # type: ignore[return-value]
-            prev = rec
-        return hist[-1][1:]
+        i = bisect.bisect_left(hist, t, key=_time_of)  # the first record at or after t
+        if i >= len(hist):
+            return hist[-1][1:]
+        prev, rec = hist[i - 1], hist[i]
+        span = rec[0] - prev[0]
+        f = 0.0 if span <= 0.0 else (t - prev[0]) / span
+        return (
+            prev[1] + f * (rec[1] - prev[1]),
+            prev[2] + f * (rec[2] - prev[2]),
+            prev[3] + f * (rec[3] - prev[3]),
+            prev[4] + f * (rec[4] - prev[4]),
+        )
 
     def ahead(self, yaw_rad: float) -> StateEstimate:
         """The estimate predicted over the AT delay with the commands already sent (the state the
@@ -543,10 +571,3 @@ class Estimator:
             mocap_dropouts=self.mocap_dropouts,
             reacquisitions=self.reacquisitions,
         )
-
-
-_H_POS = np.zeros((2, DIM_X))
-_H_POS[0, PX] = _H_POS[1, PY] = 1.0
-_H_POS_T = _H_POS.T.copy()
-for _a in (_H_POS, _H_POS_T):
-    _a.setflags(write=False)

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from groundstation.estimation import Estimator, EstimatorConfig, closed_form_discretisation
-from sim_backend.models.simplified import discretise_axis, load_simplified_params
+from sim_backend.models.common import VehicleInput
+from sim_backend.models.simplified import SimplifiedModel, discretise_axis, load_simplified_params
 from sim_backend.shipped import shipped_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
@@ -61,52 +62,65 @@ def test_closed_form_discretisation_at_critical_damping() -> None:
         closed_form_discretisation(axis, 0.0)
 
 
-def _inputs(seed: int, steps: int, jitter_s: float) -> list[tuple]:  # type: ignore[type-arg]
+def _inputs(model: str, seed: int, steps: int, jitter_s: float, plant: bool) -> list[tuple]:  # type: ignore[type-arg]
+    """``plant``: the measurements come from the simplified model flown with the commands (with a
+    wind and a yaw rate), so the filter tracks them; otherwise they follow a path unrelated to the
+    commands, which keeps the gates and the re-acquisition busy."""
     rng = np.random.default_rng(seed)
+    sim = SimplifiedModel(load_simplified_params(shipped_file("models", model)), seed=seed)
+    sim.reset(z_m=1.0)
+    sim.set_wind(0.2, -0.1)
     rows = []
     t = 0.0
     for k in range(steps):
         # Tick times on a 1 us grid: the reference keys its discretisations to the microsecond.
-        t = round(t + DT + (float(rng.uniform(-jitter_s, jitter_s)) if jitter_s else 0.0), 6) if k else 0.0
+        if k:
+            step = DT + (float(rng.uniform(-jitter_s, jitter_s)) if jitter_s else 0.0)
+            t = round(t + step, 6)
         if k % 90 < 45:  # steps on both axes, then random commands
             pitch, roll = (-0.2, 0.15) if (k // 90) % 2 else (0.25, -0.1)
         else:
             pitch, roll = float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.6, 0.6))
-        truth = (math.sin(0.01 * k), 0.5 * math.cos(0.013 * k))
+        if plant:
+            truth, sens = sim.truth(), sim.sensors()
+            xy, vb, yaw = (truth.x_m, truth.y_m), (sens.vx_body_mps, sens.vy_body_mps), sens.psi_rad
+        else:
+            xy = (math.sin(0.01 * k), 0.5 * math.cos(0.013 * k))
+            vb = (0.3 * float(rng.standard_normal()), 0.3 * float(rng.standard_normal()))
+            yaw = 0.4 * math.sin(0.003 * (k - k % 2))  # the heading refreshes with the navdata
         mocap: tuple[float, float] | None = (
-            truth[0] + 0.004 * float(rng.standard_normal()),
-            truth[1] + 0.004 * float(rng.standard_normal()),
+            xy[0] + 0.004 * float(rng.standard_normal()),
+            xy[1] + 0.004 * float(rng.standard_normal()),
         )
         if k % 23 == 5 or 200 <= k < 215:
             mocap = None  # dropouts, a long one
         if k == 400:
-            mocap = (truth[0] + 1.5, truth[1])  # an outlier: gated
-        velocity: tuple[float, float] | None = (
-            0.3 * float(rng.standard_normal()),
-            0.3 * float(rng.standard_normal()),
-        )
-        if k % 2:
-            velocity = None  # navdata at half the tick rate
+            mocap = (xy[0] + 1.5, xy[1])  # an outlier: gated
+        velocity: tuple[float, float] | None = None if k % 2 else vb  # navdata at half the rate
         if k == 300:
             velocity = (9.0, -9.0)  # gated
-        yaw = 0.4 * math.sin(0.003 * k) if k % 2 == 0 else 0.4 * math.sin(0.003 * (k - 1))
         age = float(rng.uniform(0.0, 0.04)) if k % 3 else 0.0
         rows.append((t, pitch, roll, mocap, velocity, yaw, age))
+        if plant:
+            step_s = rows[-1][0] - (rows[-2][0] if k else 0.0)
+            sim.step(max(step_s, 1e-3), VehicleInput(pitch=pitch, roll=roll, yaw=0.2 * math.sin(0.01 * k)))
     return rows
 
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize(
-    ("model", "delays", "jitter_s", "start"),
+    ("model", "delays", "jitter_s", "start", "plant"),
     [
-        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0)),
-        ("paper_fig6", (0.06, 0.045), 0.0, (0.1, -0.2)),
-        ("cea2013", (0.08, 0.03), 0.002, (0.0, 0.0)),
-        ("cea2013", (0.0, 0.0), 0.003, (3.0, 0.0)),  # wrong start: rejections, then re-acquisition
+        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0), True),
+        ("paper_fig6", (0.06, 0.045), 0.0, (0.1, -0.2), True),
+        ("cea2013", (0.08, 0.03), 0.002, (0.0, 0.0), True),
+        ("cea2013", (0.035, 0.035), 0.0, (3.0, 0.0), True),  # wrong start: re-acquisition
+        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0), False),
+        ("cea2013", (0.05, 0.02), 0.003, (0.0, 0.0), False),
     ],
 )
 def test_same_estimates_as_the_previous_implementation(
-    model: str, delays: tuple[float, float], jitter_s: float, start: tuple[float, float]
+    model: str, delays: tuple[float, float], jitter_s: float, start: tuple[float, float], plant: bool
 ) -> None:
     params = load_simplified_params(shipped_file("models", model))
     config = EstimatorConfig(reacquire_after=5)
@@ -115,7 +129,8 @@ def test_same_estimates_as_the_previous_implementation(
     new.set_delays(*delays)
     ref.set_delays(*delays)
     tol = 1e-8
-    for k, (t, pitch, roll, mocap, velocity, yaw, age) in enumerate(_inputs(7, 900, jitter_s)):
+    rows = _inputs(model, 7, 900, jitter_s, plant)
+    for k, (t, pitch, roll, mocap, velocity, yaw, age) in enumerate(rows):
         got = new.step(t, pitch, roll, mocap, velocity, yaw, age)
         want = ref.step(t, pitch, roll, mocap, velocity, yaw, age)
         got_ahead, want_ahead = new.ahead(yaw), ref.ahead(yaw)
@@ -126,7 +141,10 @@ def test_same_estimates_as_the_previous_implementation(
         assert got.std_x_m == pytest.approx(want.std_x_m, rel=1e-8)
         assert got_ahead.t == pytest.approx(want_ahead.t, abs=1e-12)
         o, r = new.output, ref.output
-        assert np.allclose(o.P, r.P, rtol=1e-7, atol=1e-14), k
+        # Covariances relative to their scale (cross terms near 0 are judged against sqrt(Pii Pjj)).
+        p_new, p_ref = np.array(o.P), np.array(r.P)
+        scale = np.sqrt(np.outer(np.diag(p_ref), np.diag(p_ref)))
+        assert np.max(np.abs(p_new - p_ref) / scale) <= 1e-7, k
         assert np.allclose(o.x, r.x, rtol=0.0, atol=tol), k
         for g, w in ((o.nis_pos, r.nis_pos), (o.nis_vel, r.nis_vel)):
             assert _close(g, w, 1e-6), (k, g, w)
@@ -138,8 +156,11 @@ def test_same_estimates_as_the_previous_implementation(
         assert counters == (r.rejected_pos, r.rejected_vel, r.mocap_dropouts, r.reacquisitions), k
     # The sequence exercised what it is meant to (otherwise the comparison proves little).
     assert new.rejected_pos >= 1 and new.rejected_vel >= 1 and new.mocap_dropouts >= 30
-    if start != (0.0, 0.0) and start[0] > 1.0:
+    if start[0] > 1.0 or not plant:
         assert new.reacquisitions >= 1
+    if plant:  # the filter tracked the plant: the comparison is of a working filter
+        last_fix = next(row[3] for row in reversed(rows) if row[3] is not None)
+        assert math.dist((got.x_m, got.y_m), last_fix) < 0.05
 
 
 def test_the_reference_is_the_filterpy_implementation() -> None:
