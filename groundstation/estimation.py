@@ -212,6 +212,16 @@ _F_CELLS = _flat(
 _B_CELLS = [PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1]
 
 
+class _Transition:
+    """F and B of one ``(dt, yaw)`` step, and its Q once computed."""
+
+    __slots__ = ("B", "F", "Q")
+
+    def __init__(self, F: FloatArray, B: FloatArray) -> None:
+        self.F, self.B = F, B
+        self.Q: FloatArray | None = None
+
+
 def _time_of(record: tuple[float, ...]) -> float:
     return record[0]
 
@@ -252,7 +262,7 @@ class Estimator:
         self.config = config
         self.dt = dt
         self._templates: dict[float, _StepTemplate] = {}
-        self._transitions: dict[tuple[float, float], tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._transitions: dict[tuple[float, float], _Transition] = {}
         # C of each axis does not depend on dt: the body speeds are v = C s.
         cx = closed_form_discretisation(design_model.x, dt).c
         cy = closed_form_discretisation(design_model.y, dt).c
@@ -334,6 +344,20 @@ class Estimator:
 
         Cached for the last few ``(dt, yaw)``: the arrays are shared, callers must not modify them.
         """
+        entry = self._fb(dt, yaw_rad)
+        Q = entry.Q
+        if Q is None:
+            # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
+            B = entry.B
+            Q = B @ B.T
+            Q *= self._var_u
+            Q += self._template(dt).Q0
+            entry.Q = Q
+        return entry.F, entry.B, Q
+
+    def _fb(self, dt: float, yaw_rad: float) -> _Transition:
+        """The cached transition of a step (its Q only once a predict asks for it: :meth:`ahead`
+        propagates the mean alone)."""
         key = (round(dt, 9), yaw_rad)
         cached = self._transitions.get(key)
         if cached is not None:
@@ -353,14 +377,10 @@ class Estimator:
         # B: columns = body-x and body-y steady-speed inputs.
         B = tpl.B0.copy()
         B.flat[_B_CELLS] = (c * pbx, s * pbx, -s * pby, c * pby)
-        # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
-        Q = B @ B.T
-        Q *= self._var_u
-        Q += tpl.Q0
         if len(self._transitions) > 8:  # the heading changes with every navdata packet
             self._transitions.clear()
-        self._transitions[key] = (F, B, Q)
-        return F, B, Q
+        entry = self._transitions[key] = _Transition(F, B)
+        return entry
 
     def _update(
         self, y0: float, y1: float, H: FloatArray | None, HT: FloatArray | None, r: float
@@ -518,8 +538,8 @@ class Estimator:
         while t < end - 1e-9:
             h = min(step, end - t)
             pitch, roll = self._command_at(t + 0.5 * h - self.at_delay_s)
-            F, B, _ = self.transition(h, yaw_rad)
-            x = F @ x + B @ self._input(pitch, roll)
+            step_h = self._fb(h, yaw_rad)
+            x = step_h.F @ x + step_h.B @ self._input(pitch, roll)
             t += h
         return self._estimate_of(x[:, 0].tolist(), yaw_rad, self._t + horizon)
 
