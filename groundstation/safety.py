@@ -254,6 +254,9 @@ class Decision:
     mission_over: bool = False
 
 
+_ALL_CLEAR = Decision(Action.CONTINUE)
+
+
 @dataclass(frozen=True)
 class SafetyEvent:
     """A failsafe that fired (or a recoverable one that cleared), for the flight log."""
@@ -284,8 +287,17 @@ def pose_problem(
     ``previous`` is ``(frame time, x, y, z)`` of the last accepted pose (speed gate); ``position_m`` the
     predicted position (jump gate). Gates as in crazyswarm's object tracker: speed, attitude, jump.
     """
-    coords = (pose.t_rx, pose.x_m, pose.y_m, pose.z_m, pose.qx, pose.qy, pose.qz, pose.qw)
-    if not all(math.isfinite(c) for c in coords):
+    isfinite = math.isfinite
+    if not (
+        isfinite(pose.t_rx)
+        and isfinite(pose.x_m)
+        and isfinite(pose.y_m)
+        and isfinite(pose.z_m)
+        and isfinite(pose.qx)
+        and isfinite(pose.qy)
+        and isfinite(pose.qz)
+        and isfinite(pose.qw)
+    ):
         return "mocap pose not finite"
     tilt = tilt_rad(pose.qx, pose.qy, pose.qz, pose.qw)
     if tilt > config.max_tilt_rad:
@@ -295,23 +307,39 @@ def pose_problem(
         dist = math.dist((pose.x_m, pose.y_m, pose.z_m), previous[1:])
         if dt > 0.0 and dist / dt > config.max_speed_mps:
             return f"mocap speed gate: {dist / dt:.1f} m/s > {config.max_speed_mps:.1f}"
-    if position_m is not None and all(math.isfinite(c) for c in position_m):
+    if (
+        position_m is not None
+        and isfinite(position_m[0])
+        and isfinite(position_m[1])
+        and isfinite(position_m[2])
+    ):
         jump = math.dist((pose.x_m, pose.y_m, pose.z_m), position_m)
         if jump > config.max_jump_m:
             return f"mocap jump gate: {jump:.2f} m from the estimate > {config.max_jump_m:.2f}"
     return None
 
 
-@dataclass(frozen=True)
 class _Tick:
-    """Derived inputs of one update, shared by the rules."""
+    """Derived inputs of one update, shared by the rules (a plain slotted class: it is built every
+    control tick, and a frozen dataclass costs several times as much to construct)."""
 
-    now: float
-    health: Health
-    nav_age_s: float
-    mocap_age_s: float
-    implausible: str | None
-    position: tuple[float, float, float] | None
+    __slots__ = ("health", "implausible", "mocap_age_s", "nav_age_s", "now", "position")
+
+    def __init__(
+        self,
+        now: float,
+        health: Health,
+        nav_age_s: float,
+        mocap_age_s: float,
+        implausible: str | None,
+        position: tuple[float, float, float] | None,
+    ) -> None:
+        self.now = now
+        self.health = health
+        self.nav_age_s = nav_age_s
+        self.mocap_age_s = mocap_age_s
+        self.implausible = implausible
+        self.position = position
 
 
 @dataclass(frozen=True)
@@ -330,8 +358,13 @@ def _operator_cut(s: Supervisor, k: _Tick) -> str | None:
     return None
 
 
+# Flag tests on plain ints: ``flag in state`` on an IntFlag costs a microsecond each tick.
+_EMERGENCY = int(ArdroneState.EMERGENCY)
+_VBAT_LOW = int(ArdroneState.VBAT_LOW)
+
+
 def _drone_emergency(s: Supervisor, k: _Tick) -> str | None:
-    return "drone reports EMERGENCY" if ArdroneState.EMERGENCY in k.health.state else None
+    return "drone reports EMERGENCY" if int(k.health.state) & _EMERGENCY else None
 
 
 def _operator_land(s: Supervisor, k: _Tick) -> str | None:
@@ -339,7 +372,7 @@ def _operator_land(s: Supervisor, k: _Tick) -> str | None:
 
 
 def _battery(s: Supervisor, k: _Tick) -> str | None:
-    if ArdroneState.VBAT_LOW in k.health.state:
+    if int(k.health.state) & _VBAT_LOW:
         return "battery: drone reports VBAT_LOW"
     pct = k.health.battery_percent
     if pct is not None and not pct > s.config.battery_land_percent:  # NaN counts as low
@@ -510,9 +543,10 @@ class Supervisor:
                 self._lost_after = -math.inf if health.navdata_time_s is None else health.navdata_time_s
             elif name == "fence_breach" and self._fence_breach_at is None:
                 self._fence_breach_at = now
-        for rule in RULES:
-            if rule.name in self._active and rule.name not in active and not rule.latching:
-                self.events.append(SafetyEvent(now, Action.CONTINUE, f"recovered: {rule.name}"))
+        if self._active:
+            for rule in RULES:
+                if rule.name in self._active and rule.name not in active and not rule.latching:
+                    self.events.append(SafetyEvent(now, Action.CONTINUE, f"recovered: {rule.name}"))
         self._active = set(active)
         for rule, reason in active.values():
             if rule.latching and rule.action >= self.latched:
@@ -532,6 +566,8 @@ class Supervisor:
         predict_only = self.config.require_mocap and (
             mocap_age > self.config.mocap_stale_s or self._implausible is not None
         )
+        if action is Action.CONTINUE and not reasons and not predict_only and not self.mission_over:
+            return _ALL_CLEAR  # the usual tick: one shared (frozen) verdict
         return Decision(action, tuple(reasons), predict_only=predict_only, mission_over=self.mission_over)
 
     def takeoff_allowed(self, now: float, health: Health) -> tuple[bool, str]:
