@@ -225,6 +225,7 @@ class RouteIndexAccumulator:
         self.path_length_m = route_length(self._route, self._start)
         self._line_from: Point = self._start
         self._line_to: Point = self._route[0]
+        self._line: tuple[float, float, float, float, float] | None = None  # (ax, ay, dx, dy, |b - a|)
         self._sum = 0.0
         self._max = -math.inf
         self._n = 0
@@ -243,25 +244,42 @@ class RouteIndexAccumulator:
 
     def add(self, t: float, x: float, y: float, target_index: int) -> float:
         """Add one sample; returns its distance to the current reference line."""
-        if not 0 <= target_index < len(self._route):
-            raise ValueError(f"target_index: {target_index} outside the route (0..{len(self._route) - 1})")
-        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
+        route = self._route
+        if not 0 <= target_index < len(route):
+            raise ValueError(f"target_index: {target_index} outside the route (0..{len(route) - 1})")
+        isfinite = math.isfinite
+        if not (isfinite(t) and isfinite(x) and isfinite(y)):
             raise ValueError(f"sample: not finite (t={t!r}, x={x!r}, y={y!r})")
-        if self._t_last is not None and t < self._t_last:
-            raise ValueError(f"t: samples must not go back in time ({t} after {self._t_last})")
-        target = self._route[target_index]
+        t_last = self._t_last
+        if t_last is not None and t < t_last:
+            raise ValueError(f"t: samples must not go back in time ({t} after {t_last})")
+        target = route[target_index]
         if target != self._line_to:
             self._line_from = self._line_to
             self._line_to = target
-        d = distance_to_line((x, y), self._line_from, self._line_to, signed_vertical_quirk=self._quirk)
+            self._line = None
+        line = self._line
+        if line is None:  # once per reference line, not per sample
+            (ax, ay), (bx, by) = self._line_from, self._line_to
+            line = self._line = (ax, ay, bx - ax, by - ay, math.hypot(bx - ax, by - ay))
+        # distance_to_line(), inlined with the line's constants: the same operations, same values.
+        ax, ay, dx, dy, norm = line
+        if self._quirk and dx == 0.0:
+            d = x - ax
+        elif norm == 0.0:
+            d = math.hypot(x - ax, y - ay)
+        else:
+            d = abs(dx * (y - ay) - dy * (x - ax)) / norm
         self._sum += d
-        self._max = max(self._max, d)
+        if d > self._max:
+            self._max = d
         self._n += 1
         if self._t0 is None:
             self._t0 = t
         self._t_last = t
-        if self._last_pos is not None:
-            self._flown += math.hypot(x - self._last_pos[0], y - self._last_pos[1])
+        last = self._last_pos
+        if last is not None:
+            self._flown += math.hypot(x - last[0], y - last[1])
         self._last_pos = (x, y)
         return d
 

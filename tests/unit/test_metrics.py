@@ -228,3 +228,46 @@ def test_route_indices_rejects_bad_input() -> None:
     acc.add(1.0, 0.0, 0.0, 0)
     with pytest.raises(ValueError, match="back in time"):
         acc.add(0.5, 0.0, 0.0, 0)
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(-20.0, 20.0),
+            st.floats(-20.0, 20.0),
+            st.integers(0, 3),
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+    st.booleans(),
+)
+def test_accumulator_equals_distance_to_line_sample_by_sample(
+    samples: list[tuple[float, float, int]], quirk: bool
+) -> None:
+    """The accumulator's inlined distance (issue 17) is distance_to_line's, exactly, including a
+    vertical segment (the quirk) and a degenerate one (two equal waypoints)."""
+    route = [(0.0, 5.0), (0.0, 5.0), (4.0, 5.0), (4.0, -1.0)]
+    acc = RouteIndexAccumulator(route, quirk=quirk, start=(0.0, 5.0))  # first line degenerate
+    line_from, line_to = (0.0, 5.0), route[0]
+    for i, (x, y, k) in enumerate(samples):
+        if route[k] != line_to:
+            line_from, line_to = line_to, route[k]
+        want = distance_to_line((x, y), line_from, line_to, signed_vertical_quirk=quirk)
+        assert acc.add(float(i), x, y, k) == want
+    ds = [
+        distance_to_line((x, y), a, b, signed_vertical_quirk=quirk)
+        for (x, y, _), (a, b) in zip(samples, _lines(route, [k for _, _, k in samples]), strict=True)
+    ]
+    assert acc.d_max_m == max(ds)
+    assert acc.d_mean_m == pytest.approx(sum(ds) / len(ds), rel=1e-12, abs=1e-12)
+
+
+def _lines(route: list[tuple[float, float]], targets: list[int]) -> list[tuple[tuple[float, float], ...]]:
+    line_from, line_to = (0.0, 5.0), route[0]
+    out = []
+    for k in targets:
+        if route[k] != line_to:
+            line_from, line_to = line_to, route[k]
+        out.append((line_from, line_to))
+    return out
