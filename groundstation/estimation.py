@@ -175,7 +175,7 @@ class _StepTemplate:
     """What one step of ``dt`` needs that does not depend on the heading: both axes'
     discretisations, F with its heading-free entries, B's LTI rows and the random-walk part of Q."""
 
-    __slots__ = ("B0", "F0", "Q0", "coef")
+    __slots__ = ("B0", "F0", "Q0", "coef", "mean")
 
     def __init__(self, model: SimplifiedParams, config: EstimatorConfig, dt: float) -> None:
         dx = closed_form_discretisation(model.x, dt)
@@ -196,6 +196,12 @@ class _StepTemplate:
         self.coef = (
             dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], dx.pb, dy.pb,
             dx.pb / kx, dy.pb / ky, dx.bd[0] / kx, dx.bd[1] / kx, dy.bd[0] / ky, dy.bd[1] / ky,
+        )  # fmt: skip
+        # The same step as scalars, for propagating the mean alone (Estimator._mean_step).
+        self.mean = (
+            dx.ad[0][0], dx.ad[0][1], dx.ad[1][0], dx.ad[1][1], dy.ad[0][0], dy.ad[0][1],
+            dy.ad[1][0], dy.ad[1][1], dx.bd[0], dx.bd[1], dy.bd[0], dy.bd[1],
+            dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], dx.pb, dy.pb, 1.0 / kx, 1.0 / ky,
         )  # fmt: skip
 
 
@@ -532,16 +538,39 @@ class Estimator:
         horizon = self.at_delay_s
         if horizon <= 0.0 or self._last_now is None:
             return self.estimate(yaw_rad)
-        x = self.kf.x
+        x = self.kf.x[:, 0].tolist()
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         t, end = self._last_now, self._last_now + horizon
         step = self.dt
         while t < end - 1e-9:
             h = min(step, end - t)
             pitch, roll = self._command_at(t + 0.5 * h - self.at_delay_s)
-            step_h = self._fb(h, yaw_rad)
-            x = step_h.F @ x + step_h.B @ self._input(pitch, roll)
+            u = self._input(pitch, roll)
+            x = self._mean_step(x, h, c, s, float(u[0, 0]), float(u[1, 0]))
             t += h
-        return self._estimate_of(x[:, 0].tolist(), yaw_rad, self._t + horizon)
+        return self._estimate_of(x, yaw_rad, self._t + horizon)
+
+    def _mean_step(self, x: list[float], dt: float, c: float, s: float, ux: float, uy: float) -> list[float]:
+        """``F x + B u`` of :meth:`transition` written out in scalars (no F is built for the
+        heading: the mean alone is ~30 multiplications)."""
+        (ax00, ax01, ax10, ax11, ay00, ay01, ay10, ay11, bx0, bx1, by0, by1,
+         px0, px1, py0, py1, pbx, pby, ikx, iky) = self._template(dt).mean  # fmt: skip
+        px, py, s1x, s2x, s1y, s2y, wx, wy = x
+        # Each body axis's LTI input: the command's steady speed plus the wind's, R(-yaw) w / K.
+        inx = ux + (c * wx + s * wy) * ikx
+        iny = uy + (c * wy - s * wx) * iky
+        dbx = px0 * s1x + px1 * s2x + pbx * inx  # body displacement over the step
+        dby = py0 * s1y + py1 * s2y + pby * iny
+        return [
+            px + c * dbx - s * dby,
+            py + s * dbx + c * dby,
+            ax00 * s1x + ax01 * s2x + bx0 * inx,
+            ax10 * s1x + ax11 * s2x + bx1 * inx,
+            ay00 * s1y + ay01 * s2y + by0 * iny,
+            ay10 * s1y + ay11 * s2y + by1 * iny,
+            wx,
+            wy,
+        ]
 
     def _reacquire(self, xy: tuple[float, float]) -> None:
         kf = self.kf
