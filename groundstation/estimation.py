@@ -219,13 +219,12 @@ _B_CELLS = [PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1]
 
 
 class _Transition:
-    """F and B of one ``(dt, yaw)`` step, and its Q once computed."""
+    """F, B and Q of one ``(dt, yaw)`` step."""
 
     __slots__ = ("B", "F", "Q")
 
-    def __init__(self, F: FloatArray, B: FloatArray) -> None:
-        self.F, self.B = F, B
-        self.Q: FloatArray | None = None
+    def __init__(self, F: FloatArray, B: FloatArray, Q: FloatArray) -> None:
+        self.F, self.B, self.Q = F, B, Q
 
 
 def _time_of(record: tuple[float, ...]) -> float:
@@ -237,14 +236,26 @@ _I8.setflags(write=False)
 
 
 class _FilterState:
-    """The filter's mean ``x`` (8 x 1) and covariance ``P`` (8 x 8), under the textbook names the
-    flight log and the tests read (``estimator.kf.x``, ``estimator.kf.P``)."""
+    """The filter's mean and covariance under the textbook names the flight log and the tests read:
+    ``x`` (8 x 1 array, a fresh copy on each read; the filter keeps the mean as Python floats in
+    ``xl``, cheaper for 8 numbers) and ``P`` (8 x 8)."""
 
-    __slots__ = ("P", "x")
+    __slots__ = ("P", "xl")
 
-    def __init__(self, x: FloatArray, P: FloatArray) -> None:
-        self.x = x
+    def __init__(self, x: list[float], P: FloatArray) -> None:
+        self.xl = x
         self.P = P
+
+    @property
+    def x(self) -> FloatArray:
+        return np.array(self.xl).reshape(DIM_X, 1)
+
+    @x.setter
+    def x(self, value: npt.ArrayLike) -> None:
+        values = np.asarray(value, dtype=float).reshape(-1)
+        if values.shape != (DIM_X,):
+            raise ValueError(f"x: expected {DIM_X} values, got {values.shape[0]}")
+        self.xl = values.tolist()
 
 
 class Estimator:
@@ -276,15 +287,16 @@ class Estimator:
         Hv = np.zeros((2, DIM_X))
         Hv[0, S1X], Hv[0, S2X] = cx
         Hv[1, S1Y], Hv[1, S2Y] = cy
+        Hv.setflags(write=False)
         self._Hv, self._HvT = Hv, Hv.T.copy()
         self._r_pos = config.mocap_std_m**2
         self._r_vel = config.velocity_std_mps**2
         self._var_u = config.input_std_mps**2
         self._input_key: tuple[float, float] | None = None
-        self._input_value = np.zeros((2, 1))
+        self._input_value = (0.0, 0.0)
         self.at_delay_s = 0.0
         self.navdata_delay_s = 0.0
-        self.kf = _FilterState(np.zeros((DIM_X, 1)), np.eye(DIM_X))
+        self.kf = _FilterState([0.0] * DIM_X, np.eye(DIM_X))
         self.reset(x0_m, y0_m)
 
     def set_delays(self, at_delay_s: float, navdata_delay_s: float) -> None:
@@ -297,8 +309,7 @@ class Estimator:
     def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
         cfg = self.config
         kf = self.kf
-        kf.x = np.zeros((DIM_X, 1))
-        kf.x[PX, 0], kf.x[PY, 0] = x_m, y_m
+        kf.xl = [float(x_m), float(y_m)] + [0.0] * (DIM_X - 2)
         ax, ay = self.model.x, self.model.y
         # s1 per m/s of speed is 1/(K wn^2); the initial speed spread maps onto s1.
         s1x_std = cfg.initial_speed_std_mps / (ax.K * ax.wn_radps**2)
@@ -349,25 +360,18 @@ class Estimator:
         """F, B (per steady-speed input, body x/y) and Q for one step of ``dt`` at heading ``yaw``.
 
         Cached for the last few ``(dt, yaw)``: the arrays are shared, callers must not modify them.
+        The filter itself propagates the mean with :meth:`_mean_step` (the same ``F x + B u``).
         """
-        entry = self._fb(dt, yaw_rad)
-        Q = entry.Q
-        if Q is None:
-            # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
-            B = entry.B
-            Q = B @ B.T
-            Q *= self._var_u
-            Q += self._template(dt).Q0
-            entry.Q = Q
-        return entry.F, entry.B, Q
-
-    def _fb(self, dt: float, yaw_rad: float) -> _Transition:
-        """The cached transition of a step (its Q only once a predict asks for it: :meth:`ahead`
-        propagates the mean alone)."""
         key = (round(dt, 9), yaw_rad)
-        cached = self._transitions.get(key)
-        if cached is not None:
-            return cached
+        entry = self._transitions.get(key)
+        if entry is None:
+            entry = self._build_transition(dt, yaw_rad)
+            if len(self._transitions) > 8:  # the heading changes with every navdata packet
+                self._transitions.clear()
+            self._transitions[key] = entry
+        return entry.F, entry.B, entry.Q
+
+    def _build_transition(self, dt: float, yaw_rad: float) -> _Transition:
         tpl = self._template(dt)
         pdx0, pdx1, pdy0, pdy1, pbx, pby, pbx_k, pby_k, bx0_k, bx1_k, by0_k, by1_k = tpl.coef
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
@@ -383,10 +387,33 @@ class Estimator:
         # B: columns = body-x and body-y steady-speed inputs.
         B = tpl.B0.copy()
         B.flat[_B_CELLS] = (c * pbx, s * pbx, -s * pby, c * pby)
-        if len(self._transitions) > 8:  # the heading changes with every navdata packet
-            self._transitions.clear()
-        entry = self._transitions[key] = _Transition(F, B)
-        return entry
+        # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
+        Q = B @ B.T
+        Q *= self._var_u
+        Q += tpl.Q0
+        return _Transition(F, B, Q)
+
+    def _mean_step(self, x: list[float], dt: float, c: float, s: float, ux: float, uy: float) -> list[float]:
+        """``F x + B u`` of :meth:`transition` at heading ``(c, s) = (cos, sin) yaw``, in scalars
+        (the mean alone is ~30 multiplications: cheaper than any array operation)."""
+        (ax00, ax01, ax10, ax11, ay00, ay01, ay10, ay11, bx0, bx1, by0, by1,
+         px0, px1, py0, py1, pbx, pby, ikx, iky) = self._template(dt).mean  # fmt: skip
+        px, py, s1x, s2x, s1y, s2y, wx, wy = x
+        # Each body axis's LTI input: the command's steady speed plus the wind's, R(-yaw) w / K.
+        inx = ux + (c * wx + s * wy) * ikx
+        iny = uy + (c * wy - s * wx) * iky
+        dbx = px0 * s1x + px1 * s2x + pbx * inx  # body displacement over the step
+        dby = py0 * s1y + py1 * s2y + pby * iny
+        return [
+            px + c * dbx - s * dby,
+            py + s * dbx + c * dby,
+            ax00 * s1x + ax01 * s2x + bx0 * inx,
+            ax10 * s1x + ax11 * s2x + bx1 * inx,
+            ay00 * s1y + ay01 * s2y + by0 * iny,
+            ay10 * s1y + ay11 * s2y + by1 * iny,
+            wx,
+            wy,
+        ]
 
     def _update(
         self, y0: float, y1: float, H: FloatArray | None, HT: FloatArray | None, r: float
@@ -398,7 +425,7 @@ class Estimator:
         P = kf.P
         if H is None or HT is None:
             PHT = P[:, :2]
-            s00, s01, s10, s11 = P[:2, :2].ravel().tolist()
+            s00, s01, s10, s11 = P.item(0), P.item(1), P.item(DIM_X), P.item(DIM_X + 1)
         else:
             PHT = P @ HT
             s00, s01, s10, s11 = (H @ PHT).ravel().tolist()  # S = H P H^T + R
@@ -410,7 +437,7 @@ class Estimator:
         if self.config.gate_chi2 > 0.0 and nis > self.config.gate_chi2:
             return False, (y0, y1), nis
         K = PHT @ np.array(((i00, i01), (i10, i11)))  # K = P H^T S^-1
-        kf.x = kf.x + K @ np.array(((y0,), (y1,)))
+        kf.xl = [xi + k0 * y0 + k1 * y1 for xi, (k0, k1) in zip(kf.xl, K.tolist(), strict=True)]
         # Joseph form P = (I - K H) P (I - K H)^T + K R K^T, as filterpy: P - K S K^T is cheaper
         # but measurably less accurate here (the first mocap fix shrinks P 1000-fold).
         if H is None:
@@ -442,9 +469,9 @@ class Estimator:
             # The command given here was sent at the previous step; with an AT delay the one acting
             # now was sent ``at_delay`` earlier.
             self._commands.append((now - dt, command_pitch, command_roll))
-            pitch, roll = self._command_at(now - 0.5 * dt - self.at_delay_s)
-            F, B, Q = self.transition(dt, yaw_rad)
-            kf.x = F @ kf.x + B @ self._input(pitch, roll)  # x = F x + B u
+            ux, uy = self._input(*self._command_at(now - 0.5 * dt - self.at_delay_s))
+            F, _, Q = self.transition(dt, yaw_rad)
+            kf.xl = self._mean_step(kf.xl, dt, math.cos(yaw_rad), math.sin(yaw_rad), ux, uy)  # x = F x + B u
             P = F @ kf.P @ F.T  # P = F P F^T + Q
             P += Q
             kf.P = P
@@ -455,7 +482,7 @@ class Estimator:
             self.mocap_dropouts += 1
         else:
             zx, zy = mocap_xy
-            px, py = kf.x[PX, 0], kf.x[PY, 0]
+            px, py = kf.xl[PX], kf.xl[PY]
             if mocap_age_s > 0.0:
                 then = self._past(now - mocap_age_s)
                 zx, zy = zx + (px - then[0]), zy + (py - then[1])
@@ -472,7 +499,7 @@ class Estimator:
                     self._reacquire(mocap_xy)
         if velocity_body is not None and cfg.use_velocity:
             zx, zy = velocity_body
-            vbx, vby = self._body_speeds(kf.x[:, 0].tolist())
+            vbx, vby = self._body_speeds(kf.xl)
             if self.navdata_delay_s > 0.0:
                 then = self._past(now - self.navdata_delay_s)
                 zx, zy = zx + (vbx - then[2]), zy + (vby - then[3])
@@ -481,7 +508,7 @@ class Estimator:
             )
             if not ok:
                 self.rejected_vel += 1
-        x = kf.x[:, 0].tolist()
+        x = kf.xl
         vbx, vby = self._body_speeds(x)
         self._history.append((now, x[PX], x[PY], vbx, vby))
         return self._estimate_of(x, yaw_rad, now)
@@ -490,14 +517,13 @@ class Estimator:
         cx, cy = self._cx, self._cy
         return cx[0] * x[S1X] + cx[1] * x[S2X], cy[0] * x[S1Y] + cy[1] * x[S2Y]
 
-    def _input(self, pitch: float, roll: float) -> FloatArray:
+    def _input(self, pitch: float, roll: float) -> tuple[float, float]:
         """Map-linearised command: the steady speed each body axis is driven towards."""
         key = (pitch, roll)
         if key == self._input_key:  # a command stays in effect over several steps
             return self._input_value
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
-        u = np.array(((self.model.x.static_speed(pitch),), (self.model.y.static_speed(roll),)))
-        u.setflags(write=False)
+        u = (self.model.x.static_speed(pitch), self.model.y.static_speed(roll))
         self._input_key, self._input_value = key, u
         return u
 
@@ -514,7 +540,7 @@ class Estimator:
         before it; the current state when there is no history)."""
         hist = self._history
         if not hist:
-            x = self.kf.x[:, 0].tolist()
+            x = self.kf.xl
             vbx, vby = self._body_speeds(x)
             return x[PX], x[PY], vbx, vby
         if t <= hist[0][0]:
@@ -538,43 +564,20 @@ class Estimator:
         horizon = self.at_delay_s
         if horizon <= 0.0 or self._last_now is None:
             return self.estimate(yaw_rad)
-        x = self.kf.x[:, 0].tolist()
+        x = self.kf.xl
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         t, end = self._last_now, self._last_now + horizon
         step = self.dt
         while t < end - 1e-9:
             h = min(step, end - t)
-            pitch, roll = self._command_at(t + 0.5 * h - self.at_delay_s)
-            u = self._input(pitch, roll)
-            x = self._mean_step(x, h, c, s, float(u[0, 0]), float(u[1, 0]))
+            ux, uy = self._input(*self._command_at(t + 0.5 * h - self.at_delay_s))
+            x = self._mean_step(x, h, c, s, ux, uy)
             t += h
         return self._estimate_of(x, yaw_rad, self._t + horizon)
 
-    def _mean_step(self, x: list[float], dt: float, c: float, s: float, ux: float, uy: float) -> list[float]:
-        """``F x + B u`` of :meth:`transition` written out in scalars (no F is built for the
-        heading: the mean alone is ~30 multiplications)."""
-        (ax00, ax01, ax10, ax11, ay00, ay01, ay10, ay11, bx0, bx1, by0, by1,
-         px0, px1, py0, py1, pbx, pby, ikx, iky) = self._template(dt).mean  # fmt: skip
-        px, py, s1x, s2x, s1y, s2y, wx, wy = x
-        # Each body axis's LTI input: the command's steady speed plus the wind's, R(-yaw) w / K.
-        inx = ux + (c * wx + s * wy) * ikx
-        iny = uy + (c * wy - s * wx) * iky
-        dbx = px0 * s1x + px1 * s2x + pbx * inx  # body displacement over the step
-        dby = py0 * s1y + py1 * s2y + pby * iny
-        return [
-            px + c * dbx - s * dby,
-            py + s * dbx + c * dby,
-            ax00 * s1x + ax01 * s2x + bx0 * inx,
-            ax10 * s1x + ax11 * s2x + bx1 * inx,
-            ay00 * s1y + ay01 * s2y + by0 * iny,
-            ay10 * s1y + ay11 * s2y + by1 * iny,
-            wx,
-            wy,
-        ]
-
     def _reacquire(self, xy: tuple[float, float]) -> None:
         kf = self.kf
-        kf.x[PX, 0], kf.x[PY, 0] = xy
+        kf.xl[PX], kf.xl[PY] = float(xy[0]), float(xy[1])
         kf.P[PX, :] = kf.P[:, PX] = 0.0
         kf.P[PY, :] = kf.P[:, PY] = 0.0
         kf.P[PX, PX] = kf.P[PY, PY] = self.config.initial_position_std_m**2
@@ -583,7 +586,7 @@ class Estimator:
         self._mocap_used = True
 
     def estimate(self, yaw_rad: float) -> StateEstimate:
-        return self._estimate_of(self.kf.x[:, 0].tolist(), yaw_rad, self._t)
+        return self._estimate_of(self.kf.xl, yaw_rad, self._t)
 
     def _estimate_of(self, x: list[float], yaw_rad: float, t: float) -> StateEstimate:
         vbx, vby = self._body_speeds(x)
@@ -599,8 +602,8 @@ class Estimator:
             wind_y=x[WY],
             vx_body_mps=vbx,
             vy_body_mps=vby,
-            std_x_m=math.sqrt(max(float(P[PX, PX]), 0.0)),
-            std_y_m=math.sqrt(max(float(P[PY, PY]), 0.0)),
+            std_x_m=math.sqrt(max(P.item(0), 0.0)),
+            std_y_m=math.sqrt(max(P.item(DIM_X + 1), 0.0)),
             mocap_used=self._mocap_used,
         )
 
@@ -609,7 +612,7 @@ class Estimator:
         kf = self.kf
         return EstimatorOutput(
             t=self._t,
-            x=tuple(kf.x[:, 0].tolist()),
+            x=tuple(kf.xl),
             P=tuple(tuple(row) for row in kf.P.tolist()),
             innovation_pos=self._innov_pos,
             nis_pos=self._nis_pos,
