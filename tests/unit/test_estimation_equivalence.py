@@ -109,18 +109,25 @@ def _inputs(model: str, seed: int, steps: int, jitter_s: float, plant: bool) -> 
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize(
-    ("model", "delays", "jitter_s", "start", "plant"),
+    ("model", "delays", "jitter_s", "start", "plant", "steps"),
     [
-        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0), True),
-        ("paper_fig6", (0.06, 0.045), 0.0, (0.1, -0.2), True),
-        ("cea2013", (0.08, 0.03), 0.002, (0.0, 0.0), True),
-        ("cea2013", (0.035, 0.035), 0.0, (3.0, 0.0), True),  # wrong start: re-acquisition
-        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0), False),
-        ("cea2013", (0.05, 0.02), 0.003, (0.0, 0.0), False),
+        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0), True, 900),
+        ("paper_fig6", (0.06, 0.045), 0.0, (0.1, -0.2), True, 900),
+        ("cea2013", (0.08, 0.03), 0.002, (0.0, 0.0), True, 900),
+        ("cea2013", (0.035, 0.035), 0.0, (3.0, 0.0), True, 900),  # wrong start: re-acquisition
+        ("paper_fig6", (0.0, 0.0), 0.0, (0.0, 0.0), False, 900),
+        ("cea2013", (0.05, 0.02), 0.003, (0.0, 0.0), False, 900),
+        # A long run (a whole benchmark flight's steps): numerical drift shows only after a while.
+        ("cea2013", (0.035, 0.035), 0.0, (0.0, 0.0), True, 4000),
     ],
 )
 def test_same_estimates_as_the_previous_implementation(
-    model: str, delays: tuple[float, float], jitter_s: float, start: tuple[float, float], plant: bool
+    model: str,
+    delays: tuple[float, float],
+    jitter_s: float,
+    start: tuple[float, float],
+    plant: bool,
+    steps: int,
 ) -> None:
     params = load_simplified_params(shipped_file("models", model))
     config = EstimatorConfig(reacquire_after=5)
@@ -129,7 +136,7 @@ def test_same_estimates_as_the_previous_implementation(
     new.set_delays(*delays)
     ref.set_delays(*delays)
     tol = 1e-8
-    rows = _inputs(model, 7, 900, jitter_s, plant)
+    rows = _inputs(model, 7, steps, jitter_s, plant)
     for k, (t, pitch, roll, mocap, velocity, yaw, age) in enumerate(rows):
         got = new.step(t, pitch, roll, mocap, velocity, yaw, age)
         want = ref.step(t, pitch, roll, mocap, velocity, yaw, age)
