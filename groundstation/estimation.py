@@ -205,8 +205,9 @@ class _StepTemplate:
         )  # fmt: skip
 
 
-def _flat(*cells: tuple[int, int]) -> list[int]:
-    return [r * DIM_X + c for r, c in cells]
+def _flat(*cells: tuple[int, int]) -> npt.NDArray[np.intp]:
+    # An index array, not a list: numpy would convert a list on every assignment.
+    return np.array([r * DIM_X + c for r, c in cells], dtype=np.intp)
 
 
 # The heading-dependent cells of F and B, in the order :meth:`Estimator.transition` fills them.
@@ -215,7 +216,7 @@ _F_CELLS = _flat(
     (PX, WX), (PX, WY), (PY, WX), (PY, WY),
     (S1X, WX), (S1X, WY), (S2X, WX), (S2X, WY), (S1Y, WX), (S1Y, WY), (S2Y, WX), (S2Y, WY),
 )  # fmt: skip
-_B_CELLS = [PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1]
+_B_CELLS = np.array([PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1], dtype=np.intp)
 
 
 class _Transition:
@@ -379,14 +380,14 @@ class Estimator:
         # wind_body / K), world = R(yaw) dpb; wind_body = R(-yaw) w: x = c wx + s wy, y = -s wx + c wy.
         cs = c * s * (pbx_k - pby_k)
         F = tpl.F0.copy()
-        F.flat[_F_CELLS] = (
+        F.ravel()[_F_CELLS] = (  # a view: F0.copy() is contiguous
             c * pdx0, c * pdx1, -s * pdy0, -s * pdy1, s * pdx0, s * pdx1, c * pdy0, c * pdy1,
             c * c * pbx_k + s * s * pby_k, cs, cs, s * s * pbx_k + c * c * pby_k,
             c * bx0_k, s * bx0_k, c * bx1_k, s * bx1_k, -s * by0_k, c * by0_k, -s * by1_k, c * by1_k,
         )  # fmt: skip
         # B: columns = body-x and body-y steady-speed inputs.
         B = tpl.B0.copy()
-        B.flat[_B_CELLS] = (c * pbx, s * pbx, -s * pby, c * pby)
+        B.ravel()[_B_CELLS] = (c * pbx, s * pbx, -s * pby, c * pby)
         # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
         Q = B @ B.T
         Q *= self._var_u
