@@ -26,9 +26,12 @@ import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from groundstation.control.geometry import Point, Route
 from groundstation.mission import KinematicLimits
+
+_Table = npt.NDArray[np.float64]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,14 +214,14 @@ class SpeedPlan:
             for i in range(n_seg)
         ]
         # Backward pass: a corner may not be flown faster than the next straight can brake from.
-        self._brake_tables: list[tuple[list[float], list[float]]] = [([0.0], [0.0])] * n_seg
+        self._brake_tables: list[tuple[_Table, _Table]] = [(np.zeros(1), np.zeros(1))] * n_seg
         for k in range(n_seg - 1, -1, -1):
             room = max(0.0, s_end[k] - s_start[k])
             table = self._curve(k, corner_speed[k + 1], caps[k], accels[k], room, braking=True)
             self._brake_tables[k] = table
             if k > 0:
                 corner_speed[k] = min(corner_speed[k], float(np.interp(room, *table)))
-        self._ramp_tables: list[tuple[list[float], list[float]]] = []
+        self._ramp_tables: list[tuple[_Table, _Table]] = []
         for k in range(n_seg):
             room = max(0.0, s_end[k] - s_start[k])
             v0 = max(corner_speed[k], params.start_speed_mps)
@@ -239,7 +242,7 @@ class SpeedPlan:
 
     def _curve(
         self, k: int, v0: float, cap: float, accel: float, room: float, braking: bool
-    ) -> tuple[list[float], list[float]]:
+    ) -> tuple[_Table, _Table]:
         """Speed reachable after distance ``x`` (0..room): from ``v0`` accelerating (ramp) or,
         read backwards, the highest speed that can still brake to ``v0`` (braking)."""
         u = self.route.segments[k].u
@@ -263,7 +266,8 @@ class SpeedPlan:
                 break
         xs.append(max(room, x) + 1e6)  # beyond: flat at the last value
         vs.append(vs[-1])
-        return xs, vs
+        # Arrays: np.interp would convert ~150 knots from a list on every call (issue 17).
+        return np.array(xs), np.array(vs)
 
     def turn_speed(self, corner_index: int) -> float:
         """The speed an arc corner (or a pivot) is flown at."""
