@@ -9,7 +9,9 @@ time accumulated per component: the runner's tick, the backend's wait (the emula
 server: not the ground station), the control tick, the estimator (step, ahead), the controller,
 the supervisor and the benchmark's index bookkeeping. The trees alternate ``--rounds`` times (the
 machine is shared; its speed drifts). Prints per-flight seconds and ``RATIO current / baseline``
-lines; ``ground station`` is the runner's tick minus the backend's wait. Nothing is asserted.
+lines; ``ground station`` is the runner's tick minus the backend's wait, also given per second of
+the backend's CPU (which cancels the machine's drift when the backend code is the same in both
+trees). Nothing is asserted.
 """
 
 from __future__ import annotations
@@ -117,9 +119,12 @@ def main(argv: list[str] | None = None) -> int:
         if key == "completed":
             continue
         print(f"{key:34s} {base_t.get(key, 0.0):9.3f} {cur[key]:9.3f}")
-    print(
-        f"completed flights: baseline {base_t['completed']:.0f}, current {cur['completed']:.0f} (per round)"
-    )
+    done = f"baseline {base_t['completed']:.0f}, current {cur['completed']:.0f}"
+    print(f"completed flights per round: {done}")
+    gs, wait = "ground station (tick - wait)", "backend wait (emulator, mocap)"
+    for kind, t in (("baseline", base_t), ("current", cur)):
+        share = 100.0 * t[gs] / t["flight (process CPU)"]
+        print(f"{kind}: the ground station is {share:.0f} % of a flight's CPU")
     for key in (
         "flight (process CPU)",
         "ground station (tick - wait)",
@@ -133,6 +138,12 @@ def main(argv: list[str] | None = None) -> int:
         if base_t.get(key):
             name = key.split(" (")[0].replace(" ", "_")
             print(f"RATIO {name}_current_over_baseline {cur[key] / base_t[key]:.2f}")
+    # The machine's speed drifts between the runs; when the backend (emulator, mocap server) is the
+    # same code in both trees, the ground station's CPU per second of backend CPU cancels it.
+    norm = (cur[gs] / cur[wait]) / (base_t[gs] / base_t[wait])
+    print(
+        f"RATIO ground_station_per_backend_cpu_current_over_baseline {norm:.2f} (if the backend is unchanged)"
+    )
     return 0
 
 
