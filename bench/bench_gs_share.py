@@ -141,9 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     # The machine's speed drifts between the runs; when the backend (emulator, mocap server) is the
     # same code in both trees, the ground station's CPU per second of backend CPU cancels it.
     norm = (cur[gs] / cur[wait]) / (base_t[gs] / base_t[wait])
-    print(
-        f"RATIO ground_station_per_backend_cpu_current_over_baseline {norm:.2f} (if the backend is unchanged)"
-    )
+    print(f"RATIO ground_station_per_backend_cpu_current_over_baseline {norm:.2f} (same backend code)")
     return 0
 
 
