@@ -9,7 +9,7 @@ Run: ``.venv/bin/python bench/run_all.py [--quick] [--only NAME ...]``.
 | bench_at.py | AT encode / decode; PCMD, REF, CONFIG build + encode | naive f-string codec; node-ar-drone |
 | bench_emulator.py | lockstep RTF; real-time jitter, quiet and loaded | bare physics; selector-only wait |
 | bench_lockstep.py | flight RTF; full vs demo navdata; 2x / 4x routes if completed | bare physics loop; x1 |
-| bench_tick.py | ground-station compute per control tick (p50 / p99), quiet and loaded | the tick with the previous (filterpy) estimator; quiet |
+| bench_tick.py | ground-station tick p50 / p99, quiet and loaded | the previous estimator; quiet |
 | bench_console.py | control tick p99, console + WebSocket client | same flight, no client; no console |
 | bench_fuzz.py | crashes / hangs / RSS, 20k fuzzed cases per decoder | the decoder on its seeds |
 | bench_video.py | decode RTF; navdata jitter with camera; tick lateness | real time; grey stream; no video |
