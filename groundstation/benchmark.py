@@ -220,15 +220,23 @@ def plant_path(case: EpisodeSpec, design: Path) -> Path | None:
 class _RecordingIndices(RouteIndexAccumulator):
     """The runner's index accumulator, also computing the kit's quirk and keeping the samples."""
 
-    def __init__(self, route: Sequence[tuple[float, float]], start: tuple[float, float], keep: bool) -> None:
+    def __init__(
+        self,
+        route: Sequence[tuple[float, float]],
+        start: tuple[float, float],
+        keep: bool,
+        with_quirk: bool = True,
+    ) -> None:
         super().__init__(route, start=start)
         self.quirk = RouteIndexAccumulator(route, quirk=True, start=start)
+        self.with_quirk = with_quirk  # fed only where it is reported (issue 17: a quarter of the work)
         self.keep = keep
         self.rows: list[tuple[float, float, float, float, int]] = []
 
     def add(self, t: float, x: float, y: float, target_index: int) -> float:
         d = super().add(t, x, y, target_index)
-        self.quirk.add(t, x, y, target_index)
+        if self.with_quirk:
+            self.quirk.add(t, x, y, target_index)
         if self.keep:
             self.rows.append((t, x, y, d, target_index))
         return d
@@ -287,7 +295,7 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
     backend = LockstepBackend(case.sim_options(seed, plant_file))
     targets = list(mission.checkpoints[1:])
     measured = _RecordingIndices(targets, mission.start, case.record_trace)
-    truth = _RecordingIndices(targets, mission.start, case.record_trace)
+    truth = _RecordingIndices(targets, mission.start, case.record_trace, with_quirk=False)
     truth_speed: list[tuple[float, float, float]] = []
     ticks = [0]
 
