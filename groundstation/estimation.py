@@ -348,8 +348,9 @@ class Estimator:
         )
 
     def _template(self, dt: float) -> _StepTemplate:
-        # Keyed to the nanosecond: lockstep steps (k * period differences) share one entry.
-        key = round(dt, 9)
+        # Keyed to the nanosecond: lockstep steps (k * period differences) share one entry (a
+        # sub-nanosecond step keeps its own length).
+        key = round(dt, 9) or dt
         template = self._templates.get(key)
         if template is None:
             if len(self._templates) > 32:  # a jittery real-time dt must not grow it without bound
@@ -363,7 +364,7 @@ class Estimator:
         Cached for the last few ``(dt, yaw)``: the arrays are shared, callers must not modify them.
         The filter itself propagates the mean with :meth:`_mean_step` (the same ``F x + B u``).
         """
-        key = (round(dt, 9), yaw_rad)
+        key = (round(dt, 9) or dt, yaw_rad)
         entry = self._transitions.get(key)
         if entry is None:
             entry = self._build_transition(dt, yaw_rad)

@@ -178,3 +178,15 @@ def test_the_reference_is_the_filterpy_implementation() -> None:
 
     assert isinstance(ref.kf, KalmanFilter)
     assert not isinstance(Estimator(params, EstimatorConfig(), DT).kf, KalmanFilter)
+
+
+def test_a_sub_nanosecond_step_predicts() -> None:
+    """Steps shorter than the cache key's resolution keep their own length (the previous
+    implementation rounded them to 0 and failed in ``expm``'s argument check)."""
+    params = load_simplified_params(shipped_file("models", "cea2013"))
+    est = Estimator(params, EstimatorConfig(), DT)
+    est.step(0.0, 0.0, 0.0, (0.0, 0.0), None, 0.0)
+    p_before = est.kf.P[0, 0]
+    e = est.step(1e-10, 0.3, 0.0, None, None, 0.0)
+    assert math.isfinite(e.x_m) and abs(e.x_m) < 1e-12
+    assert est.kf.P[0, 0] >= p_before
