@@ -1,7 +1,18 @@
 """Every performance benchmark in one command, and the README's performance table from that one run.
 
-Run: ``/work/venv/bin/python bench/run_all.py [--quick] [--only NAME ...] [--table PATH] [--json PATH]``
+Run: ``.venv/bin/python bench/run_all.py [--quick] [--only NAME ...] [--table PATH] [--json PATH]``
 or re-render a saved run: ``bench/run_all.py --from-json PATH [--table PATH]``.
+
+| script | figure | baseline |
+|---|---|---|
+| bench_navdata.py | navdata decode ns/call | node-ar-drone 0.3.3 parseNavdata on the same bytes |
+| bench_at.py | AT encode / decode; PCMD, REF, CONFIG build + encode | naive f-string codec; node-ar-drone |
+| bench_emulator.py | lockstep RTF; real-time jitter, quiet and loaded | bare physics; selector-only wait |
+| bench_lockstep.py | flight RTF; full vs demo navdata; 2x / 4x routes if completed | bare physics loop; x1 |
+| bench_tick.py | ground-station tick p50 / p99, quiet and loaded | the previous estimator; quiet |
+| bench_console.py | control tick p99, console + WebSocket client | same flight, no client; no console |
+| bench_fuzz.py | crashes / hangs / RSS, 20k fuzzed cases per decoder | the decoder on its seeds |
+| bench_video.py | decode RTF; navdata jitter with camera; tick lateness | real time; grey stream; no video |
 
 Each script runs in its own process, one after the other (they time themselves; running them in
 parallel would measure each other). A script that is absent is skipped with a note (some come from
