@@ -39,7 +39,8 @@ from typing import Any, Literal
 import numpy as np
 
 from groundstation import executors
-from groundstation.backends import LockstepBackend, ModelName, SimOptions
+from groundstation.backends import Backend, LockstepBackend, ModelName, SimOptions
+from groundstation.backends_model import ModelBackend
 from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time, plant_limits
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
@@ -139,6 +140,9 @@ class EpisodeSpec:
     description: str = ""
     # ~4x the bound: a run still flying then is stuck (and lands in the "undesirable" time zone).
     mission_timeout_s: float = 120.0
+    # How the flight is simulated, not what is flown: the full protocol stack (lockstep) or the
+    # same plant with the mocap wire skipped (model, docs/model_backend.md).
+    backend: Literal["lockstep", "model"] = "lockstep"
 
     def __post_init__(self) -> None:
         if not self.case:
@@ -220,15 +224,23 @@ def plant_path(case: EpisodeSpec, design: Path) -> Path | None:
 class _RecordingIndices(RouteIndexAccumulator):
     """The runner's index accumulator, also computing the kit's quirk and keeping the samples."""
 
-    def __init__(self, route: Sequence[tuple[float, float]], start: tuple[float, float], keep: bool) -> None:
+    def __init__(
+        self,
+        route: Sequence[tuple[float, float]],
+        start: tuple[float, float],
+        keep: bool,
+        with_quirk: bool = True,
+    ) -> None:
         super().__init__(route, start=start)
         self.quirk = RouteIndexAccumulator(route, quirk=True, start=start)
+        self.with_quirk = with_quirk  # fed only where it is reported (issue 17: a quarter of the work)
         self.keep = keep
         self.rows: list[tuple[float, float, float, float, int]] = []
 
     def add(self, t: float, x: float, y: float, target_index: int) -> float:
         d = super().add(t, x, y, target_index)
-        self.quirk.add(t, x, y, target_index)
+        if self.with_quirk:
+            self.quirk.add(t, x, y, target_index)
         if self.keep:
             self.rows.append((t, x, y, d, target_index))
         return d
@@ -284,10 +296,11 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
     design_path = design_model_path(case, profile, mission)
     design_model = load_simplified_params(design_path)
     plant_file = plant_path(case, design_path)
-    backend = LockstepBackend(case.sim_options(seed, plant_file))
+    options = case.sim_options(seed, plant_file)
+    backend: Backend = LockstepBackend(options) if case.backend == "lockstep" else ModelBackend(options)
     targets = list(mission.checkpoints[1:])
     measured = _RecordingIndices(targets, mission.start, case.record_trace)
-    truth = _RecordingIndices(targets, mission.start, case.record_trace)
+    truth = _RecordingIndices(targets, mission.start, case.record_trace, with_quirk=False)
     truth_speed: list[tuple[float, float, float]] = []
     ticks = [0]
 
@@ -330,6 +343,7 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         "case": case.case,
         "group": case.group,
         "seed": seed,
+        "backend": case.backend,
         "controller": profile.name,
         "profile_source": profile_source,
         "plant": _plant_label(case, plant_file),
@@ -744,6 +758,14 @@ class BenchmarkConfig:
     plots: bool = True
     extra: Mapping[str, Any] = field(default_factory=dict)
     progress_bars: bool = False  # tqdm bars on stderr (the CLI: when stderr is a terminal)
+    backend: Literal["lockstep", "model"] = "lockstep"  # every flight's (EpisodeSpec.backend)
+
+
+def with_backend(jobs: list[Job], backend: Literal["lockstep", "model"]) -> list[Job]:
+    """``jobs`` flown on ``backend`` (the cases themselves unchanged)."""
+    if backend == "lockstep":
+        return jobs
+    return [(dataclasses.replace(spec, backend=backend), seed) for spec, seed in jobs]
 
 
 def _group(results: Iterable[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -776,6 +798,7 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
             # Only the first run of a row keeps its trace (the plots); the spread needs no samples.
             jobs.append((dataclasses.replace(spec, record_trace=spec.record_trace and i == 0), s))
     jobs.extend((spec, s) for spec in robust for s in robust_seeds)
+    jobs = with_backend(jobs, config.backend)
     say(f"{len(jobs)} flights ({len(table)} Table 2 rows x {config.runs}, {len(robust)} robustness cases)")
     bounds: list[RouteBound] = []
 
