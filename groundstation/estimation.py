@@ -293,10 +293,11 @@ class Estimator:
         self._r_pos = config.mocap_std_m**2
         self._r_vel = config.velocity_std_mps**2
         self._var_u = config.input_std_mps**2
-        self._input_key: tuple[float, float] | None = None
+        self._input_key: tuple[float, float, float, float] | None = None
         self._input_value = (0.0, 0.0)
         self.at_delay_s = 0.0
         self.navdata_delay_s = 0.0
+        self.input_gain = (1.0, 1.0)  # the plant's identified gain per body axis (control/adaptation.py)
         self.kf = _FilterState([0.0] * DIM_X, np.eye(DIM_X))
         self.reset(x0_m, y0_m)
 
@@ -521,11 +522,12 @@ class Estimator:
 
     def _input(self, pitch: float, roll: float) -> tuple[float, float]:
         """Map-linearised command: the steady speed each body axis is driven towards."""
-        key = (pitch, roll)
+        gx, gy = self.input_gain
+        key = (pitch, roll, gx, gy)
         if key == self._input_key:  # a command stays in effect over several steps
             return self._input_value
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
-        u = (self.model.x.static_speed(pitch), self.model.y.static_speed(roll))
+        u = (gx * self.model.x.static_speed(pitch), gy * self.model.y.static_speed(roll))
         self._input_key, self._input_value = key, u
         return u
 

@@ -547,7 +547,15 @@ class FlightRunner:
             (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
         )
         self._stage = "estimator"
+        gain = getattr(self.controller, "plant_gain", None)  # the identified plant (issue 11)
+        if gain is not None:
+            estimator.input_gain = gain
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
+        observe = getattr(self.controller, "observe", None)  # online plant identification (issue 11)
+        if observe is not None:
+            flown = self.phase is Phase.MISSION and self.mission_end_s is None
+            flown = flown and out is not None and not out.hover
+            observe(now, est, pitch, roll, flown and self._last_action is Action.CONTINUE)
         if self.log is not None:
             # State, covariance and innovations: enough to replay or audit the filter offline.
             self.log.log("/estimate", now, estimate_record(est, estimator))
@@ -576,6 +584,7 @@ class FlightRunner:
         )
         if isinstance(self.controller, TrajectoryController):
             self.controller.link_delay_s = sum(self.options.link_delay_s)
+            self.controller.at_delay_s = self.options.link_delay_s[0]
         self.controller.reset(now)
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")
