@@ -65,6 +65,7 @@ __all__ = [
     "encode_packet",
     "encode_request",
     "encode_response",
+    "encode_rigid_body_frame",
     "encode_server_info",
     "packet_header",
     "payload_size_mismatch",
@@ -87,6 +88,15 @@ FRAME_PARAM_MODELS_CHANGED = 0x02
 _RIGID_BODY = struct.Struct("<i3f4ffh")
 _LABELED_MARKER = struct.Struct("<i4fhf")
 _VEC3 = struct.Struct("<3f")
+_HEADER = struct.Struct("<HH")
+# The common frame (rigid bodies only, every other list empty) as fixed layouts: its head up to the
+# rigid bodies and its tail after them, in the 3.x/4.0 and the 4.1 (byte counts, PTP) layouts.
+# Used by the encoder and the decoder as a fast path with exactly the bytes / values of the general
+# code (which handles every other frame and every malformed one).
+_HEAD30 = struct.Struct("<iiii")  # frame, marker sets 0, other markers 0, rigid bodies n
+_TAIL30 = struct.Struct("<iiiiIIdQQQh")  # skeletons, labeled, force plates, devices 0; stamps; params
+_HEAD41 = struct.Struct("<iiiiiii")  # frame, (count, bytes) of marker sets, other markers, bodies
+_TAIL41 = struct.Struct("<iiiiiiiiiiIIdQQQIIh")  # (count, bytes) x5 = 0; stamps; PTP; params
 assert _RIGID_BODY.size == RIGID_BODY_BYTES and _LABELED_MARKER.size == LABELED_MARKER_BYTES
 
 
@@ -673,8 +683,68 @@ def _skip_channels(r: _Reader, what: str) -> None:
         r.take(4 * frames, f"{what} channel data")
 
 
+def _decode_frame_fast(payload: bytes, v41: bool) -> FrameOfData | None:
+    """The common frame (only rigid bodies) by fixed layouts; None when the payload is anything
+    else (then the general decoder reads it, errors included). Same values as the general one."""
+    size = len(payload)
+    if v41:
+        if size < _HEAD41.size:
+            return None
+        frame_number, nms, bms, nother, bother, n, nbytes = _HEAD41.unpack_from(payload, 0)
+        if nms or bms or nother or bother or n < 0 or nbytes != RIGID_BODY_BYTES * n:
+            return None
+        pos, tail = _HEAD41.size, _TAIL41
+    else:
+        if size < _HEAD30.size:
+            return None
+        frame_number, nms, nother, n = _HEAD30.unpack_from(payload, 0)
+        if nms or nother or n < 0:
+            return None
+        pos, tail = _HEAD30.size, _TAIL30
+    end = pos + RIGID_BODY_BYTES * n
+    if size < end + tail.size:
+        return None
+    t = tail.unpack_from(payload, end)
+    if v41:
+        if any(t[:10]):
+            return None
+        timecode, timecode_sub, timestamp, mid, received, transmit, ptp_sec, ptp_frac, params = t[10:]
+    else:
+        if t[0] or t[1] or t[2] or t[3]:
+            return None
+        timecode, timecode_sub, timestamp, mid, received, transmit, params = t[4:]
+        ptp_sec = ptp_frac = 0
+    unpack_body = _RIGID_BODY.unpack_from
+    bodies = []
+    for off in range(pos, end, RIGID_BODY_BYTES):
+        body_id, x, y, z, qx, qy, qz, qw, err, bparams = unpack_body(payload, off)
+        bodies.append(
+            RigidBody(
+                body_id, x, y, z, qx, qy, qz, qw, err, bool(bparams & RIGID_BODY_TRACKING_VALID), bparams
+            )
+        )
+    return FrameOfData(
+        frame_number=frame_number,
+        rigid_bodies=tuple(bodies),
+        timestamp_s=timestamp,
+        timecode=timecode,
+        timecode_sub=timecode_sub,
+        cam_mid_exposure=mid,
+        cam_data_received=received,
+        transmit=transmit,
+        precision_ts_sec=ptp_sec,
+        precision_ts_frac=ptp_frac,
+        params=params,
+    )
+
+
 def _decode_frame(payload: bytes, version: NatNetVersion) -> FrameOfData:
     _require_v3(version)
+    fast = _decode_frame_fast(payload, version.has_byte_counts)
+    return fast if fast is not None else _decode_frame_general(payload, version)
+
+
+def _decode_frame_general(payload: bytes, version: NatNetVersion) -> FrameOfData:
     r = _Reader(payload)
     frame_number = r.i32("frame number")
 
@@ -773,7 +843,7 @@ def encode_packet(message_id: int, payload: bytes = b"") -> bytes:
     """Header + payload. A payload over 65535 bytes cannot be described and raises NatNetError."""
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise NatNetError(f"payload of {len(payload)} bytes exceeds the 16-bit size field")
-    return struct.pack("<HH", message_id, len(payload)) + payload
+    return _HEADER.pack(message_id, len(payload)) + payload
 
 
 def _name_field(name: str, what: str) -> bytes:
@@ -892,9 +962,79 @@ def encode_frame(frame: FrameOfData, version: NatNetVersion = V3_0) -> bytes:
         raise NatNetError(f"frame field out of range: {exc}") from None
 
 
+def _rigid_frame_payload(
+    v41: bool,
+    frame_number: int,
+    body_bytes: bytes,
+    n_bodies: int,
+    stamps: tuple[int, int, float, int, int, int],
+    ptp_sec: int,
+    ptp_frac: int,
+    params: int,
+) -> bytes:
+    """The payload of a frame with only rigid bodies (``body_bytes``: ``n_bodies`` packed)."""
+    if v41:
+        head = _HEAD41.pack(frame_number, 0, 0, 0, 0, n_bodies, len(body_bytes))
+        tail = _TAIL41.pack(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, *stamps, ptp_sec, ptp_frac, params)
+    else:
+        head = _HEAD30.pack(frame_number, 0, 0, n_bodies)
+        tail = _TAIL30.pack(0, 0, 0, 0, *stamps, params)
+    return head + body_bytes + tail
+
+
+def encode_rigid_body_frame(
+    version: NatNetVersion,
+    frame_number: int,
+    bodies: Sequence[tuple[int, float, float, float, float, float, float, float, float, int]],
+    timestamp_s: float,
+    cam_mid_exposure: int = 0,
+    cam_data_received: int = 0,
+    transmit: int = 0,
+) -> bytes:
+    """:func:`encode_frame` of a frame with only rigid bodies, from plain values (the fake Motive's
+    per-frame path: no dataclasses built). ``bodies``: ``(id, x, y, z, qx, qy, qz, qw, mean_error,
+    params)`` with the raw int16 params (bit 0 = tracking valid). Same bytes as ``encode_frame``
+    of the equivalent :class:`FrameOfData` (timecodes, PTP stamps and frame params 0)."""
+    _require_v3(version)
+    try:
+        body_bytes = b"".join([_RIGID_BODY.pack(*b) for b in bodies])
+        payload = _rigid_frame_payload(
+            version.has_byte_counts,
+            frame_number,
+            body_bytes,
+            len(bodies),
+            (0, 0, timestamp_s, cam_mid_exposure, cam_data_received, transmit),
+            0,
+            0,
+            0,
+        )
+    except struct.error as exc:
+        raise NatNetError(f"frame field out of range: {exc}") from None
+    return encode_packet(MessageId.NAT_FRAMEOFDATA, payload)
+
+
 def _frame_payload(frame: FrameOfData, version: NatNetVersion) -> bytes:
     if frame.asset_count or frame.force_plate_count or frame.device_count:
         raise NatNetError("encode_frame writes assets, force plates and devices as empty lists")
+    if not (frame.marker_sets or frame.other_markers or frame.skeletons or frame.labeled_markers):
+        # The common frame (rigid bodies only): fixed layouts, the same bytes as the general code.
+        return _rigid_frame_payload(
+            version.has_byte_counts,
+            frame.frame_number,
+            b"".join([_encode_rigid_body(b) for b in frame.rigid_bodies]),
+            len(frame.rigid_bodies),
+            (
+                frame.timecode, frame.timecode_sub, frame.timestamp_s,
+                frame.cam_mid_exposure, frame.cam_data_received, frame.transmit,
+            ),
+            frame.precision_ts_sec,
+            frame.precision_ts_frac,
+            frame.params,
+        )  # fmt: skip
+    return _frame_payload_general(frame, version)
+
+
+def _frame_payload_general(frame: FrameOfData, version: NatNetVersion) -> bytes:
     out = struct.pack("<i", frame.frame_number)
     sets = b"".join(
         _cstring(ms.name, "marker set name")

@@ -212,6 +212,14 @@ class Emulator:
         # roll and pitch for the firmware without building a TruthState, if the model offers it.
         attitude = getattr(model, "attitude", None)
         self._attitude: Callable[[], tuple[float, float]] | None = attitude if callable(attitude) else None
+        # Likewise the sensed altitude (no SensorReadings per tick) and the pose for the fake Motive
+        # (no TruthState per frame), when the model offers them.
+        altitude = getattr(model, "sensed_altitude_m", None)
+        self._altitude: Callable[[], float] | None = altitude if callable(altitude) else None
+        pose = getattr(model, "pose_euler", None)
+        self._pose: Callable[[], tuple[float, float, float, float, float, float, float]] | None = (
+            pose if callable(pose) else None
+        )
 
     # --- time -----------------------------------------------------------------------------
 
@@ -263,7 +271,8 @@ class Emulator:
     def _do_tick(self, t: float) -> None:
         fw = self.firmware
         model = self.model
-        altitude_m = model.sensors().altitude_m
+        altitude = self._altitude
+        altitude_m = altitude() if altitude is not None else model.sensors().altitude_m
         attitude = self._attitude
         if attitude is None:
             truth = model.truth()
@@ -305,7 +314,9 @@ class Emulator:
         if k % period == 0 and fw.streaming and self._dest is not None:
             self.navdata_link.send(self._build_navdata(model.sensors()), t)
         if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
-            for data in self.motive.step(t, _truth_pose(model.truth())):
+            pose = self._pose
+            truth_pose = _pose_of_euler(*pose()) if pose is not None else _truth_pose(model.truth())
+            for data in self.motive.step(t, truth_pose):
                 self.mocap_link.send(data, t)
 
     # --- inputs / outputs -----------------------------------------------------------------
@@ -431,14 +442,21 @@ def demo_of(s: SensorReadings, flight_state: int, minor_state: int) -> nav.Demo:
 
 def _truth_pose(t: TruthState) -> TruthPose:
     """World pose with the ZYX (yaw, pitch, roll) attitude as a quaternion, for the fake Motive."""
-    cr, sr = math.cos(t.roll_rad / 2), math.sin(t.roll_rad / 2)
-    cp, sp = math.cos(t.pitch_rad / 2), math.sin(t.pitch_rad / 2)
-    cy, sy = math.cos(t.yaw_rad / 2), math.sin(t.yaw_rad / 2)
+    return _pose_of_euler(t.t, t.x_m, t.y_m, t.z_m, t.roll_rad, t.pitch_rad, t.yaw_rad)
+
+
+def _pose_of_euler(
+    t: float, x: float, y: float, z: float, roll: float, pitch: float, yaw: float
+) -> TruthPose:
+    """:func:`_truth_pose` from the values (what ``model.pose_euler()`` returns)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     return TruthPose(
-        t=t.t,
-        x=t.x_m,
-        y=t.y_m,
-        z=t.z_m,
+        t,
+        x,
+        y,
+        z,
         qx=sr * cp * cy - cr * sp * sy,
         qy=cr * sp * cy + sr * cp * sy,
         qz=cr * cp * sy - sr * sp * cy,

@@ -62,6 +62,7 @@ from ardrone_proto.natnet import (
     DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
     DEFAULT_MULTICAST_GROUP,
+    RIGID_BODY_TRACKING_VALID,
     FrameOfData,
     MessageId,
     NatNetVersion,
@@ -404,30 +405,48 @@ class FakeMotive:
             std = self.config.position_noise_std_m
             if std > 0:
                 x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
-            valid = not self._invalid_at(now)
+            valid = not (self.config.invalid_windows and self._invalid_at(now))
             if not valid:
                 self.counters.frames_invalid += 1
                 x = y = z = qx = qy = qz = 0.0
                 qw = 1.0
-            bodies: tuple[RigidBody, ...] = (
-                RigidBody(self.config.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, valid),
+            # The frame straight from the values (no RigidBody / FrameOfData per frame): the bytes
+            # of encode_frame(FrameOfData(...)) with this one body (params = the valid bit).
+            stamp = truth.t
+            clock = self.config.high_res_clock_hz
+            exposure = max(0, round(stamp * clock))
+            transmit = exposure + round(self.config.latency_s * clock)
+            body = (
+                self.config.rigid_body_id,
+                x,
+                y,
+                z,
+                qx,
+                qy,
+                qz,
+                qw,
+                0.0,
+                RIGID_BODY_TRACKING_VALID if valid else 0,
+            )
+            datagram = natnet.encode_rigid_body_frame(
+                self._version, self._frame_number, (body,), stamp, exposure, transmit, transmit
             )
         else:
             pairs = zip(self.config.bodies, truths, strict=True)
             bodies = tuple(self._body(body_id, now, t) for (body_id, _name), t in pairs)
-        stamp = next((t.t for t in truths if t is not None), now)
-        clock = self.config.high_res_clock_hz
-        exposure = max(0, round(stamp * clock))
-        transmit = exposure + round(self.config.latency_s * clock)
-        frame = FrameOfData(
-            frame_number=self._frame_number,
-            rigid_bodies=bodies,
-            timestamp_s=stamp,
-            cam_mid_exposure=exposure,
-            cam_data_received=transmit,
-            transmit=transmit,
-        )
-        datagram = natnet.encode_frame(frame, self._version)
+            stamp = next((t.t for t in truths if t is not None), now)
+            clock = self.config.high_res_clock_hz
+            exposure = max(0, round(stamp * clock))
+            transmit = exposure + round(self.config.latency_s * clock)
+            frame = FrameOfData(
+                frame_number=self._frame_number,
+                rigid_bodies=bodies,
+                timestamp_s=stamp,
+                cam_mid_exposure=exposure,
+                cam_data_received=transmit,
+                transmit=transmit,
+            )
+            datagram = natnet.encode_frame(frame, self._version)
         self._last_frame = datagram
         # The dropout draw happens for every frame, so a seed gives the same loss pattern whatever
         # the noise setting.
@@ -459,8 +478,11 @@ class FakeMotive:
                 if self._sample_time(self._grid_index) <= now:
                     # After a long gap resume from now instead of bursting the missed frames.
                     self._grid_start, self._grid_index = now, 1
-        due = [d for t, d in self._pending if t <= now]
-        self._pending = [(t, d) for t, d in self._pending if t > now]
+        pending = self._pending
+        if not pending:
+            return []
+        due = [d for t, d in pending if t <= now]
+        self._pending = [(t, d) for t, d in pending if t > now] if len(due) < len(pending) else []
         self.counters.frames_emitted += len(due)
         return due
 

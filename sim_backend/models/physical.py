@@ -323,6 +323,10 @@ class PhysicalModel(VehicleStateMixin):
         s = self._s
         return -s[_PHI], -s[_THETA]
 
+    def sensed_altitude_m(self) -> float:
+        """``sensors().altitude_m`` without building the readings (per tick)."""
+        return self._raw[3]
+
     def sensors(self) -> SensorReadings:
         # Built on demand: the emulator reads navdata less often than it steps.
         if self._sensors is None:

@@ -64,8 +64,6 @@ from sim_backend.models.common import (
     VehicleStateMixin,
     check_finite,
     check_positive,
-    drain_battery,
-    saturate_tilt,
 )
 
 __all__ = [
@@ -368,6 +366,8 @@ class SimplifiedModel(VehicleStateMixin):
         self._cx = discretise_axis(params.x, 1.0).c  # C does not depend on dt
         self._cy = discretise_axis(params.y, 1.0).c
         self._wind = (0.0, 0.0)
+        self._consts_dt = math.nan  # the dt of the cached step constants (none yet)
+        self._consts: tuple[float, ...] = ()
         self.reset()
 
     # --- VehicleModel -------------------------------------------------------------------------
@@ -414,19 +414,56 @@ class SimplifiedModel(VehicleStateMixin):
             self._sensors = SensorReadings(*self._raw)
         return self._sensors
 
-    def step(self, dt: float, vinput: VehicleInput) -> None:
+    def attitude(self) -> tuple[float, float]:
+        """``(truth().roll_rad, truth().pitch_rad)`` without building the whole state (per tick)."""
+        return self._roll, self._pitch
+
+    def pose_euler(self) -> tuple[float, float, float, float, float, float, float]:
+        """``(t, x, y, z, roll, pitch, yaw)`` of :meth:`truth` without its speeds (per mocap frame)."""
+        return self._t, self._px, self._py, self._pz, self._roll, self._pitch, self._yaw
+
+    def sensed_altitude_m(self) -> float:
+        """``sensors().altitude_m`` without building the readings (per tick)."""
+        return self._raw[3]
+
+    def _step_constants(self, dt: float) -> tuple[float, ...]:
+        """Everything of a step that depends only on ``dt`` (and the frozen parameters)."""
         check_positive("dt", dt)
+        p = self.params
+        a = math.exp(-dt / p.vz_time_constant_s)
+        ar = math.exp(-dt / p.yaw_rate_time_constant_s)
+        aa = math.exp(-dt / p.attitude_time_constant_s)
+        dx, dy = self._x.disc(dt), self._y.disc(dt)
+        consts = (
+            a, 1.0 - a, ar, 1.0 - ar, aa,
+            dx.pd[0], dx.pd[1], dx.pb, dx.ad[0][0], dx.ad[0][1], dx.bd[0], dx.ad[1][0], dx.ad[1][1], dx.bd[1],
+            dy.pd[0], dy.pd[1], dy.pb, dy.ad[0][0], dy.ad[0][1], dy.bd[0], dy.ad[1][0], dy.ad[1][1], dy.bd[1],
+        )  # fmt: skip
+        self._consts_dt, self._consts = dt, consts
+        return consts
+
+    def step(self, dt: float, vinput: VehicleInput) -> None:
+        # The per-dt constants are cached (a NaN dt never equals the cached one: it is checked).
+        # Every expression keeps the operand order of the straightforward code, so the floats
+        # are bit for bit those of computing everything per step.
+        consts = self._consts if dt == self._consts_dt else self._step_constants(dt)
         lim = self.limits
-        self._battery = drain_battery(self._battery, dt, vinput.motors_on, self.params.battery)
+        params = self.params
+        battery = params.battery
+        rate = battery.flying_pct_per_s if vinput.motors_on else battery.idle_pct_per_s
+        self._battery = max(0.0, self._battery - rate * dt)  # drain_battery
         if vinput.hover:
             # The drone's own velocity hold acts on its (noisy) estimate, not on the truth.
-            g = self.params.hover_gain_per_mps
+            g = params.hover_gain_per_mps
             pitch_cmd = min(1.0, max(-1.0, g * self._raw[0]))
             roll_cmd = min(1.0, max(-1.0, -g * self._raw[1]))
             gaz, yaw_cmd = 0.0, 0.0
         else:
             pitch_cmd, roll_cmd, gaz, yaw_cmd = vinput.pitch, vinput.roll, vinput.gaz, vinput.yaw
-        roll_cmd, pitch_cmd = saturate_tilt(roll_cmd, pitch_cmd)
+        norm2 = roll_cmd * roll_cmd + pitch_cmd * pitch_cmd  # saturate_tilt
+        if norm2 > 1.0:
+            scale = 1.0 / math.sqrt(norm2)
+            roll_cmd, pitch_cmd = roll_cmd * scale, pitch_cmd * scale
 
         # Vertical channel: first-order speed loop towards gaz * vz_max, capped below altitude_max.
         vz_ref = gaz * lim.control_vz_max_mps
@@ -435,11 +472,13 @@ class SimplifiedModel(VehicleStateMixin):
             self._rest_on_ground(dt)
             return
         self._on_ground = False
+        (a, one_a, ar, one_ar, aa, xpd0, xpd1, xpb, xa00, xa01, xb0, xa10, xa11, xb1,
+         ypd0, ypd1, ypb, ya00, ya01, yb0, ya10, ya11, yb1) = consts  # fmt: skip
         if vinput.motors_on:
-            tau = self.params.vz_time_constant_s
-            a = math.exp(-dt / tau)
-            dz = vz_ref * dt + (self._vz - vz_ref) * tau * (1.0 - a)
-            self._vz = vz_ref + (self._vz - vz_ref) * a
+            tau = params.vz_time_constant_s
+            vz = self._vz
+            dz = vz_ref * dt + (vz - vz_ref) * tau * one_a
+            self._vz = vz_ref + (vz - vz_ref) * a
         else:  # motors cut: free fall, no lift
             dz = self._vz * dt - 0.5 * GRAVITY_MPS2 * dt * dt
             self._vz -= GRAVITY_MPS2 * dt
@@ -450,29 +489,39 @@ class SimplifiedModel(VehicleStateMixin):
             self._vz = min(self._vz, 0.0)
 
         # Yaw-rate loop, exact first order; the position uses the mid-step heading.
-        tau_r = self.params.yaw_rate_time_constant_s
+        tau_r = params.yaw_rate_time_constant_s
         r_ref = yaw_cmd * lim.control_yaw_radps
-        ar = math.exp(-dt / tau_r)
-        dyaw = r_ref * dt + (self._r - r_ref) * tau_r * (1.0 - ar)
-        self._r = r_ref + (self._r - r_ref) * ar
-        yaw_mid = self._yaw + 0.5 * dyaw
-        self._yaw = math.remainder(self._yaw + dyaw, math.tau)
+        r = self._r
+        dyaw = r_ref * dt + (r - r_ref) * tau_r * one_ar
+        self._r = r_ref + (r - r_ref) * ar
+        yaw = self._yaw
+        yaw_mid = yaw + 0.5 * dyaw
+        self._yaw = math.remainder(yaw + dyaw, math.tau)
 
         # Horizontal: static maps then G(s); wind enters as an input offset so that the steady
         # ground speed is K*map(u) + wind (zero tilt -> drift with the air).
         cw, sw = math.cos(yaw_mid), math.sin(yaw_mid)
         wx, wy = self._wind
         wbx, wby = cw * wx + sw * wy, -sw * wx + cw * wy
-        ux = self.params.x.static_speed(pitch_cmd) + wbx / self.params.x.K
-        uy = self.params.y.static_speed(roll_cmd) + wby / self.params.y.K
-        dbx = self._x.advance(dt, ux)
-        dby = self._y.advance(dt, uy)
+        px, py = params.x, params.y
+        ux = px.static_speed(pitch_cmd) + wbx / px.K
+        uy = py.static_speed(roll_cmd) + wby / py.K
+        # _Axis.advance of both axes, inlined
+        ax = self._x
+        s1, s2 = ax.s1, ax.s2
+        dbx = xpd0 * s1 + xpd1 * s2 + xpb * ux
+        ax.s1 = xa00 * s1 + xa01 * s2 + xb0 * ux
+        ax.s2 = xa10 * s1 + xa11 * s2 + xb1 * ux
+        ay = self._y
+        s1, s2 = ay.s1, ay.s2
+        dby = ypd0 * s1 + ypd1 * s2 + ypb * uy
+        ay.s1 = ya00 * s1 + ya01 * s2 + yb0 * uy
+        ay.s2 = ya10 * s1 + ya11 * s2 + yb1 * uy
         self._px += cw * dbx - sw * dby
         self._py += sw * dbx + cw * dby
 
         # Attitude for navdata: first order towards the saturated command angles.
-        tau_a = self.params.attitude_time_constant_s
-        aa = math.exp(-dt / tau_a)
+        tau_a = params.attitude_time_constant_s
         theta_ref = pitch_cmd * lim.euler_angle_max_rad
         phi_ref = roll_cmd * lim.euler_angle_max_rad
         new_pitch = theta_ref + (self._pitch - theta_ref) * aa
@@ -507,17 +556,22 @@ class SimplifiedModel(VehicleStateMixin):
 
     def _draw_sensors(self) -> None:
         noise = self.params.noise
-        e = self._noise_src.draw()
-        vbx, vby = self._body_speed()
+        e0, e1, e2, e3, e4, e5, e6 = self._noise_src.draw()
+        cx, cy = self._cx, self._cy
+        ax, ay = self._x, self._y
+        vbx = cx[0] * ax.s1 + cx[1] * ax.s2  # _body_speed, inlined
+        vby = cy[0] * ay.s1 + cy[1] * ay.s2
+        speed_std = noise.speed_std_mps
+        attitude_std = noise.attitude_std_rad
         # Wind is felt by the optical flow only through the ground speed, which G(s) already has.
         self._sensors = None
         self._raw = (
-            vbx + noise.speed_std_mps * e[0],
-            vby + noise.speed_std_mps * e[1],
-            self._vz + noise.speed_std_mps * e[2],
-            max(0.0, self._pz + noise.altitude_std_m * e[3]),
-            self._pitch + noise.attitude_std_rad * e[4],
-            self._roll + noise.attitude_std_rad * e[5],
-            math.remainder(self._yaw + noise.yaw_std_rad * e[6], math.tau),
+            vbx + speed_std * e0,
+            vby + speed_std * e1,
+            self._vz + speed_std * e2,
+            max(0.0, self._pz + noise.altitude_std_m * e3),
+            self._pitch + attitude_std * e4,
+            self._roll + attitude_std * e5,
+            math.remainder(self._yaw + noise.yaw_std_rad * e6, math.tau),
             self._battery,
         )
