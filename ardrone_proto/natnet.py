@@ -58,6 +58,7 @@ __all__ = [
     "UnknownMessage",
     "UnrecognizedRequest",
     "decode_packet",
+    "decode_rigid_body_frame",
     "encode_connect",
     "encode_frame",
     "encode_message_string",
@@ -683,49 +684,85 @@ def _skip_channels(r: _Reader, what: str) -> None:
         r.take(4 * frames, f"{what} channel data")
 
 
-def _decode_frame_fast(payload: bytes, v41: bool) -> FrameOfData | None:
-    """The common frame (only rigid bodies) by fixed layouts; None when the payload is anything
-    else (then the general decoder reads it, errors included). Same values as the general one."""
-    size = len(payload)
+RawRigidBody = tuple[int, float, float, float, float, float, float, float, float, int]
+_FrameValues = tuple[int, list[RawRigidBody], tuple[int, int, float, int, int, int, int, int, int]]
+
+
+def _frame_values(buf: bytes, start: int, stop: int, v41: bool) -> _FrameValues | None:
+    """The common frame (only rigid bodies) in ``buf[start:stop]`` by fixed layouts: ``(frame
+    number, raw bodies, (timecode, timecode sub, timestamp, mid exposure, data received, transmit,
+    PTP s, PTP fraction, params))``; None when the payload is anything else (then the general
+    decoder reads it, errors included)."""
+    size = stop - start
     if v41:
         if size < _HEAD41.size:
             return None
-        frame_number, nms, bms, nother, bother, n, nbytes = _HEAD41.unpack_from(payload, 0)
+        frame_number, nms, bms, nother, bother, n, nbytes = _HEAD41.unpack_from(buf, start)
         if nms or bms or nother or bother or n < 0 or nbytes != RIGID_BODY_BYTES * n:
             return None
-        pos, tail = _HEAD41.size, _TAIL41
+        pos, tail = start + _HEAD41.size, _TAIL41
     else:
         if size < _HEAD30.size:
             return None
-        frame_number, nms, nother, n = _HEAD30.unpack_from(payload, 0)
+        frame_number, nms, nother, n = _HEAD30.unpack_from(buf, start)
         if nms or nother or n < 0:
             return None
-        pos, tail = _HEAD30.size, _TAIL30
+        pos, tail = start + _HEAD30.size, _TAIL30
     end = pos + RIGID_BODY_BYTES * n
-    if size < end + tail.size:
+    if stop < end + tail.size:
         return None
-    t = tail.unpack_from(payload, end)
+    t = tail.unpack_from(buf, end)
     if v41:
         if any(t[:10]):
             return None
-        timecode, timecode_sub, timestamp, mid, received, transmit, ptp_sec, ptp_frac, params = t[10:]
+        stamps = t[10:]
     else:
         if t[0] or t[1] or t[2] or t[3]:
             return None
-        timecode, timecode_sub, timestamp, mid, received, transmit, params = t[4:]
-        ptp_sec = ptp_frac = 0
+        stamps = (*t[4:10], 0, 0, t[10])
     unpack_body = _RIGID_BODY.unpack_from
-    bodies = []
-    for off in range(pos, end, RIGID_BODY_BYTES):
-        body_id, x, y, z, qx, qy, qz, qw, err, bparams = unpack_body(payload, off)
-        bodies.append(
-            RigidBody(
-                body_id, x, y, z, qx, qy, qz, qw, err, bool(bparams & RIGID_BODY_TRACKING_VALID), bparams
-            )
-        )
+    bodies: list[RawRigidBody] = [unpack_body(buf, off) for off in range(pos, end, RIGID_BODY_BYTES)]
+    return frame_number, bodies, stamps
+
+
+def decode_rigid_body_frame(
+    data: bytes, version: NatNetVersion = V3_0
+) -> tuple[int, int, float, list[RawRigidBody]] | None:
+    """A NAT_FRAMEOFDATA datagram holding only rigid bodies, read without building dataclasses:
+    ``(frame number, frame params, timestamp s, [(id, x, y, z, qx, qy, qz, qw, mean error,
+    params)])``, the values :func:`decode_packet` gives. None for any other datagram (another
+    message, other lists, truncated or malformed, an unsupported version): decode it with
+    :func:`decode_packet`, which reads or rejects it."""
+    if len(data) < HEADER_BYTES or version.major < 3:
+        return None
+    message_id, payload_bytes = _HEADER.unpack_from(data, 0)
+    stop = HEADER_BYTES + payload_bytes
+    if message_id != MessageId.NAT_FRAMEOFDATA or len(data) < stop:
+        return None  # another message, or truncated (decode_packet's error)
+    values = _frame_values(data, HEADER_BYTES, stop, version.has_byte_counts)
+    if values is None:
+        return None
+    frame_number, bodies, stamps = values
+    return frame_number, stamps[8], stamps[2], bodies
+
+
+def _decode_frame_fast(payload: bytes, v41: bool) -> FrameOfData | None:
+    """:func:`_frame_values` as a :class:`FrameOfData` (the same values as the general decoder)."""
+    values = _frame_values(payload, 0, len(payload), v41)
+    if values is None:
+        return None
+    (
+        frame_number,
+        raw,
+        (timecode, timecode_sub, timestamp, mid, received, transmit, ptp_sec, ptp_frac, params),
+    ) = values
+    bodies = tuple(
+        RigidBody(body_id, x, y, z, qx, qy, qz, qw, err, bool(bparams & RIGID_BODY_TRACKING_VALID), bparams)
+        for body_id, x, y, z, qx, qy, qz, qw, err, bparams in raw
+    )
     return FrameOfData(
         frame_number=frame_number,
-        rigid_bodies=tuple(bodies),
+        rigid_bodies=bodies,
         timestamp_s=timestamp,
         timecode=timecode,
         timecode_sub=timecode_sub,

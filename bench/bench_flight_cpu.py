@@ -49,14 +49,17 @@ for line in sys.stdin:
     r = run_episode(case, seed)
     cpu = time.process_time() - t0
     print(json.dumps({"seed": seed, "cpu_s": cpu, "sim_s": float(r.get("simulated_s", 0.0)),
-                      "completed": bool(r.get("completed"))}), flush=True)
+                      "completed": bool(r.get("completed")), "indices": r.get("indices")}), flush=True)
 """
 
 # Components: (label, file fragments). A component's time is the inclusive time of calls into its
 # files from outside them.
 COMPONENTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("emulator side (sim_backend: firmware, model, fake Motive, NatNet encode)", ("/sim_backend/",)),
-    ("  of which NatNet encode (ardrone_proto.natnet.encode_frame)", ("natnet.py:encode_frame",)),
+    (
+        "  of which NatNet encode (ardrone_proto.natnet)",
+        ("natnet.py:encode_frame", "natnet.py:encode_rigid_body_frame"),
+    ),
     ("NatNet decode + mocap receiver (groundstation.mocap)", ("/groundstation/mocap.py",)),
     ("estimator (groundstation.estimation)", ("/groundstation/estimation.py",)),
     ("LockstepBackend glue (backends.py own time)", ("/groundstation/backends.py",)),
@@ -115,7 +118,13 @@ def fly_here(controller: str, seed: int) -> dict[str, Any]:
     t0 = time.process_time()
     r = run_episode(EpisodeSpec(case="bench", controller=controller), seed)
     cpu = time.process_time() - t0
-    return {"seed": seed, "cpu_s": cpu, "sim_s": float(r["simulated_s"]), "completed": r["completed"]}
+    return {
+        "seed": seed,
+        "cpu_s": cpu,
+        "sim_s": float(r["simulated_s"]),
+        "completed": r["completed"],
+        "indices": json.loads(json.dumps(r["indices"])),  # as the worker's JSON gives them
+    }
 
 
 def bare_physics(sim_s: float) -> float:
@@ -211,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     print(row.format("baseline: bare physics, same sim time", bare, 1.0 / bare, sim, "-"))
     print(f"RATIO flights_per_cpu_s {1.0 / cpu:.3f}")
     if base:
+        same = all(h["indices"] == b["indices"] for h, b in zip(here, base, strict=True))
+        print(f"same indices (d_mean, d_max, route time, GPP) as {a.against} for every seed: {same}")
         print(f"RATIO speedup_vs_{a.against} {bcpu / cpu:.3f} ({a.against} CPU / this CPU per flight)")
     print(f"RATIO flight_cpu_vs_bare_physics {cpu / bare:.1f}")
     for r in here + base:

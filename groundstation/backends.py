@@ -381,7 +381,8 @@ class LockstepBackend:
                         received.poses.append(pose)
             if received.navdata or received.poses or now >= until:
                 return received
-            self.clock.sleep_until(min(until, emulator.get_timer()))
+            # Wake when the emulator may send something (not at every physics tick between).
+            self.clock.sleep_until(min(until, emulator.next_output_time()))
 
     def truth(self) -> TruthState | None:
         return self._emulator.truth() if self._emulator is not None else None

@@ -36,6 +36,8 @@ from ardrone_proto.natnet import (
     DEFAULT_COMMAND_PORT,
     DEFAULT_DATA_PORT,
     DEFAULT_MULTICAST_GROUP,
+    FRAME_PARAM_MODELS_CHANGED,
+    RIGID_BODY_TRACKING_VALID,
     FrameOfData,
     MessageId,
     ModelDef,
@@ -148,7 +150,8 @@ def convert_pose(
     if not valid:
         return Pose(t_rx, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, False, source_time_s)
     scale = 1e-3 if config.units == "mm" else 1.0
-    x, y, z = (v * scale for v in position)
+    x, y, z = position
+    x, y, z = x * scale, y * scale, z * scale
     qx, qy, qz, qw = quaternion
     if config.axis_convention == "y_up":
         x, y, z = x, -z, y
@@ -198,12 +201,27 @@ class NatNetReceiver:
             self.counters.ignored += 1
             return None
         try:
-            message_id, _ = natnet.packet_header(data)
-            if natnet.payload_size_mismatch(data):
+            message_id, payload_bytes = natnet.packet_header(data)
+            if payload_bytes != len(data) - natnet.HEADER_BYTES:
                 self.counters.size_mismatch += 1
-            if message_id == MessageId.NAT_FRAMEOFDATA and self.version is None:
-                self.counters.ignored += 1  # the layout depends on the version: wait for SERVERINFO
-                return None
+            if message_id == MessageId.NAT_FRAMEOFDATA:
+                if self.version is None:
+                    self.counters.ignored += 1  # the layout depends on the version: wait for SERVERINFO
+                    return None
+                # The common frame (rigid bodies only) without building dataclasses; anything
+                # else, malformed included, goes through decode_packet below.
+                fast = natnet.decode_rigid_body_frame(data, self.version)
+                if fast is not None:
+                    self.counters.received += 1
+                    frame_number, params, timestamp_s, bodies = fast
+                    body_id = self.body_id
+                    raw = None
+                    if body_id is not None:
+                        raw = next((b for b in bodies if b[0] == body_id), None)
+                    values = None if raw is None else (*raw[1:8], bool(raw[9] & RIGID_BODY_TRACKING_VALID))
+                    return self._pose_of(
+                        frame_number, params, timestamp_s, bool(bodies), body_id, values, now
+                    )
             message = natnet.decode_packet(data, self.version or natnet.V3_0)
         except NatNetError:
             self.counters.bad += 1
@@ -225,37 +243,56 @@ class NatNetReceiver:
         return None
 
     def _frame(self, frame: FrameOfData, now: float) -> Pose | None:
-        if frame.tracked_models_changed:
+        body_id = self.body_id
+        body = frame.body(body_id) if body_id is not None else None
+        values = (
+            None
+            if body is None
+            else (body.x, body.y, body.z, body.qx, body.qy, body.qz, body.qw, body.tracking_valid)
+        )
+        return self._pose_of(
+            frame.frame_number,
+            frame.params,
+            frame.timestamp_s,
+            bool(frame.rigid_bodies),
+            body_id,
+            values,
+            now,
+        )
+
+    def _pose_of(
+        self,
+        frame_number: int,
+        frame_params: int,
+        timestamp_s: float,
+        has_bodies: bool,
+        body_id: int | None,
+        body: tuple[float, float, float, float, float, float, float, bool] | None,
+        now: float,
+    ) -> Pose | None:
+        """A frame's pose of our body (``body``: x, y, z, qx, qy, qz, qw, tracking valid; None if
+        the frame lacks it), with the duplicate, absent-body and plausibility rules."""
+        if frame_params & FRAME_PARAM_MODELS_CHANGED:
             self.needs_modeldef = True
-        if frame.frame_number == self.last_frame_number:
+        if frame_number == self.last_frame_number:
             # Unicast may deliver the same frame to the command and the data socket.
             self.counters.ignored += 1
             return None
-        body_id = self.body_id
-        body = frame.body(body_id) if body_id is not None else None
         if body is None:
-            if body_id is None or frame.rigid_bodies:
+            if body_id is None or has_bodies:
                 self.needs_modeldef = self.config.rigid_body_id is None
             self.counters.ignored += 1
             return None
-        self.last_frame_number = frame.frame_number
-        if body.tracking_valid and not plausible_sample(
-            (body.x, body.y, body.z), (body.qx, body.qy, body.qz, body.qw), self.config.units
-        ):
+        self.last_frame_number = frame_number
+        x, y, z, qx, qy, qz, qw, valid = body
+        if valid and not plausible_sample((x, y, z), (qx, qy, qz, qw), self.config.units):
             # A "valid" NaN or absurd coordinate is bad input, not a measurement (issue 18).
             self.counters.bad += 1
             return None
-        if not body.tracking_valid:
+        if not valid:
             self.counters.invalid += 1
         self.counters.poses += 1
-        return convert_pose(
-            self.config,
-            now,
-            (body.x, body.y, body.z),
-            (body.qx, body.qy, body.qz, body.qw),
-            body.tracking_valid,
-            frame.timestamp_s,
-        )
+        return convert_pose(self.config, now, (x, y, z), (qx, qy, qz, qw), valid, timestamp_s)
 
 
 # No motion-capture volume is 10 km across: a coordinate past this is a corrupt or hostile frame.
@@ -266,11 +303,14 @@ def plausible_sample(position: Sequence[float], quaternion: Sequence[float], uni
     """A streamed pose the estimator may see: finite, within ``MAX_COORDINATE_M`` of the origin,
     and a quaternion of about unit norm (Motive streams unit quaternions)."""
     scale = 1e-3 if units == "mm" else 1.0
-    if not all(math.isfinite(v) and abs(v * scale) <= MAX_COORDINATE_M for v in position):
-        return False
-    if not all(math.isfinite(v) for v in quaternion):
-        return False
-    norm2 = sum(v * v for v in quaternion)
+    isfinite = math.isfinite
+    for v in position:  # loops, not all(<generator>): this runs for every frame
+        if not (isfinite(v) and abs(v * scale) <= MAX_COORDINATE_M):
+            return False
+    for v in quaternion:
+        if not isfinite(v):
+            return False
+    norm2 = sum([v * v for v in quaternion])
     return 0.25 <= norm2 <= 4.0
 
 

@@ -268,6 +268,29 @@ class Emulator:
         )
         return self._epoch + nxt
 
+    def next_output_time(self) -> float:
+        """The earliest time (same clock as ``now``) at which :meth:`datagrams_to_send` may return
+        something: the next navdata tick (when streaming), the next mocap tick, or a delivery due on
+        a link (AT deliveries included: they may change the navdata mode). Physics ticks between
+        them send nothing, so a lockstep loop may sleep until then instead of waking every tick:
+        :meth:`advance` runs every tick up to ``now`` in the same order however it is called."""
+        if self._epoch is None:
+            return math.inf
+        k = self._tick
+        nxt = min(
+            self.at_link.next_deadline(), self.navdata_link.next_deadline(), self.mocap_link.next_deadline()
+        )
+        if self._mocap_replies:
+            return self._epoch + min(nxt, k * self._dt)
+        fw = self.firmware
+        if fw.streaming and self._dest is not None:
+            period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+            nxt = min(nxt, (k // period + 1) * period * self._dt)
+        if self._mocap_ticks and self.motive is not None:
+            m = self._mocap_ticks
+            nxt = min(nxt, (k // m + 1) * m * self._dt)
+        return self._epoch + nxt
+
     def _do_tick(self, t: float) -> None:
         fw = self.firmware
         model = self.model
@@ -352,6 +375,8 @@ class Emulator:
         """Everything due by ``now``: navdata (from 5554 to the trigger's source) and mocap frames
         (to ``group:DataPort`` when the fake Motive multicasts, and to its unicast clients)."""
         self.advance(now)
+        if not (self.navdata_link or self.mocap_link or self._mocap_replies):
+            return []  # nothing queued (most calls of a lockstep loop)
         rel = self._rel(now)
         out: list[Outgoing] = []
         dest = self._dest

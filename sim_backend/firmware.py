@@ -303,6 +303,7 @@ class Firmware:
         # Vehicle inputs repeat for long stretches: built once (validated) and handed out again.
         self._vi_const: dict[int, VehicleInput] = {}
         self._vi_pcmd: dict[tuple[str, bool, bool], VehicleInput] = {}
+        self._vi_last: tuple[Pcmd, bool, bool, VehicleInput] | None = None  # (pcmd, capped, combined, vi)
         self._c = dict.fromkeys(
             (
                 "datagrams",
@@ -513,9 +514,15 @@ class Firmware:
     def _pcmd_input(self, pcmd: Pcmd, altitude_m: float) -> VehicleInput:
         """The input of a progressive PCMD, memoised on its wire values and the altitude cap."""
         capped = pcmd.gaz > 0 and altitude_m >= self.limits.altitude_max_m
+        combined = self.control_level & _COMBINED_YAW_LEVEL != 0
+        # The same (frozen) command object as the last tick, same cap and level: the same input
+        # (the common case: a PCMD is repeated for many ticks until the next one arrives).
+        last = self._vi_last
+        if last is not None and last[0] is pcmd and last[1] == capped and last[2] == combined:
+            return last[3]
         # The wire text is the exact float32 bit patterns of flag and values (the sign of a zero
         # included), which is all the input depends on besides the cap.
-        key = (pcmd.wire_args(), capped, self.control_level & _COMBINED_YAW_LEVEL != 0)
+        key = (pcmd.wire_args(), capped, combined)
         vi = self._vi_pcmd.get(key)
         if vi is None:
             gaz = 0.0 if capped else pcmd.gaz  # control:altitude_max caps the climb
@@ -526,6 +533,7 @@ class Firmware:
             if len(self._vi_pcmd) >= _VI_PCMD_MEMO_MAX:
                 self._vi_pcmd.clear()
             self._vi_pcmd[key] = vi
+        self._vi_last = (pcmd, capped, combined, vi)
         return vi
 
     def next_deadline(self) -> float:

@@ -404,7 +404,10 @@ class FakeMotive:
             x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
             std = self.config.position_noise_std_m
             if std > 0:
-                x, y, z = (v + self._rng.gauss(0.0, std) for v in (x, y, z))
+                gauss = self._rng.gauss  # x, y, z drawn in this order
+                x = x + gauss(0.0, std)
+                y = y + gauss(0.0, std)
+                z = z + gauss(0.0, std)
             valid = not (self.config.invalid_windows and self._invalid_at(now))
             if not valid:
                 self.counters.frames_invalid += 1

@@ -125,3 +125,45 @@ def test_real_capture_reads_the_same_on_both_paths(natnet_vectors: Path) -> None
     general = natnet._decode_frame_general(payload, V3_0)
     assert _same(fast, general)
     assert not math.isnan(general.timestamp_s)
+
+
+@pytest.mark.timeout(300)
+@SETTINGS
+@given(
+    frame=frames,
+    version=st.sampled_from(VERSIONS),
+    edits=st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=4),
+    cut=st.integers(-8, 8),
+)
+def test_datagram_fast_reader_gives_decode_packet_values_or_declines(
+    frame: FrameOfData, version: NatNetVersion, edits: list[tuple[int, int]], cut: int
+) -> None:
+    data = bytearray(natnet.encode_frame(frame, version))
+    for pos, value in edits:  # header bytes included: message id and payload size
+        if pos < len(data):
+            data[pos] = value
+    datagram = bytes(data[: len(data) + cut] if cut < 0 else data + bytes(cut))
+    fast = natnet.decode_rigid_body_frame(datagram, version)
+    if fast is None:
+        return  # the receiver then uses decode_packet, which reads or rejects it
+    message = natnet.decode_packet(datagram, version)  # must not raise when the fast path read it
+    assert isinstance(message, FrameOfData)
+    frame_number, params, timestamp_s, raw = fast
+    assert _same(
+        (frame_number, params, timestamp_s),
+        (message.frame_number, message.params, message.timestamp_s),
+    )
+    assert not (message.marker_sets or message.other_markers or message.skeletons or message.labeled_markers)
+    expected = [
+        (b.id, b.x, b.y, b.z, b.qx, b.qy, b.qz, b.qw, b.mean_error, b.params) for b in message.rigid_bodies
+    ]
+    assert _same(raw, expected)
+
+
+@pytest.mark.timeout(60)
+def test_datagram_fast_reader_declines_other_messages_and_old_versions() -> None:
+    frame = FrameOfData(3, (RigidBody(1, 0.5, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),))
+    assert natnet.decode_rigid_body_frame(natnet.encode_frame(frame, V3_0), V3_0) is not None
+    assert natnet.decode_rigid_body_frame(natnet.encode_frame(frame, V3_0), NatNetVersion(2, 9)) is None
+    assert natnet.decode_rigid_body_frame(natnet.encode_response(0), V3_0) is None
+    assert natnet.decode_rigid_body_frame(b"\x07\x00", V3_0) is None
