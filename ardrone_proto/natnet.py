@@ -98,6 +98,9 @@ _HEAD30 = struct.Struct("<iiii")  # frame, marker sets 0, other markers 0, rigid
 _TAIL30 = struct.Struct("<iiiiIIdQQQh")  # skeletons, labeled, force plates, devices 0; stamps; params
 _HEAD41 = struct.Struct("<iiiiiii")  # frame, (count, bytes) of marker sets, other markers, bodies
 _TAIL41 = struct.Struct("<iiiiiiiiiiIIdQQQIIh")  # (count, bytes) x5 = 0; stamps; PTP; params
+# A whole one-body frame datagram (header, head, body, tail): 116 / 160 bytes.
+_ONE_BODY30 = struct.Struct("<HH" + _HEAD30.format[1:] + _RIGID_BODY.format[1:] + _TAIL30.format[1:])
+_ONE_BODY41 = struct.Struct("<HH" + _HEAD41.format[1:] + _RIGID_BODY.format[1:] + _TAIL41.format[1:])
 assert _RIGID_BODY.size == RIGID_BODY_BYTES and _LABELED_MARKER.size == LABELED_MARKER_BYTES
 
 
@@ -1033,6 +1036,23 @@ def encode_rigid_body_frame(
     params)`` with the raw int16 params (bit 0 = tracking valid). Same bytes as ``encode_frame``
     of the equivalent :class:`FrameOfData` (timecodes, PTP stamps and frame params 0)."""
     _require_v3(version)
+    if len(bodies) == 1:
+        # One body (the fake Motive's frame): the whole datagram in one pack.
+        try:
+            if version.has_byte_counts:
+                return _ONE_BODY41.pack(
+                    MessageId.NAT_FRAMEOFDATA, _ONE_BODY41.size - HEADER_BYTES,
+                    frame_number, 0, 0, 0, 0, 1, RIGID_BODY_BYTES, *bodies[0],
+                    0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                    0, 0, timestamp_s, cam_mid_exposure, cam_data_received, transmit, 0, 0, 0,
+                )  # fmt: skip
+            return _ONE_BODY30.pack(
+                MessageId.NAT_FRAMEOFDATA, _ONE_BODY30.size - HEADER_BYTES,
+                frame_number, 0, 0, 1, *bodies[0],
+                0, 0, 0, 0, 0, 0, timestamp_s, cam_mid_exposure, cam_data_received, transmit, 0,
+            )  # fmt: skip
+        except struct.error as exc:
+            raise NatNetError(f"frame field out of range: {exc}") from None
     try:
         body_bytes = b"".join([_RIGID_BODY.pack(*b) for b in bodies])
         payload = _rigid_frame_payload(

@@ -392,7 +392,8 @@ class Emulator:
             group: list[Address] = [] if mcfg.delivery == "unicast" else [(mcfg.multicast_group, port)]
             self.motive.expire_clients(rel)
             deliveries = [(d, None) for d in group] + list(self.motive.unicast_deliveries())
-            deliveries += [(d, None) for d in self._mocap_dest if d not in {t for t, _c in deliveries}]
+            taken = {t for t, _c in deliveries}
+            deliveries += [(d, None) for d in self._mocap_dest if d not in taken]
             for data in mocap:
                 for dest, client in deliveries:
                     payload = data if client is None else self.motive.frame_for(client, data)

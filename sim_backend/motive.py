@@ -327,6 +327,8 @@ class FakeMotive:
 
     def expire_clients(self, now: float) -> int:
         """Forget clients silent for ``client_timeout_s``; returns how many were dropped."""
+        if not self.clients:
+            return 0  # (every frame calls this)
         limit = now - self.config.client_timeout_s
         gone = [a for a, c in self.clients.items() if c.last_seen < limit]
         for address in gone:

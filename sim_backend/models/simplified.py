@@ -368,6 +368,7 @@ class SimplifiedModel(VehicleStateMixin):
         self._wind = (0.0, 0.0)
         self._consts_dt = math.nan  # the dt of the cached step constants (none yet)
         self._consts: tuple[float, ...] = ()
+        self._map_memo = (math.nan, 0.0, math.nan, 0.0)  # (pitch cmd, its map, roll cmd, its map)
         self.reset()
 
     # --- VehicleModel -------------------------------------------------------------------------
@@ -504,8 +505,20 @@ class SimplifiedModel(VehicleStateMixin):
         wx, wy = self._wind
         wbx, wby = cw * wx + sw * wy, -sw * wx + cw * wy
         px, py = params.x, params.y
-        ux = px.static_speed(pitch_cmd) + wbx / px.K
-        uy = py.static_speed(roll_cmd) + wby / py.K
+        # The static maps of the last nonzero commands are reused (a PCMD holds for several steps;
+        # a zero is looked up each time: 0.0 == -0.0 but the map may tell their signs apart).
+        last = self._map_memo
+        if pitch_cmd == last[0] and pitch_cmd != 0.0:
+            mx = last[1]
+        else:
+            mx = px.static_speed(pitch_cmd)
+        if roll_cmd == last[2] and roll_cmd != 0.0:
+            my = last[3]
+        else:
+            my = py.static_speed(roll_cmd)
+        self._map_memo = (pitch_cmd, mx, roll_cmd, my)
+        ux = mx + wbx / px.K
+        uy = my + wby / py.K
         # _Axis.advance of both axes, inlined
         ax = self._x
         s1, s2 = ax.s1, ax.s2

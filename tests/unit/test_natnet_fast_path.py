@@ -7,6 +7,7 @@ on mutated datagrams (same value or both raise), and on the real Motive capture.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 from pathlib import Path
@@ -167,3 +168,48 @@ def test_datagram_fast_reader_declines_other_messages_and_old_versions() -> None
     assert natnet.decode_rigid_body_frame(natnet.encode_frame(frame, V3_0), NatNetVersion(2, 9)) is None
     assert natnet.decode_rigid_body_frame(natnet.encode_response(0), V3_0) is None
     assert natnet.decode_rigid_body_frame(b"\x07\x00", V3_0) is None
+
+
+@pytest.mark.timeout(300)
+@SETTINGS
+@given(frame=frames, version=st.sampled_from(VERSIONS))
+def test_values_encoder_writes_encode_frame_bytes(frame: FrameOfData, version: NatNetVersion) -> None:
+    # the fake Motive's encoder: plain values, timecodes / PTP / frame params 0
+    frame = dataclasses.replace(
+        frame, timecode=0, timecode_sub=0, precision_ts_sec=0, precision_ts_frac=0, params=0
+    )
+    raw = [
+        (
+            b.id,
+            b.x,
+            b.y,
+            b.z,
+            b.qx,
+            b.qy,
+            b.qz,
+            b.qw,
+            b.mean_error,
+            ((b.params or 0) & ~1) | int(b.tracking_valid),
+        )
+        for b in frame.rigid_bodies
+    ]
+    got = natnet.encode_rigid_body_frame(
+        version,
+        frame.frame_number,
+        raw,
+        frame.timestamp_s,
+        frame.cam_mid_exposure,
+        frame.cam_data_received,
+        frame.transmit,
+    )
+    assert got == natnet.encode_frame(frame, version)
+
+
+@pytest.mark.timeout(60)
+def test_values_encoder_refuses_out_of_range_fields() -> None:
+    body = (2**31, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1)
+    for bodies in ([body], [body, body]):
+        with pytest.raises(NatNetError):
+            natnet.encode_rigid_body_frame(V3_0, 1, bodies, 0.0)
+    with pytest.raises(NatNetError):
+        natnet.encode_rigid_body_frame(NatNetVersion(2, 0), 1, [], 0.0)
