@@ -508,14 +508,8 @@ class SimplifiedModel(VehicleStateMixin):
         # The static maps of the last nonzero commands are reused (a PCMD holds for several steps;
         # a zero is looked up each time: 0.0 == -0.0 but the map may tell their signs apart).
         last = self._map_memo
-        if pitch_cmd == last[0] and pitch_cmd != 0.0:
-            mx = last[1]
-        else:
-            mx = px.static_speed(pitch_cmd)
-        if roll_cmd == last[2] and roll_cmd != 0.0:
-            my = last[3]
-        else:
-            my = py.static_speed(roll_cmd)
+        mx = last[1] if pitch_cmd == last[0] and pitch_cmd != 0.0 else px.static_speed(pitch_cmd)
+        my = last[3] if roll_cmd == last[2] and roll_cmd != 0.0 else py.static_speed(roll_cmd)
         self._map_memo = (pitch_cmd, mx, roll_cmd, my)
         ux = mx + wbx / px.K
         uy = my + wby / py.K
