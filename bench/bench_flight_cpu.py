@@ -25,6 +25,7 @@ import argparse
 import cProfile
 import json
 import os
+import pickle
 import pstats
 import subprocess
 import sys
@@ -36,20 +37,71 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# One flight per line of JSON on stdout: {"seed": s, "cpu_s": c, "sim_s": d, "completed": b}.
+# The lockstep backend side of a flight (emulator, fake Motive, NatNet encode and decode, the
+# backend's wait loop) replayed from a recorded call log: the ground station's sends and waits at
+# their recorded times. Deterministic, so the replay is the flight's own backend work, without the
+# runner, estimator and controller. Executed in this process and in the baseline's child alike.
+_REPLAY = r"""
+import pickle, time
+from groundstation.backends import LockstepBackend
+from groundstation.benchmark import EpisodeSpec, design_model_path, plant_path, resolve_profile
+from groundstation.mission import load_mission
+
+
+def episode_sim_options(controller, seed):
+    case = EpisodeSpec(case="bench", controller=controller)
+    mission = load_mission(case.mission)
+    profile, _ = resolve_profile(case.controller)
+    return case.sim_options(seed, plant_path(case, design_model_path(case, profile, mission)))
+
+
+def replay_backend(log_path, controller, seed, repeat):
+    with open(log_path, "rb") as fh:
+        log = pickle.load(fh)
+    best = float("inf")
+    poses = navdata = 0
+    for _ in range(repeat):
+        backend = LockstepBackend(episode_sim_options(controller, seed))
+        backend.open()
+        clock = backend.clock
+        poses = navdata = 0
+        t0 = time.process_time()
+        for kind, now, a, b in log:
+            clock.sleep_until(now)
+            if kind == "send":
+                backend.send(a, b, now)
+            else:
+                got = backend.wait(a)
+                poses += len(got.poses)
+                navdata += len(got.navdata)
+        best = min(best, time.process_time() - t0)
+        backend.close()
+    return {"cpu_s": best, "poses": poses, "navdata": navdata}
+"""
+
+# One result per line of JSON on stdout, for one JSON command per line on stdin:
+# {"fly": seed} -> {"seed", "cpu_s", "sim_s", "completed", "indices"};
+# {"replay": path, "seed": s, "repeat": n} -> {"cpu_s", "poses", "navdata"}.
 # Runs inside the checkout under test (its own packages first on sys.path).
 _WORKER = r"""
 import json, sys, time
 sys.path.insert(0, sys.argv[1])
 from groundstation.benchmark import EpisodeSpec, run_episode
 case = EpisodeSpec(case="bench", controller=sys.argv[2])
+ns = {}
+exec(sys.argv[3], ns)
 for line in sys.stdin:
-    seed = int(line)
-    t0 = time.process_time()
-    r = run_episode(case, seed)
-    cpu = time.process_time() - t0
-    print(json.dumps({"seed": seed, "cpu_s": cpu, "sim_s": float(r.get("simulated_s", 0.0)),
-                      "completed": bool(r.get("completed")), "indices": r.get("indices")}), flush=True)
+    cmd = json.loads(line)
+    if "replay" in cmd:
+        out = ns["replay_backend"](cmd["replay"], sys.argv[2], cmd["seed"], cmd["repeat"])
+    else:
+        seed = cmd["fly"]
+        t0 = time.process_time()
+        r = run_episode(case, seed)
+        cpu = time.process_time() - t0
+        out = {"seed": seed, "cpu_s": cpu, "sim_s": float(r.get("simulated_s", 0.0)),
+               "completed": bool(r.get("completed")), "indices": r.get("indices")}
+    print(json.dumps(out), flush=True)
 """
 
 # Components: (label, file fragments). A component's time is the inclusive time of calls into its
@@ -72,7 +124,7 @@ class Child:
     def __init__(self, checkout: Path, controller: str) -> None:
         env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", _WORKER, str(checkout), controller],
+            [sys.executable, "-c", _WORKER, str(checkout), controller, _REPLAY],
             cwd=checkout,
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
@@ -81,8 +133,11 @@ class Child:
         )
 
     def fly(self, seed: int) -> dict[str, Any]:
+        return self.ask({"fly": seed})
+
+    def ask(self, command: dict[str, Any]) -> dict[str, Any]:
         assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(f"{seed}\n")
+        self.proc.stdin.write(json.dumps(command) + "\n")
         self.proc.stdin.flush()
         line = self.proc.stdout.readline()
         if not line:
@@ -125,6 +180,32 @@ def fly_here(controller: str, seed: int) -> dict[str, Any]:
         "completed": r["completed"],
         "indices": json.loads(json.dumps(r["indices"])),  # as the worker's JSON gives them
     }
+
+
+def record_backend_log(controller: str, seed: int, path: Path) -> None:
+    """Fly one episode with a backend that logs the runner's sends and waits (time, arguments)."""
+    import groundstation.benchmark as benchmark
+    from groundstation.backends import LockstepBackend
+
+    log: list[tuple[str, float, Any, Any]] = []
+
+    class Recording(LockstepBackend):
+        def send(self, channel: Any, data: bytes, now: float) -> None:
+            log.append(("send", self.clock.now(), channel, bytes(data)))
+            super().send(channel, data, now)
+
+        def wait(self, until: float) -> Any:
+            log.append(("wait", self.clock.now(), until, None))
+            return super().wait(until)
+
+    saved = benchmark.LockstepBackend
+    benchmark.LockstepBackend = Recording  # type: ignore[misc]
+    try:
+        benchmark.run_episode(benchmark.EpisodeSpec(case="bench", controller=controller), seed)
+    finally:
+        benchmark.LockstepBackend = saved  # type: ignore[misc]
+    with path.open("wb") as fh:
+        pickle.dump(log, fh)
 
 
 def bare_physics(sim_s: float) -> float:
@@ -176,17 +257,30 @@ def component_split(controller: str, seed: int) -> tuple[float, list[tuple[str, 
     return total, rows
 
 
+def _summary(rows: list[dict[str, Any]]) -> tuple[float, float, float, str]:
+    """(mean CPU, min CPU, mean simulated s, "completed k/n") of some flights."""
+    cpus = [r["cpu_s"] for r in rows]
+    done = f"{sum(bool(r['completed']) for r in rows)}/{len(rows)}"
+    return sum(cpus) / len(cpus), min(cpus), sum(r["sim_s"] for r in rows) / len(rows), done
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flights", type=int, default=3, help="measured flights per checkout (seeds 1..N)")
     ap.add_argument("--controller", default="high_speed", help="controller profile (a benchmark row's)")
     ap.add_argument("--against", metavar="REF", help="git ref to fly as the before-baseline, e.g. main")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="replays of the backend side (the least CPU counts)"
+    )
     ap.add_argument("--no-profile", action="store_true", help="skip the cProfile component split")
     a = ap.parse_args(argv)
-    if a.flights < 1:
-        print("--flights: expected an integer >= 1", file=sys.stderr)
-        return 2
+    for name in ("flights", "repeat"):
+        if getattr(a, name) < 1:
+            print(f"--{name}: expected an integer >= 1", file=sys.stderr)
+            return 2
     sys.path.insert(0, str(ROOT))
+    replay_ns: dict[str, Any] = {}
+    exec(_REPLAY, replay_ns)
 
     with tempfile.TemporaryDirectory(prefix="bench-flight-") as tmp:
         child = Child(export_ref(a.against, Path(tmp)), a.controller) if a.against else None
@@ -196,37 +290,56 @@ def main(argv: list[str] | None = None) -> int:
                 child.fly(99)
             here: list[dict[str, Any]] = []
             base: list[dict[str, Any]] = []
-            for seed in range(1, a.flights + 1):
+            for seed in range(1, a.flights + 1):  # interleaved: both see the same load
                 here.append(fly_here(a.controller, seed))
                 if child is not None:
                     base.append(child.fly(seed))
+            log_path = Path(tmp) / "backend-log.pickle"
+            record_backend_log(a.controller, 1, log_path)
+            side_here = replay_ns["replay_backend"](str(log_path), a.controller, 1, a.repeat)
+            side_base = (
+                child.ask({"replay": str(log_path), "seed": 1, "repeat": a.repeat})
+                if child is not None
+                else None
+            )
         finally:
             if child is not None:
                 child.close()
 
-    cpu = sum(r["cpu_s"] for r in here) / len(here)
-    sim = sum(r["sim_s"] for r in here) / len(here)
+    cpu, cpu_min, sim, done = _summary(here)
     bare = bare_physics(sim)
-    print(f"benchmark flight ({a.controller}, cea2012, lockstep full stack), {len(here)} seeds")
-    print(f"{'case':46s} {'CPU s/flight':>12s} {'flights/CPU-s':>13s} {'sim s':>7s} {'completed':>9s}")
-    row = "{:46s} {:12.3f} {:13.3f} {:7.1f} {:>9s}"
-    done = f"{sum(bool(r['completed']) for r in here)}/{len(here)}"
-    print(row.format("this checkout", cpu, 1.0 / cpu, sim, done))
+    print(f"benchmark flight ({a.controller}, cea2012, lockstep full stack), seeds 1..{len(here)}")
+    head = ("case", "CPU s/flight", "min", "flights/CPU-s", "sim s", "completed")
+    print("{:46s} {:>12s} {:>7s} {:>13s} {:>7s} {:>9s}".format(*head))
+    row = "{:46s} {:12.3f} {:7.3f} {:13.3f} {:7.1f} {:>9s}"
+    print(row.format("this checkout", cpu, cpu_min, 1.0 / cpu, sim, done))
     if base:
-        bcpu = sum(r["cpu_s"] for r in base) / len(base)
-        bsim = sum(r["sim_s"] for r in base) / len(base)
-        bdone = f"{sum(bool(r['completed']) for r in base)}/{len(base)}"
-        print(row.format(f"baseline: git ref {a.against}", bcpu, 1.0 / bcpu, bsim, bdone))
-    print(row.format("baseline: bare physics, same sim time", bare, 1.0 / bare, sim, "-"))
-    print(f"RATIO flights_per_cpu_s {1.0 / cpu:.3f}")
+        bcpu, bmin, bsim, bdone = _summary(base)
+        print(row.format(f"baseline: git ref {a.against}", bcpu, bmin, 1.0 / bcpu, bsim, bdone))
+    print(row.format("baseline: bare physics, same sim time", bare, bare, 1.0 / bare, sim, "-"))
+    print(f"RATIO flights_per_cpu_s {1.0 / cpu:.3f} (mean; {1.0 / cpu_min:.3f} for the least CPU)")
     if base:
         same = all(h["indices"] == b["indices"] for h, b in zip(here, base, strict=True))
         print(f"same indices (d_mean, d_max, route time, GPP) as {a.against} for every seed: {same}")
-        print(f"RATIO speedup_vs_{a.against} {bcpu / cpu:.3f} ({a.against} CPU / this CPU per flight)")
+        print(
+            f"RATIO speedup_vs_{a.against} {bcpu / cpu:.3f} (mean CPU per flight; {bmin / cpu_min:.3f} least)"
+        )
     print(f"RATIO flight_cpu_vs_bare_physics {cpu / bare:.1f}")
-    for r in here + base:
-        if not r["completed"]:
-            print(f"note: seed {r['seed']} did not complete", file=sys.stderr)
+
+    print(
+        f"\nbackend side of the seed-1 flight replayed from its call log (emulator, fake Motive, NatNet"
+        f" encode + decode, LockstepBackend.wait), least CPU of {a.repeat}"
+    )
+    counts = f"{side_here['navdata']} navdata, {side_here['poses']} poses"
+    print(f"  this checkout: {side_here['cpu_s']:.3f} s ({counts})")
+    if side_base is not None:
+        print(
+            f"  git ref {a.against}: {side_base['cpu_s']:.3f} s ({side_base['navdata']} navdata,"
+            f" {side_base['poses']} poses)"
+        )
+        print(f"RATIO backend_side_speedup_vs_{a.against} {side_base['cpu_s'] / side_here['cpu_s']:.3f}")
+    share = 100 * side_here["cpu_s"] / cpu_min
+    print(f"  share of this checkout's flight: {share:.0f} % (of the least flight CPU)")
 
     if not a.no_profile:
         total, rows = component_split(a.controller, 1)
