@@ -41,7 +41,9 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import functools
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -160,8 +162,26 @@ class SimplifiedParams:
 
 
 def load_simplified_params(path: str | Path) -> SimplifiedParams:
-    """Load a ``configs/models/*.yaml`` file; errors are ``ConfigFileError`` naming the key path."""
-    return load_config(path, SimplifiedParams, versions=(1,))
+    """Load a ``configs/models/*.yaml`` file; errors are ``ConfigFileError`` naming the key path.
+
+    The parsed parameters (frozen) are memoised on the file's path, size and modification time:
+    a sweep loads the same few files for every flight, and YAML parsing costs more than a flight's
+    model set-up. An edited file is read again."""
+    try:
+        stat = os.stat(path)
+        key = (os.path.realpath(path), stat.st_mtime_ns, stat.st_size)
+    except (OSError, TypeError, ValueError):
+        return load_config(path, SimplifiedParams, versions=(1,))  # its error names the problem
+    params = _PARAMS_MEMO.get(key)
+    if params is None:
+        params = load_config(path, SimplifiedParams, versions=(1,))
+        if len(_PARAMS_MEMO) >= 64:
+            _PARAMS_MEMO.clear()
+        _PARAMS_MEMO[key] = params
+    return params
+
+
+_PARAMS_MEMO: dict[tuple[str, int, int], SimplifiedParams] = {}
 
 
 def params_to_mapping(params: SimplifiedParams) -> dict[str, Any]:
@@ -197,8 +217,31 @@ class AxisDiscretisation:
 
 
 def discretise_axis(axis: AxisParams, dt: float) -> AxisDiscretisation:
-    """Exact zero-order-hold discretisation of G(s) and of its integral over ``dt``."""
+    """Exact zero-order-hold discretisation of G(s) and of its integral over ``dt``.
+
+    Memoised on ``(axis, dt)`` (both immutable, the result frozen): a 4x4 ``expm`` costs
+    milliseconds here, and every flight of a sweep builds its model and estimator from the same
+    few axes and steps."""
     check_positive("dt", dt)
+    try:
+        return _discretise_cached(axis, dt)
+    except TypeError:  # an unhashable field in a hand-built AxisParams: no memo
+        return _discretise(axis, dt)
+
+
+def output_matrix(axis: AxisParams) -> tuple[float, float]:
+    """``C`` of the canonical form (speed = C s), independent of the step: ``(K wn^2, K wn^2 / wz)``."""
+    wn, k = axis.wn_radps, axis.K
+    c2 = 0.0 if axis.wz_radps is None else 1.0 / axis.wz_radps
+    return (k * wn * wn, k * wn * wn * c2)
+
+
+@functools.lru_cache(maxsize=256)
+def _discretise_cached(axis: AxisParams, dt: float) -> AxisDiscretisation:
+    return _discretise(axis, dt)
+
+
+def _discretise(axis: AxisParams, dt: float) -> AxisDiscretisation:
     wn, xi, k = axis.wn_radps, axis.xi, axis.K
     # G(s) = K wn^2 (1 + s/wz) / (s^2 + 2 xi wn s + wn^2) in controllable canonical form.
     c2 = 0.0 if axis.wz_radps is None else 1.0 / axis.wz_radps
@@ -363,8 +406,8 @@ class SimplifiedModel(VehicleStateMixin):
         self._seed = seed
         self._x = _Axis(params.x)
         self._y = _Axis(params.y)
-        self._cx = discretise_axis(params.x, 1.0).c  # C does not depend on dt
-        self._cy = discretise_axis(params.y, 1.0).c
+        self._cx = output_matrix(params.x)  # C does not depend on dt
+        self._cy = output_matrix(params.y)
         self._wind = (0.0, 0.0)
         self._consts_dt = math.nan  # the dt of the cached step constants (none yet)
         self._consts: tuple[float, ...] = ()
