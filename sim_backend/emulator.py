@@ -214,8 +214,11 @@ class Emulator:
         self._attitude: Callable[[], tuple[float, float]] | None = attitude if callable(attitude) else None
         # Likewise the sensed altitude (no SensorReadings per tick) and the pose for the fake Motive
         # (no TruthState per frame), when the model offers them.
+        # The altitude accessor only when the model's own class has it: a wrapper delegating by
+        # __getattr__ (DisturbedModel) may draw noise in sensors(), which must keep happening.
         altitude = getattr(model, "sensed_altitude_m", None)
-        self._altitude: Callable[[], float] | None = altitude if callable(altitude) else None
+        own = callable(getattr(type(model), "sensed_altitude_m", None))
+        self._altitude: Callable[[], float] | None = altitude if own and callable(altitude) else None
         pose = getattr(model, "pose_euler", None)
         self._pose: Callable[[], tuple[float, float, float, float, float, float, float]] | None = (
             pose if callable(pose) else None

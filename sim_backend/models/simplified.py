@@ -398,6 +398,12 @@ class SimplifiedModel(VehicleStateMixin):
     """The Fig. 3 model as a :class:`~sim_backend.models.common.VehicleModel`."""
 
     _sensors: SensorReadings | None
+    _plain_body_speed = True  # False in a subclass with its own _body_speed (see __init_subclass__)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._plain_body_speed = cls._body_speed is SimplifiedModel._body_speed
+
     _raw: tuple[float, float, float, float, float, float, float, float]  # SensorReadings fields
 
     def __init__(self, params: SimplifiedParams, limits: VehicleLimits | None = None, seed: int = 0) -> None:
@@ -556,17 +562,20 @@ class SimplifiedModel(VehicleStateMixin):
         self._map_memo = (pitch_cmd, mx, roll_cmd, my)
         ux = mx + wbx / px.K
         uy = my + wby / py.K
-        # _Axis.advance of both axes, inlined
-        ax = self._x
-        s1, s2 = ax.s1, ax.s2
-        dbx = xpd0 * s1 + xpd1 * s2 + xpb * ux
-        ax.s1 = xa00 * s1 + xa01 * s2 + xb0 * ux
-        ax.s2 = xa10 * s1 + xa11 * s2 + xb1 * ux
-        ay = self._y
-        s1, s2 = ay.s1, ay.s2
-        dby = ypd0 * s1 + ypd1 * s2 + ypb * uy
-        ay.s1 = ya00 * s1 + ya01 * s2 + yb0 * uy
-        ay.s2 = ya10 * s1 + ya11 * s2 + yb1 * uy
+        ax, ay = self._x, self._y
+        if type(ax) is _Axis and type(ay) is _Axis:
+            # _Axis.advance of both axes, inlined (a subclass's own axes advance themselves)
+            s1, s2 = ax.s1, ax.s2
+            dbx = xpd0 * s1 + xpd1 * s2 + xpb * ux
+            ax.s1 = xa00 * s1 + xa01 * s2 + xb0 * ux
+            ax.s2 = xa10 * s1 + xa11 * s2 + xb1 * ux
+            s1, s2 = ay.s1, ay.s2
+            dby = ypd0 * s1 + ypd1 * s2 + ypb * uy
+            ay.s1 = ya00 * s1 + ya01 * s2 + yb0 * uy
+            ay.s2 = ya10 * s1 + ya11 * s2 + yb1 * uy
+        else:
+            dbx = ax.advance(dt, ux)
+            dby = ay.advance(dt, uy)
         self._px += cw * dbx - sw * dby
         self._py += sw * dbx + cw * dby
 
@@ -607,10 +616,13 @@ class SimplifiedModel(VehicleStateMixin):
     def _draw_sensors(self) -> None:
         noise = self.params.noise
         e0, e1, e2, e3, e4, e5, e6 = self._noise_src.draw()
-        cx, cy = self._cx, self._cy
-        ax, ay = self._x, self._y
-        vbx = cx[0] * ax.s1 + cx[1] * ax.s2  # _body_speed, inlined
-        vby = cy[0] * ay.s1 + cy[1] * ay.s2
+        if self._plain_body_speed:
+            cx, cy = self._cx, self._cy
+            ax, ay = self._x, self._y
+            vbx = cx[0] * ax.s1 + cx[1] * ax.s2  # _body_speed, inlined
+            vby = cy[0] * ay.s1 + cy[1] * ay.s2
+        else:
+            vbx, vby = self._body_speed()
         speed_std = noise.speed_std_mps
         attitude_std = noise.attitude_std_rad
         # Wind is felt by the optical flow only through the ground speed, which G(s) already has.
