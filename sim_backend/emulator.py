@@ -247,17 +247,18 @@ class Emulator:
         """Integrate physics and run the firmware up to ``now`` (every tick at or before it)."""
         rel = self._rel(now)
         dt = self._dt
+        at_link = self.at_link
         while True:
             t_tick = (self._tick + 1) * dt
-            due = self.at_link.next_deadline()
+            due = at_link.next_deadline()
             if due <= rel and due <= t_tick:
-                for t_due, data in self.at_link.deliver_timed(due):
+                for t_due, data in at_link.deliver_timed(due):
                     self.firmware.receive_at(data, t_due)
                 continue
             if t_tick > rel:
                 break
             self._do_tick(t_tick)
-        self._collect_control()
+        # TCP 5559 output stays in the firmware until take_control_output() collects it.
 
     def get_timer(self) -> float:
         """The next time (same clock as ``now``) at which something is due: a tick or a delivery."""
@@ -364,7 +365,6 @@ class Emulator:
             self.at_link.send(bytes(data), rel)
             for t_due, payload in self.at_link.deliver_timed(rel):
                 self.firmware.receive_at(payload, t_due)
-            self._collect_control()
         else:
             raise ValueError(
                 f"port: the emulator receives on {NAVDATA_PORT}, {AT_PORT} and mocap, not {port}"
@@ -378,9 +378,13 @@ class Emulator:
         """Everything due by ``now``: navdata (from 5554 to the trigger's source) and mocap frames
         (to ``group:DataPort`` when the fake Motive multicasts, and to its unicast clients)."""
         self.advance(now)
-        if not (self.navdata_link or self.mocap_link or self._mocap_replies):
-            return []  # nothing queued (most calls of a lockstep loop)
         rel = self._rel(now)
+        if (
+            not self._mocap_replies
+            and self.navdata_link.next_deadline() > rel
+            and self.mocap_link.next_deadline() > rel
+        ):
+            return []  # nothing due (most calls of a lockstep loop)
         out: list[Outgoing] = []
         dest = self._dest
         for data in self.navdata_link.deliver(rel):
