@@ -17,9 +17,11 @@ import enum
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from ardrone_proto import config as cfgtext
 from ardrone_proto.at import (
+    SEQ_MAX,
     AtDatagram,
     Calib,
     Comwdg,
@@ -105,6 +107,7 @@ _S_EMERGENCY = int(ArdroneState.EMERGENCY)
 # Keys of the memoised constant vehicle inputs (Firmware._vehicle_input).
 _VI_OFF, _VI_TAKEOFF, _VI_LANDING, _VI_CALIB, _VI_HOVER = range(5)
 _VI_PCMD_MEMO_MAX = 256
+_AT_MEMO_MAX = 4096  # decoded AT commands kept by Firmware._decode_at
 AT_MAX_DATAGRAM_BYTES = 1024  # the firmware's AT datagram limit (reference section 2.1)
 _COMBINED_YAW_LEVEL = 1 << 1  # control:control_level bit CONTROL_LEVEL_COMBINED_YAW (= 1, shifted)
 
@@ -304,6 +307,7 @@ class Firmware:
         self._vi_const: dict[int, VehicleInput] = {}
         self._vi_pcmd: dict[tuple[str, bool, bool], VehicleInput] = {}
         self._vi_last: tuple[Pcmd, bool, bool, VehicleInput] | None = None  # (pcmd, capped, combined, vi)
+        self._at_memo: dict[tuple[str, str | None], Any] = {}  # (AT*NAME, args) -> command (_decode_at)
         self._c = dict.fromkeys(
             (
                 "datagrams",
@@ -338,13 +342,67 @@ class Firmware:
         if len(data) > AT_MAX_DATAGRAM_BYTES:
             self._c["oversize"] += 1
             return decode_datagram(b"")
-        dgram = decode_datagram(data)
+        dgram = self._decode_at(data)
         self._c["decode_errors"] += len(dgram.errors)
         self._c["unknown"] += len(dgram.unknown)
         if dgram.commands or dgram.unknown:
             self._traffic(now)
         for sc in dgram.commands:
             self.handle_command(sc, now)
+        return dgram
+
+    def _decode_at(self, data: bytes) -> AtDatagram:
+        """``decode_datagram(data)``; a datagram of plain commands each seen before (the same text
+        but for the sequence number) is rebuilt from a memo of their (frozen) commands instead.
+
+        Only the simple shape takes the shortcut: ASCII, no quotes, no glued commands, every command
+        ``AT*NAME=<decimal seq>[,<args>]``. Its decoding is ``SequencedCommand(int(seq),
+        f(NAME, args))`` (decode_command reads the sequence number apart from the arguments), so a
+        memo of ``f`` on ``(NAME, args)`` filled from full decodes gives the same datagram. Anything
+        else, and any command not in the memo, goes through ``decode_datagram``."""
+        try:
+            text = bytes(data).decode("ascii")
+        except (UnicodeDecodeError, TypeError):
+            return decode_datagram(data)
+        if '"' in text:
+            return decode_datagram(data)
+        memo = self._at_memo
+        keys: list[tuple[str, str | None]] = []
+        seqs: list[int] = []
+        hits: list[Any] = []
+        complete = True  # every command so far found in the memo
+        for line in text.replace("\n", "\r").replace("\x00", "\r").split("\r"):
+            line = line.strip(" \t")
+            if not line:
+                continue
+            eq = line.find("=", 3)
+            if eq < 0 or not line.startswith("AT*") or line.find("AT*", 1) >= 0:
+                return decode_datagram(data)
+            comma = line.find(",", eq + 1)
+            seq_text = line[eq + 1 :] if comma < 0 else line[eq + 1 : comma]
+            if not (0 < len(seq_text) <= 10 and seq_text.isdigit()):  # ASCII already
+                return decode_datagram(data)
+            seq = int(seq_text)
+            if seq > SEQ_MAX:
+                return decode_datagram(data)
+            key = (line[:eq], None if comma < 0 else line[comma + 1 :])
+            keys.append(key)
+            seqs.append(seq)
+            if complete:
+                command = memo.get(key)
+                if command is None:
+                    complete = False
+                else:
+                    hits.append(command)
+        if complete and keys:
+            return AtDatagram(tuple(SequencedCommand(q, c) for q, c in zip(seqs, hits, strict=True)), (), ())
+        dgram = decode_datagram(data)
+        if not dgram.errors and not dgram.unknown and len(dgram.commands) == len(keys):
+            if len(memo) + len(keys) > _AT_MEMO_MAX:
+                memo.clear()
+            for key, seq, sc in zip(keys, seqs, dgram.commands, strict=True):
+                if sc.seq == seq:
+                    memo[key] = sc.command
         return dgram
 
     def receive_commands(self, commands: Iterable[SequencedCommand], now: float) -> None:
