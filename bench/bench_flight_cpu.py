@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import gc
 import json
 import os
 import pickle
@@ -42,7 +43,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # their recorded times. Deterministic, so the replay is the flight's own backend work, without the
 # runner, estimator and controller. Executed in this process and in the baseline's child alike.
 _REPLAY = r"""
-import pickle, time
+import gc, pickle, time
 from groundstation.backends import LockstepBackend
 from groundstation.benchmark import EpisodeSpec, design_model_path, plant_path, resolve_profile
 from groundstation.mission import load_mission
@@ -65,6 +66,7 @@ def replay_backend(log_path, controller, seed, repeat):
         backend.open()
         clock = backend.clock
         poses = navdata = 0
+        gc.collect()  # the same heap state in both checkouts' processes
         t0 = time.process_time()
         for kind, now, a, b in log:
             clock.sleep_until(now)
@@ -96,6 +98,7 @@ for line in sys.stdin:
         out = ns["replay_backend"](cmd["replay"], sys.argv[2], cmd["seed"], cmd["repeat"])
     else:
         seed = cmd["fly"]
+        import gc; gc.collect()
         t0 = time.process_time()
         r = run_episode(case, seed)
         cpu = time.process_time() - t0
@@ -170,6 +173,7 @@ def export_ref(ref: str, dest: Path) -> Path:
 def fly_here(controller: str, seed: int) -> dict[str, Any]:
     from groundstation.benchmark import EpisodeSpec, run_episode
 
+    gc.collect()
     t0 = time.process_time()
     r = run_episode(EpisodeSpec(case="bench", controller=controller), seed)
     cpu = time.process_time() - t0
