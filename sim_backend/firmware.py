@@ -391,6 +391,17 @@ class Firmware:
             if complete:
                 command = memo.get(key)
                 if command is None:
+                    # A new command: decoded alone (decode_datagram reads lines independently, so
+                    # this is its part of the whole datagram's result); one clean command is kept.
+                    alone = decode_datagram(line.encode("ascii"))
+                    if len(alone.commands) == 1 and not alone.errors and not alone.unknown:
+                        sc = alone.commands[0]
+                        if sc.seq == seq:
+                            command = sc.command
+                            if len(memo) >= _AT_MEMO_MAX:
+                                memo.clear()
+                            memo[key] = command
+                if command is None:
                     complete = False
                 else:
                     hits.append(command)
