@@ -50,6 +50,7 @@ from sim_backend.motive import FakeMotive, MotiveConfig, TruthPose
 from sim_backend.shipped import shipped_dir
 
 Address = tuple[str, int]
+_Targets = list[tuple[Address, Address | None]]  # (destination, client or None) of mocap frames
 
 _BASE_PERIOD_S = 0.005  # the firmware's 200 Hz navdata loop
 _DEMO_DIVIDER = 13  # demo navdata = 200 Hz sub-sampled by 13 (about 15 Hz)
@@ -200,6 +201,8 @@ class Emulator:
             )
         self.motive: FakeMotive | None = motive
         self._mocap_dest: list[Address] = []
+        # The mocap targets while the fake Motive has no client: (config key, targets), reused.
+        self._plain_deliveries: tuple[tuple[str, str, int, int] | None, _Targets] = (None, [])
         self.input_log: list[InputEvent] = []
         self._vinput = VehicleInput(motors_on=False)
         self._control_out: list[bytes] = []
@@ -398,9 +401,15 @@ class Emulator:
             mcfg = self.motive.config
             group: list[Address] = [] if mcfg.delivery == "unicast" else [(mcfg.multicast_group, port)]
             self.motive.expire_clients(rel)
-            deliveries = [(d, None) for d in group] + list(self.motive.unicast_deliveries())
-            taken = {t for t, _c in deliveries}
-            deliveries += [(d, None) for d in self._mocap_dest if d not in taken]
+            key = (mcfg.delivery, mcfg.multicast_group, port, len(self._mocap_dest))
+            if not self.motive.clients and self._plain_deliveries[0] == key:
+                deliveries = self._plain_deliveries[1]  # no client: the same targets as last frame
+            else:
+                deliveries = [(d, None) for d in group] + list(self.motive.unicast_deliveries())
+                taken = {t for t, _c in deliveries}
+                deliveries += [(d, None) for d in self._mocap_dest if d not in taken]
+                if not self.motive.clients:
+                    self._plain_deliveries = (key, deliveries)
             for data in mocap:
                 for dest, client in deliveries:
                     payload = data if client is None else self.motive.frame_for(client, data)
