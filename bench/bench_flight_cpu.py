@@ -28,6 +28,7 @@ import json
 import os
 import pickle
 import pstats
+import statistics
 import subprocess
 import sys
 import tarfile
@@ -262,10 +263,11 @@ def component_split(controller: str, seed: int) -> tuple[float, list[tuple[str, 
 
 
 def _summary(rows: list[dict[str, Any]]) -> tuple[float, float, float, str]:
-    """(mean CPU, min CPU, mean simulated s, "completed k/n") of some flights."""
+    """(median CPU, min CPU, mean simulated s, "completed k/n") of some flights. The median: one
+    flight caught by a neighbour's burst of load must not decide the figure."""
     cpus = [r["cpu_s"] for r in rows]
     done = f"{sum(bool(r['completed']) for r in rows)}/{len(rows)}"
-    return sum(cpus) / len(cpus), min(cpus), sum(r["sim_s"] for r in rows) / len(rows), done
+    return statistics.median(cpus), min(cpus), sum(r["sim_s"] for r in rows) / len(rows), done
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -313,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     cpu, cpu_min, sim, done = _summary(here)
     bare = bare_physics(sim)
     print(f"benchmark flight ({a.controller}, cea2012, lockstep full stack), seeds 1..{len(here)}")
-    head = ("case", "CPU s/flight", "min", "flights/CPU-s", "sim s", "completed")
+    head = ("case", "CPU s median", "min", "flights/CPU-s", "sim s", "completed")
     print("{:46s} {:>12s} {:>7s} {:>13s} {:>7s} {:>9s}".format(*head))
     row = "{:46s} {:12.3f} {:7.3f} {:13.3f} {:7.1f} {:>9s}"
     print(row.format("this checkout", cpu, cpu_min, 1.0 / cpu, sim, done))
@@ -321,12 +323,12 @@ def main(argv: list[str] | None = None) -> int:
         bcpu, bmin, bsim, bdone = _summary(base)
         print(row.format(f"baseline: git ref {a.against}", bcpu, bmin, 1.0 / bcpu, bsim, bdone))
     print(row.format("baseline: bare physics, same sim time", bare, bare, 1.0 / bare, sim, "-"))
-    print(f"RATIO flights_per_cpu_s {1.0 / cpu:.3f} (mean; {1.0 / cpu_min:.3f} for the least CPU)")
+    print(f"RATIO flights_per_cpu_s {1.0 / cpu:.3f} (median; {1.0 / cpu_min:.3f} for the least CPU)")
     if base:
         same = all(h["indices"] == b["indices"] for h, b in zip(here, base, strict=True))
         print(f"same indices (d_mean, d_max, route time, GPP) as {a.against} for every seed: {same}")
         print(
-            f"RATIO speedup_vs_{a.against} {bcpu / cpu:.3f} (mean CPU per flight; {bmin / cpu_min:.3f} least)"
+            f"RATIO speedup_vs_{a.against} {bcpu / cpu:.3f} (median CPU/flight; {bmin / cpu_min:.3f} least)"
         )
     print(f"RATIO flight_cpu_vs_bare_physics {cpu / bare:.1f}")
 
