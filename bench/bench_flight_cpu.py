@@ -1,17 +1,22 @@
 """CPU of one benchmark flight through the full protocol stack, and where it goes.
 
-Run: ``/work/venv/bin/python bench/bench_flight_cpu.py [--flights 3] [--against REF] [--no-profile]``.
+Run: ``/work/venv/bin/python bench/bench_flight_cpu.py [--flights 5] [--against REF] [--no-profile]``.
 
 * Flies ``groundstation.benchmark.run_episode`` (the ``groundstation benchmark`` episode: lockstep
   backend, emulator with firmware, AT and navdata codecs, fake Motive, NatNet encode and decode,
-  estimator, supervisor, controller) for seeds 1..N after one warm-up flight, and prints the CPU
-  seconds (``time.process_time``: on a shared machine wall time measures the neighbours) per flight
-  and flights per CPU-second.
+  estimator, supervisor, controller) for seeds 1..N after one warm-up flight, in a child process,
+  and prints the median and least CPU seconds (``time.process_time``: on a shared machine wall time
+  measures the neighbours) per flight and flights per CPU-second.
 * Baselines in the same run: the bare physics loop of the plant (200 Hz ``step`` + ``sensors``) for
   the same simulated time, and with ``--against REF`` the same flights with the code of git ref
   ``REF`` (e.g. ``main``: before the optimisation), exported with ``git archive`` into a temporary
-  directory and flown in a child process, interleaved with this checkout's flights so both see the
-  same load. The ratio ``REF CPU / this CPU`` is the speed-up.
+  directory and flown in a second child process of the same kind, interleaved with this checkout's
+  flights so both see the same load. The ratio ``REF CPU / this CPU`` is the speed-up, and both
+  must give the same indices for every seed.
+* The backend side alone: the seed-1 flight's calls into ``LockstepBackend`` (sends and waits, with
+  their times) are recorded, then replayed against a fresh backend in both checkouts (least CPU of
+  ``--repeat``): the emulator, fake Motive, NatNet encode + decode and the wait loop, without the
+  runner, estimator and controller. Deterministic, and far less noisy than whole flights.
 * The per-component split from cProfile of one flight (inclusive time of each component's entry
   points, so the nested codecs are counted where they are called from; cProfile inflates the call
   overhead of small functions, so the split is a guide, the un-profiled CPU above is the figure).
@@ -23,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import gc
 import json
 import os
 import pickle
@@ -171,22 +175,6 @@ def export_ref(ref: str, dest: Path) -> Path:
     return out
 
 
-def fly_here(controller: str, seed: int) -> dict[str, Any]:
-    from groundstation.benchmark import EpisodeSpec, run_episode
-
-    gc.collect()
-    t0 = time.process_time()
-    r = run_episode(EpisodeSpec(case="bench", controller=controller), seed)
-    cpu = time.process_time() - t0
-    return {
-        "seed": seed,
-        "cpu_s": cpu,
-        "sim_s": float(r["simulated_s"]),
-        "completed": r["completed"],
-        "indices": json.loads(json.dumps(r["indices"])),  # as the worker's JSON gives them
-    }
-
-
 def record_backend_log(controller: str, seed: int, path: Path) -> None:
     """Fly one episode with a backend that logs the runner's sends and waits (time, arguments)."""
     import groundstation.benchmark as benchmark
@@ -285,30 +273,28 @@ def main(argv: list[str] | None = None) -> int:
             print(f"--{name}: expected an integer >= 1", file=sys.stderr)
             return 2
     sys.path.insert(0, str(ROOT))
-    replay_ns: dict[str, Any] = {}
-    exec(_REPLAY, replay_ns)
 
     with tempfile.TemporaryDirectory(prefix="bench-flight-") as tmp:
+        # Both checkouts fly in child processes of the same kind (no parent/child asymmetry).
+        mine = Child(ROOT, a.controller)
         child = Child(export_ref(a.against, Path(tmp)), a.controller) if a.against else None
         try:
-            fly_here(a.controller, 99)  # warm-up: imports, caches
+            mine.fly(99)  # warm-up: imports, caches
             if child is not None:
                 child.fly(99)
             here: list[dict[str, Any]] = []
             base: list[dict[str, Any]] = []
             for seed in range(1, a.flights + 1):  # interleaved: both see the same load
-                here.append(fly_here(a.controller, seed))
+                here.append(mine.fly(seed))
                 if child is not None:
                     base.append(child.fly(seed))
             log_path = Path(tmp) / "backend-log.pickle"
             record_backend_log(a.controller, 1, log_path)
-            side_here = replay_ns["replay_backend"](str(log_path), a.controller, 1, a.repeat)
-            side_base = (
-                child.ask({"replay": str(log_path), "seed": 1, "repeat": a.repeat})
-                if child is not None
-                else None
-            )
+            replay = {"replay": str(log_path), "seed": 1, "repeat": a.repeat}
+            side_here = mine.ask(replay)
+            side_base = child.ask(replay) if child is not None else None
         finally:
+            mine.close()
             if child is not None:
                 child.close()
 
