@@ -50,6 +50,7 @@ from sim_backend.motive import FakeMotive, MotiveConfig, TruthPose
 from sim_backend.shipped import shipped_dir
 
 Address = tuple[str, int]
+_Targets = list[tuple[Address, Address | None]]  # (destination, client or None) of mocap frames
 
 _BASE_PERIOD_S = 0.005  # the firmware's 200 Hz navdata loop
 _DEMO_DIVIDER = 13  # demo navdata = 200 Hz sub-sampled by 13 (about 15 Hz)
@@ -202,6 +203,8 @@ class Emulator:
             )
         self.motive: FakeMotive | None = motive
         self._mocap_dest: list[Address] = []
+        # The mocap targets while the fake Motive has no client: (config key, targets), reused.
+        self._plain_deliveries: tuple[tuple[str, str, int, int] | None, _Targets] = (None, [])
         self.input_log: list[InputEvent] = []
         self._vinput = VehicleInput(motors_on=False)
         self._control_out: list[bytes] = []
@@ -214,6 +217,17 @@ class Emulator:
         # roll and pitch for the firmware without building a TruthState, if the model offers it.
         attitude = getattr(model, "attitude", None)
         self._attitude: Callable[[], tuple[float, float]] | None = attitude if callable(attitude) else None
+        # Likewise the sensed altitude (no SensorReadings per tick) and the pose for the fake Motive
+        # (no TruthState per frame), when the model offers them.
+        # The altitude accessor only when the model's own class has it: a wrapper delegating by
+        # __getattr__ (DisturbedModel) may draw noise in sensors(), which must keep happening.
+        altitude = getattr(model, "sensed_altitude_m", None)
+        own = callable(getattr(type(model), "sensed_altitude_m", None))
+        self._altitude: Callable[[], float] | None = altitude if own and callable(altitude) else None
+        pose = getattr(model, "pose_euler", None)
+        self._pose: Callable[[], tuple[float, float, float, float, float, float, float]] | None = (
+            pose if callable(pose) else None
+        )
 
     # --- time -----------------------------------------------------------------------------
 
@@ -238,17 +252,18 @@ class Emulator:
         """Integrate physics and run the firmware up to ``now`` (every tick at or before it)."""
         rel = self._rel(now)
         dt = self._dt
+        at_link = self.at_link
         while True:
             t_tick = (self._tick + 1) * dt
-            due = self.at_link.next_deadline()
+            due = at_link.next_deadline()
             if due <= rel and due <= t_tick:
-                for t_due, data in self.at_link.deliver_timed(due):
+                for t_due, data in at_link.deliver_timed(due):
                     self.firmware.receive_at(data, t_due)
                 continue
             if t_tick > rel:
                 break
             self._do_tick(t_tick)
-        self._collect_control()
+        # TCP 5559 output stays in the firmware until take_control_output() collects it.
 
     def get_timer(self) -> float:
         """The next time (same clock as ``now``) at which something is due: a tick or a delivery."""
@@ -262,10 +277,34 @@ class Emulator:
         )
         return self._epoch + nxt
 
+    def next_output_time(self) -> float:
+        """The earliest time (same clock as ``now``) at which :meth:`datagrams_to_send` may return
+        something: the next navdata tick (when streaming), the next mocap tick, or a delivery due on
+        a link (AT deliveries included: they may change the navdata mode). Physics ticks between
+        them send nothing, so a lockstep loop may sleep until then instead of waking every tick:
+        :meth:`advance` runs every tick up to ``now`` in the same order however it is called."""
+        if self._epoch is None:
+            return math.inf
+        k = self._tick
+        nxt = min(
+            self.at_link.next_deadline(), self.navdata_link.next_deadline(), self.mocap_link.next_deadline()
+        )
+        if self._mocap_replies:
+            return self._epoch + min(nxt, k * self._dt)
+        fw = self.firmware
+        if fw.streaming and self._dest is not None:
+            period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+            nxt = min(nxt, (k // period + 1) * period * self._dt)
+        if self._mocap_ticks and self.motive is not None:
+            m = self._mocap_ticks
+            nxt = min(nxt, (k // m + 1) * m * self._dt)
+        return self._epoch + nxt
+
     def _do_tick(self, t: float) -> None:
         fw = self.firmware
         model = self.model
-        altitude_m = model.sensors().altitude_m
+        altitude = self._altitude
+        altitude_m = altitude() if altitude is not None else model.sensors().altitude_m
         attitude = self._attitude
         if attitude is None:
             truth = model.truth()
@@ -307,7 +346,9 @@ class Emulator:
         if k % period == 0 and fw.streaming and self._dest is not None:
             self.navdata_link.send(self._build_navdata(model.sensors()), t)
         if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
-            for data in self.motive.step(t, _truth_pose(model.truth())):
+            pose = self._pose
+            truth_pose = _pose_of_euler(*pose()) if pose is not None else _truth_pose(model.truth())
+            for data in self.motive.step(t, truth_pose):
                 self.mocap_link.send(data, t)
 
     # --- inputs / outputs -----------------------------------------------------------------
@@ -329,7 +370,6 @@ class Emulator:
             self.at_link.send(bytes(data), rel)
             for t_due, payload in self.at_link.deliver_timed(rel):
                 self.firmware.receive_at(payload, t_due)
-            self._collect_control()
         else:
             raise ValueError(
                 f"port: the emulator receives on {NAVDATA_PORT}, {AT_PORT} and mocap, not {port}"
@@ -344,6 +384,12 @@ class Emulator:
         (to ``group:DataPort`` when the fake Motive multicasts, and to its unicast clients)."""
         self.advance(now)
         rel = self._rel(now)
+        if (
+            not self._mocap_replies
+            and self.navdata_link.next_deadline() > rel
+            and self.mocap_link.next_deadline() > rel
+        ):
+            return []  # nothing due (most calls of a lockstep loop)
         out: list[Outgoing] = []
         dest = self._dest
         for data in self.navdata_link.deliver(rel):
@@ -357,8 +403,15 @@ class Emulator:
             mcfg = self.motive.config
             group: list[Address] = [] if mcfg.delivery == "unicast" else [(mcfg.multicast_group, port)]
             self.motive.expire_clients(rel)
-            deliveries = [(d, None) for d in group] + list(self.motive.unicast_deliveries())
-            deliveries += [(d, None) for d in self._mocap_dest if d not in {t for t, _c in deliveries}]
+            key = (mcfg.delivery, mcfg.multicast_group, port, len(self._mocap_dest))
+            if not self.motive.clients and self._plain_deliveries[0] == key:
+                deliveries = self._plain_deliveries[1]  # no client: the same targets as last frame
+            else:
+                deliveries = [(d, None) for d in group] + list(self.motive.unicast_deliveries())
+                taken = {t for t, _c in deliveries}
+                deliveries += [(d, None) for d in self._mocap_dest if d not in taken]
+                if not self.motive.clients:
+                    self._plain_deliveries = (key, deliveries)
             for data in mocap:
                 for dest, client in deliveries:
                     payload = data if client is None else self.motive.frame_for(client, data)
@@ -433,14 +486,21 @@ def demo_of(s: SensorReadings, flight_state: int, minor_state: int) -> nav.Demo:
 
 def _truth_pose(t: TruthState) -> TruthPose:
     """World pose with the ZYX (yaw, pitch, roll) attitude as a quaternion, for the fake Motive."""
-    cr, sr = math.cos(t.roll_rad / 2), math.sin(t.roll_rad / 2)
-    cp, sp = math.cos(t.pitch_rad / 2), math.sin(t.pitch_rad / 2)
-    cy, sy = math.cos(t.yaw_rad / 2), math.sin(t.yaw_rad / 2)
+    return _pose_of_euler(t.t, t.x_m, t.y_m, t.z_m, t.roll_rad, t.pitch_rad, t.yaw_rad)
+
+
+def _pose_of_euler(
+    t: float, x: float, y: float, z: float, roll: float, pitch: float, yaw: float
+) -> TruthPose:
+    """:func:`_truth_pose` from the values (what ``model.pose_euler()`` returns)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     return TruthPose(
-        t=t.t,
-        x=t.x_m,
-        y=t.y_m,
-        z=t.z_m,
+        t,
+        x,
+        y,
+        z,
         qx=sr * cp * cy - cr * sp * sy,
         qy=cr * sp * cy + sr * cp * sy,
         qz=cr * cp * sy - sr * sp * cy,
