@@ -1,6 +1,6 @@
 """Does the operator console slow the control loop? Control-tick p99 with and without a browser.
 
-Run: ``/work/venv/bin/python bench/bench_console.py [--seconds 20] [--rounds 2] [--window 2]``.
+Run: ``.venv/bin/python bench/bench_console.py [--seconds 20] [--rounds 2] [--window 2]``.
 
 Each round flies cea2012 on the ``sim`` backend (the loopback emulator on real sockets, real time),
 both flights writing the MCAP flight log as ``fly`` does by default:

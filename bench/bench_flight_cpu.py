@@ -1,6 +1,6 @@
 """CPU of one benchmark flight through the full protocol stack, and where it goes.
 
-Run: ``/work/venv/bin/python bench/bench_flight_cpu.py [--flights 5] [--against REF] [--no-profile]``.
+Run: ``.venv/bin/python bench/bench_flight_cpu.py [--flights 5] [--against REF] [--no-profile]``.
 
 * Flies ``groundstation.benchmark.run_episode`` (the ``groundstation benchmark`` episode: lockstep
   backend, emulator with firmware, AT and navdata codecs, fake Motive, NatNet encode and decode,
@@ -331,6 +331,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"RATIO backend_side_speedup_vs_{a.against} {side_base['cpu_s'] / side_here['cpu_s']:.3f}")
     share = 100 * side_here["cpu_s"] / cpu_min
+    result: dict[str, object] = {
+        "flights_per_cpu_s": round(1.0 / cpu, 3),
+        "flight_cpu_s": round(cpu, 3),
+        "flight_cpu_vs_bare_physics": round(cpu / bare, 2),
+        "backend_share_pct": round(share, 1),
+    }
+    if base:
+        result["speedup_vs_baseline"] = round(bcpu / cpu, 3)
     print(f"  share of this checkout's flight: {share:.0f} % (of the least flight CPU)")
 
     if not a.no_profile:
@@ -338,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\ncProfile split of one flight (seed 1; {total:.2f} s under the profiler)")
         for label, t in rows:
             print(f"  {label:76s} {t:6.2f} s {100 * t / total:5.1f} %")
+    print("RESULT " + json.dumps(result))  # bench/run_all.py's contract
     return 0
 
 

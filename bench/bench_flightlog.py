@@ -1,6 +1,6 @@
 """What the flight log costs a lockstep flight: CPU with the MCAP log against the same flight without.
 
-Run: ``/work/venv/bin/python bench/bench_flightlog.py [--mission line_short] [--repeat 3]``.
+Run: ``.venv/bin/python bench/bench_flightlog.py [--mission line_short] [--repeat 3]``.
 
 The same deterministic lockstep flight (same seed) is flown in this process with ``log=None`` and
 with a :class:`groundstation.flightlog.FlightLogWriter` (every channel, the Foxglove well-known
@@ -17,6 +17,7 @@ nothing, a flight without log, a flight with log; the ratio is (log - base) / (n
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -118,6 +119,15 @@ def main() -> int:
         f"{1e6 * (b - a) / max(messages, 1):.1f} us per message"
     )
     print(f"ratio log / no log: {b / a:.3f}  (target <= 1.15)")
+    print(
+        "RESULT "
+        + json.dumps(
+            {
+                "log_cost_ratio": round(b / a, 4),
+                "log_us_per_message": round(1e6 * (b - a) / max(messages, 1), 2),
+            }
+        )
+    )
     return 0
 
 

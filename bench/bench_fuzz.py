@@ -1,6 +1,6 @@
 """Fuzz every decoder the network reaches: crashes, hangs and memory over >= 20k cases each.
 
-Run: ``/work/venv/bin/python bench/bench_fuzz.py [--cases 20000] [--seed 0]``.
+Run: ``.venv/bin/python bench/bench_fuzz.py [--cases 20000] [--seed 0]``.
 
 The targets are :func:`groundstation.fuzz.targets` (navdata, the link, PaVE header and stream,
 NatNet 3.0 / 4.1 frames, the NatNet receiver, the fake Motive's command port, AT as the emulated

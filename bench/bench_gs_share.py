@@ -1,6 +1,6 @@
 """The ground station's share of a lockstep benchmark flight's CPU, this tree against a git revision.
 
-Run: ``/work/venv/bin/python bench/bench_gs_share.py [--against REV] [--flights 3] [--rounds 2]``.
+Run: ``.venv/bin/python bench/bench_gs_share.py [--against REV] [--flights 3] [--rounds 2]``.
 
 Each tree (this checkout, and ``REV`` extracted with ``git archive`` into a temporary directory)
 flies ``--flights`` cea2012 high_speed benchmark flights (``groundstation.benchmark.run_episode``,

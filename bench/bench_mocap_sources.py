@@ -1,7 +1,7 @@
 """Qualisys timing: libmotioncapture (``source: motioncapture``, ``system: qualisys``) vs ``qtm-rt``
 (``source: qtm``), both reading the same fake QTM (``sim_backend.qtm``) at 100 Hz on loopback.
 
-Run: ``/work/venv/bin/python bench/bench_mocap_sources.py [--seconds 5]``.
+Run: ``.venv/bin/python bench/bench_mocap_sources.py [--seconds 5]``.
 
 The fake QTM streams a body whose x position (metres) is the server's send time in seconds since
 the start of the run, so each pose carries the moment its frame left the server whatever the path

@@ -1,6 +1,6 @@
 """Sweep throughput: flights per CPU-second on the ``model`` backend against ``lockstep``, same run.
 
-Run: ``/work/venv/bin/python bench/bench_model_backend.py [--flights N] [--repeat R]``.
+Run: ``.venv/bin/python bench/bench_model_backend.py [--flights N] [--repeat R]``.
 
 Flies the first ``N`` cases of the quick evaluation set (held-out plants, mocap latency / 30 Hz,
 navdata noise, wind, Wi-Fi delay, loss) with the evaluation seeds, each case on both backends one
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from collections.abc import Callable
@@ -122,6 +123,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{rate[b]:5.2f} flights per CPU-s"
         )
     print(f"  ratio model / lockstep: {rate['model'] / rate['lockstep']:.2f}x")
+    result = {
+        "model_flights_per_cpu_s": round(rate["model"], 3),
+        "lockstep_flights_per_cpu_s": round(rate["lockstep"], 3),
+        "model_vs_lockstep": round(rate["model"] / rate["lockstep"], 3),
+        "index_max_abs_diff": worst,
+    }
     print(
         "  indices (completed, checkpoints, d_mean, d_max, v_mean; measured and true): "
         f"max |diff| {worst:.3g}"
@@ -148,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"  rest (runner loop, link, AT/navdata codecs, indices): {rest / total:5.1%}")
     print(f"  ceiling with a free plant and free plumbing: {n / control.seconds:.2f} flights per CPU-s")
+    result["model_ceiling_flights_per_cpu_s"] = round(n / control.seconds, 3)
+    print("RESULT " + json.dumps(result))  # bench/run_all.py's contract
     return 0
 
 

@@ -1,7 +1,7 @@
 """Per-tick ground-station compute: decode navdata -> supervisor -> estimator (+ delay prediction)
 -> controller -> PCMD, quiet and beside a lockstep benchmark flight.
 
-Run: ``/work/venv/bin/python bench/bench_tick.py [--seconds 80] [--load 1] [--rt]``.
+Run: ``.venv/bin/python bench/bench_tick.py [--seconds 80] [--load 1] [--rt]``.
 
 The cea2012 mission is flown in closed loop against the simplified model without any transport:
 each 30 ms control tick the plant is stepped (6 x 5 ms) and, when a 15 Hz demo navdata packet is
@@ -25,6 +25,7 @@ it (the wall figure then mostly excludes preemption). Nothing is asserted (not a
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import subprocess
@@ -318,6 +319,13 @@ def main(argv: list[str] | None = None) -> int:
         p99c, p99w = pct(cur.tick_cpu, 0.99), pct(cur.tick_wall, 0.99)
         verdict = "OK" if p99c < 1e6 else "MISSED"
         print(f"{cond} tick p99 {p99c / 1e3:.0f} us CPU ({p99w / 1e3:.0f} us wall): < 1 ms (CPU) {verdict}")
+    result: dict[str, float] = {}
+    for cond in ("quiet", "loaded"):
+        cur = results[cond, "current"]
+        for q, name in ((0.5, "p50"), (0.99, "p99")):
+            result[f"tick_{name}_us_{cond}"] = round(pct(cur.tick_cpu, q) / 1e3, 1)
+            result[f"tick_wall_{name}_us_{cond}"] = round(pct(cur.tick_wall, q) / 1e3, 1)
+    print("RESULT " + json.dumps(result))  # bench/run_all.py's contract
     return 0
 
 

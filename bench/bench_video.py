@@ -1,6 +1,6 @@
 """Video speed and timing: decode speed, the emulator's camera alongside 200 Hz navdata, the tick.
 
-Run: ``/work/venv/bin/python bench/bench_video.py [--seconds 10] [--frames 300]``.
+Run: ``.venv/bin/python bench/bench_video.py [--seconds 10] [--frames 300]``.
 
 1. **Decode**: the camera's own 640x360 30 fps stream (rendered along a path, encoded by the
    camera's libx264 settings) decoded by PyAV on one thread; real-time factor = stream seconds /
