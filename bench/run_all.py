@@ -194,14 +194,14 @@ FIGURES: tuple[Figure, ...] = (
     Figure(
         "navdata decode, 2120 B packet / node-ar-drone",
         "bench_navdata",
-        "navdata_decode_2120_vs_node",
+        "navdata_decode_full2120_gps_spliced_vs_node",
         "{:.2f}",
         "<= 0.3",
     ),
     Figure(
         "navdata decode, demo capture / node-ar-drone",
         "bench_navdata",
-        "navdata_decode_demo_vs_node",
+        "navdata_decode_demo500_vs_node",
         "{:.2f}",
     ),
 )
