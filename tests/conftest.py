@@ -16,17 +16,25 @@ SHARED_DIR = REPO_ROOT.parent / "shared"
 
 
 REGEN_ENV = "GROUNDSTATION_REGEN"
+CLUSTER_ENV = "GROUNDSTATION_CLUSTER"
+# marker -> (environment variable that runs it, why it is not in the everyday suite)
+TIERS = {
+    "regen": (REGEN_ENV, "model regeneration (~15 CPU-min)"),
+    "cluster": (CLUSTER_ENV, "a separately started Dask scheduler + 2 workers (~2.5 min)"),
+}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """The ``regen`` tier (regenerating the shipped models: ~15 CPU-minutes) runs only when
-    GROUNDSTATION_REGEN=1, which ``.ci/run`` sets for its second step; the suite stays fast."""
-    if os.environ.get(REGEN_ENV) == "1":
-        return
-    skip = pytest.mark.skip(reason=f"model regeneration (~15 CPU-min): set {REGEN_ENV}=1 (.ci/run does)")
-    for item in items:
-        if "regen" in item.keywords:
-            item.add_marker(skip)
+    """The second tier (``regen``: regenerating the shipped models, ~15 CPU-minutes; ``cluster``: a
+    real Dask cluster) runs only when its variable is 1, which ``.ci/run`` sets for its second step;
+    the everyday suite stays within its time budget."""
+    for marker, (env, why) in TIERS.items():
+        if os.environ.get(env) == "1":
+            continue
+        skip = pytest.mark.skip(reason=f"{why}: set {env}=1 (.ci/run does)")
+        for item in items:
+            if marker in item.keywords:
+                item.add_marker(skip)
 
 
 def _require(path: Path) -> Path:

@@ -183,7 +183,7 @@ def _same(a: Any, b: Any, where: str = "") -> None:
         assert a == b, where
 
 
-@pytest.mark.slow
+@pytest.mark.cluster
 @pytest.mark.timeout(2400)
 def test_external_scheduler_and_local_cluster_give_the_local_table(cluster: str, tmp_path: Path) -> None:
     local = _sweep(tmp_path / "local")
@@ -214,7 +214,7 @@ def test_a_malformed_scheduler_address_is_exit_2_before_any_work(address: str, t
     assert not out.exists()
 
 
-@pytest.mark.slow
+@pytest.mark.cluster
 @pytest.mark.timeout(300)
 def test_an_unreachable_scheduler_is_exit_2_with_one_line(tmp_path: Path) -> None:
     address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
