@@ -323,6 +323,18 @@ class SimBackend(_SocketBackend):
         return self._emulator.truth() if self._emulator is not None else None
 
 
+def in_process_mocap_config(options: SimOptions) -> MocapConfig:
+    """The receiver configuration of the in-process backends (the emulator's fake Motive, unicast)."""
+    return MocapConfig(
+        source="natnet",
+        server_ip=_LOOPBACK,
+        transport="unicast",
+        rigid_body_id=1,
+        axis_convention="y_up",
+        natnet_version=options.natnet_version,
+    )
+
+
 class LockstepBackend:
     """The emulator in this process on a simulated clock: deterministic and faster than real time."""
 
@@ -334,14 +346,7 @@ class LockstepBackend:
         self.drone_ip = _LOOPBACK
         self.navdata_port = NAVDATA_PORT
         self.at_port = AT_PORT
-        self.mocap_config = MocapConfig(
-            source="natnet",
-            server_ip=_LOOPBACK,
-            transport="unicast",
-            rigid_body_id=1,
-            axis_convention="y_up",
-            natnet_version=self.options.natnet_version,
-        )
+        self.mocap_config = in_process_mocap_config(self.options)
         self._emulator: Emulator | None = None
         self._mocap: NatNetReceiver | None = None
 

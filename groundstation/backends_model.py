@@ -18,9 +18,15 @@ from __future__ import annotations
 
 from ardrone_proto.constants import AT_PORT, NAVDATA_PORT
 from ardrone_proto.link import Channel
-from groundstation.backends import _GS_AT_ADDR, _GS_NAVDATA_ADDR, Received, SimOptions
+from groundstation.backends import (
+    _GS_AT_ADDR,
+    _GS_NAVDATA_ADDR,
+    Received,
+    SimOptions,
+    in_process_mocap_config,
+)
 from groundstation.clock import Clock, SimClock
-from groundstation.mocap import MocapConfig, NatNetReceiver
+from groundstation.mocap import NatNetReceiver
 from sim_backend.modelplant import ModelPlant, TappingEncoder
 from sim_backend.models.common import TruthState
 
@@ -39,14 +45,7 @@ class ModelBackend:
         self.navdata_port = NAVDATA_PORT
         self.at_port = AT_PORT
         # What the lockstep backend's receiver is configured with: the same conversion rules.
-        self.mocap_config = MocapConfig(
-            source="natnet",
-            server_ip=_LOOPBACK,
-            transport="unicast",
-            rigid_body_id=1,
-            axis_convention="y_up",
-            natnet_version=self.options.natnet_version,
-        )
+        self.mocap_config = in_process_mocap_config(self.options)
         self._plant: ModelPlant | None = None
         self._mocap: NatNetReceiver | None = None
         self._navdata_source = (_LOOPBACK, NAVDATA_PORT)
