@@ -50,6 +50,7 @@ from groundstation.mission import Mission, load_mission, resolve_controller_path
 from groundstation.runner import FlightRunner, RunnerOptions
 from sim_backend.configfile import ConfigFileError, load_config
 from sim_backend.faults import FaultConfig
+from sim_backend.models.physical_variants import PhysicalVariant
 from sim_backend.models.simplified import load_simplified_params
 from sim_backend.models.variants import FastPoles, PlantVariant, sample_sign_combinations
 from sim_backend.shipped import resolve_config, shipped_dir
@@ -118,7 +119,7 @@ class EpisodeSpec:
     mission: str = str(DEFAULT_MISSION)
     controller: str = "high_precision"  # a profile name (configs/controllers/<name>.yaml) or a path
     model: ModelName = "simplified"
-    plant: PlantVariant | None = None  # replaces ``model`` with a perturbed simplified plant
+    plant: PlantVariant | PhysicalVariant | None = None  # replaces ``model`` with a perturbed plant
     # Model files (repo-relative or absolute). design_model None: the profile's, else the mission's.
     # model_file None: a simplified plant is the design model (as ``groundstation fly`` does), a
     # physical one the emulator's default drone.
@@ -156,6 +157,8 @@ class EpisodeSpec:
 
     @property
     def plant_label(self) -> str:
+        if isinstance(self.plant, PhysicalVariant):
+            return f"physical, {self.plant.label()}"
         if self.plant is not None:
             return f"simplified, {self.plant.label()}"
         return self.model
@@ -386,6 +389,8 @@ def _rel(path: Path) -> str:
 
 def _plant_label(case: EpisodeSpec, plant_file: Path | None) -> str:
     """``simplified (cea2013)``, ``simplified (paper_fig6), <variant>``, ``physical``."""
+    if isinstance(case.plant, PhysicalVariant):
+        return f"physical ({case.plant.stem}), {case.plant.label()}"
     if case.plant is not None:
         stem = Path(case.plant.params_file).stem if case.plant.params_file else "paper_fig6"
         return f"simplified ({stem}), {case.plant.label()}"

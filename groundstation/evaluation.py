@@ -31,6 +31,7 @@ from groundstation.benchmark import (
     _group,
     design_model_path,
     episode_seeds,
+    repo_path,
     resolve_profile,
     run_dask,
     run_local,
@@ -38,6 +39,7 @@ from groundstation.benchmark import (
     with_backend,
 )
 from groundstation.mission import load_mission
+from sim_backend.models.physical_variants import PhysicalVariant
 from sim_backend.models.variants import PlantVariant
 
 STABLE_D_MAX_M = 0.5
@@ -45,6 +47,22 @@ TARGET_D_MAX_M = 0.25
 PROFILES: tuple[str, ...] = ("high_speed", "high_precision")
 MOCAP_30HZ = 1.0 / 0.035
 """~30 Hz: the emulator's frame period must be a whole number of 5 ms physics steps (35 ms)."""
+
+
+FRESH_KIND = "fresh held-out plant (added after the adaptation was designed; never tuned on)"
+"""The description of every fresh case. The online gain identification (control/adaptation.py) was
+designed while looking at the physical, Fig. 6 and combined cases above, so those are no longer
+strictly held out; these plants were fixed (and written in the commit that added them) before any
+of them was flown, and nothing was changed after flying them."""
+FRESH_CEA_SPREAD = 0.2
+FRESH_CEA_DRAW_SEEDS: tuple[int, ...] = (2101, 2102, 2103, 2104)
+FRESH_FIG6_SPREAD = 0.1
+FRESH_FIG6_DRAW_SEEDS: tuple[int, ...] = (2201, 2202)
+FRESH_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
+    ("heavy", PhysicalVariant(mass_scale=1.15, drag_scale=1.25, attitude_bandwidth_scale=0.75)),
+    ("light", PhysicalVariant(mass_scale=0.9, drag_scale=0.8, attitude_bandwidth_scale=1.2)),
+)
+FRESH_WIND_HEADING_DEG = 200.0  # none of the eight headings of the wind cases
 
 
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
@@ -115,7 +133,39 @@ def evaluation_cases(
                 navdata_noise_std_mps=0.2,
             )
         )
+        cases += fresh_cases(design, case, quick=quick)
     return cases
+
+
+def fresh_cases(design: Path, case: Callable[..., EpisodeSpec], *, quick: bool = False) -> list[EpisodeSpec]:
+    """The fresh held-out plants (:data:`FRESH_KIND`) for one profile; ``quick``: the first of each
+    family. ``design`` is the profile's design model (cea2013), ``case`` names a case for the profile."""
+    first = slice(0, 1) if quick else slice(None)
+    out: list[EpisodeSpec] = []
+    pct = f"{FRESH_CEA_SPREAD * 100:g}"
+    for i, seed in enumerate(FRESH_CEA_DRAW_SEEDS[first]):
+        variant = PlantVariant(params_file=str(design), draw_seed=seed, draw_fraction=FRESH_CEA_SPREAD)
+        out.append(case(f"fresh: {design.stem} ±{pct} % #{i}", FRESH_KIND, plant=variant))
+    fig6 = str(repo_path("paper_fig6"))
+    pct = f"{FRESH_FIG6_SPREAD * 100:g}"
+    for i, seed in enumerate(FRESH_FIG6_DRAW_SEEDS[first]):
+        variant = PlantVariant(params_file=fig6, draw_seed=seed, draw_fraction=FRESH_FIG6_SPREAD)
+        out.append(case(f"fresh: paper_fig6 ±{pct} % #{i}", FRESH_KIND, plant=variant))
+    for name, physical in FRESH_PHYSICAL[first]:
+        out.append(
+            case(f"fresh: physical {name} ({physical.label()})", FRESH_KIND, model="physical", plant=physical)
+        )
+    out.append(
+        case(
+            f"fresh: cea2013_alt, 150 + [0, 20] ms, wind 1.0 m/s from {FRESH_WIND_HEADING_DEG:g} deg",
+            FRESH_KIND,
+            model_file="cea2013_alt",
+            link_delay_s=0.15,
+            link_jitter_s=0.02,
+            wind_mps=_wind(1.0, FRESH_WIND_HEADING_DEG),
+        )
+    )
+    return out
 
 
 def aggregate_case(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
