@@ -8,6 +8,8 @@ identified on the first half of the organisers' record only, seeded ±10 % draws
 parameter and map knot), motion capture at 10-20 ms latency and 30 Hz, navdata speed noise at the
 real data's level (0.13-0.27 m/s), steady wind up to 1 m/s from eight directions and gusts, Wi-Fi
 delay up to 150 ms with jitter, 10-30 % loss. Every case is flown with both speed profiles.
+The fresh held-out plants (:data:`FRESH_KIND`, :func:`fresh_cases`) were added after the online gain
+identification had been designed on some of the cases above; nobody had flown them before.
 
 Each case reports d_mean, d_max, v_mean and GPP on the **true** path; the verdict "stable" needs
 completion, every checkpoint and ``d_max <= 0.5 m``; the issue's target (``d_max <= 0.25 m``) is
