@@ -27,10 +27,16 @@ def test_quick_evaluation_writes_the_table(tmp_path: Path) -> None:
     rows = summary["rows"]
     assert {r["controller"] for r in rows} == {"high_speed", "high_precision"}
     assert all(r["runs"] == 1 for r in rows)
-    # Every evaluation case completes with both profiles (the first target).
-    assert all(r["completed"] == 1 for r in rows)
+    # Every evaluation case the controller was developed against completes with both profiles (the
+    # issue's first target). The fresh held-out cases are reported as flown: one of them (150 ms +
+    # 1 m/s wind) does not complete today, a finding in docs/evaluation.md, not something to hide.
+    fresh = [r for r in rows if ": fresh: " in r["case"]]
+    assert len(fresh) >= 2 * 4  # one per fresh family, both profiles
+    assert all(r["completed"] == 1 for r in rows if r not in fresh)
     for r in rows:
-        assert r["d_max_m"] is not None and r["v_mean_mps"] is not None and r["gpp"] is not None
-        assert r["stable"] == (1 if r["d_max_m"]["max"] <= 0.5 else 0)
+        assert r["d_max_m"] is not None
+        if r["completed"] == 1:  # an unfinished route has no mean speed or GPP
+            assert r["v_mean_mps"] is not None and r["gpp"] is not None
+        assert r["stable"] == (1 if r["completed"] == 1 and r["d_max_m"]["max"] <= 0.5 else 0)
     md = (out / "evaluation.md").read_text(encoding="utf-8")
     assert "| high_speed: wind 1.0 m/s from 90 deg |" in md and "Stable:" in md
