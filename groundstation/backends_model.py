@@ -16,38 +16,24 @@ precision (tests/unit/test_model_backend.py flies both and compares the indices)
 
 from __future__ import annotations
 
-from ardrone_proto.constants import AT_PORT, NAVDATA_PORT
-from ardrone_proto.link import Channel
-from groundstation.backends import (
-    _GS_AT_ADDR,
-    _GS_NAVDATA_ADDR,
-    Received,
-    SimOptions,
-    in_process_mocap_config,
-)
-from groundstation.clock import Clock, SimClock
+from ardrone_proto.constants import NAVDATA_PORT
+from groundstation.backends import LockstepBackend, Received, SimOptions
 from groundstation.mocap import NatNetReceiver
 from sim_backend.modelplant import ModelPlant, TappingEncoder
-from sim_backend.models.common import TruthState
 
 _LOOPBACK = "127.0.0.1"
 
 
-class ModelBackend:
-    """The plant in this process on a simulated clock; mocap as frame objects (module docstring)."""
+class ModelBackend(LockstepBackend):
+    """The plant in this process on a simulated clock; mocap as frame objects (module docstring).
+
+    The lockstep backend with another plant and another :meth:`wait`: the clock, ports, receiver
+    configuration, :meth:`send` and :meth:`truth` are the lockstep backend's own."""
 
     name = "model"
 
     def __init__(self, options: SimOptions | None = None) -> None:
-        self.options = options if options is not None else SimOptions()
-        self.clock: Clock = SimClock()
-        self.drone_ip = _LOOPBACK
-        self.navdata_port = NAVDATA_PORT
-        self.at_port = AT_PORT
-        # What the lockstep backend's receiver is configured with: the same conversion rules.
-        self.mocap_config = in_process_mocap_config(self.options)
-        self._plant: ModelPlant | None = None
-        self._mocap: NatNetReceiver | None = None
+        super().__init__(options)
         self._navdata_source = (_LOOPBACK, NAVDATA_PORT)
         # The runner builds its link with this encoder (open() makes a fresh one per flight).
         self.at_encoder: TappingEncoder | None = None
@@ -55,35 +41,27 @@ class ModelBackend:
 
     @property
     def plant(self) -> ModelPlant:
-        if self._plant is None:
-            raise RuntimeError("the backend is not open")
-        return self._plant
+        plant = self.emulator
+        assert isinstance(plant, ModelPlant)
+        return plant
 
     def open(self) -> None:
         plant = self.options.build_emulator(cls=ModelPlant)
         assert isinstance(plant, ModelPlant)
         plant.start(self.clock.now())
-        self._plant = plant
+        self._emulator = plant
         self._mocap = NatNetReceiver(self.mocap_config)
         self.at_encoder = TappingEncoder(first_seq=1, tap=plant.tap)
 
     def close(self) -> None:
-        plant = self._plant
-        if plant is not None:
+        if self._emulator is not None:
+            plant = self.plant
             # What the skipped codecs would have seen (kept after the flight for tests and logs).
             self.stats = {
                 "at_datagrams_tapped": plant.tap.hits,
                 "mocap_frames_corrupted": plant.frames_corrupted,
             }
-        self._plant = None
-        self._mocap = None
-
-    def send(self, channel: Channel, data: bytes, now: float) -> None:
-        plant = self.plant
-        if channel == "navdata":
-            plant.receive(NAVDATA_PORT, data, _GS_NAVDATA_ADDR, now)
-        else:
-            plant.receive(AT_PORT, data, _GS_AT_ADDR, now)
+        super().close()
 
     def wait(self, until: float) -> Received:
         plant = self.plant
@@ -101,6 +79,3 @@ class ModelBackend:
                     received.poses.append(pose)
             if received.navdata or received.poses or now >= until:
                 return received
-
-    def truth(self) -> TruthState | None:
-        return self._plant.truth() if self._plant is not None else None

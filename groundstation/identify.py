@@ -1015,10 +1015,22 @@ def _identify_axis(
             f"axis {axis}: {len(pairs)} steady-state runs (constant command >= {options.min_run_s:g} s with "
             "the other axis at zero), expected at least 3: is this step-experiment data?"
         )
+    return axis_from_pairs(record, axis, pairs, options, stop=stop)
+
+
+def axis_from_pairs(
+    data: FlightRecord | Sequence[FlightRecord],
+    axis: Axis,
+    pairs: tuple[SteadyPair, ...],
+    options: IdentificationOptions,
+    *,
+    stop: int | None = None,
+) -> AxisIdentification:
+    """Steps 1 + 2 once the steady-state pairs are known: map knots, sine map, LTI fit on ``data``."""
     commands, speeds = interpolant_knots(pairs)
     sine = fit_sine_map(pairs)
     lti = fit_lti(
-        record,
+        data,
         axis,
         (commands, speeds),
         allow_zero=options.zero_x if axis == "x" else options.zero_y,

@@ -66,13 +66,10 @@ from groundstation.identify import (
     IdentificationOptions,
     _knot_weights,
     _tilt_scale,
-    decoupling_check,
+    axis_from_pairs,
     delayed,
     fit_lti,
-    fit_sine_map,
     identification_indices,
-    interpolant_knots,
-    saturation_speeds,
     steady_state_pairs,
 )
 from groundstation.metrics import IDENTIFICATION_PREFERENCES, gpp_detail
@@ -197,27 +194,7 @@ def _two_step_axis(
             f"axis {axis}: {len(pairs)} steady-state runs in the fitted part, expected at least 3 "
             "(constant command >= min_run_s with the other axis at zero)"
         )
-    commands, speeds = interpolant_knots(pairs)
-    lti = fit_lti(
-        parts,
-        axis,
-        (commands, speeds),
-        allow_zero=options.zero_x if axis == "x" else options.zero_y,
-        zero_gain=options.zero_gain,
-        lead_s=options.lead_s,
-        tail_s=options.tail_s,
-    )
-    sine = fit_sine_map(pairs)
-    return AxisIdentification(
-        axis=axis,
-        pairs=pairs,
-        knots_command=commands,
-        knots_speed_mps=speeds,
-        sine=sine,
-        saturation=saturation_speeds(pairs, sine),
-        decoupling=decoupling_check(axis, pairs),
-        lti=lti,
-    )
+    return axis_from_pairs(parts, axis, pairs, options)
 
 
 def _refit_delayed(
