@@ -66,6 +66,22 @@ FRESH_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
 )
 FRESH_WIND_HEADING_DEG = 200.0  # none of the eight headings of the wind cases
 
+UNSEEN_KIND = "unseen held-out case (fixed in session 4 before it was flown; flown only for the report)"
+"""The description of every unseen case. The session-3 fresh cases were looked at while the
+session-4 controller changes (lag identification, checkpoint rule) were made, so they are no longer
+strictly held out either. These cases were written in the commit that added them, before any
+controller change of that session, and are flown only by the full evaluation run that the README
+reports (never in ``quick``, so neither CI nor a development run flies them)."""
+UNSEEN_CEA_SPREAD = 0.15
+UNSEEN_CEA_DRAW_SEEDS: tuple[int, ...] = (4101, 4102, 4103)
+UNSEEN_FIG6_DRAW_SEEDS: tuple[int, ...] = (4201, 4202)
+UNSEEN_ALT_DRAW_SEEDS: tuple[int, ...] = (4301,)
+UNSEEN_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
+    ("heavy, draggy", PhysicalVariant(mass_scale=1.1, drag_scale=1.35, attitude_bandwidth_scale=0.85)),
+    ("light, draggy", PhysicalVariant(mass_scale=0.92, drag_scale=1.3, attitude_bandwidth_scale=1.1)),
+    ("slow attitude", PhysicalVariant(mass_scale=1.0, drag_scale=0.9, attitude_bandwidth_scale=0.7)),
+)
+
 
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
     a = math.radians(heading_deg)
@@ -136,7 +152,65 @@ def evaluation_cases(
             )
         )
         cases += fresh_cases(design, case, quick=quick)
+        if not quick:
+            cases += unseen_cases(design, case)
     return cases
+
+
+def unseen_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
+    """The unseen held-out cases (:data:`UNSEEN_KIND`) for one profile: new draws of the design
+    model, the Fig. 6 model and ``cea2013_alt``, three more perturbed physical plants, and
+    combinations of plant, wind, gusts, delay, loss and degraded sensors no other case has."""
+    out: list[EpisodeSpec] = []
+    pct = f"{UNSEEN_CEA_SPREAD * 100:g}"
+    for i, seed in enumerate(UNSEEN_CEA_DRAW_SEEDS):
+        variant = PlantVariant(params_file=str(design), draw_seed=seed, draw_fraction=UNSEEN_CEA_SPREAD)
+        out.append(case(f"unseen: {design.stem} ±{pct} % #{i}", UNSEEN_KIND, plant=variant))
+    for stem, seeds in (("paper_fig6", UNSEEN_FIG6_DRAW_SEEDS), ("cea2013_alt", UNSEEN_ALT_DRAW_SEEDS)):
+        for i, seed in enumerate(seeds):
+            variant = PlantVariant(params_file=str(repo_path(stem)), draw_seed=seed, draw_fraction=0.1)
+            out.append(case(f"unseen: {stem} ±10 % #{i}", UNSEEN_KIND, plant=variant))
+    for name, physical in UNSEEN_PHYSICAL:
+        out.append(
+            case(
+                f"unseen: physical {name} ({physical.label()})", UNSEEN_KIND, model="physical", plant=physical
+            )
+        )
+    out.append(
+        case(
+            "unseen: cea2013 draw, 120 + [0, 30] ms, wind 0.9 m/s from 290 deg + gusts 0.3 m/s",
+            UNSEEN_KIND,
+            plant=PlantVariant(params_file=str(design), draw_seed=4401, draw_fraction=0.1),
+            link_delay_s=0.12,
+            link_jitter_s=0.03,
+            wind_mps=_wind(0.9, 290.0),
+            gust_mps=0.3,
+        )
+    )
+    out.append(
+        case(
+            "unseen: physical, 100 + [0, 20] ms, wind 0.7 m/s from 20 deg",
+            UNSEEN_KIND,
+            model="physical",
+            link_delay_s=0.1,
+            link_jitter_s=0.02,
+            wind_mps=_wind(0.7, 20.0),
+        )
+    )
+    out.append(
+        case(
+            "unseen: paper_fig6, ~30 Hz / 15 ms mocap, navdata 0.2 m/s, 15 % loss, wind 0.5 m/s from 160 deg",
+            UNSEEN_KIND,
+            model_file="paper_fig6",
+            mocap_rate_hz=MOCAP_30HZ,
+            mocap_latency_s=0.015,
+            navdata_noise_std_mps=0.2,
+            navdata_loss=0.15,
+            at_loss=0.15,
+            wind_mps=_wind(0.5, 160.0),
+        )
+    )
+    return out
 
 
 def fresh_cases(design: Path, case: Callable[..., EpisodeSpec], *, quick: bool = False) -> list[EpisodeSpec]:
