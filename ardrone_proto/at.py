@@ -81,18 +81,42 @@ def _at_format(name: str, wire: str) -> bytes:
     return f"AT*{name}=%d{wire.replace('%', '%%')}\r".encode("ascii")
 
 
-class _Interned(type):
-    """Metaclass of the immutable commands a link re-sends unchanged (REF, CONFIG): interned.
+def _interned_call(build: Callable[..., object]) -> Callable[..., object]:
+    """The class call of an immutable command a link re-sends unchanged (REF, CONFIG): interned.
 
     ``Ref(takeoff=True)`` or ``Config(key, value)`` with arguments seen before returns the
     instance built then: a C-level lookup, where a class call through Python ``__new__`` /
     ``__init__`` and their validation costs several times more. Arguments are keyed with their
     types (``typed=True``), so ``1.0`` never stands in for ``1`` nor a ``str`` subclass for a
     ``str``; a call that raises caches nothing, so a bad value raises every time. Bounded (LRU).
-    """
 
-    if not TYPE_CHECKING:  # mypy keeps reading the classes' own __new__/__init__ signatures
-        __call__ = functools.lru_cache(maxsize=256, typed=True)(type.__call__)
+    It is the metaclass's ``__call__`` as a ``staticmethod``: the cache is then called directly,
+    without the bound method and the argument tuple with the class prepended that
+    ``lru_cache(type.__call__)`` costs (~60 ns of ~250 per call). So each such class has its own
+    metaclass and is final (``build`` makes that class only).
+    """
+    return staticmethod(functools.lru_cache(maxsize=256, typed=True)(build))
+
+
+class _RefCall(type):
+    """Metaclass of :class:`Ref`: its class call is interned (:func:`_interned_call`)."""
+
+    if not TYPE_CHECKING:  # mypy keeps reading the class's own __new__ signature
+        __call__ = _interned_call(lambda *args, **kwargs: Ref.__new__(Ref, *args, **kwargs))
+
+
+class _ConfigCall(type):
+    """Metaclass of :class:`Config`: its class call is interned (:func:`_interned_call`)."""
+
+    if not TYPE_CHECKING:  # mypy keeps reading the class's own __init__ signature
+
+        def _build(*args: object, **kwargs: object) -> Config:
+            self = object.__new__(Config)
+            self.__init__(*args, **kwargs)
+            return self
+
+        __call__ = _interned_call(_build)
+        del _build
 
 
 # The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
@@ -197,7 +221,7 @@ def _fmt_f(x: float) -> str:
 
 
 @dataclass(frozen=True, init=False)
-class Ref(metaclass=_Interned):
+class Ref(metaclass=_RefCall):
     """``AT*REF``: take-off (bit 9 held), emergency (bit 8), on the always-set base 0x11540000.
 
     ``other_bits`` keeps whatever else a client set (bits 0-7, a partial base), so that decoding
@@ -240,6 +264,9 @@ class Ref(metaclass=_Interned):
         d["_wire"] = wire = f",{self.value}"
         d["_fmt"] = _at_format("REF", wire)
         return self
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        raise TypeError("Ref is final: its interned class call builds a Ref only")
 
     def __reduce__(self) -> tuple[type[Ref], tuple[bool, bool, bool, int]]:
         # copy/pickle would otherwise make the object with cls.__new__(cls), which may return a
@@ -390,7 +417,7 @@ class Calib:
 
 
 @dataclass(frozen=True)
-class Config(metaclass=_Interned):
+class Config(metaclass=_ConfigCall):
     """``AT*CONFIG``: set one configuration key; the value is always sent as a quoted string."""
 
     key: str
@@ -414,6 +441,9 @@ class Config(metaclass=_Interned):
         _check_string("value", value)
         d["key"], d["value"] = key, value
         d["_fmt"] = _at_format("CONFIG", self.wire_args())  # (a '%' in the text, escaped)
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        raise TypeError("Config is final: its interned class call builds a Config only")
 
     def wire_args(self) -> str:
         return f',"{self.key}","{self.value}"'
@@ -591,10 +621,17 @@ class AtDatagram:
 
 def encode_command(cmd: AtCommand, seq: int) -> bytes:
     """``AT*NAME=seq,args\\r`` as ASCII bytes."""
+    # An exact int (not a bool, whose class is bool) in range: REF, PCMD and CONFIG carry their
+    # whole command as a template, filled with one C-level bytes % (node's serialize(seq)).
+    if seq.__class__ is int and 0 <= seq <= SEQ_MAX:
+        try:
+            return cmd._fmt % seq  # type: ignore[union-attr]
+        except AttributeError:
+            return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= SEQ_MAX:
         raise AtEncodeError(f"sequence number must be an int in [0, {SEQ_MAX}], got {seq!r}")
-    # Every string argument was checked to be printable ASCII at construction.
-    return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
+    # An int subclass in range (an IntEnum): printed as the number it is.
+    return _one(cmd, int(seq))
 
 
 def _one(cmd: AtCommand, seq: int) -> bytes:
@@ -602,6 +639,7 @@ def _one(cmd: AtCommand, seq: int) -> bytes:
     try:  # REF, PCMD and CONFIG carry their template
         return cmd._fmt % seq  # type: ignore[union-attr]
     except AttributeError:
+        # Every string argument was checked to be printable ASCII at construction.
         return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
 
 
@@ -626,26 +664,26 @@ class AtEncoder:
         self.next_seq = self.first_seq
 
     def encode(self, commands: Iterable[AtCommand]) -> list[bytes]:
-        seq = self.next_seq
         # A control tick sends one or two commands: no batching then, one datagram. next_seq is
-        # an int in [0, SEQ_MAX + 1] (set only here and in __post_init__).
-        if type(commands) is list:
+        # an int in [0, SEQ_MAX + 1] (set only here and in __post_init__); a seq past SEQ_MAX
+        # and a datagram over the limit leave the short path before anything is numbered.
+        if commands.__class__ is list:
             n = len(commands)
+            seq = self.next_seq
             if n == 1:
-                if seq <= SEQ_MAX:
-                    try:  # REF, PCMD and CONFIG carry their template
-                        wire = commands[0]._fmt % seq
-                    except AttributeError:
-                        wire = _one(commands[0], seq)
-                    if len(wire) <= self.max_datagram_bytes:
-                        self.next_seq = seq + 1
-                        return [wire]
-            elif n == 2 and seq < SEQ_MAX:
-                try:
+                try:  # REF, PCMD and CONFIG carry their template
                     wire = commands[0]._fmt % seq
                 except AttributeError:
                     wire = _one(commands[0], seq)
-                wire += _one(commands[1], seq + 1)
+                if len(wire) <= self.max_datagram_bytes and seq <= SEQ_MAX:
+                    self.next_seq = seq + 1
+                    return [wire]
+            elif n == 2 and seq < SEQ_MAX:
+                a, b = commands
+                try:
+                    wire = a._fmt % seq + b._fmt % (seq + 1)
+                except AttributeError:
+                    wire = _one(a, seq) + _one(b, seq + 1)
                 if len(wire) <= self.max_datagram_bytes:
                     self.next_seq = seq + 2
                     return [wire]

@@ -5,20 +5,27 @@ Run: ``python bench/bench_at.py [iterations] [--node-prefix DIR]`` (DIR holds
 iteration count, so the printed ratios (ours / baseline) are comparable across machines:
 
 - a naive inline f-string + struct implementation of the same datagram;
-- node-ar-drone 0.3.3's own encoder (``AtCommandCreator`` + ``AtCommand.serialize``, run by
-  ``node_encode_at.js`` from ``.peers/node``), building and encoding one PCMD, REF or CONFIG per
-  call as a client does per tick (REF and CONFIG are interned, so those rows are a command re-sent;
-  CONFIG_NEW builds one never seen before). Both sides are timed in windows of ``WINDOW`` calls and the best
-  window is kept, so time descheduled on a loaded machine is not counted; node is timed on its
-  string (the stricter baseline) and, as its UdpControl sends it, on ``Buffer`` bytes too.
+- node-ar-drone 0.3.3's own encoder, run by ``node_encode_at.js``, building and encoding one PCMD,
+  REF or CONFIG per call as a client does per tick, two ways (see :data:`SERIALIZE`):
+  *serialize* (``creator.ref({fly: true}).serialize(seq)`` then ``Buffer.from``, against our
+  ``encode_command(Ref(takeoff=True), seq)``: the same work, bytes out) and *sequencer* (node's
+  ``UdpControl`` ``ref(); flush()`` with a socket stub, against our ``encoder.encode([...])``).
+  REF and CONFIG are interned, so those rows are a command re-sent; CONFIG_NEW builds one never
+  seen before. Both sides run the statement inline in the timed loop (``timeit``'s way; node's
+  JIT inlines its closure), in windows of ``WINDOW`` calls with the best window of a round kept
+  (time descheduled on a loaded machine is not counted); node and Python alternate ``ROUNDS``
+  times and the medians over the rounds are printed, ratios taken within a round.
 
-Nothing here is asserted.
+The last line is ``RESULT {json}`` (``at_encode_<cmd>_vs_node`` is the serialize ratio against
+node's Buffer: the like-for-like figure). Nothing here is asserted.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import shutil
+import statistics
 import struct
 import subprocess
 import sys
@@ -28,27 +35,14 @@ from pathlib import Path
 
 # The checkout this script lives in, not whichever copy the venv has installed.
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from ardrone_proto.at import AtEncoder, Config, Pcmd, Ref, decode_datagram
+from ardrone_proto.at import AtEncoder, Config, Pcmd, Ref, decode_datagram, encode_command
 
 ROLL, PITCH, GAZ, YAW = 0.1, -0.25, 0.0, 0.5
 WINDOW = 500
-ROUNDS = 3
+ROUNDS = 5
 NODE_PREFIX = Path(__file__).resolve().parent.parent / ".peers" / "node"
 NODE_DRIVER = Path(__file__).resolve().parent / "node_encode_at.js"
 CONFIG_VALUES = tuple(str(1000 + i) for i in range(1000))  # as node_encode_at.js's values
-
-
-def _best_window_ns(fn: Callable[[int], object], iterations: int, window: int = WINDOW) -> float:
-    """Best ns/call over windows of ``window`` calls, as node_encode_at.js measures node."""
-    for i in range(min(iterations, 2000)):
-        fn(i)
-    best = float("inf")
-    for done in range(0, iterations, window):
-        start = time.perf_counter_ns()
-        for i in range(done, done + window):
-            fn(i)
-        best = min(best, (time.perf_counter_ns() - start) / window)
-    return best
 
 
 def node_encode_ns(iterations: int, prefix: Path, window: int = WINDOW) -> dict[str, dict[str, object]]:
@@ -151,47 +145,142 @@ def main(argv: list[str]) -> int:
         t_ours = _best_ns_per_call(ours, iterations)
         t_base = _best_ns_per_call(base, iterations)
         print(f"{label:45s} {t_ours:13.0f} {t_base:17.0f} {t_ours / t_base:7.2f}")
-    _versus_node(iterations, prefix)
+    figures = _versus_node(iterations, prefix)
+    print("RESULT " + json.dumps({k: round(v, 4) for k, v in figures.items()}))
     return 0
 
 
-def _versus_node(iterations: int, prefix: Path) -> None:
-    encoder = AtEncoder()
+def _inline_loop(stmt: str, env: dict[str, object]) -> Callable[[int, int], None]:
+    """``stmt`` compiled into a loop over ``i`` (as ``timeit`` does): no Python call per command
+    but the ones the statement makes. Node's closure is inlined by its JIT, so on both sides the
+    timed loop holds the statement's own work only."""
+    src = f"def _loop(_start, _n):\n    for i in range(_start, _start + _n):\n        {stmt}\n"
+    scope: dict[str, object] = dict(env)
+    exec(compile(src, f"<bench {stmt}>", "exec"), scope)
+    loop = scope["_loop"]
+    assert callable(loop)
+    return loop  # type: ignore[return-value]
+
+
+def _best_window_loop_ns(loop: Callable[[int, int], None], iterations: int, window: int = WINDOW) -> float:
+    """Best ns/call over windows of ``window`` calls of an inline loop (node_encode_at.js's way)."""
+    loop(0, min(iterations, 2000))
+    best = float("inf")
+    for done in range(0, iterations, window):
+        start = time.perf_counter_ns()
+        loop(done, window)
+        best = min(best, (time.perf_counter_ns() - start) / window)
+    return best
+
+
+# What a user writes to build and encode one command, ours beside node-ar-drone's (bench/node_encode_at.js):
+# - serialize: build the command, encode it with the sequence number given, get the bytes;
+#   node: ``creator.ref({fly: true}).serialize(seq)`` then ``Buffer.from`` (what UdpControl sends);
+#   ours: ``encode_command(Ref(takeoff=True), seq)``. The same work on both sides.
+# - sequencer: build, number and pack into a datagram; node: ``control.ref({fly: true});
+#   control.flush()`` (UdpControl, with a socket stub); ours: ``encoder.encode([Ref(...)])``.
+#   Node has no such figure for CONFIG (UdpControl waits for the drone's ack after one).
+SERIALIZE = {
     # Node's pcmd({right, back, up, clockwise}) gives the same four values on the wire.
-    ours: dict[str, Callable[[int], object]] = {
-        "PCMD": lambda _: encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)]),
-        "REF": lambda _: encoder.encode([Ref(takeoff=True)]),
-        "CONFIG": lambda _: encoder.encode([Config("general:navdata_demo", "TRUE")]),
-        # REF and CONFIG are interned: the rows above are what a re-sent command costs; this one
-        # builds a CONFIG never seen before (1000 values, more than the intern cache holds).
-        "CONFIG_NEW": lambda i: encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])]),
+    "PCMD": "encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i)",
+    "REF": "encode_command(Ref(takeoff=True), i)",
+    "CONFIG": 'encode_command(Config("general:navdata_demo", "TRUE"), i)',
+    # REF and CONFIG are interned: the rows above are what a re-sent command costs; this one
+    # builds a CONFIG never seen before (1000 values, more than the intern cache holds).
+    "CONFIG_NEW": 'encode_command(Config("control:altitude_max", CONFIG_VALUES[i % 1000]), i)',
+}
+SEQUENCER = {
+    "PCMD": "encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
+    "REF": "encoder.encode([Ref(takeoff=True)])",
+    "CONFIG": 'encoder.encode([Config("general:navdata_demo", "TRUE")])',
+    "CONFIG_NEW": 'encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])])',
+}
+
+
+def _median(values: list[float]) -> float:
+    return statistics.median(values) if values else math.nan
+
+
+def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
+    env: dict[str, object] = {
+        "encode_command": encode_command,
+        "encoder": AtEncoder(),
+        "Pcmd": Pcmd,
+        "Ref": Ref,
+        "Config": Config,
+        "ROLL": ROLL,
+        "PITCH": PITCH,
+        "GAZ": GAZ,
+        "YAW": YAW,
+        "CONFIG_VALUES": CONFIG_VALUES,
     }
-    # Node and Python alternate, ROUNDS times, best of each: load on a shared machine comes and
-    # goes, and both sides should see the same moments.
-    node: dict[str, dict[str, float]] = {}
-    t_ours: dict[str, float] = {}
+    ser = {name: _inline_loop(stmt, env) for name, stmt in SERIALIZE.items()}
+    seqr = {name: _inline_loop(stmt, env) for name, stmt in SEQUENCER.items()}
+    # Node and Python alternate, ROUNDS times; each round keeps each side's best window (time
+    # descheduled on a loaded machine is not counted) and the figures are the medians over the
+    # rounds, ratios taken within a round (both sides saw the same moments of the load).
+    per: dict[str, dict[str, list[float]]] = {}
     for _ in range(ROUNDS):
         rows = node_encode_ns(iterations, prefix)
         if not rows:
-            return
-        for name, row in rows.items():
-            best = node.setdefault(name, {"str": float("inf"), "buf": float("inf")})
-            best["str"] = min(best["str"], float(row["ns_per_call"]))
-            best["buf"] = min(best["buf"], float(row["buffer_ns_per_call"]))
-        for name, fn in ours.items():
-            t_ours[name] = min(t_ours.get(name, float("inf")), _best_window_ns(fn, iterations))
+            return {}
+        for name in SERIALIZE:
+            r = per.setdefault(name, {})
+            row = rows[name]
+            t_ser = _best_window_loop_ns(ser[name], iterations)
+            t_seq = _best_window_loop_ns(seqr[name], iterations)
+            n_str, n_buf = float(row["ns_per_call"]), float(row["buffer_ns_per_call"])  # type: ignore[arg-type]
+            figures = {
+                "ser": t_ser,
+                "seq": t_seq,
+                "str": n_str,
+                "buf": n_buf,
+                "ser/buf": t_ser / n_buf,
+                "ser/str": t_ser / n_str,
+                "seq/buf": t_seq / n_buf,
+            }
+            if "udpcontrol_ns_per_call" in row:
+                n_udp = float(row["udpcontrol_ns_per_call"])  # type: ignore[arg-type]
+                figures.update({"udp": n_udp, "seq/udp": t_seq / n_udp})
+            for key, value in figures.items():
+                r.setdefault(key, []).append(value)
+    med = {name: {key: _median(v) for key, v in r.items()} for name, r in per.items()}
     print(
-        f"\nbuild + encode one command vs node-ar-drone 0.3.3, {iterations} calls, best window of {WINDOW},"
-        f" best of {ROUNDS} alternating rounds"
+        f"\nbuild + encode one command vs node-ar-drone 0.3.3, {iterations} calls per round, best window of"
+        f" {WINDOW} per round, medians of {ROUNDS} alternating rounds (ratios within a round)"
     )
-    header = f"{'command':8s} {'ours ns':>9s} {'node ns':>9s} {'node+Buffer':>12s} {'ours/node':>10s}"
-    print(f"{header} {'ours/node+Buffer':>17s}")
-    for name in ours:
-        t, n_str, n_buf = t_ours[name], node[name]["str"], node[name]["buf"]
-        print(f"{name:8s} {t:9.0f} {n_str:9.0f} {n_buf:12.0f} {t / n_str:10.2f} {t / n_buf:17.2f}")
-    for name in ours:
-        t, n_str, n_buf = t_ours[name], node[name]["str"], node[name]["buf"]
-        print(f"RATIO at_encode_{name.lower()}_vs_node {t / n_str:.3f} (vs node + Buffer {t / n_buf:.3f})")
+    print("  ser: ours encode_command(Ref(takeoff=True), seq) | node creator.ref({fly: true}).serialize(seq)")
+    print("  seq: ours encoder.encode([Ref(takeoff=True)])     | node UdpControl ref({fly: true}); flush()")
+    columns = ("ours ser", "ours seq", "node str", "node+Buf", "node udp")
+    ratios = ("ser/node+Buf", "seq/node udp", "seq/node+Buf", "ser/node str")
+    print(
+        f"{'command':10s} "
+        + " ".join(f"{c:>9s}" for c in columns)
+        + " "
+        + " ".join(f"{c:>13s}" for c in ratios)
+    )
+    for name, m in med.items():
+        udp, seq_udp = m.get("udp", math.nan), m.get("seq/udp", math.nan)
+        print(
+            f"{name:10s} {m['ser']:9.0f} {m['seq']:9.0f} {m['str']:9.0f} {m['buf']:9.0f} {udp:9.0f}"
+            f" {m['ser/buf']:13.2f} {seq_udp:13.2f} {m['seq/buf']:13.2f} {m['ser/str']:13.2f}"
+        )
+    out: dict[str, float] = {}
+    for name, m in med.items():
+        key = name.lower()
+        # The like-for-like figure: the same work on both sides, bytes out (node's Buffer).
+        out[f"at_encode_{key}_vs_node"] = m["ser/buf"]
+        out[f"at_encode_{key}_vs_node_string"] = m["ser/str"]
+        out[f"at_sequencer_{key}_vs_node_serialize"] = m["seq/buf"]
+        if "seq/udp" in m:
+            out[f"at_sequencer_{key}_vs_node_udpcontrol"] = m["seq/udp"]
+        out[f"at_encode_{key}_ns"] = m["ser"]
+        out[f"at_sequencer_{key}_ns"] = m["seq"]
+        out[f"node_serialize_buffer_{key}_ns"] = m["buf"]
+    for name, value in out.items():
+        if "_vs_" in name:
+            print(f"RATIO {name} {value:.3f}")
+    return out
 
 
 if __name__ == "__main__":

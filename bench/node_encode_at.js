@@ -1,27 +1,42 @@
-// Times node-ar-drone 0.3.3's own AT encoder: build a command with AtCommandCreator and serialize
-// it with a sequence number, as a client does per control tick.
+// Times node-ar-drone 0.3.3's own AT encoder, two ways, as bench_at.py times ours:
+//  - serialize: build a command with AtCommandCreator and serialize it with the sequence number
+//    given (`creator.ref({fly: true}).serialize(seq)`), the string alone and then as Buffer bytes
+//    (UdpControl converts it so before sending); ours: encode_command(Ref(takeoff=True), seq);
+//  - udpcontrol: node's sequencer, UdpControl, as a client uses it per tick (`control.ref({fly:
+//    true}); control.flush()`: it numbers, concatenates, converts to a Buffer and calls
+//    socket.send, here a stub that only counts the bytes); ours: encoder.encode([Ref(...)]).
+//    PCMD and REF only: UdpControl sends a CONFIG once and then waits for the drone's ack.
 // Usage: node node_encode_at.js NODE_PREFIX N WINDOW
-// N calls per case are timed in windows of WINDOW calls (as bench_at.py times Python); the best
-// window is reported, so that time the process spent descheduled on a shared machine is not
-// counted. Prints one JSON line per case: ns_per_call (the string, best window),
-// buffer_ns_per_call (string then Buffer bytes, as UdpControl sends it), median_ns_per_call, wire.
+// N calls per case are timed in windows of WINDOW calls; the best window is reported, so that time
+// the process spent descheduled on a shared machine is not counted. Prints one JSON line per case:
+// ns_per_call (the string, best window), buffer_ns_per_call (string then Buffer bytes),
+// median_ns_per_call, udpcontrol_ns_per_call (PCMD, REF), wire.
 'use strict';
 const path = require('path');
 
 const [prefix, nArg, windowArg] = process.argv.slice(2);
-const AtCommandCreator = require(path.resolve(prefix, 'node_modules', 'ar-drone', 'lib', 'control', 'AtCommandCreator'));
+const control = path.resolve(prefix, 'node_modules', 'ar-drone', 'lib', 'control');
+const AtCommandCreator = require(path.join(control, 'AtCommandCreator'));
+const UdpControl = require(path.join(control, 'UdpControl'));
 const n = Number(nArg);
 const window = Math.max(1, Number(windowArg));
 const creator = new AtCommandCreator();
 const values = Array.from({ length: 1000 }, (_, i) => String(1000 + i));
+let sent = 0;
+const udp = new UdpControl({ socket: { send(buffer, offset, length) { sent += length; } } });
 
 // The same values as bench_at.py: roll 0.1, pitch -0.25, gaz 0, yaw 0.5 (node's aliases).
+const pcmdArgs = { right: 0.1, back: -0.25, up: 0, clockwise: 0.5 };
 const cases = {
-  PCMD: (seq) => creator.pcmd({ right: 0.1, back: -0.25, up: 0, clockwise: 0.5 }).serialize(seq),
+  PCMD: (seq) => creator.pcmd(pcmdArgs).serialize(seq),
   REF: (seq) => creator.ref({ fly: true }).serialize(seq),
   CONFIG: (seq) => creator.config('general:navdata_demo', 'TRUE').serialize(seq),
   // A new value every call (bench_at.py's CONFIG_NEW: 1000 values, more than its intern cache holds).
   CONFIG_NEW: (seq) => creator.config('control:altitude_max', values[seq % values.length]).serialize(seq),
+};
+const sequencer = {
+  PCMD: () => { udp.pcmd(pcmdArgs); udp.flush(); return 1; },
+  REF: () => { udp.ref({ fly: true }); udp.flush(); return 1; },
 };
 
 function bestWindow(fn) {
@@ -41,14 +56,17 @@ function bestWindow(fn) {
 for (const [name, fn] of Object.entries(cases)) {
   const str = bestWindow(fn);
   const buf = bestWindow((seq) => Buffer.from(fn(seq)));
-  console.log(
-    JSON.stringify({
-      case: name,
-      ns_per_call: str.best,
-      median_ns_per_call: str.median,
-      buffer_ns_per_call: buf.best,
-      wire: fn(1),
-      sink: str.sink + buf.sink,
-    }),
-  );
+  const row = {
+    case: name,
+    ns_per_call: str.best,
+    median_ns_per_call: str.median,
+    buffer_ns_per_call: buf.best,
+    wire: fn(1),
+    sink: str.sink + buf.sink,
+  };
+  if (sequencer[name]) {
+    row.udpcontrol_ns_per_call = bestWindow(sequencer[name]).best;
+    row.udpcontrol_bytes = sent;
+  }
+  console.log(JSON.stringify(row));
 }
