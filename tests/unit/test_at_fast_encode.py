@@ -166,3 +166,43 @@ def test_interned_commands_still_validate_every_call() -> None:
 
     assert type(Config(Text("general:navdata_demo"), "TRUE").key) is Text  # its own instance
     assert Ref(takeoff=1) == Ref(takeoff=True) and Ref(takeoff=1).takeoff is True  # type: ignore[arg-type]
+
+
+def test_encode_command_fast_path_still_checks_the_sequence_number() -> None:
+    """``encode_command`` fills a REF/PCMD/CONFIG template directly, but only for an exact int in
+    [0, 2**32 - 1]: everything else is refused, for templated and generic commands alike."""
+    import enum
+
+    for cmd in (Ref(takeoff=True), Pcmd.hover(), Config("general:navdata_demo", "TRUE"), Ftrim()):
+        for bad in (-1, 2**32, True, 1.0, "1", None):
+            with pytest.raises(AtEncodeError, match="sequence number"):
+                encode_command(cmd, bad)  # type: ignore[arg-type]
+        assert encode_command(cmd, 2**32 - 1).startswith(f"AT*{cmd.name}=4294967295".encode())
+        assert encode_command(cmd, 0) == _reference([cmd], 0)
+
+    class Seq(enum.IntEnum):
+        FIVE = 5
+
+    # An int subclass in range is printed as its number (as before the fast path).
+    assert encode_command(Ref(takeoff=True), Seq.FIVE) == b"AT*REF=5,290718208\r"
+    assert encode_command(Ftrim(), Seq.FIVE) == b"AT*FTRIM=5\r"
+
+
+def test_interned_commands_are_final() -> None:
+    """The interned class call builds exactly a Ref / Config, so subclasses are refused at class
+    creation rather than silently giving instances of the base class."""
+    with pytest.raises(TypeError, match="Ref is final"):
+
+        class MyRef(Ref):
+            pass
+
+    with pytest.raises(TypeError, match="Config is final"):
+
+        class MyConfig(Config):
+            pass
+
+    assert type(Ref(takeoff=True)) is Ref and type(Config("a", "b")) is Config
+    with pytest.raises(TypeError):
+        Ref(fly=True)  # type: ignore[call-arg]
+    with pytest.raises(TypeError):
+        Config("only-a-key")  # type: ignore[call-arg]
