@@ -98,25 +98,28 @@ def _interned_call(build: Callable[..., object]) -> Callable[..., object]:
     return staticmethod(functools.lru_cache(maxsize=256, typed=True)(build))
 
 
+def _build_ref(*args: object, **kwargs: object) -> Ref:
+    return Ref.__new__(Ref, *args, **kwargs)  # type: ignore[arg-type]
+
+
+def _build_config(key: str, value: str) -> Config:
+    self = object.__new__(Config)
+    Config.__init__(self, key, value)
+    return self
+
+
 class _RefCall(type):
     """Metaclass of :class:`Ref`: its class call is interned (:func:`_interned_call`)."""
 
     if not TYPE_CHECKING:  # mypy keeps reading the class's own __new__ signature
-        __call__ = _interned_call(lambda *args, **kwargs: Ref.__new__(Ref, *args, **kwargs))
+        __call__ = _interned_call(_build_ref)
 
 
 class _ConfigCall(type):
     """Metaclass of :class:`Config`: its class call is interned (:func:`_interned_call`)."""
 
     if not TYPE_CHECKING:  # mypy keeps reading the class's own __init__ signature
-
-        def _build(*args: object, **kwargs: object) -> Config:
-            self = object.__new__(Config)
-            self.__init__(*args, **kwargs)
-            return self
-
-        __call__ = _interned_call(_build)
-        del _build
+        __call__ = _interned_call(_build_config)
 
 
 # The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
@@ -431,11 +434,12 @@ class Config(metaclass=_ConfigCall):
         d = self.__dict__
         if type(key) is str and type(value) is str:
             # Both checked at once on the argument text: for ASCII, isprintable() is exactly
-            # " " <= ch <= "~" (what _check_string allows), and the only quotes are our four.
+            # " " <= ch <= "~" (what _check_string allows); then ASCII is its own UTF-8.
             args = f'"{key}","{value}"'
-            if args.isascii() and args.isprintable() and args.count('"') == 4 and "%" not in args:
+            quotes = '"' in key or '"' in value
+            if not quotes and args.isascii() and args.isprintable() and "%" not in args:
                 d["key"], d["value"] = key, value
-                d["_fmt"] = f"AT*CONFIG=%d,{args}\r".encode("ascii")
+                d["_fmt"] = f"AT*CONFIG=%d,{args}\r".encode()
                 return
         _check_string("key", key)  # raises, naming the argument and the character
         _check_string("value", value)
