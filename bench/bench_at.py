@@ -180,6 +180,7 @@ def _best_window_loop_ns(loop: Callable[[int, int], None], iterations: int, wind
 # - sequencer: build, number and pack into a datagram; node: ``control.ref({fly: true});
 #   control.flush()`` (UdpControl, with a socket stub); ours: ``encoder.encode([Ref(...)])``.
 #   Node has no such figure for CONFIG (UdpControl waits for the drone's ack after one).
+# - TICK is a control tick: REF then PCMD, one datagram (node: both serialized, concatenated).
 SERIALIZE = {
     # Node's pcmd({right, back, up, clockwise}) gives the same four values on the wire.
     "PCMD": "encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i)",
@@ -188,12 +189,18 @@ SERIALIZE = {
     # REF and CONFIG are interned: the rows above are what a re-sent command costs; this one
     # builds a CONFIG never seen before (1000 values, more than the intern cache holds).
     "CONFIG_NEW": 'encode_command(Config("control:altitude_max", CONFIG_VALUES[i % 1000]), i)',
+    # A control tick: REF then PCMD, one datagram (node: both serialized and concatenated).
+    "TICK": (
+        "encode_command(Ref(takeoff=True), i)"
+        " + encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i + 1)"
+    ),
 }
 SEQUENCER = {
     "PCMD": "encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
     "REF": "encoder.encode([Ref(takeoff=True)])",
     "CONFIG": 'encoder.encode([Config("general:navdata_demo", "TRUE")])',
     "CONFIG_NEW": 'encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])])',
+    "TICK": "encoder.encode([Ref(takeoff=True), Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
 }
 
 

@@ -5,7 +5,8 @@
 //  - udpcontrol: node's sequencer, UdpControl, as a client uses it per tick (`control.ref({fly:
 //    true}); control.flush()`: it numbers, concatenates, converts to a Buffer and calls
 //    socket.send, here a stub that only counts the bytes); ours: encoder.encode([Ref(...)]).
-//    PCMD and REF only: UdpControl sends a CONFIG once and then waits for the drone's ack.
+//    PCMD, REF and TICK (REF + PCMD in one datagram) only: UdpControl sends a CONFIG once and
+//    then waits for the drone's ack.
 // Usage: node node_encode_at.js NODE_PREFIX N WINDOW
 // N calls per case are timed in windows of WINDOW calls; the best window is reported, so that time
 // the process spent descheduled on a shared machine is not counted. Prints one JSON line per case:
@@ -33,10 +34,13 @@ const cases = {
   CONFIG: (seq) => creator.config('general:navdata_demo', 'TRUE').serialize(seq),
   // A new value every call (bench_at.py's CONFIG_NEW: 1000 values, more than its intern cache holds).
   CONFIG_NEW: (seq) => creator.config('control:altitude_max', values[seq % values.length]).serialize(seq),
+  // A control tick: REF then PCMD, one datagram (bench_at.py's TICK).
+  TICK: (seq) => creator.ref({ fly: true }).serialize(seq) + creator.pcmd(pcmdArgs).serialize(seq + 1),
 };
 const sequencer = {
   PCMD: () => { udp.pcmd(pcmdArgs); udp.flush(); return 1; },
   REF: () => { udp.ref({ fly: true }); udp.flush(); return 1; },
+  TICK: () => { udp.ref({ fly: true }); udp.pcmd(pcmdArgs); udp.flush(); return 1; },
 };
 
 function bestWindow(fn) {
