@@ -72,6 +72,15 @@ class AdaptationParams:
     gain_deadband: float = 0.15  # |g - 1| below this: the prior (tuned plant, gust-misled fits)
     replan_change: float = 0.1  # the planner re-plans when a limit moved this much (relative)
     replan_interval_s: float = 1.0
+    # The lag (time constant) identification: one twin per candidate time scale of the design
+    # model's LTI block (1: as designed, 2: twice as slow), each with its own gain fit; the one
+    # that predicts the plant's speed best wins (its prediction-error power, forgotten at
+    # ``lag_forgetting_per_s``), but a slower scale only when it beats the design's by
+    # ``lag_margin`` (a power ratio) and within ``lag_deadband`` of 1 the design's lag is kept.
+    lag_scales: tuple[float, ...] = (1.0, 1.5, 2.0, 2.5, 3.0)
+    lag_forgetting_per_s: float = 0.1
+    lag_margin: float = 0.7
+    lag_deadband: float = 0.2
 
     def __post_init__(self) -> None:
         positive = (
@@ -88,7 +97,14 @@ class AdaptationParams:
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a positive number")
-        for name in ("gain_deadband", "replan_change"):
+        if not self.lag_forgetting_per_s > 0.0:
+            raise ValueError(f"lag_forgetting_per_s: got {self.lag_forgetting_per_s!r}, expected a positive number")
+        scales = self.lag_scales
+        if not scales or scales[0] != 1.0 or any(b <= a for a, b in zip(scales, scales[1:], strict=False)):
+            raise ValueError(f"lag_scales: got {scales!r}, expected increasing scales starting at 1.0")
+        if not 0.0 < self.lag_margin <= 1.0:
+            raise ValueError(f"lag_margin: got {self.lag_margin!r}, expected a fraction in (0, 1]")
+        for name in ("gain_deadband", "replan_change", "lag_deadband"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
         if not 0.0 < self.confidence_full <= 1.0:
@@ -109,11 +125,13 @@ class AxisFit:
     offset_mps: float
     samples: int
     outliers: int
+    lag_scale: float = 1.0  # the plant's time constant per the design model's (1: as designed)
+    raw_lag_scale: float = 1.0  # the best-predicting candidate scale (for the log)
 
 
 class AxisGainEstimator:
     """RLS with forgetting on ``v = g v_twin + c`` for one body axis (``v_twin``: the design
-    model's speed for the commands flown)."""
+    model's speed for the commands flown). Scalar 2x2 algebra: ten of these run per flight."""
 
     def __init__(self, params: AdaptationParams) -> None:
         self.params = params
@@ -125,34 +143,48 @@ class AxisGainEstimator:
         self.P0: FloatArray = np.diag([p.prior_std_gain**2, p.prior_std_offset_mps**2])
         self.P: FloatArray = self.P0.copy()
         self.scale = p.noise_std_mps
+        # Prediction-error power (the residual before each update, clipped): what the lag
+        # identification compares candidate twins by.
+        self.power = p.noise_std_mps**2
         self.samples = 0
         self.outliers = 0
 
     def update(self, twin_speed_mps: float, speed_mps: float, dt_s: float) -> None:
         """One sample: the design model's speed and the plant's (the filter's) at the same time."""
         p = self.params
-        phi = np.array([twin_speed_mps, 1.0])
+        x = twin_speed_mps
+        g, c = float(self.theta[0]), float(self.theta[1])
         # Forgetting over the interval, with the covariance capped at the prior (no wind-up).
-        lam = math.exp(-p.forgetting_per_s * max(dt_s, 0.0))
-        P = self.P / lam
-        for i in range(2):
-            if P[i, i] > self.P0[i, i]:
-                f = math.sqrt(self.P0[i, i] / P[i, i])
-                P[i, :] *= f
-                P[:, i] *= f
-        resid = speed_mps - float(phi @ self.theta)
+        inv_lam = math.exp(p.forgetting_per_s * max(dt_s, 0.0))
+        p00, p01, p11 = self.P[0, 0] * inv_lam, self.P[0, 1] * inv_lam, self.P[1, 1] * inv_lam
+        q00, q11 = self.P0[0, 0], self.P0[1, 1]
+        if p00 > q00:
+            f = math.sqrt(q00 / p00)
+            p00 *= f * f
+            p01 *= f
+        if p11 > q11:
+            f = math.sqrt(q11 / p11)
+            p11 *= f * f
+            p01 *= f
+        resid = speed_mps - (g * x + c)
         limit = p.outlier_sigmas * self.scale
         if abs(resid) > limit:
             self.outliers += 1
             resid = math.copysign(limit, resid)
+        decay = math.exp(-p.lag_forgetting_per_s * max(dt_s, 0.0))
+        self.power = decay * self.power + (1.0 - decay) * resid * resid
         # Robust running scale of the residual (mean absolute, as a std), floored.
         self.scale = max(p.noise_floor_mps, 0.98 * self.scale + 0.02 * 1.25 * abs(resid))
-        Pphi = P @ phi
-        k = Pphi / (self.scale**2 + float(phi @ Pphi))
-        self.theta = self.theta + k * resid
-        self.theta[0] = min(p.gain_max, max(p.gain_min, float(self.theta[0])))
-        P = P - np.outer(k, Pphi)
-        self.P = 0.5 * (P + P.T)
+        # P phi with phi = (x, 1)
+        a0 = p00 * x + p01
+        a1 = p01 * x + p11
+        den = self.scale**2 + x * a0 + a1
+        k0, k1 = a0 / den, a1 / den
+        g = min(p.gain_max, max(p.gain_min, g + k0 * resid))
+        c = c + k1 * resid
+        self.theta = np.array([g, c])
+        p00, p01, p11 = p00 - k0 * a0, p01 - k0 * a1, p11 - k1 * a1
+        self.P = np.array([[p00, p01], [p01, p11]])
         self.samples += 1
 
     def confidence(self) -> float:
@@ -168,6 +200,93 @@ class AxisGainEstimator:
         if abs(gain - 1.0) < p.gain_deadband:
             gain = 1.0
         return AxisFit(gain, conf, raw, float(self.theta[1]), self.samples, self.outliers)
+
+
+def best_scale(scales: tuple[float, ...], powers: list[float], margin: float) -> float:
+    """The candidate time scale that predicts best (parabolic interpolation of the prediction-error
+    power between grid neighbours); 1 unless it beats the design's power by ``margin``."""
+    i = min(range(len(scales)), key=lambda j: powers[j])
+    if i == 0 or not powers[i] < margin * powers[0]:
+        return 1.0
+    if i == len(scales) - 1:
+        return scales[i]
+    # A parabola through the three points around the minimum (non-uniform grid).
+    (x0, x1, x2), (y0, y1, y2) = scales[i - 1 : i + 2], powers[i - 1 : i + 2]
+    d01, d12 = (y1 - y0) / (x1 - x0), (y2 - y1) / (x2 - x1)
+    curv = (d12 - d01) / (x2 - x0)
+    if curv <= 0.0:
+        return x1
+    vertex = 0.5 * (x0 + x1) - d01 / (2.0 * curv)
+    return max(x0, min(x2, vertex))
+
+
+class AxisLagBank:
+    """One body axis: a twin and a gain fit per candidate time scale (``lag_scales``)."""
+
+    def __init__(self, params: AdaptationParams, axis: AxisParams, step_s: float) -> None:
+        self.params = params
+        self.estimators = [AxisGainEstimator(params) for _ in params.lag_scales]
+        self.twins = [_Twin(scaled_axis(axis, s), step_s) for s in params.lag_scales]
+
+    def reset(self) -> None:
+        for est in self.estimators:
+            est.reset()
+        for twin in self.twins:
+            twin.settle(0.0)
+
+    @property
+    def design(self) -> AxisGainEstimator:
+        return self.estimators[0]
+
+    @property
+    def samples(self) -> int:
+        return self.estimators[0].samples
+
+    def settle(self, speed_mps: float) -> None:
+        for twin in self.twins:
+            twin.settle(speed_mps)
+
+    def advance(self, u_mps: float) -> None:
+        for twin in self.twins:
+            twin.advance(u_mps)
+
+    def update(self, speed_mps: float, dt_s: float) -> None:
+        for twin, est in zip(self.twins, self.estimators, strict=True):
+            est.update(twin.speed, speed_mps, dt_s)
+
+    def fit(self) -> AxisFit:
+        """The gain of the best-predicting scale (interpolated between grid points) and the scale,
+        blended with the prior by the gain fit's confidence, in their dead bands the prior."""
+        p = self.params
+        scales = p.lag_scales
+        raw_scale = best_scale(scales, [e.power for e in self.estimators], p.lag_margin)
+        j = bisect.bisect_right(scales, raw_scale) - 1
+        j = max(0, min(len(scales) - 1, j))
+        base = self.estimators[j].fit()
+        if j + 1 < len(scales) and raw_scale > scales[j]:
+            nxt = self.estimators[j + 1].fit()
+            f = (raw_scale - scales[j]) / (scales[j + 1] - scales[j])
+            raw_gain = (1.0 - f) * base.raw_gain + f * nxt.raw_gain
+            conf = min(base.confidence, nxt.confidence)
+            offset = (1.0 - f) * base.offset_mps + f * nxt.offset_mps
+        else:
+            raw_gain, conf, offset = base.raw_gain, base.confidence, base.offset_mps
+        gain = 1.0 + conf * (raw_gain - 1.0)
+        if abs(gain - 1.0) < p.gain_deadband:
+            gain = 1.0
+        lag = 1.0 + conf * (raw_scale - 1.0)
+        if abs(lag - 1.0) < p.lag_deadband:
+            lag = 1.0
+        design = self.design
+        return AxisFit(gain, conf, raw_gain, offset, design.samples, design.outliers, lag, raw_scale)
+
+
+def scaled_axis(axis: AxisParams, scale: float) -> AxisParams:
+    """The LTI block ``scale`` times slower (every pole and zero divided by it), same map and K."""
+    if scale == 1.0:
+        return axis
+    wz = None if axis.wz_radps is None else axis.wz_radps / scale
+    return dataclasses.replace(axis, wn_radps=axis.wn_radps / scale, wz_radps=wz)
 
 
 def extended_forward(fmap: FrictionMap, command: float) -> float:
@@ -228,15 +347,19 @@ class PlantAdaptation:
     ) -> None:
         self.params = params
         self.maps = (map_x, map_y)
-        self.axes = (AxisGainEstimator(params), AxisGainEstimator(params))
+        self.banks = (
+            AxisLagBank(params, design_axes[0], _TWIN_STEP_S),
+            AxisLagBank(params, design_axes[1], _TWIN_STEP_S),
+        )
+        # The design-scale gain fits (the gain identification alone, as before the lag's).
+        self.axes = (self.banks[0].design, self.banks[1].design)
         self.design_axes = design_axes
         self.at_delay_s = at_delay_s
         self.reset()
 
     def reset(self) -> None:
-        for axis in self.axes:
-            axis.reset()
-        self._twins = (_Twin(self.design_axes[0], _TWIN_STEP_S), _Twin(self.design_axes[1], _TWIN_STEP_S))
+        for bank in self.banks:
+            bank.reset()
         self._twin_t: float | None = None
         self._synced = False
         # (time sent, F_x, F_y, active): long enough for a 0.3 s delay at 200 Hz estimate updates.
@@ -276,21 +399,21 @@ class PlantAdaptation:
                 continue
             if not self._synced:
                 # Start from the plant's speed, as a steady state (the twin knows nothing before).
-                self._twins[0].settle(vbx_mps)
-                self._twins[1].settle(vby_mps)
+                self.banks[0].settle(vbx_mps)
+                self.banks[1].settle(vby_mps)
                 self._synced = True
                 self._last_sample = now
-            self._twins[0].advance(acting[0])
-            self._twins[1].advance(acting[1])
+            self.banks[0].advance(acting[0])
+            self.banks[1].advance(acting[1])
         if not self._synced or self._last_sample is None or now - self._last_sample < self.params.sample_s:
             return
         dt = now - self._last_sample
         self._last_sample = now
-        self.axes[0].update(self._twins[0].speed, vbx_mps, dt)
-        self.axes[1].update(self._twins[1].speed, vby_mps, dt)
+        self.banks[0].update(vbx_mps, dt)
+        self.banks[1].update(vby_mps, dt)
 
     def fits(self) -> tuple[AxisFit, AxisFit]:
-        return self.axes[0].fit(), self.axes[1].fit()
+        return self.banks[0].fit(), self.banks[1].fit()
 
 
 _TWIN_STEP_S = 0.005

@@ -124,6 +124,21 @@ class ControlOutput:
     hover: bool = False  # send PCMD flag 0 (the drone's own hover) instead of pitch/roll
 
 
+import os
+_LAG_BRAKE = float(os.environ.get("H11_LAG_BRAKE", "1.0"))
+_LAG_MODE = os.environ.get("H11_LAG_MODE", "s")
+
+
+def _plan_lag(auth: float, lag_scale: float) -> float:
+    if _LAG_MODE == "old":
+        return 1.0 / auth
+    if _LAG_MODE == "s":
+        return lag_scale
+    if _LAG_MODE == "max":
+        return max(lag_scale, 1.0 / auth)
+    return lag_scale / auth
+
+
 class TrajectoryController:
     def __init__(self, mission: Mission, profile: ControllerProfile, design_model: SimplifiedParams) -> None:
         if profile.arc_d_m >= mission.checkpoint_radius_m:
@@ -155,6 +170,7 @@ class TrajectoryController:
         self._replanned_at: float | None = None
         self.replans = 0
         self._gains = (1.0, 1.0)
+        self._lag_scales = (1.0, 1.0)
 
     @property
     def at_delay_s(self) -> float:
@@ -177,22 +193,39 @@ class TrajectoryController:
     def plant_fits(self) -> tuple[AxisFit, AxisFit]:
         return self.adaptation.fits()
 
+    @property
+    def plant_lag_scale(self) -> tuple[float, float]:
+        """The identified time constant per body axis relative to the design model's (1, 1: as
+        designed)."""
+        return self._lag_scales
+
+    def _planner_params(self) -> PlannerParams:
+        """The profile's planner, braking earlier by the identified lag of the slower axis."""
+        scale = max(self._lag_scales)
+        base = self.profile.planner
+        if scale == 1.0:
+            return base
+        return dataclasses.replace(base, speed_lag_s=base.speed_lag_s * (1.0 + _LAG_BRAKE * (scale - 1.0)))
+
     def _adapt(self, now: float) -> None:
         """Hand the identified gains and lags to the cascade; re-plan when the limits moved."""
         if not self.profile.adaptation.enabled:
             return
         fx, fy = self.adaptation.fits()
         self._gains = (fx.gain, fy.gain)
-        self.midlevel.set_plant(self._gains)
+        self._lag_scales = (fx.lag_scale, fy.lag_scale)
+        self.midlevel.set_plant(self._gains, self._lag_scales)
         prm = self.profile.adaptation
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             return
         # A weaker plant: less reach and proportionally less acceleration (a stronger one is not
-        # planned faster than designed: the margins were tuned there).
+        # planned faster than designed: the margins were tuned there). A slower one (the
+        # identified time constant): the drive's lag itself, so the model's accelerations
+        # (reach -/+ v) / T fall with it.
         auth = (min(1.0, fx.gain), min(1.0, fy.gain))
         drives = tuple(
-            AxisDrive(design.lag_s / a, design.speed_max_mps * a)
-            for a, design in zip(auth, self._design_drives, strict=True)
+            AxisDrive(design.lag_s * _plan_lag(a, lag), design.speed_max_mps * a)
+            for a, lag, design in zip(auth, self._lag_scales, self._design_drives, strict=True)
         )
         lim = self.mission.limits
         limits = dataclasses.replace(
@@ -214,7 +247,7 @@ class TrajectoryController:
         if not changed:
             return
         pair = (drives[0], drives[1])
-        self.plan = SpeedPlan(self.route, limits, self.profile.planner, pair)
+        self.plan = SpeedPlan(self.route, limits, self._planner_params(), pair)
         self.fsm.plan = self.plan
         self.fsm.drives = pair
         self._plan_drives, self._plan_limits = pair, limits
@@ -227,7 +260,8 @@ class TrajectoryController:
         self.midlevel.reset()
         self.adaptation.reset()
         self._gains = (1.0, 1.0)
-        self.midlevel.set_plant(self._gains)
+        self._lag_scales = (1.0, 1.0)
+        self.midlevel.set_plant(self._gains, self._lag_scales)
         if self.replans:
             self.plan = SpeedPlan(self.route, self.mission.limits, self.profile.planner, self._design_drives)
             self.fsm.plan, self.fsm.drives = self.plan, self._design_drives

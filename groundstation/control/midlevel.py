@@ -303,17 +303,22 @@ class MidLevelController:
             self.map_x = FrictionMap([-1.0, 1.0], [-sx, sx])
             self.map_y = FrictionMap([-1.0, 1.0], [-sy, sy])
         self._gain = (1.0, 1.0)
+        self._lag_scale = (1.0, 1.0)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
 
-    def set_plant(self, gains: tuple[float, float]) -> None:
+    def set_plant(self, gains: tuple[float, float], lag_scales: tuple[float, float] = (1.0, 1.0)) -> None:
         """The plant's identified gain relative to the design model, per body axis (online
         identification, :mod:`groundstation.control.adaptation`): the inverse map asks the map for
-        ``u / gain``. ``(1, 1)``: as designed."""
+        ``u / gain``; and its time constant per the design's: the acceleration feed-forward
+        ``u += gain * T * a`` uses ``T`` times it. ``(1, 1)``: as designed."""
         if not min(gains) > 0.0:
             raise ValueError(f"gains: got {gains!r}, expected positive gains")
+        if not min(lag_scales) > 0.0:
+            raise ValueError(f"lag_scales: got {lag_scales!r}, expected positive scales")
         self._gain = gains
+        self._lag_scale = lag_scales
 
     def _command(self, fmap: FrictionMap, speed: float, gain: float) -> tuple[float, float]:
         """PCMD fraction for the steady plant speed ``speed`` and the speed it is clipped to."""
@@ -412,7 +417,7 @@ class MidLevelController:
             g = gains[i]
             dv = self._d_spd[i].update(verr[i], dt)
             # A first-order lag T needs u = v + T dv/dt to follow the planned speed change.
-            ff = prm.accel_ff_gain * self.lags_s[i] * a_b[i]
+            ff = prm.accel_ff_gain * self.lags_s[i] * self._lag_scale[i] * a_b[i]
             u_b[i] = vref_b[i] + ff + g.kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
             u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
