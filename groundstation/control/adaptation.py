@@ -33,13 +33,11 @@ the cascade (the inverse map asks for ``u / g``) and re-plans with the drive rea
 accelerations scaled by ``min(1, g)`` and the drive lag by ``1 / min(1, g)``.
 """
 
-# Recursive-least-squares textbook names (P) are kept upper case on purpose.
-# ruff: noqa: N806
-
 from __future__ import annotations
 
 import bisect
 import dataclasses
+import itertools
 import math
 from collections import deque
 
@@ -93,14 +91,13 @@ class AdaptationParams:
             "outlier_sigmas",
             "gain_min",
             "replan_interval_s",
+            "lag_forgetting_per_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a positive number")
-        if not self.lag_forgetting_per_s > 0.0:
-            raise ValueError(f"lag_forgetting_per_s: got {self.lag_forgetting_per_s!r}, expected a positive number")
         scales = self.lag_scales
-        if not scales or scales[0] != 1.0 or any(b <= a for a, b in zip(scales, scales[1:], strict=False)):
+        if not scales or scales[0] != 1.0 or any(b <= a for a, b in itertools.pairwise(scales)):
             raise ValueError(f"lag_scales: got {scales!r}, expected increasing scales starting at 1.0")
         if not 0.0 < self.lag_margin <= 1.0:
             raise ValueError(f"lag_margin: got {self.lag_margin!r}, expected a fraction in (0, 1]")

@@ -124,21 +124,6 @@ class ControlOutput:
     hover: bool = False  # send PCMD flag 0 (the drone's own hover) instead of pitch/roll
 
 
-import os
-_LAG_BRAKE = float(os.environ.get("H11_LAG_BRAKE", "1.0"))
-_LAG_MODE = os.environ.get("H11_LAG_MODE", "s")
-
-
-def _plan_lag(auth: float, lag_scale: float) -> float:
-    if _LAG_MODE == "old":
-        return 1.0 / auth
-    if _LAG_MODE == "s":
-        return lag_scale
-    if _LAG_MODE == "max":
-        return max(lag_scale, 1.0 / auth)
-    return lag_scale / auth
-
-
 class TrajectoryController:
     def __init__(self, mission: Mission, profile: ControllerProfile, design_model: SimplifiedParams) -> None:
         if profile.arc_d_m >= mission.checkpoint_radius_m:
@@ -205,7 +190,7 @@ class TrajectoryController:
         base = self.profile.planner
         if scale == 1.0:
             return base
-        return dataclasses.replace(base, speed_lag_s=base.speed_lag_s * (1.0 + _LAG_BRAKE * (scale - 1.0)))
+        return dataclasses.replace(base, speed_lag_s=base.speed_lag_s * scale)
 
     def _adapt(self, now: float) -> None:
         """Hand the identified gains and lags to the cascade; re-plan when the limits moved."""
@@ -219,12 +204,12 @@ class TrajectoryController:
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             return
         # A weaker plant: less reach and proportionally less acceleration (a stronger one is not
-        # planned faster than designed: the margins were tuned there). A slower one (the
-        # identified time constant): the drive's lag itself, so the model's accelerations
-        # (reach -/+ v) / T fall with it.
+        # planned faster than designed: the margins were tuned there). A slower one: the drive's
+        # lag is the identified time constant, so the model's accelerations (reach -/+ v) / T
+        # fall with it, and braking starts that much earlier (``speed_lag_s``).
         auth = (min(1.0, fx.gain), min(1.0, fy.gain))
         drives = tuple(
-            AxisDrive(design.lag_s * _plan_lag(a, lag), design.speed_max_mps * a)
+            AxisDrive(design.lag_s * lag, design.speed_max_mps * a)
             for a, lag, design in zip(auth, self._lag_scales, self._design_drives, strict=True)
         )
         lim = self.mission.limits

@@ -213,6 +213,11 @@ class MidLevelParams:
     # a demand beyond the range extends the command along the map's edge slope, times this
     # (0: clip at the range, as before).
     saturation_extension: float = 0.0
+    # A plant the online identification finds slower than the design model by a factor s (its
+    # time constant s T): the speed loop's proportional gain becomes kp + c (1 + kp)(s - 1), so
+    # the closed speed loop's bandwidth (1 + kp) / T stays the design's (c = 1; 0: off). Only
+    # acts when the identification has left its dead band (the tuned rows fly s = 1).
+    lag_kp_compensation: float = 1.0
 
     def __post_init__(self) -> None:
         nonneg = (
@@ -228,6 +233,7 @@ class MidLevelParams:
             "hover_integral_max_mps",
             "hover_integral_zone_m",
             "saturation_extension",
+            "lag_kp_compensation",
         )
         for name in nonneg:
             if getattr(self, name) < 0.0:
@@ -418,7 +424,11 @@ class MidLevelController:
             dv = self._d_spd[i].update(verr[i], dt)
             # A first-order lag T needs u = v + T dv/dt to follow the planned speed change.
             ff = prm.accel_ff_gain * self.lags_s[i] * self._lag_scale[i] * a_b[i]
-            u_b[i] = vref_b[i] + ff + g.kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
+            kp = g.kp
+            if self._lag_scale[i] != 1.0:
+                # A plant identified s times slower: (1 + kp) s keeps the loop's bandwidth.
+                kp += prm.lag_kp_compensation * (1.0 + kp) * (self._lag_scale[i] - 1.0)
+            u_b[i] = vref_b[i] + ff + kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
             u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
         # --- map inverse on the monotonic, most linear part (scaled by the identified gain) ---

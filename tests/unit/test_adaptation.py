@@ -14,7 +14,9 @@ from groundstation.control.adaptation import (
     AdaptationParams,
     AxisGainEstimator,
     PlantAdaptation,
+    best_scale,
     extended_forward,
+    scaled_axis,
 )
 from groundstation.control.controller import TrajectoryController
 from groundstation.control.midlevel import FrictionMap, MidLevelController, MidLevelParams
@@ -33,8 +35,8 @@ class _Plant:
     """The design LTI block with its input scaled by ``gain`` (a plant weaker or stronger than
     the design by a known factor), exact steps."""
 
-    def __init__(self, axis: AxisParams, gain: float, dt: float) -> None:
-        self.d = discretise_axis(axis, dt)
+    def __init__(self, axis: AxisParams, gain: float, dt: float, lag_scale: float = 1.0) -> None:
+        self.d = discretise_axis(scaled_axis(axis, lag_scale), dt)
         self.gain = gain
         self.s = np.zeros(2)
 
@@ -43,6 +45,19 @@ class _Plant:
         bd = np.array(self.d.bd)
         self.s = ad @ self.s + bd * (self.gain * u_mps)
         return float(self.d.c[0] * self.s[0] + self.d.c[1] * self.s[1])
+
+
+class _FirstOrder:
+    """A genuine first-order plant ``T v' = g u - v`` (exact steps): not the design's structure."""
+
+    def __init__(self, tau_s: float, gain: float, dt: float) -> None:
+        self.a = math.exp(-dt / tau_s)
+        self.gain = gain
+        self.v = 0.0
+
+    def step(self, u_mps: float) -> float:
+        self.v = self.a * self.v + (1.0 - self.a) * self.gain * u_mps
+        return self.v
 
 
 def _fly_synthetic(
@@ -54,13 +69,20 @@ def _fly_synthetic(
     outlier_every: int = 0,
     noise_mps: float = 0.02,
     params: AdaptationParams | None = None,
+    lag_scales: tuple[float, float] = (1.0, 1.0),
+    first_order_s: tuple[float, float] | None = None,
 ) -> PlantAdaptation:
     map_x, map_y = _maps()
     adapt = PlantAdaptation(
         params or AdaptationParams(), map_x, map_y, (DESIGN.x, DESIGN.y), at_delay_s=delay_s
     )
     dt = 0.005
-    plants = (_Plant(DESIGN.x, gains[0], dt), _Plant(DESIGN.y, gains[1], dt))
+    plants: tuple[_Plant | _FirstOrder, _Plant | _FirstOrder] = (
+        _Plant(DESIGN.x, gains[0], dt, lag_scales[0]),
+        _Plant(DESIGN.y, gains[1], dt, lag_scales[1]),
+    )
+    if first_order_s is not None:
+        plants = (_FirstOrder(first_order_s[0], gains[0], dt), _FirstOrder(first_order_s[1], gains[1], dt))
     rng = np.random.default_rng(7)
     sent: list[tuple[float, float, float]] = []
     vx = vy = 0.0
@@ -231,3 +253,90 @@ def test_the_filter_predicts_with_the_identified_gain() -> None:
     assert speeds[0][0] == pytest.approx(DESIGN.x.K * DESIGN.x.static_speed(-0.2), rel=0.02)
     assert speeds[1][0] == pytest.approx(0.5 * speeds[0][0], rel=1e-6)
     assert speeds[1][1] == pytest.approx(0.5 * speeds[0][1], rel=1e-6)
+
+
+# --- the lag (time constant) identification -------------------------------------------------------
+
+
+@pytest.mark.timeout(180)
+def test_the_lag_of_a_slower_plant_is_recovered() -> None:
+    # The design's LTI blocks 2x and 1.6x slower (every pole and zero), x also weaker.
+    fx, fy = _fly_synthetic((0.8, 1.0), lag_scales=(2.0, 1.6), seconds=60.0).fits()
+    assert fx.lag_scale == pytest.approx(2.0, abs=0.2)
+    assert fy.lag_scale == pytest.approx(1.6, abs=0.2)
+    assert fx.gain == pytest.approx(0.8, abs=0.06)
+    assert fy.gain == pytest.approx(1.0, abs=0.15)
+
+
+@pytest.mark.timeout(180)
+def test_a_first_order_plant_gets_its_time_constant() -> None:
+    # A first-order plant T = 2.2 s on x (2.5x the design's equivalent lag, 0.89 s) and T = 1.1 s
+    # on y (the design's own 1.12 s): the scale comes out as T / T_design, within 20 %.
+    design_x = 2.0 * DESIGN.x.xi / DESIGN.x.wn_radps
+    fx, fy = _fly_synthetic((1.0, 1.0), first_order_s=(2.2, 1.1), seconds=60.0).fits()
+    assert fx.lag_scale == pytest.approx(2.2 / design_x, rel=0.2)
+    assert fy.lag_scale == 1.0  # within the dead band: the design's lag
+
+
+@pytest.mark.timeout(120)
+def test_on_the_design_model_the_lag_is_exactly_the_design() -> None:
+    fx, fy = _fly_synthetic((1.0, 1.0)).fits()
+    assert (fx.lag_scale, fy.lag_scale) == (1.0, 1.0)
+    assert (fx.raw_lag_scale, fy.raw_lag_scale) == (1.0, 1.0)
+
+
+@pytest.mark.timeout(120)
+def test_without_excitation_the_lag_stays_the_design() -> None:
+    adapt = _fly_synthetic((0.8, 0.8), lag_scales=(2.5, 2.5), excite=False, noise_mps=0.05)
+    for fit in adapt.fits():
+        assert fit.lag_scale == 1.0
+
+
+@pytest.mark.timeout(180)
+def test_the_lag_is_bounded_by_the_candidates() -> None:
+    params = AdaptationParams()
+    fx, _ = _fly_synthetic((1.0, 1.0), lag_scales=(6.0, 1.0), seconds=60.0).fits()
+    assert fx.lag_scale == pytest.approx(max(params.lag_scales), abs=0.05)
+
+
+def test_best_scale_needs_the_margin_and_interpolates() -> None:
+    scales = (1.0, 1.5, 2.0, 2.5, 3.0)
+    # The design predicts as well as any: the design.
+    assert best_scale(scales, [1.0, 0.9, 0.95, 1.2, 1.5], 0.7) == 1.0
+    # A symmetric minimum at 2.0 stays there; a skewed one moves towards the lower neighbour.
+    assert best_scale(scales, [1.0, 0.3, 0.1, 0.3, 0.6], 0.7) == pytest.approx(2.0)
+    assert 1.5 < best_scale(scales, [1.0, 0.2, 0.1, 0.4, 0.6], 0.7) < 2.0
+    assert best_scale(scales, [1.0, 0.8, 0.6, 0.4, 0.2], 0.7) == 3.0
+
+
+def test_lag_params_are_validated() -> None:
+    with pytest.raises(ValueError, match="lag_scales"):
+        AdaptationParams(lag_scales=(1.5, 2.0))
+    with pytest.raises(ValueError, match="lag_scales"):
+        AdaptationParams(lag_scales=(1.0, 2.0, 2.0))
+    with pytest.raises(ValueError, match="lag_margin"):
+        AdaptationParams(lag_margin=0.0)
+
+
+def test_a_slower_plant_gets_more_speed_loop_gain_and_feed_forward() -> None:
+    map_x, map_y = _maps()
+    limits = load_mission("cea2012").limits
+    params = MidLevelParams(pos_kp=0.0, pos_kd=0.0)
+    params = dataclasses.replace(
+        params,
+        speed_x=dataclasses.replace(params.speed_x, kp=2.0, ki=0.0),
+        speed_y=dataclasses.replace(params.speed_y, kp=2.0, ki=0.0),
+    )
+    out = []
+    for scales in ((1.0, 1.0), (2.0, 1.0)):
+        ml = MidLevelController(params, limits, map_x, map_y, lags_s=(0.9, 1.1))
+        ml.set_plant((1.0, 1.0), scales)
+        ml.step(0.0, 0.0, 0.0, 0.5, 0.0, (1.0, 0.0), 0.4, 0.0, 0.0)
+        out.append(ml.step(0.03, 0.0, 0.0, 0.5, 0.0, (1.0, 0.0), 0.4, 0.0, 0.0, ax_ff_mps2=0.2))
+    # Steady-speed command u = v_ref + kp' (v_ref - v) + gain T s a: kp' = kp + (1 + kp)(s - 1).
+    ff = params.accel_ff_gain * 0.9 * 0.2
+    assert out[0].ux_ss_mps == pytest.approx(0.5 + 2.0 * 0.1 + ff)
+    assert out[1].ux_ss_mps == pytest.approx(0.5 + 5.0 * 0.1 + 2.0 * ff)
+    assert out[1].uy_ss_mps == pytest.approx(out[0].uy_ss_mps)
+    with pytest.raises(ValueError, match="lag_scales"):
+        ml.set_plant((1.0, 1.0), (0.0, 1.0))
