@@ -15,7 +15,7 @@ Rows (:data:`TABLE2_ROWS`): the paper's two simplified-model profiles on the mis
 (``configs/models/cea2013.yaml``, identified from the organisers' flight data; the plant of a
 simplified case is its design model unless the case names a ``model_file``), the same two on the
 paper's own Fig. 6 model (profiles ``*_fig6`` that name it as their ``design_model``), and the
-physical profile on the physical model. Robustness plants are variants of the profile's design model.
+high-speed profile on the physical model. Robustness plants are variants of the profile's design model.
 
 Stable (for the robustness study) means: the mission completed, every waypoint was reached, no
 failsafe fired and ``d_max`` stayed within :data:`D_MAX_BOUND_M` (0.5 m, issue 11).
@@ -103,7 +103,9 @@ TABLE2_ROWS: tuple[tuple[str, str, ModelName, str], ...] = (
     # The paper's Table 2 on the paper's Fig. 6 model (profiles that name it as their design model).
     ("high_speed (Fig. 6 model)", "high_speed_fig6", "simplified", "high_speed"),
     ("high_precision (Fig. 6 model)", "high_precision_fig6", "simplified", "high_precision"),
-    ("physical", "physical", "physical", "physical"),
+    # The physical model flown with the speed mode's profile (issue 11: one profile per speed mode
+    # serves both plants; the online identification finds the physical plant's gain and lag).
+    ("physical", "high_speed", "physical", "physical"),
 )
 """(row, controller profile, vehicle model, the :data:`PAPER_TABLE2` row it compares with)."""
 
