@@ -28,9 +28,24 @@ Guards, so it does nothing harmful before it has evidence:
 * while the drone flies its own hover (PCMD flag 0, a supervisor hold) no sample is taken and the
   twin restarts from the filter's speed afterwards.
 
+The lag (session 4): a gain alone cannot describe a plant that answers 2-3x more slowly (the
+physical model: t63 2-3 s against the design's 1 s); fitted against the design-speed twin its gain
+comes out far too low (x ~0.45) and the cascade drives it at twice its command. So each axis runs a
+bank of twins, the design's LTI block time-scaled by each of ``lag_scales`` (every pole and zero
+divided by ``s``: the time constant ``s T``), each with its own gain fit as above; the scale whose
+fit predicts the plant's speed best (its prediction-error power, forgotten at
+``lag_forgetting_per_s``; parabolic interpolation between grid points) is the identified lag.
+Guards as for the gain: a slower scale must beat the design's power by ``lag_margin``, the scale is
+blended with 1 by the gain fit's confidence, bounded by the grid, and within ``lag_deadband`` of 1
+the design's lag is handed out (on the design model the design twin predicts exactly). The family
+has the design's shape: a plant of that shape gets its scale within ~10 %; a first-order plant,
+which starts faster than the second-order design block, is fitted at ~0.8 of its time constant.
+
 The controller (:class:`~groundstation.control.controller.TrajectoryController`) hands ``g`` to
-the cascade (the inverse map asks for ``u / g``) and re-plans with the drive reach and the box
-accelerations scaled by ``min(1, g)`` and the drive lag by ``1 / min(1, g)``.
+the cascade (the inverse map asks for ``u / g``) and the scale ``s`` too (the acceleration
+feed-forward uses ``s T``; the speed loop's kp becomes ``kp + (1 + kp)(s - 1)``, the design's
+bandwidth on the slower plant), and re-plans with the drive reach and the box accelerations scaled
+by ``min(1, g)``, the drive lag ``s T`` and the braking lag ``speed_lag_s`` times ``max(s)``.
 """
 
 from __future__ import annotations

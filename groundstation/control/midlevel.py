@@ -218,8 +218,6 @@ class MidLevelParams:
     # the closed speed loop's bandwidth (1 + kp) / T stays the design's (c = 1; 0: off). Only
     # acts when the identification has left its dead band (the tuned rows fly s = 1).
     lag_kp_compensation: float = 1.0
-    # ... and its speed integral is held while the plan accelerates faster than this (m/s^2).
-    lag_integral_accel_mps2: float = 0.1
 
     def __post_init__(self) -> None:
         nonneg = (
@@ -236,7 +234,6 @@ class MidLevelParams:
             "hover_integral_zone_m",
             "saturation_extension",
             "lag_kp_compensation",
-            "lag_integral_accel_mps2",
         )
         for name in nonneg:
             if getattr(self, name) < 0.0:
@@ -460,11 +457,6 @@ class MidLevelController:
                     continue
                 sat = u_clip != u_raw or tilt_sat
                 if sat and verr[i] * u_raw > 0.0:
-                    continue
-                if self._lag_scale[i] != 1.0 and abs(a_b[i]) > prm.lag_integral_accel_mps2:
-                    # On a plant identified slower than designed, the error while the plan
-                    # accelerates is the lag's, not a steady disturbance: integrating it winds
-                    # the integral up, and it overshoots the corner after the braking.
                     continue
                 lim = g.integral_max_mps / g.ki
                 self._i_spd[i] = max(-lim, min(lim, self._i_spd[i] + verr[i] * dt))

@@ -12,6 +12,8 @@
 # 36.3 s (v_mean 1.57 m/s); all 22 robustness cases stable (fast poles 5x zeta 0.3: d_max 0.41 m).
 # Harness (groundstation/control/closed_loop.py, no link delay), seeds 1/2/7: 0.015 / 0.082-0.088 m
 # / 36.1-36.2 s.
+# Session 4 (issue 11): also the profile of the Table 2 `physical` row (the physical model); there the
+# online identification (control/adaptation.py: gain and time-constant scale per axis) adapts it.
 version: 1
 kind: controller
 name: high_speed

@@ -7,6 +7,10 @@
 # good fixes). Tuned in the full protocol stack (groundstation.benchmark.run_episode, lockstep,
 # 2 mm mocap noise, 30 + [0, 10] ms on AT and navdata); the benchmark's 5 runs on the physical
 # model: d_mean 0.025-0.028 m, d_max 0.092-0.097 m, route 36.1-36.2 s (v_mean 1.57-1.58 m/s).
+# Session 4 (issue 11): the benchmark's Table 2 `physical` row no longer flies this profile; it flies
+# high_speed (one profile per speed mode, the online identification finds the physical plant's gain
+# and lag). Kept as the plant-specific reference (`fly --controller physical`), the level the
+# speed-mode profile does not reach on this plant (docs/evaluation.md).
 version: 1
 kind: controller
 name: physical
