@@ -344,3 +344,30 @@ def test_a_slower_plant_gets_more_speed_loop_gain_and_feed_forward() -> None:
     assert out[1].uy_ss_mps == pytest.approx(out[0].uy_ss_mps)
     with pytest.raises(ValueError, match="lag_scales"):
         ml.set_plant((1.0, 1.0), (0.0, 1.0))
+
+
+def test_the_controller_plans_and_feeds_forward_with_the_identified_lag() -> None:
+    mission = load_mission("cea2012")
+    profile = load_profile("high_speed")
+    ctl = TrajectoryController(mission, profile, DESIGN)
+    t_design = ctl.plan.nominal_time_s()
+    ctl.reset(0.0)
+    bank = ctl.adaptation.banks[0]
+    scales = profile.adaptation.lag_scales
+    for s, est in zip(scales, bank.estimators, strict=True):
+        # As after a well excited flight on an x axis twice as slow: the 2x twin predicts best.
+        est.P = est.P0 * 1e-4
+        est.power = 0.001 + 0.05 * (s - 2.0) ** 2
+    fx, fy = ctl.plant_fits()
+    assert fx.lag_scale == pytest.approx(2.0, abs=1e-6) and fy.lag_scale == 1.0
+    ctl._adapt(1.0)
+    assert ctl.plant_lag_scale == (fx.lag_scale, 1.0)
+    assert ctl.plan.drives is not None
+    assert ctl.plan.drives[0].lag_s == pytest.approx(2.0 * ctl.drives[0].lag_s)
+    assert ctl.plan.drives[1].lag_s == pytest.approx(ctl.drives[1].lag_s)
+    assert ctl.plan.params.speed_lag_s == pytest.approx(2.0 * profile.planner.speed_lag_s)
+    assert ctl.plan.nominal_time_s() > 1.05 * t_design
+    assert ctl.midlevel._lag_scale == (fx.lag_scale, 1.0)
+    ctl.reset(2.0)
+    assert ctl.plant_lag_scale == (1.0, 1.0)
+    assert ctl.plan.nominal_time_s() == pytest.approx(t_design)
