@@ -213,6 +213,11 @@ class MidLevelParams:
     # a demand beyond the range extends the command along the map's edge slope, times this
     # (0: clip at the range, as before).
     saturation_extension: float = 0.0
+    # A plant the online identification finds slower than the design model by a factor s (its
+    # time constant s T): the speed loop's proportional gain becomes kp + c (1 + kp)(s - 1), so
+    # the closed speed loop's bandwidth (1 + kp) / T stays the design's (c = 1; 0: off). Only
+    # acts when the identification has left its dead band (the tuned rows fly s = 1).
+    lag_kp_compensation: float = 1.0
 
     def __post_init__(self) -> None:
         nonneg = (
@@ -228,6 +233,7 @@ class MidLevelParams:
             "hover_integral_max_mps",
             "hover_integral_zone_m",
             "saturation_extension",
+            "lag_kp_compensation",
         )
         for name in nonneg:
             if getattr(self, name) < 0.0:
@@ -303,17 +309,22 @@ class MidLevelController:
             self.map_x = FrictionMap([-1.0, 1.0], [-sx, sx])
             self.map_y = FrictionMap([-1.0, 1.0], [-sy, sy])
         self._gain = (1.0, 1.0)
+        self._lag_scale = (1.0, 1.0)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
 
-    def set_plant(self, gains: tuple[float, float]) -> None:
+    def set_plant(self, gains: tuple[float, float], lag_scales: tuple[float, float] = (1.0, 1.0)) -> None:
         """The plant's identified gain relative to the design model, per body axis (online
         identification, :mod:`groundstation.control.adaptation`): the inverse map asks the map for
-        ``u / gain``. ``(1, 1)``: as designed."""
+        ``u / gain``; and its time constant per the design's: the acceleration feed-forward
+        ``u += gain * T * a`` uses ``T`` times it. ``(1, 1)``: as designed."""
         if not min(gains) > 0.0:
             raise ValueError(f"gains: got {gains!r}, expected positive gains")
+        if not min(lag_scales) > 0.0:
+            raise ValueError(f"lag_scales: got {lag_scales!r}, expected positive scales")
         self._gain = gains
+        self._lag_scale = lag_scales
 
     def _command(self, fmap: FrictionMap, speed: float, gain: float) -> tuple[float, float]:
         """PCMD fraction for the steady plant speed ``speed`` and the speed it is clipped to."""
@@ -412,8 +423,12 @@ class MidLevelController:
             g = gains[i]
             dv = self._d_spd[i].update(verr[i], dt)
             # A first-order lag T needs u = v + T dv/dt to follow the planned speed change.
-            ff = prm.accel_ff_gain * self.lags_s[i] * a_b[i]
-            u_b[i] = vref_b[i] + ff + g.kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
+            ff = prm.accel_ff_gain * self.lags_s[i] * self._lag_scale[i] * a_b[i]
+            kp = g.kp
+            if self._lag_scale[i] != 1.0:
+                # A plant identified s times slower: (1 + kp) s keeps the loop's bandwidth.
+                kp += prm.lag_kp_compensation * (1.0 + kp) * (self._lag_scale[i] - 1.0)
+            u_b[i] = vref_b[i] + ff + kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
             u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
         # --- map inverse on the monotonic, most linear part (scaled by the identified gain) ---
