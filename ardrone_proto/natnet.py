@@ -749,6 +749,54 @@ def decode_rigid_body_frame(
     return frame_number, stamps[8], stamps[2], bodies
 
 
+_ONE_BODY30_SIZE = _ONE_BODY30.size
+_ONE_BODY41_SIZE = _ONE_BODY41.size
+_FRAMEOFDATA = int(MessageId.NAT_FRAMEOFDATA)
+
+
+def decode_one_body_frame(data: bytes, v41: bool) -> tuple[int, int, float, RawRigidBody] | None:
+    """:func:`decode_rigid_body_frame` of a datagram that is exactly one frame with one rigid body
+    and nothing else (the fake Motive's and most one-drone streams' frame), in one unpack:
+    ``(frame number, frame params, timestamp s, (id, x, y, z, qx, qy, qz, qw, mean error,
+    params))``. ``v41``: the version's :attr:`NatNetVersion.has_byte_counts`. None for any other
+    datagram, which :func:`decode_rigid_body_frame` / :func:`decode_packet` then read."""
+    n = len(data)
+    if v41:
+        if n != _ONE_BODY41_SIZE:
+            return None
+        v = _ONE_BODY41.unpack_from(data, 0)
+        # header; frame, (count, bytes) of marker sets, other markers, bodies; body; 5 x (count,
+        # bytes) = 0; timecode, sub, timestamp, mid exposure, received, transmit, PTP s, frac; params
+        if (
+            v[0] != _FRAMEOFDATA
+            or v[1] != n - HEADER_BYTES
+            or v[3] or v[4] or v[5] or v[6]
+            or v[7] != 1
+            or v[8] != RIGID_BODY_BYTES
+            or any(v[19:29])
+        ):  # fmt: skip
+            return None
+        return v[2], v[37], v[31], v[9:19]
+    if n != _ONE_BODY30_SIZE:
+        return None
+    v = _ONE_BODY30.unpack_from(data, 0)
+    # header; frame, marker sets 0, other markers 0, bodies 1; body; skeletons, labeled, force
+    # plates, devices 0; timecode, sub, timestamp, mid exposure, received, transmit; params
+    if (
+        v[0] != _FRAMEOFDATA
+        or v[1] != n - HEADER_BYTES
+        or v[3]
+        or v[4]
+        or v[5] != 1
+        or v[16]
+        or v[17]
+        or v[18]
+        or v[19]
+    ):
+        return None
+    return v[2], v[26], v[22], v[6:16]
+
+
 def _decode_frame_fast(payload: bytes, v41: bool) -> FrameOfData | None:
     """:func:`_frame_values` as a :class:`FrameOfData` (the same values as the general decoder)."""
     values = _frame_values(payload, 0, len(payload), v41)

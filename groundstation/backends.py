@@ -378,20 +378,23 @@ class LockstepBackend:
         emulator = self.emulator
         assert self._mocap is not None
         received = Received()
+        clock = self.clock
+        mocap = self._mocap
         while True:
-            now = self.clock.now()
-            for out in emulator.datagrams_to_send(now):
-                source = (_LOOPBACK, out.src_port)
-                if out.dest == _GS_NAVDATA_ADDR:
-                    received.navdata.append((out.data, source))
-                elif out.dest == _GS_MOCAP_ADDR:
-                    pose = self._mocap.receive(out.data, source, now)
+            # Wakes only when the emulator may send something (not at every physics tick between):
+            # datagrams_to_send / next_output_time visit by visit, in one call.
+            now, outs = emulator.wait_datagrams(clock.now(), until)
+            clock.sleep_until(now)
+            for out in outs:
+                dest = out.dest
+                if dest == _GS_NAVDATA_ADDR:
+                    received.navdata.append((out.data, (_LOOPBACK, out.src_port)))
+                elif dest == _GS_MOCAP_ADDR:
+                    pose = mocap.receive(out.data, (_LOOPBACK, out.src_port), now)
                     if pose is not None:
                         received.poses.append(pose)
             if received.navdata or received.poses or now >= until:
                 return received
-            # Wake when the emulator may send something (not at every physics tick between).
-            self.clock.sleep_until(min(until, emulator.next_output_time()))
 
     def truth(self) -> TruthState | None:
         return self._emulator.truth() if self._emulator is not None else None

@@ -156,7 +156,13 @@ def convert_pose(
     if config.axis_convention == "y_up":
         x, y, z = x, -z, y
         qx, qy, qz = qx, -qz, qy
-    return Pose(t_rx, x, y, z, qx, qy, qz, qw, True, source_time_s)
+    # Pose(...) with its instance dict filled directly: the frozen dataclass's __init__ sets each
+    # of the ten fields through object.__setattr__ (~2 us per pose, 100 poses a second). Same object.
+    pose: Pose = _new(Pose)
+    pose.__dict__.update(
+        t_rx=t_rx, x_m=x, y_m=y, z_m=z, qx=qx, qy=qy, qz=qz, qw=qw, valid=True, source_time_s=source_time_s
+    )
+    return pose
 
 
 @dataclass
@@ -173,6 +179,9 @@ def _from_allowed(config: MocapConfig, source: Address) -> bool:
     return config.server_ip in _ANY_HOST or source[0] == config.server_ip
 
 
+_new = object.__new__
+
+
 class NatNetReceiver:
     """Sans-I/O NatNet client state: server version, body-name map, frames -> :class:`Pose`."""
 
@@ -184,6 +193,8 @@ class NatNetReceiver:
             NatNetVersion.parse(config.natnet_version) if config.natnet_version else None
         )
         self.body_ids: dict[str, int] = {}
+        self._layout_of: NatNetVersion | None = None  # the version _v41 was read from
+        self._v41 = False
         self.needs_modeldef = config.rigid_body_id is None
         self.last_frame_number: int | None = None
         self.modeldef: ModelDef | None = None
@@ -200,6 +211,22 @@ class NatNetReceiver:
         if not _from_allowed(self.config, source):
             self.counters.ignored += 1
             return None
+        version = self.version
+        if version is not None and version.major >= 3:
+            if version is not self._layout_of:  # has_byte_counts of the current version, cached
+                self._layout_of, self._v41 = version, version.has_byte_counts
+            # The one-body frame in one unpack; anything else takes the general path below.
+            one = natnet.decode_one_body_frame(data, self._v41)
+            if one is not None:
+                self.counters.received += 1
+                frame_number, params, timestamp_s, raw = one
+                body_id = self.body_id
+                values = (
+                    (*raw[1:8], bool(raw[9] & RIGID_BODY_TRACKING_VALID))
+                    if body_id is not None and raw[0] == body_id
+                    else None
+                )
+                return self._pose_of(frame_number, params, timestamp_s, True, body_id, values, now)
         try:
             message_id, payload_bytes = natnet.packet_header(data)
             if payload_bytes != len(data) - natnet.HEADER_BYTES:

@@ -253,16 +253,20 @@ class Emulator:
         rel = self._rel(now)
         dt = self._dt
         at_link = self.at_link
+        # Only receive() queues AT datagrams (a tick never does), so the next delivery is looked
+        # up again only after one.
+        due = at_link.next_deadline()
+        do_tick = self._do_tick
         while True:
             t_tick = (self._tick + 1) * dt
-            due = at_link.next_deadline()
             if due <= rel and due <= t_tick:
                 for t_due, data in at_link.deliver_timed(due):
                     self.firmware.receive_at(data, t_due)
+                due = at_link.next_deadline()
                 continue
             if t_tick > rel:
                 break
-            self._do_tick(t_tick)
+            do_tick(t_tick)
         # TCP 5559 output stays in the firmware until take_control_output() collects it.
 
     def get_timer(self) -> float:
@@ -347,8 +351,11 @@ class Emulator:
             self.navdata_link.send(self._build_navdata(model.sensors()), t)
         if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
             pose = self._pose
-            truth_pose = _pose_of_euler(*pose()) if pose is not None else _truth_pose(model.truth())
-            for data in self.motive.step(t, truth_pose):
+            if pose is not None:
+                frames = self.motive.step_euler(t, *pose())  # no TruthPose per frame
+            else:
+                frames = self.motive.step(t, _truth_pose(model.truth()))
+            for data in frames:
                 self.mocap_link.send(data, t)
 
     # --- inputs / outputs -----------------------------------------------------------------
@@ -417,6 +424,48 @@ class Emulator:
                     payload = data if client is None else self.motive.frame_for(client, data)
                     out.append(Outgoing(port, dest, payload))
         return out
+
+    def wait_datagrams(self, now: float, until: float) -> tuple[float, list[Outgoing]]:
+        """The lockstep wait loop in one call: :meth:`datagrams_to_send` at ``now``, then at each
+        ``min(until, next_output_time())`` after it, until something is sent or ``until`` is
+        reached; returns the time reached and what is sent then. The same times are visited, in
+        the same order, as by calling the two methods in that loop (so the same state and bytes),
+        without the calls and empty lists of the ~2 of 3 visits where nothing is due."""
+        if self._epoch is None:
+            self.start(now)
+        epoch = self._epoch
+        assert epoch is not None
+        dt = self._dt
+        at_due = self.at_link.next_deadline
+        nav_due = self.navdata_link.next_deadline
+        mocap_due = self.mocap_link.next_deadline
+        fw = self.firmware
+        mocap_ticks = self._mocap_ticks if self.motive is not None else 0
+        full = NavdataMode.FULL
+        while True:
+            self.advance(now)
+            rel = now - epoch
+            if self._mocap_replies or nav_due() <= rel or mocap_due() <= rel:
+                out = self.datagrams_to_send(now)
+                if out:
+                    return now, out
+            if now >= until:
+                return now, []
+            # next_output_time(), inline (the same expressions in the same order).
+            k = self._tick
+            nxt = min(at_due(), nav_due(), mocap_due())
+            if self._mocap_replies:
+                nxt = min(nxt, k * dt)
+            else:
+                if fw.streaming and self._dest is not None:
+                    period = self._ticks_per_base * (1 if fw.navdata_mode is full else _DEMO_DIVIDER)
+                    nxt = min(nxt, (k // period + 1) * period * dt)
+                if mocap_ticks:
+                    nxt = min(nxt, (k // mocap_ticks + 1) * mocap_ticks * dt)
+            nxt = epoch + nxt
+            target = until if not nxt < until else nxt  # min(until, nxt)
+            if target > now:  # the simulated clock never goes back
+                now = target
 
     def take_control_output(self) -> list[bytes]:
         """TCP 5559 bytes (config dumps on CTRL 4, custom lists on CTRL 6) to write to clients."""

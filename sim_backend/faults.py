@@ -106,6 +106,7 @@ class FaultyLink:
         self._order = 0
         self._sent = self._delivered = self._lost = self._blacked_out = 0
         self._duplicated = self._reordered = self._corrupted = 0
+        self._plain_config: FaultConfig | None = None  # the last config seen without faults
 
     @property
     def counters(self) -> LinkCounters:
@@ -123,9 +124,17 @@ class FaultyLink:
         """Hand a datagram to the link at time ``now``."""
         self._sent += 1
         cfg = self.config
-        if not cfg.enabled:
-            self._push(now, data)
-            return
+        if cfg is not self._plain_config:
+            if not cfg.enabled:
+                # A config without faults (kept by identity: configs are frozen): queued as is.
+                self._plain_config = cfg
+            else:
+                self._send_faulty(cfg, data, now)
+                return
+        heapq.heappush(self._queue, (now, self._order, data))
+        self._order += 1
+
+    def _send_faulty(self, cfg: FaultConfig, data: bytes, now: float) -> None:
         t_link = now - self.epoch
         if any(b.covers(t_link) for b in cfg.blackouts):
             self._blacked_out += 1

@@ -21,7 +21,10 @@ from typing import Any
 
 from ardrone_proto import config as cfgtext
 from ardrone_proto.at import (
+    INT32_MAX,
+    INT32_MIN,
     SEQ_MAX,
+    UINT32_MAX,
     AtDatagram,
     Calib,
     Comwdg,
@@ -34,6 +37,7 @@ from ardrone_proto.at import (
     Ref,
     SequencedCommand,
     decode_datagram,
+    int32_to_float,
 )
 from ardrone_proto.constants import (
     NAVDATA_OPTION_DEMO_MASK,
@@ -43,7 +47,7 @@ from ardrone_proto.constants import (
     PcmdFlag,
 )
 from ardrone_proto.constants import NAVDATA_OPTION_FULL_MASK as NAVDATA_FULL_MASK
-from ardrone_proto.errors import ConfigTextError
+from ardrone_proto.errors import AtDecodeError, AtEncodeError, ConfigTextError
 from sim_backend.models.common import VehicleInput, VehicleLimits
 
 
@@ -83,10 +87,45 @@ IDLE_STATE = (
     | ArdroneState.ACQ_THREAD_ON
 )
 
+
+# Enum members as plain class attributes: on Python 3.11 a member lookup such as
+# ``CtrlState.FLYING`` goes through the enum's descriptor (~0.5 us, ten times a plain
+# attribute), and every 5 ms physics tick reads several. Same objects, cheaper to reach.
+class _CtrlState:
+    FLYING = CtrlState.FLYING
+    HOVERING = CtrlState.HOVERING
+    LANDED = CtrlState.LANDED
+    TRANS_GOTOFIX = CtrlState.TRANS_GOTOFIX
+    TRANS_LANDING = CtrlState.TRANS_LANDING
+    TRANS_TAKEOFF = CtrlState.TRANS_TAKEOFF
+
+
+class _HoveringMinor:
+    LOST_COM = HoveringMinor.LOST_COM
+    MAGNETO_CALIB = HoveringMinor.MAGNETO_CALIB
+    OK = HoveringMinor.OK
+
+
+class _TakeoffMinor:
+    AUTO = TakeoffMinor.AUTO
+    GROUND = TakeoffMinor.GROUND
+
+
+class _FlyingMinor:
+    COMBINED_YAW = FlyingMinor.COMBINED_YAW
+    OK = FlyingMinor.OK
+
+
+class _NavdataMode:
+    BOOTSTRAP = NavdataMode.BOOTSTRAP
+    DEMO = NavdataMode.DEMO
+    FULL = NavdataMode.FULL
+
+
 _AIRBORNE = frozenset(
-    {CtrlState.TRANS_TAKEOFF, CtrlState.HOVERING, CtrlState.FLYING, CtrlState.TRANS_GOTOFIX}
+    {_CtrlState.TRANS_TAKEOFF, _CtrlState.HOVERING, _CtrlState.FLYING, _CtrlState.TRANS_GOTOFIX}
 )
-_MOTORS_ON = _AIRBORNE | {CtrlState.TRANS_LANDING}
+_MOTORS_ON = _AIRBORNE | {_CtrlState.TRANS_LANDING}
 _DEFAULT_IDS = "00000000"
 
 # The state word's bits as plain ints: :attr:`Firmware.state_word` runs for every navdata packet
@@ -268,6 +307,31 @@ CONFIG_RANGES: dict[str, tuple[float, float]] = {
 }
 
 
+def _plain_pcmd(args: str) -> Pcmd | None:
+    """``AT*PCMD``'s decoding (``flag,roll,pitch,gaz,yaw`` as the at codec reads them: the flag an
+    int32, the values float32 bit patterns) for arguments that are plain ``-?[0-9]{1,10}`` in range;
+    None for anything else, which the codec then reads (and reports)."""
+    parts = args.split(",")
+    if len(parts) != 5:
+        return None
+    values: list[int] = []
+    for part in parts:
+        digits = part[1:] if part[:1] == "-" else part
+        if not (0 < len(digits) <= 10 and digits.isdigit()):  # ASCII: the datagram decoded as such
+            return None
+        value = int(part)
+        if not INT32_MIN <= value <= UINT32_MAX:
+            return None
+        values.append(value)
+    flag = values[0]
+    if flag > INT32_MAX:
+        return None
+    try:
+        return Pcmd(flag, *[int32_to_float(v) for v in values[1:]])
+    except (AtDecodeError, AtEncodeError):  # a NaN or out-of-range value: the codec's error path
+        return None
+
+
 class Firmware:
     """The drone's state machine over AT commands; pure, every time-dependent call takes ``now``."""
 
@@ -276,10 +340,10 @@ class Firmware:
     ) -> None:
         self.config = config if config is not None else FirmwareConfig()
         self.store = ConfigStore(drone_config)
-        self.major = CtrlState.LANDED
+        self.major = _CtrlState.LANDED
         self.minor = 0
         self.emergency = False
-        self.navdata_mode = NavdataMode.BOOTSTRAP
+        self.navdata_mode = _NavdataMode.BOOTSTRAP
         self.streaming = False  # navdata flows to the last trigger's source
         self._ack = False
         self._start_seen = False  # REF bit 9 as last seen (echoed in state bit 5)
@@ -390,6 +454,13 @@ class Firmware:
             seqs.append(seq)
             if complete:
                 command = memo.get(key)
+                if command is None and key[0] == "AT*PCMD" and key[1] is not None:
+                    # A progressive PCMD with new values (most are): read directly, then kept.
+                    command = _plain_pcmd(key[1])
+                    if command is not None:
+                        if len(memo) >= _AT_MEMO_MAX:
+                            memo.clear()
+                        memo[key] = command
                 if command is None:
                     # A new command: decoded alone (decode_datagram reads lines independently, so
                     # this is its part of the whole datagram's result); one clean command is kept.
@@ -458,13 +529,13 @@ class Firmware:
         elif isinstance(cmd, Ctrl):
             self._on_ctrl(cmd)
         elif isinstance(cmd, Ftrim):
-            if self.major == CtrlState.LANDED and not self.emergency:
+            if self.major == _CtrlState.LANDED and not self.emergency:
                 self._c["ftrims"] += 1
         elif isinstance(cmd, Calib):
-            if self.major in (CtrlState.HOVERING, CtrlState.FLYING) and cmd.device == 0:
+            if self.major in (_CtrlState.HOVERING, _CtrlState.FLYING) and cmd.device == 0:
                 self._c["calibrations"] += 1
                 self._calib_until = now + self.config.calib_duration_s
-                self._set_state(CtrlState.HOVERING, HoveringMinor.MAGNETO_CALIB, now)
+                self._set_state(_CtrlState.HOVERING, _HoveringMinor.MAGNETO_CALIB, now)
         elif isinstance(cmd, Comwdg):
             pass  # its effect (watchdog cleared) is that of any traffic, done in _traffic
         # LED, ANIM, PMODE, MISC, PWM: accepted, no visible effect in this emulator.
@@ -511,11 +582,11 @@ class Firmware:
                 self._c["link_losses"] += 1
                 self._last_seq = None  # "reset every time a client disconnects from the AT port"
                 self.streaming = False  # stops all communication until the client re-triggers
-                if self.major in (CtrlState.HOVERING, CtrlState.FLYING):
-                    self._set_state(CtrlState.HOVERING, HoveringMinor.LOST_COM, now)
-        if self._watchdog and self.major == CtrlState.FLYING:
+                if self.major in (_CtrlState.HOVERING, _CtrlState.FLYING):
+                    self._set_state(_CtrlState.HOVERING, _HoveringMinor.LOST_COM, now)
+        if self._watchdog and self.major == _CtrlState.FLYING:
             self._pcmd = None
-            self._set_state(CtrlState.HOVERING, HoveringMinor.OK, now)
+            self._set_state(_CtrlState.HOVERING, _HoveringMinor.OK, now)
         # max(|roll|, |pitch|) with max()'s own rule (the first wins unless the second is larger).
         a_roll = abs(roll_rad)
         a_pitch = abs(pitch_rad)
@@ -530,35 +601,35 @@ class Firmware:
         if (
             major in _AIRBORNE
             and battery_percent <= cfg.vbat_critical_percent
-            and major != CtrlState.TRANS_LANDING
+            and major != _CtrlState.TRANS_LANDING
         ):
             self._start_release_needed = True  # a held start bit must not take off again
-            self._set_state(CtrlState.TRANS_LANDING, 0, now)
+            self._set_state(_CtrlState.TRANS_LANDING, 0, now)
             major = self.major
-        if major == CtrlState.TRANS_TAKEOFF:
-            if self.minor == TakeoffMinor.GROUND and not landed:
-                self.minor = TakeoffMinor.AUTO
+        if major == _CtrlState.TRANS_TAKEOFF:
+            if self.minor == _TakeoffMinor.GROUND and not landed:
+                self.minor = _TakeoffMinor.AUTO
             reached = altitude_m >= cfg.takeoff_altitude_m
             if reached or now - self._phase_start > cfg.takeoff_timeout_s:
-                self._set_state(CtrlState.HOVERING, HoveringMinor.OK, now)
-        elif major == CtrlState.TRANS_LANDING and landed:
-            self._set_state(CtrlState.LANDED, 0, now)
+                self._set_state(_CtrlState.HOVERING, _HoveringMinor.OK, now)
+        elif major == _CtrlState.TRANS_LANDING and landed:
+            self._set_state(_CtrlState.LANDED, 0, now)
         if self._calib_until is not None and now >= self._calib_until:
             self._calib_until = None
-            if self.major == CtrlState.HOVERING and self.minor == HoveringMinor.MAGNETO_CALIB:
-                self.minor = HoveringMinor.OK
+            if self.major == _CtrlState.HOVERING and self.minor == _HoveringMinor.MAGNETO_CALIB:
+                self.minor = _HoveringMinor.OK
         return self._vehicle_input(altitude_m)
 
     def _vehicle_input(self, altitude_m: float) -> VehicleInput:
         major = self.major
         if self.emergency or major not in _MOTORS_ON:
             key = _VI_OFF
-        elif major == CtrlState.TRANS_TAKEOFF:
+        elif major == _CtrlState.TRANS_TAKEOFF:
             key = _VI_TAKEOFF
-        elif major == CtrlState.TRANS_LANDING:
+        elif major == _CtrlState.TRANS_LANDING:
             key = _VI_LANDING
-        elif major == CtrlState.HOVERING:
-            key = _VI_CALIB if self.minor == HoveringMinor.MAGNETO_CALIB else _VI_HOVER
+        elif major == _CtrlState.HOVERING:
+            key = _VI_CALIB if self.minor == _HoveringMinor.MAGNETO_CALIB else _VI_HOVER
         elif self._pcmd is None:
             key = _VI_HOVER
         else:
@@ -635,10 +706,10 @@ class Firmware:
         if self._ack:
             s |= _S_COMMAND
         mode = self.navdata_mode
-        if mode is NavdataMode.BOOTSTRAP:
+        if mode is _NavdataMode.BOOTSTRAP:
             # The real bootstrap word 0x4F800C10 carries the demo bit too, not yet camera-ready.
             s = (s & ~_S_BOOTSTRAP_CLEAR) | _S_BOOTSTRAP_SET
-        elif mode is NavdataMode.DEMO:
+        elif mode is _NavdataMode.DEMO:
             s |= _S_DEMO
         if self._link_lost:
             s |= _S_COM_LOST
@@ -691,7 +762,7 @@ class Firmware:
         """The options the next packet carries: ``general:navdata_options`` in demo mode; in full
         mode every SDK tag (0..27, as in the real full-mode captures) unless a client wrote the
         mask itself (ardrone_autonomy and pyardrone do; then it is honoured)."""
-        if self.navdata_mode is NavdataMode.FULL and not self._options_written:
+        if self.navdata_mode is _NavdataMode.FULL and not self._options_written:
             return NAVDATA_FULL_MASK
         return self.navdata_options
 
@@ -746,22 +817,22 @@ class Firmware:
         self._last_at = now
         self._watchdog = False
         self._link_lost = False
-        if self.major == CtrlState.HOVERING and self.minor == HoveringMinor.LOST_COM:
-            self.minor = HoveringMinor.OK
+        if self.major == _CtrlState.HOVERING and self.minor == _HoveringMinor.LOST_COM:
+            self.minor = _HoveringMinor.OK
 
     def _set_state(self, major: CtrlState, minor: int, now: float) -> None:
         if major != self.major:
             self._phase_start = now
         self.major = major
         self.minor = minor
-        if major not in (CtrlState.FLYING, CtrlState.HOVERING):
+        if major not in (_CtrlState.FLYING, _CtrlState.HOVERING):
             self._pcmd = None
 
     def _enter_emergency(self, now: float) -> None:
         self.emergency = True
         self._start_release_needed = True
         self._calib_until = None
-        self._set_state(CtrlState.LANDED, 0, now)  # motors cut: the drone drops
+        self._set_state(_CtrlState.LANDED, 0, now)  # motors cut: the drone drops
 
     def _on_ref(self, ref: Ref, now: float) -> None:
         select, start = ref.emergency, ref.takeoff
@@ -778,28 +849,28 @@ class Firmware:
             self._start_release_needed = False
         if self.emergency:
             return  # bit 9 is ignored in emergency (and until seen at 0, above)
-        if start and self.major == CtrlState.LANDED and not self._start_release_needed:
+        if start and self.major == _CtrlState.LANDED and not self._start_release_needed:
             if self._battery < self.config.vbat_low_percent:
                 self._c["takeoffs_refused"] += 1
                 self._start_release_needed = True  # refused once, not retried every REF
                 return
-            self._set_state(CtrlState.TRANS_TAKEOFF, TakeoffMinor.GROUND, now)
+            self._set_state(_CtrlState.TRANS_TAKEOFF, _TakeoffMinor.GROUND, now)
         elif not start and self.major in _AIRBORNE:
             self._calib_until = None
-            self._set_state(CtrlState.TRANS_LANDING, 0, now)
+            self._set_state(_CtrlState.TRANS_LANDING, 0, now)
 
     def _on_pcmd(self, pcmd: Pcmd) -> None:
-        if self.major not in (CtrlState.HOVERING, CtrlState.FLYING) or self.emergency:
+        if self.major not in (_CtrlState.HOVERING, _CtrlState.FLYING) or self.emergency:
             return  # ignored on the ground and during take-off / landing
-        if self.minor == HoveringMinor.MAGNETO_CALIB and self.major == CtrlState.HOVERING:
+        if self.minor == _HoveringMinor.MAGNETO_CALIB and self.major == _CtrlState.HOVERING:
             return
         if pcmd.flag & PcmdFlag.PROGRESSIVE:
             self._pcmd = pcmd
-            minor = FlyingMinor.COMBINED_YAW if self._combined_yaw(pcmd) else FlyingMinor.OK
-            self.major, self.minor = CtrlState.FLYING, int(minor)
+            minor = _FlyingMinor.COMBINED_YAW if self._combined_yaw(pcmd) else _FlyingMinor.OK
+            self.major, self.minor = _CtrlState.FLYING, int(minor)
         else:
             self._pcmd = None
-            self.major, self.minor = CtrlState.HOVERING, int(HoveringMinor.OK)
+            self.major, self.minor = _CtrlState.HOVERING, int(_HoveringMinor.OK)
 
     def _on_config(self, cmd: Config) -> None:
         self._ack = True  # the drone acknowledges every CONFIG it processed
@@ -808,7 +879,7 @@ class Firmware:
         self._ids_pending = False
         if key == "general:navdata_demo":
             # Leaves bootstrap whatever the value; TRUE -> demo, anything else -> full.
-            self.navdata_mode = NavdataMode.DEMO if _is_true(value) else NavdataMode.FULL
+            self.navdata_mode = _NavdataMode.DEMO if _is_true(value) else _NavdataMode.FULL
         if key in ("custom:session_id", "custom:profile_id", "custom:application_id"):
             self._switch_id(key, value)
             return

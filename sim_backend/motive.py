@@ -401,57 +401,66 @@ class FakeMotive:
         self._frame_number += 1
         self.counters.frames_sampled += 1
         if len(truths) == 1 and truths[0] is not None:
-            # One body: noise is drawn before the validity check, as it always was (same seeds).
             truth = truths[0]
-            x, y, z, qx, qy, qz, qw = world_to_motive(truth, self.config.z_up)
-            std = self.config.position_noise_std_m
-            if std > 0:
-                gauss = self._rng.gauss  # x, y, z drawn in this order
-                x = x + gauss(0.0, std)
-                y = y + gauss(0.0, std)
-                z = z + gauss(0.0, std)
-            valid = not (self.config.invalid_windows and self._invalid_at(now))
-            if not valid:
-                self.counters.frames_invalid += 1
-                x = y = z = qx = qy = qz = 0.0
-                qw = 1.0
-            # The frame straight from the values (no RigidBody / FrameOfData per frame): the bytes
-            # of encode_frame(FrameOfData(...)) with this one body (params = the valid bit).
-            stamp = truth.t
-            clock = self.config.high_res_clock_hz
-            exposure = max(0, round(stamp * clock))
-            transmit = exposure + round(self.config.latency_s * clock)
-            body = (
-                self.config.rigid_body_id,
-                x,
-                y,
-                z,
-                qx,
-                qy,
-                qz,
-                qw,
-                0.0,
-                RIGID_BODY_TRACKING_VALID if valid else 0,
-            )
-            datagram = natnet.encode_rigid_body_frame(
+            self._sample_one(now, truth.t, *world_to_motive(truth, self.config.z_up))
+            return
+        pairs = zip(self.config.bodies, truths, strict=True)
+        bodies = tuple(self._body(body_id, now, t) for (body_id, _name), t in pairs)
+        stamp = next((t.t for t in truths if t is not None), now)
+        clock = self.config.high_res_clock_hz
+        exposure = max(0, round(stamp * clock))
+        transmit = exposure + round(self.config.latency_s * clock)
+        frame = FrameOfData(
+            frame_number=self._frame_number,
+            rigid_bodies=bodies,
+            timestamp_s=stamp,
+            cam_mid_exposure=exposure,
+            cam_data_received=transmit,
+            transmit=transmit,
+        )
+        self._emit(now, natnet.encode_frame(frame, self._version))
+
+    def _sample_one(
+        self,
+        now: float,
+        stamp: float,
+        x: float,
+        y: float,
+        z: float,
+        qx: float,
+        qy: float,
+        qz: float,
+        qw: float,
+    ) -> None:
+        """The one-body frame of pose ``(x .. qw)`` (streamed axes) stamped ``stamp``, after
+        ``_frame_number`` was advanced: noise, validity, encode, dropout."""
+        cfg = self.config
+        # Noise is drawn before the validity check, as it always was (same seeds).
+        std = cfg.position_noise_std_m
+        if std > 0:
+            gauss = self._rng.gauss  # x, y, z drawn in this order
+            x = x + gauss(0.0, std)
+            y = y + gauss(0.0, std)
+            z = z + gauss(0.0, std)
+        valid = not (cfg.invalid_windows and self._invalid_at(now))
+        if not valid:
+            self.counters.frames_invalid += 1
+            x = y = z = qx = qy = qz = 0.0
+            qw = 1.0
+        # The frame straight from the values (no RigidBody / FrameOfData per frame): the bytes
+        # of encode_frame(FrameOfData(...)) with this one body (params = the valid bit).
+        clock = cfg.high_res_clock_hz
+        exposure = max(0, round(stamp * clock))
+        transmit = exposure + round(cfg.latency_s * clock)
+        body = (cfg.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, RIGID_BODY_TRACKING_VALID if valid else 0)
+        self._emit(
+            now,
+            natnet.encode_rigid_body_frame(
                 self._version, self._frame_number, (body,), stamp, exposure, transmit, transmit
-            )
-        else:
-            pairs = zip(self.config.bodies, truths, strict=True)
-            bodies = tuple(self._body(body_id, now, t) for (body_id, _name), t in pairs)
-            stamp = next((t.t for t in truths if t is not None), now)
-            clock = self.config.high_res_clock_hz
-            exposure = max(0, round(stamp * clock))
-            transmit = exposure + round(self.config.latency_s * clock)
-            frame = FrameOfData(
-                frame_number=self._frame_number,
-                rigid_bodies=bodies,
-                timestamp_s=stamp,
-                cam_mid_exposure=exposure,
-                cam_data_received=transmit,
-                transmit=transmit,
-            )
-            datagram = natnet.encode_frame(frame, self._version)
+            ),
+        )
+
+    def _emit(self, now: float, datagram: bytes) -> None:
         self._last_frame = datagram
         # The dropout draw happens for every frame, so a seed gives the same loss pattern whatever
         # the noise setting.
@@ -459,6 +468,49 @@ class FakeMotive:
             self.counters.frames_dropped += 1
             return
         self._pending.append((now + self.config.latency_s, datagram))
+
+    def step_euler(
+        self, now: float, t: float, x: float, y: float, z: float, roll: float, pitch: float, yaw: float
+    ) -> list[bytes]:
+        """``step(now, TruthPose.from_euler(t, x, y, z, roll, pitch, yaw))`` for the one-body stream
+        (no ``extra_bodies``), without building the pose: the emulator's per-frame call. The same
+        quaternion expressions, draws and bytes."""
+        if self.config.extra_bodies or type(self)._sample is not FakeMotive._sample:
+            return self.step(now, TruthPose.from_euler(t, x, y, z, roll, pitch, yaw))
+        start = self._grid_start
+        if start is None:
+            start = self._grid_start = now
+        period = self._period
+        index = self._grid_index
+        if now >= start + index * period - 1e-9:  # step()'s grid rule
+            cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+            cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+            cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+            qx = sr * cp * cy - cr * sp * sy
+            qy = cr * sp * cy + sr * cp * sy
+            qz = cr * cp * sy - sr * sp * cy
+            qw = cr * cp * cy + sr * sp * sy
+            self._frame_number += 1
+            self.counters.frames_sampled += 1
+            if self.config.z_up:
+                self._sample_one(now, t, x, y, z, qx, qy, qz, qw)
+            else:  # world_to_motive
+                self._sample_one(now, t, x, z, -y, qx, qz, -qy, qw)
+            index += 1
+            self._grid_index = index
+            if start + index * period <= now:
+                self._grid_start, self._grid_index = now, 1
+        pending = self._pending
+        if not pending:
+            return []
+        if len(pending) == 1:
+            due_t, data = pending[0]
+            if due_t <= now:
+                self._pending = []
+                self.counters.frames_emitted += 1
+                return [data]
+            return []
+        return self.step(now, None)
 
     def step(self, now: float, truth: TruthInput) -> list[bytes]:
         """Sample a frame if one is due at ``now`` and return the frames whose latency has passed.
