@@ -1070,6 +1070,35 @@ def _rigid_frame_payload(
     return head + body_bytes + tail
 
 
+def encode_one_body_frame(
+    v41: bool,
+    frame_number: int,
+    body: tuple[int, float, float, float, float, float, float, float, float, int],
+    timestamp_s: float,
+    cam_mid_exposure: int,
+    cam_data_received: int,
+    transmit: int,
+) -> bytes:
+    """:func:`encode_rigid_body_frame` of one body, the version given by its
+    :attr:`NatNetVersion.has_byte_counts` (``v41``; the caller checked it is 3.0 or later): the
+    fake Motive's per-frame call, one pack. Same bytes."""
+    try:
+        if v41:
+            return _ONE_BODY41.pack(
+                _FRAMEOFDATA, _ONE_BODY41_SIZE - HEADER_BYTES,
+                frame_number, 0, 0, 0, 0, 1, RIGID_BODY_BYTES, *body,
+                0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                0, 0, timestamp_s, cam_mid_exposure, cam_data_received, transmit, 0, 0, 0,
+            )  # fmt: skip
+        return _ONE_BODY30.pack(
+            _FRAMEOFDATA, _ONE_BODY30_SIZE - HEADER_BYTES,
+            frame_number, 0, 0, 1, *body,
+            0, 0, 0, 0, 0, 0, timestamp_s, cam_mid_exposure, cam_data_received, transmit, 0,
+        )  # fmt: skip
+    except struct.error as exc:
+        raise NatNetError(f"frame field out of range: {exc}") from None
+
+
 def encode_rigid_body_frame(
     version: NatNetVersion,
     frame_number: int,

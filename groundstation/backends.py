@@ -42,6 +42,9 @@ _GS_AT_ADDR: Address = (_LOOPBACK, 45556)
 _GS_MOCAP_ADDR: Address = (_LOOPBACK, 41511)
 
 
+_new = object.__new__
+
+
 @dataclass(frozen=True)
 class Received:
     """What arrived while the runner waited: raw navdata datagrams and decoded mocap poses."""
@@ -377,7 +380,9 @@ class LockstepBackend:
     def wait(self, until: float) -> Received:
         emulator = self.emulator
         assert self._mocap is not None
-        received = Received()
+        # Received() with its dict filled directly (once per wait; the same object).
+        received: Received = _new(Received)
+        received.__dict__.update(navdata=[], poses=[])
         clock = self.clock
         mocap = self._mocap
         while True:

@@ -219,11 +219,11 @@ class NatNetReceiver:
             one = natnet.decode_one_body_frame(data, self._v41)
             if one is not None:
                 self.counters.received += 1
-                frame_number, params, timestamp_s, raw = one
+                frame_number, params, timestamp_s, only = one
                 body_id = self.body_id
                 values = (
-                    (*raw[1:8], bool(raw[9] & RIGID_BODY_TRACKING_VALID))
-                    if body_id is not None and raw[0] == body_id
+                    (*only[1:8], bool(only[9] & RIGID_BODY_TRACKING_VALID))
+                    if body_id is not None and only[0] == body_id
                     else None
                 )
                 return self._pose_of(frame_number, params, timestamp_s, True, body_id, values, now)

@@ -52,6 +52,15 @@ from sim_backend.shipped import shipped_dir
 Address = tuple[str, int]
 _Targets = list[tuple[Address, Address | None]]  # (destination, client or None) of mocap frames
 
+
+# Enum members as plain class attributes: on Python 3.11 a member lookup such as
+# ``CtrlState.FLYING`` goes through the enum's descriptor (~0.5 us, ten times a plain
+# attribute), and every 5 ms physics tick reads several. Same objects, cheaper to reach.
+class _NavdataMode:
+    BOOTSTRAP = NavdataMode.BOOTSTRAP
+    FULL = NavdataMode.FULL
+
+
 _BASE_PERIOD_S = 0.005  # the firmware's 200 Hz navdata loop
 _DEMO_DIVIDER = 13  # demo navdata = 200 Hz sub-sampled by 13 (about 15 Hz)
 
@@ -63,6 +72,14 @@ class Outgoing:
     src_port: int
     dest: Address
     data: bytes
+
+
+def _outgoing(src_port: int, dest: Address, data: bytes) -> Outgoing:
+    """``Outgoing(src_port, dest, data)`` with the instance dict filled directly (per datagram; the
+    frozen dataclass's __init__ sets each field through object.__setattr__). The same object."""
+    out: Outgoing = object.__new__(Outgoing)
+    out.__dict__.update(src_port=src_port, dest=dest, data=data)
+    return out
 
 
 @dataclass(frozen=True)
@@ -160,6 +177,9 @@ def default_model_factory(config: EmulatorConfig, limits: VehicleLimits) -> Vehi
     return model
 
 
+_new = object.__new__
+
+
 class Emulator:
     """One emulated drone; see the module docstring. Deterministic for a given config and inputs."""
 
@@ -211,7 +231,6 @@ class Emulator:
         self._mocap_replies: list[Outgoing] = []
         self.packets_built = 0
         self._packet_builder: NavdataPacketBuilder | None = None
-        self._vin_memo: dict[VehicleInput, VehicleInput] = {}
         self._last_wire: VehicleInput | None = None  # the last firmware input and its conversion
         self._last_vin = self._vinput
         # roll and pitch for the firmware without building a TruthState, if the model offers it.
@@ -297,7 +316,7 @@ class Emulator:
             return self._epoch + min(nxt, k * self._dt)
         fw = self.firmware
         if fw.streaming and self._dest is not None:
-            period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+            period = self._ticks_per_base * (1 if fw.navdata_mode is _NavdataMode.FULL else _DEMO_DIVIDER)
             nxt = min(nxt, (k // period + 1) * period * self._dt)
         if self._mocap_ticks and self.motive is not None:
             m = self._mocap_ticks
@@ -321,32 +340,29 @@ class Emulator:
         if limits is not None:
             _apply_limits(model, limits)
         # SDK senses -> model senses (module docstring). The firmware repeats the same input for
-        # long stretches (and then hands out the same object), so the converted one is memoised
-        # (VehicleInput is frozen and hashable); the last one is kept apart, found by identity.
+        # long stretches (and then hands out the same object), so the last conversion is kept,
+        # found by identity. A new one is built with its instance dict filled directly: the wire
+        # input is already checked and clamped, and negating keeps it so (VehicleInput's
+        # __post_init__ would leave every value as it is).
         if wire is self._last_wire:
             vin = self._last_vin
         else:
-            memo = self._vin_memo.get(wire)
-            if memo is None:
-                memo = VehicleInput(
-                    roll=-wire.roll,
-                    pitch=wire.pitch,
-                    gaz=wire.gaz,
-                    yaw=-wire.yaw,
-                    hover=wire.hover,
-                    motors_on=wire.motors_on,
-                )
-                if len(self._vin_memo) > 1024:
-                    self._vin_memo.clear()
-                self._vin_memo[wire] = memo
-            vin = memo
+            vin = _new(VehicleInput)
+            vin.__dict__.update(
+                roll=-wire.roll,
+                pitch=wire.pitch,
+                gaz=wire.gaz,
+                yaw=-wire.yaw,
+                hover=wire.hover,
+                motors_on=wire.motors_on,
+            )
             self._last_wire = wire
             self._last_vin = vin
         self._vinput = vin
         model.step(self._dt, vin)
         self._tick += 1
         k = self._tick
-        period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+        period = self._ticks_per_base * (1 if fw.navdata_mode is _NavdataMode.FULL else _DEMO_DIVIDER)
         if k % period == 0 and fw.streaming and self._dest is not None:
             self.navdata_link.send(self._build_navdata(model.sensors()), t)
         if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
@@ -401,7 +417,7 @@ class Emulator:
         dest = self._dest
         for data in self.navdata_link.deliver(rel):
             if dest is not None:
-                out.append(Outgoing(NAVDATA_PORT, dest, data))
+                out.append(_outgoing(NAVDATA_PORT, dest, data))
         out.extend(self._mocap_replies)
         self._mocap_replies.clear()
         mocap = self.mocap_link.deliver(rel)
@@ -422,7 +438,7 @@ class Emulator:
             for data in mocap:
                 for dest, client in deliveries:
                     payload = data if client is None else self.motive.frame_for(client, data)
-                    out.append(Outgoing(port, dest, payload))
+                    out.append(_outgoing(port, dest, payload))
         return out
 
     def wait_datagrams(self, now: float, until: float) -> tuple[float, list[Outgoing]]:
@@ -441,7 +457,7 @@ class Emulator:
         mocap_due = self.mocap_link.next_deadline
         fw = self.firmware
         mocap_ticks = self._mocap_ticks if self.motive is not None else 0
-        full = NavdataMode.FULL
+        full = _NavdataMode.FULL
         while True:
             self.advance(now)
             rel = now - epoch
@@ -495,7 +511,7 @@ class Emulator:
         self._sequence += 1
         self.packets_built += 1
         state = fw.state_word
-        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+        if fw.navdata_mode is _NavdataMode.BOOTSTRAP:
             return nav.encode_bootstrap(state, self._sequence)
         mask = fw.navdata_mask
         builder = self._packet_builder
@@ -832,7 +848,7 @@ class CodecPathEmulator(Emulator):
     def _build_navdata(self, sensors: SensorReadings) -> bytes:
         fw = self.firmware
         self._sequence += 1
-        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+        if fw.navdata_mode is _NavdataMode.BOOTSTRAP:
             return nav.encode_bootstrap(int(fw.state), self._sequence)
         return encode_options(
             int(fw.state),

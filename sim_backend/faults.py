@@ -140,10 +140,17 @@ class FaultyLink:
             self._blacked_out += 1
             return
         # Draw every random number every time, so one fault's rate does not shift another's draws.
-        r_loss, r_dup, r_reorder, r_corrupt = (self._rng.random() for _ in range(4))
-        jitter = self._rng.uniform(0.0, cfg.jitter_s) if cfg.jitter_s else 0.0
-        dup_jitter = self._rng.uniform(0.0, cfg.jitter_s) if cfg.jitter_s else 0.0
-        bit = self._rng.randrange(max(1, len(data) * 8))
+        rng = self._rng
+        random = rng.random
+        r_loss = random()
+        r_dup = random()
+        r_reorder = random()
+        r_corrupt = random()
+        # uniform(0, j) is 0.0 + (j - 0.0) * random(): exactly j * random(), one draw each.
+        j = cfg.jitter_s
+        jitter = j * random() if j else 0.0
+        dup_jitter = j * random() if j else 0.0
+        bit = rng.randrange(max(1, len(data) * 8))
         if r_loss < cfg.loss:
             self._lost += 1
             return

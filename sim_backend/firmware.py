@@ -307,6 +307,9 @@ CONFIG_RANGES: dict[str, tuple[float, float]] = {
 }
 
 
+_new = object.__new__
+
+
 def _plain_pcmd(args: str) -> Pcmd | None:
     """``AT*PCMD``'s decoding (``flag,roll,pitch,gaz,yaw`` as the at codec reads them: the flag an
     int32, the values float32 bit patterns) for arguments that are plain ``-?[0-9]{1,10}`` in range;
@@ -477,7 +480,15 @@ class Firmware:
                 else:
                     hits.append(command)
         if complete and keys:
-            return AtDatagram(tuple(SequencedCommand(q, c) for q, c in zip(seqs, hits, strict=True)), (), ())
+            # Built with their instance dicts filled directly (frozen dataclasses; the same objects).
+            commands = []
+            for q, c in zip(seqs, hits, strict=True):
+                sc = _new(SequencedCommand)
+                sc.__dict__.update(seq=q, command=c)
+                commands.append(sc)
+            dgram = _new(AtDatagram)
+            dgram.__dict__.update(commands=tuple(commands), errors=(), unknown=())
+            return dgram
         dgram = decode_datagram(data)
         if not dgram.errors and not dgram.unknown and len(dgram.commands) == len(keys):
             if len(memo) + len(keys) > _AT_MEMO_MAX:

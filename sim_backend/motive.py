@@ -240,6 +240,8 @@ class FakeMotive:
 
     def __post_init__(self) -> None:
         self._version = self.config.version
+        self._layout_of: NatNetVersion | None = None  # the version _v41 was read from
+        self._v41 = False
         self._rng = random.Random(self.config.seed)
         self._period = 1.0 / self.config.rate_hz
         self._grid_start: float | None = None
@@ -453,12 +455,19 @@ class FakeMotive:
         exposure = max(0, round(stamp * clock))
         transmit = exposure + round(cfg.latency_s * clock)
         body = (cfg.rigid_body_id, x, y, z, qx, qy, qz, qw, 0.0, RIGID_BODY_TRACKING_VALID if valid else 0)
-        self._emit(
-            now,
-            natnet.encode_rigid_body_frame(
-                self._version, self._frame_number, (body,), stamp, exposure, transmit, transmit
-            ),
+        version = self._version
+        if version is not self._layout_of:  # the one-body layout of the current version, cached
+            natnet.encode_rigid_body_frame(version, 0, (body,), 0.0)  # its checks (3.0 or later)
+            self._layout_of, self._v41 = version, version.has_byte_counts
+        datagram = natnet.encode_one_body_frame(
+            self._v41, self._frame_number, body, stamp, exposure, transmit, transmit
         )
+        # _emit, inline (per frame)
+        self._last_frame = datagram
+        if self._rng.random() < cfg.dropout_probability:
+            self.counters.frames_dropped += 1
+            return
+        self._pending.append((now + cfg.latency_s, datagram))
 
     def _emit(self, now: float, datagram: bytes) -> None:
         self._last_frame = datagram
