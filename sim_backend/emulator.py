@@ -243,6 +243,12 @@ class Emulator:
         altitude = getattr(model, "sensed_altitude_m", None)
         own = callable(getattr(type(model), "sensed_altitude_m", None))
         self._altitude: Callable[[], float] | None = altitude if own and callable(altitude) else None
+        # All the firmware's per-tick feedback in one call, under the same rule (the model's class).
+        feedback = getattr(model, "firmware_feedback", None)
+        own = callable(getattr(type(model), "firmware_feedback", None))
+        self._feedback: Callable[[], tuple[float, bool, float, float, float]] | None = (
+            feedback if own and callable(feedback) else None
+        )
         pose = getattr(model, "pose_euler", None)
         self._pose: Callable[[], tuple[float, float, float, float, float, float, float]] | None = (
             pose if callable(pose) else None
@@ -326,19 +332,25 @@ class Emulator:
     def _do_tick(self, t: float) -> None:
         fw = self.firmware
         model = self.model
-        altitude = self._altitude
-        altitude_m = altitude() if altitude is not None else model.sensors().altitude_m
-        attitude = self._attitude
-        if attitude is None:
-            truth = model.truth()
-            roll_rad, pitch_rad = truth.roll_rad, truth.pitch_rad
+        feedback = self._feedback
+        if feedback is not None:
+            altitude_m, landed, battery, roll_rad, pitch_rad = feedback()
         else:
-            roll_rad, pitch_rad = attitude()
+            altitude = self._altitude
+            altitude_m = altitude() if altitude is not None else model.sensors().altitude_m
+            attitude = self._attitude
+            if attitude is None:
+                truth = model.truth()
+                roll_rad, pitch_rad = truth.roll_rad, truth.pitch_rad
+            else:
+                roll_rad, pitch_rad = attitude()
+            landed, battery = model.landed, model.battery_percent
         # Firmware.step(t, VehicleFeedback(...)) without building the feedback object.
-        wire = fw.step_values(t, altitude_m, model.landed, model.battery_percent, roll_rad, pitch_rad)
-        limits = fw.take_limits_change()
-        if limits is not None:
-            _apply_limits(model, limits)
+        wire = fw.step_values(t, altitude_m, landed, battery, roll_rad, pitch_rad)
+        if fw.limits_dirty:  # take_limits_change() has new limits (a plain flag: per tick)
+            limits = fw.take_limits_change()
+            if limits is not None:
+                _apply_limits(model, limits)
         # SDK senses -> model senses (module docstring). The firmware repeats the same input for
         # long stretches (and then hands out the same object), so the last conversion is kept,
         # found by identity. A new one is built with its instance dict filled directly: the wire
@@ -413,6 +425,10 @@ class Emulator:
             and self.mocap_link.next_deadline() > rel
         ):
             return []  # nothing due (most calls of a lockstep loop)
+        return self._due_datagrams(rel)
+
+    def _due_datagrams(self, rel: float) -> list[Outgoing]:
+        """:meth:`datagrams_to_send` after its :meth:`advance`, at ``rel`` since the epoch."""
         out: list[Outgoing] = []
         dest = self._dest
         for data in self.navdata_link.deliver(rel):
@@ -452,24 +468,41 @@ class Emulator:
         epoch = self._epoch
         assert epoch is not None
         dt = self._dt
-        at_due = self.at_link.next_deadline
-        nav_due = self.navdata_link.next_deadline
-        mocap_due = self.mocap_link.next_deadline
+        inf = math.inf
+        at_link = self.at_link
+        # The links' heaps, read in place: queue[0][0] is next_deadline() (several per tick).
+        at_q = at_link.queue
+        nav_q = self.navdata_link.queue
+        mocap_q = self.mocap_link.queue
         fw = self.firmware
+        do_tick = self._do_tick
         mocap_ticks = self._mocap_ticks if self.motive is not None else 0
         full = _NavdataMode.FULL
         while True:
-            self.advance(now)
             rel = now - epoch
-            if self._mocap_replies or nav_due() <= rel or mocap_due() <= rel:
-                out = self.datagrams_to_send(now)
+            # advance(now), inline (its loop: AT deliveries and ticks in time order).
+            due = at_q[0][0] if at_q else inf
+            while True:
+                t_tick = (self._tick + 1) * dt
+                if due <= rel and due <= t_tick:
+                    for t_due, data in at_link.deliver_timed(due):
+                        fw.receive_at(data, t_due)
+                    due = at_q[0][0] if at_q else inf
+                    continue
+                if t_tick > rel:
+                    break
+                do_tick(t_tick)
+            if self._mocap_replies or (nav_q and nav_q[0][0] <= rel) or (mocap_q and mocap_q[0][0] <= rel):
+                out = self._due_datagrams(rel)
                 if out:
                     return now, out
             if now >= until:
                 return now, []
             # next_output_time(), inline (the same expressions in the same order).
             k = self._tick
-            nxt = min(at_due(), nav_due(), mocap_due())
+            nxt = min(
+                at_q[0][0] if at_q else inf, nav_q[0][0] if nav_q else inf, mocap_q[0][0] if mocap_q else inf
+            )
             if self._mocap_replies:
                 nxt = min(nxt, k * dt)
             else:

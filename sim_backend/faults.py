@@ -189,6 +189,12 @@ class FaultyLink:
         """When the next queued datagram is due; ``math.inf`` if none is queued."""
         return self._queue[0][0] if self._queue else math.inf
 
+    @property
+    def queue(self) -> list[tuple[float, int, bytes]]:
+        """The live queue, a heap of ``(due time, arrival order, data)``: ``queue[0][0]`` is
+        :meth:`next_deadline` when it is not empty (for per-tick callers; do not modify it)."""
+        return self._queue
+
     def __len__(self) -> int:
         return len(self._queue)
 

@@ -364,7 +364,7 @@ class Firmware:
         self._ids = (_DEFAULT_IDS, _DEFAULT_IDS, _DEFAULT_IDS)  # session, profile, application
         self._ids_pending = False  # a CONFIG_IDS with the current ids just came
         self._control_out: list[bytes] = []
-        self._limits_dirty = True
+        self.limits_dirty = True  # take_limits_change() has new limits (read per tick)
         # Derived from the store, valid while store.version is the recorded one (-1: never).
         self._limits_cache: VehicleLimits | None = None
         self._limits_version = -1
@@ -796,9 +796,9 @@ class Firmware:
 
     def take_limits_change(self) -> VehicleLimits | None:
         """The new limits if a CONFIG changed them since the last call (for the model)."""
-        if not self._limits_dirty:
+        if not self.limits_dirty:
             return None
-        self._limits_dirty = False
+        self.limits_dirty = False
         return self.limits
 
     def take_control_output(self) -> list[bytes]:
@@ -915,9 +915,9 @@ class Firmware:
             twin = "control:" + variant + key.split(":", 1)[1]
             if twin in self.store:
                 self.store.set(twin, self.store.get(key))
-            self._limits_dirty = True
+            self.limits_dirty = True
         elif key == "control:altitude_max":
-            self._limits_dirty = True
+            self.limits_dirty = True
 
     def _apply_outdoor(self) -> None:
         variant = "outdoor_" if _is_true(self.store.get("control:outdoor")) else "indoor_"
@@ -925,7 +925,7 @@ class Firmware:
             twin = "control:" + variant + name
             if twin in self.store:
                 self.store.set("control:" + name, self.store.get(twin))
-        self._limits_dirty = True
+        self.limits_dirty = True
 
     def _switch_id(self, key: str, value: str) -> None:
         text = value.strip().lower()

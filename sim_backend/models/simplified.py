@@ -472,6 +472,11 @@ class SimplifiedModel(VehicleStateMixin):
         """``(t, x, y, z, roll, pitch, yaw)`` of :meth:`truth` without its speeds (per mocap frame)."""
         return self._t, self._px, self._py, self._pz, self._roll, self._pitch, self._yaw
 
+    def firmware_feedback(self) -> tuple[float, bool, float, float, float]:
+        """``(sensed_altitude_m(), landed, battery_percent, roll, pitch)``: what the firmware reads
+        every tick, in one call."""
+        return self._raw[3], self._on_ground, self._battery, self._roll, self._pitch
+
     def sensed_altitude_m(self) -> float:
         """``sensors().altitude_m`` without building the readings (per tick)."""
         return self._raw[3]
