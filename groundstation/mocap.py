@@ -339,10 +339,12 @@ def plausible_sample(position: Sequence[float], quaternion: Sequence[float], uni
     for v in position:  # loops, not all(<generator>): this runs for every frame
         if not (isfinite(v) and abs(v * scale) <= MAX_COORDINATE_M):
             return False
+    # sum() of the squares in order (sum starts from int 0: the same float additions as 0.0 + ...)
+    norm2 = 0.0
     for v in quaternion:
         if not isfinite(v):
             return False
-    norm2 = sum([v * v for v in quaternion])
+        norm2 += v * v
     return 0.25 <= norm2 <= 4.0
 
 

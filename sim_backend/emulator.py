@@ -431,12 +431,16 @@ class Emulator:
         """:meth:`datagrams_to_send` after its :meth:`advance`, at ``rel`` since the epoch."""
         out: list[Outgoing] = []
         dest = self._dest
-        for data in self.navdata_link.deliver(rel):
-            if dest is not None:
-                out.append(_outgoing(NAVDATA_PORT, dest, data))
-        out.extend(self._mocap_replies)
-        self._mocap_replies.clear()
-        mocap = self.mocap_link.deliver(rel)
+        nav_q = self.navdata_link.queue
+        if nav_q and nav_q[0][0] <= rel:  # (deliver() of nothing due: an empty list, skipped)
+            for data in self.navdata_link.deliver(rel):
+                if dest is not None:
+                    out.append(_outgoing(NAVDATA_PORT, dest, data))
+        if self._mocap_replies:
+            out.extend(self._mocap_replies)
+            self._mocap_replies.clear()
+        mocap_q = self.mocap_link.queue
+        mocap = self.mocap_link.deliver(rel) if mocap_q and mocap_q[0][0] <= rel else None
         if mocap and self.motive is not None:
             port = self.motive.config.data_port
             mcfg = self.motive.config

@@ -122,6 +122,12 @@ class _NavdataMode:
     FULL = NavdataMode.FULL
 
 
+_CONFIG_COMMANDS = (ConfigIds, Config)  # a tuple: ``ConfigIds | Config`` builds a union per command
+
+# PCMD flag bits as plain ints: int & IntFlag builds a new flag object (~2 us per PCMD).
+_PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
+_PCMD_COMBINED_YAW = int(PcmdFlag.COMBINED_YAW)
+
 _AIRBORNE = frozenset(
     {_CtrlState.TRANS_TAKEOFF, _CtrlState.HOVERING, _CtrlState.FLYING, _CtrlState.TRANS_GOTOFIX}
 )
@@ -523,7 +529,7 @@ class Firmware:
         self._last_seq = seq
         self._c["accepted"] += 1
         cmd = sc.command
-        if not isinstance(cmd, ConfigIds | Config):
+        if not isinstance(cmd, _CONFIG_COMMANDS):
             self._ids_pending = False
         if isinstance(cmd, Ref):
             self._on_ref(cmd, now)
@@ -633,6 +639,9 @@ class Firmware:
 
     def _vehicle_input(self, altitude_m: float) -> VehicleInput:
         major = self.major
+        pcmd = self._pcmd
+        if major == _CtrlState.FLYING and pcmd is not None and not self.emergency:
+            return self._pcmd_input(pcmd, altitude_m)  # the common case, tested first (same result)
         if self.emergency or major not in _MOTORS_ON:
             key = _VI_OFF
         elif major == _CtrlState.TRANS_TAKEOFF:
@@ -766,7 +775,7 @@ class Firmware:
         ``control:control_level`` has the CONTROL_LEVEL_COMBINED_YAW bit (value 2) set. FreeFlight
         sets the flag only when that level bit is on; a client sending flag 3 (PS-Drone's move())
         on a drone left at control_level 0 gets plain roll, no yaw."""
-        return bool(pcmd.flag & PcmdFlag.COMBINED_YAW) and bool(self.control_level & _COMBINED_YAW_LEVEL)
+        return bool(pcmd.flag & _PCMD_COMBINED_YAW) and bool(self.control_level & _COMBINED_YAW_LEVEL)
 
     @property
     def navdata_mask(self) -> int:
@@ -875,7 +884,7 @@ class Firmware:
             return  # ignored on the ground and during take-off / landing
         if self.minor == _HoveringMinor.MAGNETO_CALIB and self.major == _CtrlState.HOVERING:
             return
-        if pcmd.flag & PcmdFlag.PROGRESSIVE:
+        if pcmd.flag & _PCMD_PROGRESSIVE:
             self._pcmd = pcmd
             minor = _FlyingMinor.COMBINED_YAW if self._combined_yaw(pcmd) else _FlyingMinor.OK
             self.major, self.minor = _CtrlState.FLYING, int(minor)

@@ -26,6 +26,7 @@ __all__ = [
     "open_console",
 ]
 
+
 class LiveConsole:
     """A started console server and the queued sink that feeds it."""
 
