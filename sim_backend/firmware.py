@@ -689,7 +689,13 @@ class Firmware:
             yaw = pcmd.yaw
             if self._combined_yaw(pcmd):
                 yaw = max(-1.0, min(1.0, yaw + pcmd.roll))  # roll also yaws, like an aeroplane
-            vi = VehicleInput(pcmd.roll, pcmd.pitch, gaz, yaw, hover=False, motors_on=True)
+            # Built with its dict filled directly: the values are the PCMD's, already finite and
+            # within [-1, 1] (Pcmd checks them; the yaw is clamped above), which is all that
+            # VehicleInput's __post_init__ would check and clamp. The same object.
+            vi = _new(VehicleInput)
+            vi.__dict__.update(
+                roll=pcmd.roll, pitch=pcmd.pitch, gaz=gaz, yaw=yaw, hover=False, motors_on=True
+            )
             if len(self._vi_pcmd) >= _VI_PCMD_MEMO_MAX:
                 self._vi_pcmd.clear()
             self._vi_pcmd[key] = vi

@@ -24,6 +24,7 @@ Frames and signs, said once and kept everywhere in :mod:`sim_backend.models`:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -226,22 +227,20 @@ class GaussianSource:
     The sequence depends only on the seed (and ``width``), never on how often it is read.
     """
 
-    __slots__ = ("_block", "_buf", "_i", "_rng", "_width")
+    __slots__ = ("_block", "_rng", "_rows", "_width")
 
     def __init__(self, seed: int, width: int, block: int = 512) -> None:
         self._rng = np.random.default_rng(seed)
         self._width = width
         self._block = block
-        self._buf: list[list[float]] = []
-        self._i = 0
+        self._rows: Iterator[list[float]] = iter(())  # the rows of the current block not yet read
 
     def draw(self) -> list[float]:
-        if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal((self._block, self._width)).tolist()
-            self._i = 0
-        row = self._buf[self._i]
-        self._i += 1
-        return row
+        try:
+            return next(self._rows)  # (per physics step: an iterator, no index bookkeeping)
+        except StopIteration:
+            self._rows = iter(self._rng.standard_normal((self._block, self._width)).tolist())
+            return next(self._rows)
 
 
 def saturate_tilt(roll: float, pitch: float) -> tuple[float, float]:
