@@ -180,6 +180,7 @@ def _from_allowed(config: MocapConfig, source: Address) -> bool:
 
 
 _new = object.__new__
+_isfinite = math.isfinite
 
 
 class NatNetReceiver:
@@ -221,6 +222,44 @@ class NatNetReceiver:
                 self.counters.received += 1
                 frame_number, params, timestamp_s, only = one
                 body_id = self.body_id
+                if (
+                    body_id is not None
+                    and only[0] == body_id
+                    and only[9] & RIGID_BODY_TRACKING_VALID
+                    and not params & FRAME_PARAM_MODELS_CHANGED
+                    and frame_number != self.last_frame_number
+                ):
+                    # The common frame: our body, tracked, new. _pose_of's rules with
+                    # plausible_sample and convert_pose inline (the same checks and arithmetic,
+                    # one call instead of four per pose); a sample they refuse goes through them.
+                    _id, x, y, z, qx, qy, qz, qw = only[:8]
+                    cfg = self.config
+                    scale = 1e-3 if cfg.units == "mm" else 1.0
+                    if (
+                        _isfinite(x)
+                        and _isfinite(y)
+                        and _isfinite(z)
+                        and abs(x * scale) <= MAX_COORDINATE_M
+                        and abs(y * scale) <= MAX_COORDINATE_M
+                        and abs(z * scale) <= MAX_COORDINATE_M
+                        and _isfinite(qx)
+                        and _isfinite(qy)
+                        and _isfinite(qz)
+                        and _isfinite(qw)
+                        and 0.25 <= qx * qx + qy * qy + qz * qz + qw * qw <= 4.0
+                    ):
+                        self.last_frame_number = frame_number
+                        self.counters.poses += 1
+                        x, y, z = x * scale, y * scale, z * scale
+                        if cfg.axis_convention == "y_up":
+                            x, y, z = x, -z, y
+                            qx, qy, qz = qx, -qz, qy
+                        pose: Pose = _new(Pose)
+                        pose.__dict__.update(
+                            t_rx=now, x_m=x, y_m=y, z_m=z, qx=qx, qy=qy, qz=qz, qw=qw, valid=True,
+                            source_time_s=timestamp_s,
+                        )  # fmt: skip
+                        return pose
                 values = (
                     (*only[1:8], bool(only[9] & RIGID_BODY_TRACKING_VALID))
                     if body_id is not None and only[0] == body_id
