@@ -136,7 +136,7 @@ class FaultyLink:
 
     def _send_faulty(self, cfg: FaultConfig, data: bytes, now: float) -> None:
         t_link = now - self.epoch
-        if any(b.covers(t_link) for b in cfg.blackouts):
+        if cfg.blackouts and any(b.covers(t_link) for b in cfg.blackouts):
             self._blacked_out += 1
             return
         # Draw every random number every time, so one fault's rate does not shift another's draws.

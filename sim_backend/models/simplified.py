@@ -506,7 +506,8 @@ class SimplifiedModel(VehicleStateMixin):
         params = self.params
         battery = params.battery
         rate = battery.flying_pct_per_s if vinput.motors_on else battery.idle_pct_per_s
-        self._battery = max(0.0, self._battery - rate * dt)  # drain_battery
+        level = self._battery - rate * dt  # drain_battery: max(0.0, level), without the call
+        self._battery = level if level > 0.0 else 0.0
         if vinput.hover:
             # The drone's own velocity hold acts on its (noisy) estimate, not on the truth.
             g = params.hover_gain_per_mps
@@ -522,7 +523,9 @@ class SimplifiedModel(VehicleStateMixin):
 
         # Vertical channel: first-order speed loop towards gaz * vz_max, capped below altitude_max.
         vz_ref = gaz * lim.control_vz_max_mps
-        vz_ref = min(vz_ref, 2.0 * (lim.altitude_max_m - self._pz))
+        cap = 2.0 * (lim.altitude_max_m - self._pz)
+        if cap < vz_ref:  # vz_ref = min(vz_ref, cap)
+            vz_ref = cap
         if self._on_ground and not (vinput.motors_on and vz_ref > 0.0):
             self._rest_on_ground(dt)
             return
