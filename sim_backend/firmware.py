@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import enum
 import math
+import re
+import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -37,7 +39,6 @@ from ardrone_proto.at import (
     Ref,
     SequencedCommand,
     decode_datagram,
-    int32_to_float,
 )
 from ardrone_proto.constants import (
     NAVDATA_OPTION_DEMO_MASK,
@@ -316,28 +317,36 @@ CONFIG_RANGES: dict[str, tuple[float, float]] = {
 _new = object.__new__
 
 
+# PCMD arguments the direct read takes: five plain decimal ints (ASCII digits, at most 10, an
+# optional minus sign); anything else (a '+', spaces, 11 digits) goes through the codec.
+_PLAIN_PCMD_ARGS = re.compile(r"-?[0-9]{1,10}(?:,-?[0-9]{1,10}){4}")
+_U32X4 = struct.Struct("<4I")
+_F32X4 = struct.Struct("<4f")
+
+
 def _plain_pcmd(args: str) -> Pcmd | None:
     """``AT*PCMD``'s decoding (``flag,roll,pitch,gaz,yaw`` as the at codec reads them: the flag an
-    int32, the values float32 bit patterns) for arguments that are plain ``-?[0-9]{1,10}`` in range;
-    None for anything else, which the codec then reads (and reports)."""
-    parts = args.split(",")
-    if len(parts) != 5:
+    int32, the values float32 bit patterns in the signed or unsigned spelling) for arguments that
+    are plain ``-?[0-9]{1,10}`` in range; None for anything else, which the codec then reads (and
+    reports)."""
+    if _PLAIN_PCMD_ARGS.fullmatch(args) is None:
         return None
-    values: list[int] = []
-    for part in parts:
-        digits = part[1:] if part[:1] == "-" else part
-        if not (0 < len(digits) <= 10 and digits.isdigit()):  # ASCII: the datagram decoded as such
-            return None
-        value = int(part)
-        if not INT32_MIN <= value <= UINT32_MAX:
-            return None
-        values.append(value)
-    flag = values[0]
-    if flag > INT32_MAX:
+    flag, roll, pitch, gaz, yaw = map(int, args.split(","))
+    if not (
+        INT32_MIN <= flag <= INT32_MAX
+        and INT32_MIN <= roll <= UINT32_MAX
+        and INT32_MIN <= pitch <= UINT32_MAX
+        and INT32_MIN <= gaz <= UINT32_MAX
+        and INT32_MIN <= yaw <= UINT32_MAX
+    ):
         return None
+    # int32_to_float of each, in one pack and unpack.
+    values = _F32X4.unpack(
+        _U32X4.pack(roll & UINT32_MAX, pitch & UINT32_MAX, gaz & UINT32_MAX, yaw & UINT32_MAX)
+    )
     try:
-        return Pcmd(flag, *[int32_to_float(v) for v in values[1:]])
-    except (AtDecodeError, AtEncodeError):  # a NaN or out-of-range value: the codec's error path
+        return Pcmd(flag, *values)
+    except (AtDecodeError, AtEncodeError):  # a NaN or infinite value: the codec's error path
         return None
 
 
