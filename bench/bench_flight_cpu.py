@@ -118,7 +118,7 @@ COMPONENTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("emulator side (sim_backend: firmware, model, fake Motive, NatNet encode)", ("/sim_backend/",)),
     (
         "  of which NatNet encode (ardrone_proto.natnet)",
-        ("natnet.py:encode_frame", "natnet.py:encode_rigid_body_frame"),
+        ("natnet.py:encode_frame", "natnet.py:encode_rigid_body_frame", "natnet.py:encode_one_body_frame"),
     ),
     ("NatNet decode + mocap receiver (groundstation.mocap)", ("/groundstation/mocap.py",)),
     ("estimator (groundstation.estimation)", ("/groundstation/estimation.py",)),
