@@ -625,18 +625,28 @@ class DroneLink:
     def get_timer(self) -> float:
         """The next time :meth:`handle_timer` / :meth:`datagrams_to_send` has something to do
         (``-inf`` before the first call: now)."""
-        if self._next_tick is None or self._next_trigger is None:
+        best = self._next_tick
+        trigger = self._next_trigger
+        if best is None or trigger is None:
             return -math.inf
-        cfg = self.config
-        times = [self._next_tick, self._next_trigger]
+        # min() of the candidate times in the same order, without a list (the runner asks every
+        # tick): min keeps the first of equal values and replaces it only by a smaller one.
+        if trigger < best:
+            best = trigger
         if self._connected and self._last_rx is not None:
-            times.append(self._last_rx + cfg.link_lost_after_s)
-        for t in (self._flight_deadline, self._emg_deadline):
-            if t is not None:
-                times.append(t)
-        if self._connected and self._cfg_deadline is not None:
-            times.append(self._cfg_deadline)
-        return min(times)
+            lost = self._last_rx + self.config.link_lost_after_s
+            if lost < best:
+                best = lost
+        flight = self._flight_deadline
+        if flight is not None and flight < best:
+            best = flight
+        emg = self._emg_deadline
+        if emg is not None and emg < best:
+            best = emg
+        cfg_deadline = self._cfg_deadline
+        if self._connected and cfg_deadline is not None and cfg_deadline < best:
+            best = cfg_deadline
+        return best
 
     def handle_timer(self, now: float) -> list[LinkEvent]:
         """Process the timeouts due at ``now``; returns the events queued so far. Sending is
