@@ -492,6 +492,7 @@ class ManualController:
         )
 
 
+
 def key_poller(operator: OperatorInput) -> tuple[KeyStop, Any]:
     """The terminal's stop keys and the runner's ``on_tick`` hook that polls them."""
     keys = KeyStop(operator, out=sys.stderr)

@@ -765,10 +765,8 @@ class FlightRunner:
             # Say what the wire can and cannot do: queued and sent, but nothing confirms it.
             ago = "never" if last is None else f"{now - last:.1f} s ago"
             self._event(
-                now,
-                "safety",
-                "unconfirmed",
-                f"{action} sent with the link lost (last navdata {ago}): the drone may not receive it",
+                now, "safety", "unconfirmed", f"{action} sent with the link lost (last navdata {ago}): "
+                "the drone may not receive it"
             )
         self.failsafe_actions.append(entry)
         if self.failsafe is None:

@@ -28,9 +28,7 @@ def _scheduler_address(text: str) -> str:
     host, colon, port_text = rest.rpartition(":")
     ok_scheme = not sep or scheme in ("tcp", "tls", "ws", "wss")
     if not (ok_scheme and colon and host and port_text.isdigit() and 1 <= int(port_text) <= 65535):
-        raise argparse.ArgumentTypeError(
-            f"got {text!r}, expected a scheduler address like tcp://127.0.0.1:8786"
-        )
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a scheduler address like tcp://127.0.0.1:8786")
     return text
 
 

@@ -26,7 +26,6 @@ __all__ = [
     "open_console",
 ]
 
-
 class LiveConsole:
     """A started console server and the queued sink that feeds it."""
 
