@@ -52,6 +52,15 @@ from sim_backend.shipped import shipped_dir
 Address = tuple[str, int]
 _Targets = list[tuple[Address, Address | None]]  # (destination, client or None) of mocap frames
 
+
+# Enum members as plain class attributes: on Python 3.11 a member lookup such as
+# ``CtrlState.FLYING`` goes through the enum's descriptor (~0.5 us, ten times a plain
+# attribute), and every 5 ms physics tick reads several. Same objects, cheaper to reach.
+class _NavdataMode:
+    BOOTSTRAP = NavdataMode.BOOTSTRAP
+    FULL = NavdataMode.FULL
+
+
 _BASE_PERIOD_S = 0.005  # the firmware's 200 Hz navdata loop
 _DEMO_DIVIDER = 13  # demo navdata = 200 Hz sub-sampled by 13 (about 15 Hz)
 
@@ -63,6 +72,14 @@ class Outgoing:
     src_port: int
     dest: Address
     data: bytes
+
+
+def _outgoing(src_port: int, dest: Address, data: bytes) -> Outgoing:
+    """``Outgoing(src_port, dest, data)`` with the instance dict filled directly (per datagram; the
+    frozen dataclass's __init__ sets each field through object.__setattr__). The same object."""
+    out: Outgoing = object.__new__(Outgoing)
+    out.__dict__.update(src_port=src_port, dest=dest, data=data)
+    return out
 
 
 @dataclass(frozen=True)
@@ -160,6 +177,9 @@ def default_model_factory(config: EmulatorConfig, limits: VehicleLimits) -> Vehi
     return model
 
 
+_new = object.__new__
+
+
 class Emulator:
     """One emulated drone; see the module docstring. Deterministic for a given config and inputs."""
 
@@ -211,7 +231,6 @@ class Emulator:
         self._mocap_replies: list[Outgoing] = []
         self.packets_built = 0
         self._packet_builder: NavdataPacketBuilder | None = None
-        self._vin_memo: dict[VehicleInput, VehicleInput] = {}
         self._last_wire: VehicleInput | None = None  # the last firmware input and its conversion
         self._last_vin = self._vinput
         # roll and pitch for the firmware without building a TruthState, if the model offers it.
@@ -224,6 +243,12 @@ class Emulator:
         altitude = getattr(model, "sensed_altitude_m", None)
         own = callable(getattr(type(model), "sensed_altitude_m", None))
         self._altitude: Callable[[], float] | None = altitude if own and callable(altitude) else None
+        # All the firmware's per-tick feedback in one call, under the same rule (the model's class).
+        feedback = getattr(model, "firmware_feedback", None)
+        own = callable(getattr(type(model), "firmware_feedback", None))
+        self._feedback: Callable[[], tuple[float, bool, float, float, float]] | None = (
+            feedback if own and callable(feedback) else None
+        )
         pose = getattr(model, "pose_euler", None)
         self._pose: Callable[[], tuple[float, float, float, float, float, float, float]] | None = (
             pose if callable(pose) else None
@@ -253,16 +278,20 @@ class Emulator:
         rel = self._rel(now)
         dt = self._dt
         at_link = self.at_link
+        # Only receive() queues AT datagrams (a tick never does), so the next delivery is looked
+        # up again only after one.
+        due = at_link.next_deadline()
+        do_tick = self._do_tick
         while True:
             t_tick = (self._tick + 1) * dt
-            due = at_link.next_deadline()
             if due <= rel and due <= t_tick:
                 for t_due, data in at_link.deliver_timed(due):
                     self.firmware.receive_at(data, t_due)
+                due = at_link.next_deadline()
                 continue
             if t_tick > rel:
                 break
-            self._do_tick(t_tick)
+            do_tick(t_tick)
         # TCP 5559 output stays in the firmware until take_control_output() collects it.
 
     def get_timer(self) -> float:
@@ -293,7 +322,7 @@ class Emulator:
             return self._epoch + min(nxt, k * self._dt)
         fw = self.firmware
         if fw.streaming and self._dest is not None:
-            period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+            period = self._ticks_per_base * (1 if fw.navdata_mode is _NavdataMode.FULL else _DEMO_DIVIDER)
             nxt = min(nxt, (k // period + 1) * period * self._dt)
         if self._mocap_ticks and self.motive is not None:
             m = self._mocap_ticks
@@ -303,52 +332,58 @@ class Emulator:
     def _do_tick(self, t: float) -> None:
         fw = self.firmware
         model = self.model
-        altitude = self._altitude
-        altitude_m = altitude() if altitude is not None else model.sensors().altitude_m
-        attitude = self._attitude
-        if attitude is None:
-            truth = model.truth()
-            roll_rad, pitch_rad = truth.roll_rad, truth.pitch_rad
+        feedback = self._feedback
+        if feedback is not None:
+            altitude_m, landed, battery, roll_rad, pitch_rad = feedback()
         else:
-            roll_rad, pitch_rad = attitude()
+            altitude = self._altitude
+            altitude_m = altitude() if altitude is not None else model.sensors().altitude_m
+            attitude = self._attitude
+            if attitude is None:
+                truth = model.truth()
+                roll_rad, pitch_rad = truth.roll_rad, truth.pitch_rad
+            else:
+                roll_rad, pitch_rad = attitude()
+            landed, battery = model.landed, model.battery_percent
         # Firmware.step(t, VehicleFeedback(...)) without building the feedback object.
-        wire = fw.step_values(t, altitude_m, model.landed, model.battery_percent, roll_rad, pitch_rad)
-        limits = fw.take_limits_change()
-        if limits is not None:
-            _apply_limits(model, limits)
+        wire = fw.step_values(t, altitude_m, landed, battery, roll_rad, pitch_rad)
+        if fw.limits_dirty:  # take_limits_change() has new limits (a plain flag: per tick)
+            limits = fw.take_limits_change()
+            if limits is not None:
+                _apply_limits(model, limits)
         # SDK senses -> model senses (module docstring). The firmware repeats the same input for
-        # long stretches (and then hands out the same object), so the converted one is memoised
-        # (VehicleInput is frozen and hashable); the last one is kept apart, found by identity.
+        # long stretches (and then hands out the same object), so the last conversion is kept,
+        # found by identity. A new one is built with its instance dict filled directly: the wire
+        # input is already checked and clamped, and negating keeps it so (VehicleInput's
+        # __post_init__ would leave every value as it is).
         if wire is self._last_wire:
             vin = self._last_vin
         else:
-            memo = self._vin_memo.get(wire)
-            if memo is None:
-                memo = VehicleInput(
-                    roll=-wire.roll,
-                    pitch=wire.pitch,
-                    gaz=wire.gaz,
-                    yaw=-wire.yaw,
-                    hover=wire.hover,
-                    motors_on=wire.motors_on,
-                )
-                if len(self._vin_memo) > 1024:
-                    self._vin_memo.clear()
-                self._vin_memo[wire] = memo
-            vin = memo
+            vin = _new(VehicleInput)
+            vin.__dict__.update(
+                roll=-wire.roll,
+                pitch=wire.pitch,
+                gaz=wire.gaz,
+                yaw=-wire.yaw,
+                hover=wire.hover,
+                motors_on=wire.motors_on,
+            )
             self._last_wire = wire
             self._last_vin = vin
         self._vinput = vin
         model.step(self._dt, vin)
         self._tick += 1
         k = self._tick
-        period = self._ticks_per_base * (1 if fw.navdata_mode is NavdataMode.FULL else _DEMO_DIVIDER)
+        period = self._ticks_per_base * (1 if fw.navdata_mode is _NavdataMode.FULL else _DEMO_DIVIDER)
         if k % period == 0 and fw.streaming and self._dest is not None:
             self.navdata_link.send(self._build_navdata(model.sensors()), t)
         if self._mocap_ticks and k % self._mocap_ticks == 0 and self.motive is not None:
             pose = self._pose
-            truth_pose = _pose_of_euler(*pose()) if pose is not None else _truth_pose(model.truth())
-            for data in self.motive.step(t, truth_pose):
+            if pose is not None:
+                frames = self.motive.step_euler(t, *pose())  # no TruthPose per frame
+            else:
+                frames = self.motive.step(t, _truth_pose(model.truth()))
+            for data in frames:
                 self.mocap_link.send(data, t)
 
     # --- inputs / outputs -----------------------------------------------------------------
@@ -390,14 +425,22 @@ class Emulator:
             and self.mocap_link.next_deadline() > rel
         ):
             return []  # nothing due (most calls of a lockstep loop)
+        return self._due_datagrams(rel)
+
+    def _due_datagrams(self, rel: float) -> list[Outgoing]:
+        """:meth:`datagrams_to_send` after its :meth:`advance`, at ``rel`` since the epoch."""
         out: list[Outgoing] = []
         dest = self._dest
-        for data in self.navdata_link.deliver(rel):
-            if dest is not None:
-                out.append(Outgoing(NAVDATA_PORT, dest, data))
-        out.extend(self._mocap_replies)
-        self._mocap_replies.clear()
-        mocap = self.mocap_link.deliver(rel)
+        nav_q = self.navdata_link.queue
+        if nav_q and nav_q[0][0] <= rel:  # (deliver() of nothing due: an empty list, skipped)
+            for data in self.navdata_link.deliver(rel):
+                if dest is not None:
+                    out.append(_outgoing(NAVDATA_PORT, dest, data))
+        if self._mocap_replies:
+            out.extend(self._mocap_replies)
+            self._mocap_replies.clear()
+        mocap_q = self.mocap_link.queue
+        mocap = self.mocap_link.deliver(rel) if mocap_q and mocap_q[0][0] <= rel else None
         if mocap and self.motive is not None:
             port = self.motive.config.data_port
             mcfg = self.motive.config
@@ -415,8 +458,67 @@ class Emulator:
             for data in mocap:
                 for dest, client in deliveries:
                     payload = data if client is None else self.motive.frame_for(client, data)
-                    out.append(Outgoing(port, dest, payload))
+                    out.append(_outgoing(port, dest, payload))
         return out
+
+    def wait_datagrams(self, now: float, until: float) -> tuple[float, list[Outgoing]]:
+        """The lockstep wait loop in one call: :meth:`datagrams_to_send` at ``now``, then at each
+        ``min(until, next_output_time())`` after it, until something is sent or ``until`` is
+        reached; returns the time reached and what is sent then. The same times are visited, in
+        the same order, as by calling the two methods in that loop (so the same state and bytes),
+        without the calls and empty lists of the ~2 of 3 visits where nothing is due."""
+        if self._epoch is None:
+            self.start(now)
+        epoch = self._epoch
+        assert epoch is not None
+        dt = self._dt
+        inf = math.inf
+        at_link = self.at_link
+        # The links' heaps, read in place: queue[0][0] is next_deadline() (several per tick).
+        at_q = at_link.queue
+        nav_q = self.navdata_link.queue
+        mocap_q = self.mocap_link.queue
+        fw = self.firmware
+        do_tick = self._do_tick
+        mocap_ticks = self._mocap_ticks if self.motive is not None else 0
+        full = _NavdataMode.FULL
+        while True:
+            rel = now - epoch
+            # advance(now), inline (its loop: AT deliveries and ticks in time order).
+            due = at_q[0][0] if at_q else inf
+            while True:
+                t_tick = (self._tick + 1) * dt
+                if due <= rel and due <= t_tick:
+                    for t_due, data in at_link.deliver_timed(due):
+                        fw.receive_at(data, t_due)
+                    due = at_q[0][0] if at_q else inf
+                    continue
+                if t_tick > rel:
+                    break
+                do_tick(t_tick)
+            if self._mocap_replies or (nav_q and nav_q[0][0] <= rel) or (mocap_q and mocap_q[0][0] <= rel):
+                out = self._due_datagrams(rel)
+                if out:
+                    return now, out
+            if now >= until:
+                return now, []
+            # next_output_time(), inline (the same expressions in the same order).
+            k = self._tick
+            nxt = min(
+                at_q[0][0] if at_q else inf, nav_q[0][0] if nav_q else inf, mocap_q[0][0] if mocap_q else inf
+            )
+            if self._mocap_replies:
+                nxt = min(nxt, k * dt)
+            else:
+                if fw.streaming and self._dest is not None:
+                    period = self._ticks_per_base * (1 if fw.navdata_mode is full else _DEMO_DIVIDER)
+                    nxt = min(nxt, (k // period + 1) * period * dt)
+                if mocap_ticks:
+                    nxt = min(nxt, (k // mocap_ticks + 1) * mocap_ticks * dt)
+            nxt = epoch + nxt
+            target = until if not nxt < until else nxt  # min(until, nxt)
+            if target > now:  # the simulated clock never goes back
+                now = target
 
     def take_control_output(self) -> list[bytes]:
         """TCP 5559 bytes (config dumps on CTRL 4, custom lists on CTRL 6) to write to clients."""
@@ -446,7 +548,7 @@ class Emulator:
         self._sequence += 1
         self.packets_built += 1
         state = fw.state_word
-        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+        if fw.navdata_mode is _NavdataMode.BOOTSTRAP:
             return nav.encode_bootstrap(state, self._sequence)
         mask = fw.navdata_mask
         builder = self._packet_builder
@@ -783,7 +885,7 @@ class CodecPathEmulator(Emulator):
     def _build_navdata(self, sensors: SensorReadings) -> bytes:
         fw = self.firmware
         self._sequence += 1
-        if fw.navdata_mode is NavdataMode.BOOTSTRAP:
+        if fw.navdata_mode is _NavdataMode.BOOTSTRAP:
             return nav.encode_bootstrap(int(fw.state), self._sequence)
         return encode_options(
             int(fw.state),

@@ -106,6 +106,7 @@ class FaultyLink:
         self._order = 0
         self._sent = self._delivered = self._lost = self._blacked_out = 0
         self._duplicated = self._reordered = self._corrupted = 0
+        self._plain_config: FaultConfig | None = None  # the last config seen without faults
 
     @property
     def counters(self) -> LinkCounters:
@@ -123,18 +124,33 @@ class FaultyLink:
         """Hand a datagram to the link at time ``now``."""
         self._sent += 1
         cfg = self.config
-        if not cfg.enabled:
-            self._push(now, data)
-            return
+        if cfg is not self._plain_config:
+            if not cfg.enabled:
+                # A config without faults (kept by identity: configs are frozen): queued as is.
+                self._plain_config = cfg
+            else:
+                self._send_faulty(cfg, data, now)
+                return
+        heapq.heappush(self._queue, (now, self._order, data))
+        self._order += 1
+
+    def _send_faulty(self, cfg: FaultConfig, data: bytes, now: float) -> None:
         t_link = now - self.epoch
-        if any(b.covers(t_link) for b in cfg.blackouts):
+        if cfg.blackouts and any(b.covers(t_link) for b in cfg.blackouts):
             self._blacked_out += 1
             return
         # Draw every random number every time, so one fault's rate does not shift another's draws.
-        r_loss, r_dup, r_reorder, r_corrupt = (self._rng.random() for _ in range(4))
-        jitter = self._rng.uniform(0.0, cfg.jitter_s) if cfg.jitter_s else 0.0
-        dup_jitter = self._rng.uniform(0.0, cfg.jitter_s) if cfg.jitter_s else 0.0
-        bit = self._rng.randrange(max(1, len(data) * 8))
+        rng = self._rng
+        random = rng.random
+        r_loss = random()
+        r_dup = random()
+        r_reorder = random()
+        r_corrupt = random()
+        # uniform(0, j) is 0.0 + (j - 0.0) * random(): exactly j * random(), one draw each.
+        j = cfg.jitter_s
+        jitter = j * random() if j else 0.0
+        dup_jitter = j * random() if j else 0.0
+        bit = rng.randrange(max(1, len(data) * 8))
         if r_loss < cfg.loss:
             self._lost += 1
             return
@@ -172,6 +188,12 @@ class FaultyLink:
     def next_deadline(self) -> float:
         """When the next queued datagram is due; ``math.inf`` if none is queued."""
         return self._queue[0][0] if self._queue else math.inf
+
+    @property
+    def queue(self) -> list[tuple[float, int, bytes]]:
+        """The live queue, a heap of ``(due time, arrival order, data)``: ``queue[0][0]`` is
+        :meth:`next_deadline` when it is not empty (for per-tick callers; do not modify it)."""
+        return self._queue
 
     def __len__(self) -> int:
         return len(self._queue)

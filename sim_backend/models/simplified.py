@@ -472,6 +472,11 @@ class SimplifiedModel(VehicleStateMixin):
         """``(t, x, y, z, roll, pitch, yaw)`` of :meth:`truth` without its speeds (per mocap frame)."""
         return self._t, self._px, self._py, self._pz, self._roll, self._pitch, self._yaw
 
+    def firmware_feedback(self) -> tuple[float, bool, float, float, float]:
+        """``(sensed_altitude_m(), landed, battery_percent, roll, pitch)``: what the firmware reads
+        every tick, in one call."""
+        return self._raw[3], self._on_ground, self._battery, self._roll, self._pitch
+
     def sensed_altitude_m(self) -> float:
         """``sensors().altitude_m`` without building the readings (per tick)."""
         return self._raw[3]
@@ -501,7 +506,8 @@ class SimplifiedModel(VehicleStateMixin):
         params = self.params
         battery = params.battery
         rate = battery.flying_pct_per_s if vinput.motors_on else battery.idle_pct_per_s
-        self._battery = max(0.0, self._battery - rate * dt)  # drain_battery
+        level = self._battery - rate * dt  # drain_battery: max(0.0, level), without the call
+        self._battery = level if level > 0.0 else 0.0
         if vinput.hover:
             # The drone's own velocity hold acts on its (noisy) estimate, not on the truth.
             g = params.hover_gain_per_mps
@@ -517,7 +523,9 @@ class SimplifiedModel(VehicleStateMixin):
 
         # Vertical channel: first-order speed loop towards gaz * vz_max, capped below altitude_max.
         vz_ref = gaz * lim.control_vz_max_mps
-        vz_ref = min(vz_ref, 2.0 * (lim.altitude_max_m - self._pz))
+        cap = 2.0 * (lim.altitude_max_m - self._pz)
+        if cap < vz_ref:  # vz_ref = min(vz_ref, cap)
+            vz_ref = cap
         if self._on_ground and not (vinput.motors_on and vz_ref > 0.0):
             self._rest_on_ground(dt)
             return
