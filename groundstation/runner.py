@@ -351,6 +351,9 @@ class FlightRunner:
             for k in (self.target_index - 1, self.target_index):
                 if k >= 0 and math.dist((truth.x_m, truth.y_m), self.targets[k]) <= radius:
                     self._true_entered[k] = True
+        fsm = getattr(self.controller, "fsm", None)
+        if fsm is not None and fsm.count_on_measured:
+            fsm.observe_measured(x, y)  # the very samples counted below, so the two never disagree
         if math.dist((x, y), self.targets[self.target_index]) <= radius:
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
@@ -586,6 +589,9 @@ class FlightRunner:
             self.controller.link_delay_s = sum(self.options.link_delay_s)
             self.controller.at_delay_s = self.options.link_delay_s[0]
         self.controller.reset(now)
+        fsm = getattr(self.controller, "fsm", None)  # issue 11: the FSM counts on the competition's samples
+        if fsm is not None and self.targets == tuple(self.mission.checkpoints[1:]):
+            fsm.count_on_measured = True
         self.mission_start_s = now
         self._set_phase(Phase.MISSION, now, "airborne")
         self._update_estimate(now)
@@ -613,6 +619,10 @@ class FlightRunner:
         ahead = self.estimator.ahead(self._yaw()) if self.estimator is not None else est
         out = controller.step(now, ahead, self._yaw())
         self._last_output = out
+        failure = getattr(getattr(controller, "fsm", None), "failure", None)  # bounded come-backs spent
+        if failure:
+            self._abort(now, "mission", failure, land=True)
+            return
         if self.route_start_s is None and (out.fsm_state is not FsmState.HOVER or not self.targets):
             self.route_start_s = now
             self._event(now, "mission", "route_start", "left the start hover")

@@ -9,20 +9,36 @@ References are orthogonal, as the paper builds them: the position error points f
 the nearest point of the path (across the track), the speed reference is along the track.
 
 Checkpoint bookkeeping is exactly the competition's: ``target_index`` (into the mission's
-checkpoints; 0 is the start) advances by one when the drone is within ``checkpoint_radius_m`` of the
-current target, whatever the state; the mission is done when the last one is reached. The path never
-lets a checkpoint be skipped: a turn (or pivot) that ends without having reached its checkpoint goes
-to HOVER over the checkpoint itself and resumes only once it has been reached.
+checkpoints; 0 is the start) advances by one when the evidence is within ``checkpoint_radius_m`` of
+the current target, whatever the state; the mission is done when the last one is reached. The
+evidence is the competition's own when the runner feeds it (:meth:`TrajectoryFsm.observe_measured`,
+the measured mocap samples the competition counts on, so the two counts never disagree); otherwise
+(closed-loop studies, no mocap) the state passed to :meth:`TrajectoryFsm.step`, less a margin. The
+state passed to ``step`` is what the machine *controls* (the runner's delay-predicted state); it
+never counts a checkpoint when the measurement is fed: with 150 ms of link delay it runs ~5 cm off
+the measured path, and counting on it turned away from circles the competition never saw entered.
+
+The path never lets a checkpoint be skipped. A turn that ends before the (lagging) measurement
+confirms its checkpoint goes on to the next leg, watching: once the evidence is past the checkpoint
+(on the outgoing leg and receding from it) without having entered the circle, the machine goes back
+to HOVER over that checkpoint and resumes only once it has been reached; so does a pivot or the last
+checkpoint overflown. Every wait is bounded: each miss and each ``hover_max_s`` spent over an
+unreached checkpoint is one attempt (the hover point is re-aimed by the measured offset), and after
+``checkpoint_attempts`` the machine gives up (FAILED, :attr:`TrajectoryFsm.failure` says why) so the
+runner lands instead of hovering until the mission timeout.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import logging
 import math
 
 from groundstation.control.geometry import Point, Route
 from groundstation.control.planner import AxisDrive, SpeedPlan, slowdown_scale, wind_speed_cap
+
+_log = logging.getLogger(__name__)
 
 
 class FsmError(RuntimeError):
@@ -35,17 +51,22 @@ class FsmState(enum.Enum):
     STRAIGHT = "straight"
     TURN = "turn"
     DONE = "done"
+    FAILED = "failed"  # a checkpoint could not be reached in the attempts allowed: hold, land
 
 
 class FsmEvent(enum.Enum):
     START = "start"  # the mission begins: hold the start point first
     SETTLED = "settled"  # at the hover point, slow, and the leg to resume is allowed
     TURN_ENTRY = "turn_entry"  # the straight reached the corner arc's entry tangent point
-    TURN_DONE = "turn_done"  # the arc was swept and its checkpoint was reached
+    # The arc was swept and its checkpoint reached, or not yet confirmed by the (lagging)
+    # measurement, which has not passed it yet: fly on, watching.
+    TURN_DONE = "turn_done"
     PIVOT_DONE = "pivot_done"  # a sharp corner's checkpoint was reached: on to the next leg
-    MISSED = "missed"  # a turn/pivot ended without reaching its checkpoint: go back to it
+    MISSED = "missed"  # a checkpoint was passed without being reached: go back to it
     OFF_TRACK = "off_track"  # too far from the path: hover at its nearest point
     LAST_REACHED = "last_reached"  # the final checkpoint was reached
+    RETRY = "retry"  # hover_max_s over an unreached checkpoint: re-aim, one more attempt
+    GIVE_UP = "give_up"  # the attempts are spent: hold and report (the runner lands)
 
 
 S, E = FsmState, FsmEvent
@@ -53,6 +74,8 @@ TRANSITIONS: dict[tuple[FsmState, FsmEvent], FsmState] = {
     (S.IDLE, E.START): S.HOVER,
     (S.HOVER, E.SETTLED): S.STRAIGHT,
     (S.HOVER, E.LAST_REACHED): S.DONE,
+    (S.HOVER, E.RETRY): S.HOVER,
+    (S.HOVER, E.GIVE_UP): S.FAILED,
     (S.STRAIGHT, E.TURN_ENTRY): S.TURN,
     (S.STRAIGHT, E.PIVOT_DONE): S.STRAIGHT,
     (S.STRAIGHT, E.MISSED): S.HOVER,
@@ -82,6 +105,12 @@ class FsmParams:
     settle_timeout_s: float = 4.0
     relaxed_settle_radius_m: float = 0.15
     hover_max_s: float = 10.0
+    # Bounded come-backs per checkpoint: a miss or a hover_max_s spent over it unreached is one
+    # attempt; more than this many and the machine gives up (FAILED).
+    checkpoint_attempts: int = 4
+    # Passed: on the outgoing leg and this much farther from the checkpoint than its closest
+    # evidence (and outside the circle): from there it is receding and will not enter.
+    pass_hysteresis_m: float = 0.05
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -126,6 +155,7 @@ class TrajectoryFsm:
         self.radius_m = checkpoint_radius_m
         self.params = params
         self.drives = drives
+        self.count_on_measured = False
         self._wind_body: Point = (0.0, 0.0)
         self._delay_s = 0.0
         self._yaw = 0.0
@@ -169,10 +199,72 @@ class TrajectoryFsm:
         self._last_step: float | None = None
         self._hover_since = 0.0
         self.hover_timeouts = 0
+        # Checkpoint evidence (module docstring). ``count_on_measured`` is set by the runner when it
+        # feeds the competition's samples; reset keeps it (it is how the machine is wired).
+        self._evidence: Point | None = None  # the last sample counted on
+        self._closest_m = math.inf  # closest evidence to the current target so far
+        self._controlled: Point | None = None  # the last state passed to step
+        self._offset: Point = (0.0, 0.0)  # low-passed measured - controlled position
+        self._aim: Point = (0.0, 0.0)  # the offset the current target's hover point is re-aimed by
+        self.attempts = 0  # come-backs spent on the current target
+        self.failure: str | None = None  # why the machine gave up (FAILED)
 
     @property
     def done(self) -> bool:
         return self.state is FsmState.DONE
+
+    def observe_measured(self, x_m: float, y_m: float) -> None:
+        """One measured position: the sample the competition counts on (runner hook, called with
+        every sample the competition's counter sees). Counts the current target exactly as the
+        competition does; from then on ``step``'s (predicted) state no longer counts."""
+        self.count_on_measured = True
+        if self.state is FsmState.IDLE:
+            return
+        c = self._controlled
+        if c is not None:  # the measurement's bias against the state being controlled
+            a = 0.05  # ~20 samples: the mean offset, not the noise
+            self._offset = (
+                self._offset[0] + a * (x_m - c[0] - self._offset[0]),
+                self._offset[1] + a * (y_m - c[1] - self._offset[1]),
+            )
+        self._count((x_m, y_m), self.radius_m)
+
+    def _count(self, e: Point, radius: float) -> None:
+        """The competition's rule on one evidence sample: one checkpoint per sample, inside ``radius``."""
+        cps = self.route.checkpoints
+        self._evidence = e
+        if self.target_index >= len(cps):
+            return
+        d = math.dist(e, cps[self.target_index])
+        if d <= radius:
+            self.target_index += 1
+            self.attempts = 0
+            self._closest_m = math.inf
+            self._aim = (0.0, 0.0)
+        else:
+            self._closest_m = min(self._closest_m, d)
+
+    def _passed_target(self) -> bool:
+        """The evidence is past the current target without having entered it: on its outgoing leg
+        and receding (farther than its closest evidence by the hysteresis, outside the circle)."""
+        t, e = self.target_index, self._evidence
+        if e is None or t >= len(self.route.segments) or t < 1:
+            return False
+        d = math.dist(e, self.route.checkpoints[t])
+        receding = d > max(self._closest_m + self.params.pass_hysteresis_m, self.radius_m)
+        return receding and self.route.segments[t].project(e).s_m > 0.0
+
+    def _go_back(self, event: FsmEvent) -> None:
+        """Hover over the first checkpoint not reached (resume its outgoing leg once reached)."""
+        cps = self.route.checkpoints
+        t = min(self.target_index, len(cps) - 1)
+        self.attempts += 1
+        closest = "no sample" if not math.isfinite(self._closest_m) else f"closest {self._closest_m:.3f} m"
+        _log.info(
+            "checkpoint %d passed outside its %.2f m circle (%s): going back, attempt %d of %d",
+            t, self.radius_m, closest, self.attempts, self.params.checkpoint_attempts,
+        )
+        self._hover_at(event, cps[t], min(t, len(self.route.segments) - 1))
 
     def start(self, now: float) -> None:
         self._now = now
@@ -203,15 +295,18 @@ class TrajectoryFsm:
         self._last_step = now
         self._now = now
         p = (x_m, y_m)
+        self._controlled = p
         self._track_error(p, dt)
         cps = self.route.checkpoints
         n = len(cps)
-        # The competition's rule (one checkpoint per sample, when within the radius), less the margin.
-        inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
-        if self.target_index == n - 1:
-            inner = self.radius_m  # the last one: nothing to turn away early for
-        if self.target_index < n and math.dist(p, cps[self.target_index]) <= inner:
-            self.target_index += 1
+        if not self.count_on_measured:
+            # No measurement fed: count on this state, less the margin (the competition's rule).
+            inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
+            if self.target_index == n - 1:
+                inner = self.radius_m  # the last one: nothing to turn away early for
+            self._count(p, inner)
+        if self.state is FsmState.FAILED:
+            return self._reference(p, math.hypot(vx_mps, vy_mps))
         if self.target_index >= n and self.state is not FsmState.DONE:
             self._fire(FsmEvent.LAST_REACHED)
             self.hover_point = cps[-1]
@@ -232,6 +327,8 @@ class TrajectoryFsm:
             # Resume segment i only once its start checkpoint i has been reached.
             allowed = self.target_index > self.segment_index
             waited = self._now - self._hover_since
+            if not allowed:
+                return self._hover_for_target(waited)
             radius, vmax = prm.settle_radius_m, prm.settle_speed_mps
             if waited >= prm.settle_timeout_s:
                 radius, vmax = max(radius, prm.relaxed_settle_radius_m), 2.0 * vmax
@@ -242,6 +339,11 @@ class TrajectoryFsm:
                 self._fire(FsmEvent.SETTLED)
                 return True
             return False
+        flying = self.state in (FsmState.STRAIGHT, FsmState.TURN)
+        if flying and self.segment_index >= self.target_index and self._passed_target():
+            # Flew on before the measurement confirmed the last checkpoint, and it is past it: back.
+            self._go_back(FsmEvent.MISSED)
+            return True
         if self.state is FsmState.STRAIGHT:
             i = self.segment_index
             seg = self.route.segments[i]
@@ -264,7 +366,7 @@ class TrajectoryFsm:
                 self._fire(FsmEvent.PIVOT_DONE)
                 return True
             if proj.s_m > seg.length_m + prm.overshoot_m:
-                self._hover_at(FsmEvent.MISSED, cps[k], min(k, last_seg))
+                self._go_back(FsmEvent.MISSED)
                 return True
             return False
         if self.state is FsmState.TURN:
@@ -277,14 +379,54 @@ class TrajectoryFsm:
                 return True
             out = self.route.segments[k].project(p)
             if arc.swept_rad >= corner.sweep_rad or out.s_m >= self.plan.segments[k].s_start_m:
-                if self.target_index > k:
+                # Reached, or this very checkpoint still to be confirmed by a measurement that
+                # has not passed it yet (it lags the controlled state by the link delay).
+                if self.target_index > k or (self.target_index == k and not self._passed_target()):
                     self.segment_index = k
                     self._fire(FsmEvent.TURN_DONE)
                 else:
-                    self._hover_at(FsmEvent.MISSED, cps[k], k)
+                    self._go_back(FsmEvent.MISSED)
                 return True
             return False
         return False
+
+    def _hover_for_target(self, waited: float) -> bool:
+        """HOVER while the leg to resume is not allowed: over the checkpoint not reached yet, for
+        ``hover_max_s`` per attempt (re-aimed by the measured offset), then give up."""
+        prm, cps = self.params, self.route.checkpoints
+        t = min(self.target_index, len(cps) - 1)
+        aim = (cps[t][0] - self._aim[0], cps[t][1] - self._aim[1])
+        if self.hover_point != aim:
+            # Held elsewhere (off track) with the leg's checkpoint unconfirmed: hold that checkpoint.
+            self.hover_point = aim
+            self.segment_index = min(t, len(self.route.segments) - 1)
+        if waited < prm.hover_max_s:
+            return False
+        self.attempts += 1
+        self.hover_timeouts += 1
+        if self.attempts > prm.checkpoint_attempts:
+            self.failure = (
+                f"checkpoint {t} not reached after {prm.checkpoint_attempts} attempts "
+                f"(closest measured {self._closest_m:.3f} m, circle {self.radius_m:g} m)"
+            )
+            _log.warning("%s: giving up", self.failure)
+            self._fire(FsmEvent.GIVE_UP)
+            return True
+        # Aim where the measurement, not the controlled state, would sit on the checkpoint.
+        ox, oy = self._offset
+        norm = math.hypot(ox, oy)
+        if norm > self.radius_m:
+            ox, oy = ox * self.radius_m / norm, oy * self.radius_m / norm
+        self._aim = (ox, oy)
+        self.hover_point = (cps[t][0] - ox, cps[t][1] - oy)
+        self.segment_index = min(t, len(self.route.segments) - 1)
+        _log.info(
+            "checkpoint %d not reached after %.0f s hovering: re-aimed by (%.3f, %.3f) m, attempt %d of %d",
+            t, waited, -ox, -oy, self.attempts, prm.checkpoint_attempts,
+        )
+        self._fire(FsmEvent.RETRY)
+        self._hover_since = self._now
+        return True
 
     def _track_error(self, p: Point, dt: float) -> None:
         """Low-passed distance to the path being followed (0 while hovering)."""
@@ -303,7 +445,7 @@ class TrajectoryFsm:
     def _reference(self, p: Point, speed: float) -> Reference:
         n = len(self.route.checkpoints)
         target = min(self.target_index, n)
-        if self.state in (FsmState.HOVER, FsmState.DONE, FsmState.IDLE):
+        if self.state in (FsmState.HOVER, FsmState.DONE, FsmState.IDLE, FsmState.FAILED):
             h = self.hover_point
             return Reference(
                 self.state,
