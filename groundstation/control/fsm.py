@@ -61,7 +61,7 @@ class FsmEvent(enum.Enum):
     # The arc was swept and its checkpoint reached, or not yet confirmed by the (lagging)
     # measurement, which has not passed it yet: fly on, watching.
     TURN_DONE = "turn_done"
-    PIVOT_DONE = "pivot_done"  # a sharp corner's checkpoint was reached: on to the next leg
+    PIVOT_DONE = "pivot_done"  # a sharp corner's checkpoint was reached (or anticipated): next leg
     MISSED = "missed"  # a checkpoint was passed without being reached: go back to it
     OFF_TRACK = "off_track"  # too far from the path: hover at its nearest point
     LAST_REACHED = "last_reached"  # the final checkpoint was reached
@@ -254,6 +254,14 @@ class TrajectoryFsm:
         receding = d > max(self._closest_m + self.params.pass_hysteresis_m, self.radius_m)
         return receding and self.route.segments[t].project(e).s_m > 0.0
 
+    def _anticipated(self, k: int, p: Point) -> bool:
+        """Checkpoint ``k``, the current target, is not confirmed yet by the measurement, but the
+        controlled state ``p`` is inside its circle with the margin and the evidence has not passed it."""
+        if not self.count_on_measured or self.target_index != k:
+            return False
+        inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
+        return math.dist(p, self.route.checkpoints[k]) <= inner and not self._passed_target()
+
     def _go_back(self, event: FsmEvent) -> None:
         """Hover over the first checkpoint not reached (resume its outgoing leg once reached)."""
         cps = self.route.checkpoints
@@ -361,7 +369,10 @@ class TrajectoryFsm:
                     return True
                 return False
             # A pivot, a collinear checkpoint or the last one: fly through the checkpoint itself.
-            if self.target_index > k and k <= last_seg:
+            # Turning away may anticipate the (lagging) measurement once the controlled state is
+            # inside the circle with the margin; the checkpoint itself is counted on the evidence
+            # and, if the measurement then passes outside, flown back to.
+            if k <= last_seg and (self.target_index > k or self._anticipated(k, p)):
                 self.segment_index = k
                 self._fire(FsmEvent.PIVOT_DONE)
                 return True
