@@ -203,10 +203,12 @@ class TrajectoryFsm:
         # feeds the competition's samples; reset keeps it (it is how the machine is wired).
         self._evidence: Point | None = None  # the last sample counted on
         self._closest_m = math.inf  # closest evidence to the current target so far
+        self._controlled_closest_m = math.inf  # closest controlled state to it so far
         self._controlled: Point | None = None  # the last state passed to step
         self._offset: Point = (0.0, 0.0)  # low-passed measured - controlled position
         self._aim: Point = (0.0, 0.0)  # the offset the current target's hover point is re-aimed by
         self.attempts = 0  # come-backs spent on the current target
+        self._back_for: int | None = None  # the checkpoint flown back to (held until reached)
         self.failure: str | None = None  # why the machine gave up (FAILED)
 
     @property
@@ -240,7 +242,9 @@ class TrajectoryFsm:
             self.target_index += 1
             self.attempts = 0
             self._closest_m = math.inf
+            self._controlled_closest_m = math.inf
             self._aim = (0.0, 0.0)
+            self._back_for = None
         else:
             self._closest_m = min(self._closest_m, d)
 
@@ -254,19 +258,22 @@ class TrajectoryFsm:
         receding = d > max(self._closest_m + self.params.pass_hysteresis_m, self.radius_m)
         return receding and self.route.segments[t].project(e).s_m > 0.0
 
-    def _anticipated(self, k: int, p: Point) -> bool:
+    def _anticipated(self, k: int, p: Point | None = None) -> bool:
         """Checkpoint ``k``, the current target, is not confirmed yet by the measurement, but the
-        controlled state ``p`` is inside its circle with the margin and the evidence has not passed it."""
+        controlled state is inside its circle with the margin (``p`` now, else at its closest so
+        far) and the evidence has not passed it: flying on may anticipate the measurement."""
         if not self.count_on_measured or self.target_index != k:
             return False
         inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
-        return math.dist(p, self.route.checkpoints[k]) <= inner and not self._passed_target()
+        d = self._controlled_closest_m if p is None else math.dist(p, self.route.checkpoints[k])
+        return d <= inner and not self._passed_target()
 
     def _go_back(self, event: FsmEvent) -> None:
         """Hover over the first checkpoint not reached (resume its outgoing leg once reached)."""
         cps = self.route.checkpoints
         t = min(self.target_index, len(cps) - 1)
         self.attempts += 1
+        self._back_for = t
         closest = "no sample" if not math.isfinite(self._closest_m) else f"closest {self._closest_m:.3f} m"
         _log.info(
             "checkpoint %d passed outside its %.2f m circle (%s): going back, attempt %d of %d",
@@ -304,6 +311,9 @@ class TrajectoryFsm:
         self._now = now
         p = (x_m, y_m)
         self._controlled = p
+        if self.target_index < len(self.route.checkpoints):
+            d = math.dist(p, self.route.checkpoints[self.target_index])
+            self._controlled_closest_m = min(self._controlled_closest_m, d)
         self._track_error(p, dt)
         cps = self.route.checkpoints
         n = len(cps)
@@ -332,8 +342,9 @@ class TrajectoryFsm:
         prm, cps = self.params, self.route.checkpoints
         last_seg = len(self.route.segments) - 1
         if self.state is FsmState.HOVER:
-            # Resume segment i only once its start checkpoint i has been reached.
-            allowed = self.target_index > self.segment_index
+            # Resume segment i only once its start checkpoint i has been reached; a checkpoint
+            # flown back to (the last one has no leg after it) is held until reached.
+            allowed = self.target_index > self.segment_index and self._back_for != self.target_index
             waited = self._now - self._hover_since
             if not allowed:
                 return self._hover_for_target(waited)
@@ -390,9 +401,9 @@ class TrajectoryFsm:
                 return True
             out = self.route.segments[k].project(p)
             if arc.swept_rad >= corner.sweep_rad or out.s_m >= self.plan.segments[k].s_start_m:
-                # Reached, or this very checkpoint still to be confirmed by a measurement that
-                # has not passed it yet (it lags the controlled state by the link delay).
-                if self.target_index > k or (self.target_index == k and not self._passed_target()):
+                # Reached, or entered by the controlled state and still to be confirmed by a
+                # measurement that has not passed it yet (it lags by the link delay).
+                if self.target_index > k or self._anticipated(k):
                     self.segment_index = k
                     self._fire(FsmEvent.TURN_DONE)
                 else:

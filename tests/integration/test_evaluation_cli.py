@@ -27,12 +27,12 @@ def test_quick_evaluation_writes_the_table(tmp_path: Path) -> None:
     rows = summary["rows"]
     assert {r["controller"] for r in rows} == {"high_speed", "high_precision"}
     assert all(r["runs"] == 1 for r in rows)
-    # Every evaluation case the controller was developed against completes with both profiles (the
-    # issue's first target). The fresh held-out cases are reported as flown: one of them (150 ms +
-    # 1 m/s wind) does not complete today, a finding in docs/evaluation.md, not something to hide.
+    # Every evaluation case completes with both profiles (the first target), the fresh
+    # held-out cases too: the 150 ms + 1 m/s wind one did not while the FSM counted checkpoints on
+    # the delay-predicted state instead of the measured one the competition counts on.
     fresh = [r for r in rows if ": fresh: " in r["case"]]
     assert len(fresh) >= 2 * 4  # one per fresh family, both profiles
-    assert all(r["completed"] == 1 for r in rows if r not in fresh)
+    assert [r["case"] for r in rows if r["completed"] != 1] == []
     for r in rows:
         assert r["d_max_m"] is not None
         if r["completed"] == 1:  # an unfinished route has no mean speed or GPP
