@@ -204,6 +204,9 @@ class TrajectoryFsm:
         self._evidence: Point | None = None  # the last sample counted on
         self._closest_m = math.inf  # closest evidence to the current target so far
         self._controlled_closest_m = math.inf  # closest controlled state to it so far
+        # How deep the last counted checkpoint was entered: closest evidence / controlled state.
+        self._depth_m = math.inf
+        self._controlled_depth_m = math.inf
         self._controlled: Point | None = None  # the last state passed to step
         self._offset: Point = (0.0, 0.0)  # low-passed measured - controlled position
         self._aim: Point = (0.0, 0.0)  # the offset the current target's hover point is re-aimed by
@@ -237,10 +240,13 @@ class TrajectoryFsm:
         self._evidence = e
         if self.target_index >= len(cps):
             return
+        if self.target_index >= 1:
+            self._depth_m = min(self._depth_m, math.dist(e, cps[self.target_index - 1]))
         d = math.dist(e, cps[self.target_index])
         if d <= radius:
             self.target_index += 1
             self.attempts = 0
+            self._depth_m, self._controlled_depth_m = min(d, self._closest_m), self._controlled_closest_m
             self._closest_m = math.inf
             self._controlled_closest_m = math.inf
             self._aim = (0.0, 0.0)
@@ -314,6 +320,9 @@ class TrajectoryFsm:
         if self.target_index < len(self.route.checkpoints):
             d = math.dist(p, self.route.checkpoints[self.target_index])
             self._controlled_closest_m = min(self._controlled_closest_m, d)
+        if self.target_index >= 1:
+            d = math.dist(p, self.route.checkpoints[self.target_index - 1])
+            self._controlled_depth_m = min(self._controlled_depth_m, d)
         self._track_error(p, dt)
         cps = self.route.checkpoints
         n = len(cps)
@@ -403,7 +412,13 @@ class TrajectoryFsm:
             if arc.swept_rad >= corner.sweep_rad or out.s_m >= self.plan.segments[k].s_start_m:
                 # Reached, or entered by the controlled state and still to be confirmed by a
                 # measurement that has not passed it yet (it lags by the link delay).
-                if self.target_index > k or self._anticipated(k):
+                inner = max(self.radius_m - prm.checkpoint_margin_m, 0.5 * self.radius_m)
+                if self.target_index == k + 1 and min(self._depth_m, self._controlled_depth_m) > inner:
+                    # Counted (the competition's rule), but neither the measurement nor the
+                    # controlled state came within the margin: the true path may have missed the
+                    # circle. Hover over it once (allowed to resume as soon as settled).
+                    self._hover_at(FsmEvent.MISSED, cps[k], k)
+                elif self.target_index > k or self._anticipated(k):
                     self.segment_index = k
                     self._fire(FsmEvent.TURN_DONE)
                 else:
