@@ -173,6 +173,33 @@ def test_a_turn_the_controlled_state_did_not_enter_either_goes_back_at_once() ->
     assert fsm.events[-1][2] is FsmEvent.MISSED
 
 
+def test_a_turn_counted_only_at_the_rim_is_hovered_over_once() -> None:
+    """The measurement grazed the circle (9.9 cm: the competition counts it) and the controlled
+    state never came within the margin either: the true path may be outside. The FSM agrees with
+    the count, and hovers over the checkpoint once (resuming as soon as settled) before flying on."""
+    fsm = _fsm()
+    comp = Competition(SQUARE)
+    corner = fsm.route.corners[1]
+    assert corner is not None
+    fsm.step(1.0, corner.entry[0] + 0.001, 0.0, 0.3, 0.0)
+    rim = _inside_corner(0.099)
+    comp.sample(*rim)
+    fsm.observe_measured(*rim)
+    assert fsm.target_index - 1 == comp.index == 1
+    fsm.step(1.05, *_inside_corner(0.095), 0.2, 0.2)
+    ref = fsm.step(1.1, 4.0, corner.tangent_m + 0.01, 0.0, 0.3)
+    assert ref.state is FsmState.HOVER and fsm.hover_point == (4.0, 0.0)
+    assert ref.target_index == 2 and fsm.failure is None  # counted: no attempt spent
+    ref = fsm.step(1.2, 4.0, 0.01, 0.0, 0.1)  # settled over it: the next leg
+    assert ref.state is FsmState.STRAIGHT and ref.segment_index == 1
+    # Entered with the margin (by the controlled state): no hover.
+    fsm = _fsm()
+    fsm.step(1.0, corner.entry[0] + 0.001, 0.0, 0.3, 0.0)
+    fsm.observe_measured(*rim)
+    fsm.step(1.05, corner.midpoint[0], corner.midpoint[1], 0.2, 0.2)
+    assert fsm.step(1.1, 4.0, corner.tangent_m + 0.01, 0.0, 0.3).state is FsmState.STRAIGHT
+
+
 def _missed_first_corner(fsm: TrajectoryFsm) -> None:
     corner = fsm.route.corners[1]
     assert corner is not None
