@@ -207,6 +207,7 @@ class TrajectoryFsm:
         # How deep the last counted checkpoint was entered: closest evidence / controlled state.
         self._depth_m = math.inf
         self._controlled_depth_m = math.inf
+        self._counted_at = 0.0  # when the last checkpoint was counted (last step's time)
         self._controlled: Point | None = None  # the last state passed to step
         self._offset: Point = (0.0, 0.0)  # low-passed measured - controlled position
         self._aim: Point = (0.0, 0.0)  # the offset the current target's hover point is re-aimed by
@@ -247,6 +248,7 @@ class TrajectoryFsm:
             self.target_index += 1
             self.attempts = 0
             self._depth_m, self._controlled_depth_m = min(d, self._closest_m), self._controlled_closest_m
+            self._counted_at = self._now
             self._closest_m = math.inf
             self._controlled_closest_m = math.inf
             self._aim = (0.0, 0.0)
@@ -273,6 +275,14 @@ class TrajectoryFsm:
         inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
         d = self._controlled_closest_m if p is None else math.dist(p, self.route.checkpoints[k])
         return d <= inner and not self._passed_target()
+
+    def _entered_deep(self, k: int) -> bool:
+        """Checkpoint ``k`` was counted and entered with the margin by the measurement or by the
+        controlled state (the true path then very likely entered it too)."""
+        if self.target_index != k + 1:
+            return self.target_index > k + 1
+        inner = max(self.radius_m - self.params.checkpoint_margin_m, 0.5 * self.radius_m)
+        return min(self._depth_m, self._controlled_depth_m) <= inner
 
     def _go_back(self, event: FsmEvent) -> None:
         """Hover over the first checkpoint not reached (resume its outgoing leg once reached)."""
@@ -389,15 +399,22 @@ class TrajectoryFsm:
                     return True
                 return False
             # A pivot, a collinear checkpoint or the last one: fly through the checkpoint itself.
-            # Turning away may anticipate the (lagging) measurement once the controlled state is
-            # inside the circle with the margin; the checkpoint itself is counted on the evidence
-            # and, if the measurement then passes outside, flown back to.
-            if k <= last_seg and (self.target_index > k or self._anticipated(k, p)):
-                self.segment_index = k
-                self._fire(FsmEvent.PIVOT_DONE)
-                return True
+            # Turn away once it is counted and entered with the margin (by the measurement or the
+            # controlled state; at the rim only, ``settle_timeout_s`` later), or anticipating the
+            # lagging measurement once the controlled state is inside the margin (flown back to if
+            # the measurement then passes outside).
+            counted = self.target_index > k
+            if k <= last_seg:
+                rim_wait = counted and self._now - self._counted_at < prm.settle_timeout_s
+                if (counted and (self._entered_deep(k) or not rim_wait)) or self._anticipated(k, p):
+                    self.segment_index = k
+                    self._fire(FsmEvent.PIVOT_DONE)
+                    return True
             if proj.s_m > seg.length_m + prm.overshoot_m:
-                self._go_back(FsmEvent.MISSED)
+                if counted:  # counted at the rim, then overshot: hover over it, resume once settled
+                    self._hover_at(FsmEvent.MISSED, cps[k], min(k, last_seg))
+                else:
+                    self._go_back(FsmEvent.MISSED)
                 return True
             return False
         if self.state is FsmState.TURN:
@@ -412,8 +429,7 @@ class TrajectoryFsm:
             if arc.swept_rad >= corner.sweep_rad or out.s_m >= self.plan.segments[k].s_start_m:
                 # Reached, or entered by the controlled state and still to be confirmed by a
                 # measurement that has not passed it yet (it lags by the link delay).
-                inner = max(self.radius_m - prm.checkpoint_margin_m, 0.5 * self.radius_m)
-                if self.target_index == k + 1 and min(self._depth_m, self._controlled_depth_m) > inner:
+                if self.target_index == k + 1 and not self._entered_deep(k):
                     # Counted (the competition's rule), but neither the measurement nor the
                     # controlled state came within the margin: the true path may have missed the
                     # circle. Hover over it once (allowed to resume as soon as settled).
