@@ -285,3 +285,23 @@ def test_the_last_checkpoint_flown_back_to_is_held_until_reached() -> None:
     fsm2.step(1.0, 4.35, 0.15, 0.5, 0.0)
     fsm2.observe_measured(4.02, 0.03)
     assert fsm2.step(1.1, 4.0, 0.0, 0.0, 0.0).state is FsmState.DONE
+
+
+def test_a_pivot_counted_at_the_rim_waits_for_the_margin_bounded() -> None:
+    fsm = _fsm(PIVOT)
+    fsm.observe_measured(2.901, 0.0)  # 9.9 cm: counted, as the competition does
+    assert fsm.target_index == 2
+    ref = fsm.step(1.0, 2.91, 0.0, 0.1, 0.0)  # the controlled state is 9 cm short too: keep coming
+    assert ref.segment_index == 0 and ref.state is FsmState.STRAIGHT
+    ref = fsm.step(1.1, 2.95, 0.0, 0.1, 0.0)  # within the margin: turn away
+    assert ref.segment_index == 1
+    # Held at the rim (a steady push): it turns away after settle_timeout_s all the same.
+    fsm = _fsm(PIVOT)
+    fsm.step(0.5, 2.9, 0.0, 0.1, 0.0)
+    fsm.observe_measured(2.901, 0.0)
+    now = 0.6
+    while fsm.segment_index == 0 and now < 20.0:
+        fsm.observe_measured(2.901, 0.0)
+        fsm.step(now, 2.91, 0.0, 0.0, 0.0)
+        now += 0.1
+    assert fsm.segment_index == 1 and 0.5 + 4.0 <= now < 0.5 + 5.0
