@@ -393,6 +393,11 @@ class TrajectoryFsm:
                 self._hover_at(FsmEvent.OFF_TRACK, seg.start, i)
                 return True
             k = i + 1  # the corner / checkpoint at the end of this segment
+            if self.target_index <= i and proj.s_m >= self.route.straight_end_m(i):
+                # The whole leg flown and its start checkpoint still unconfirmed (no measurement
+                # came, or none decided): go back now rather than wait at the next one for ever.
+                self._go_back(FsmEvent.MISSED)
+                return True
             if k <= last_seg and not self.plan.is_pivot(k) and self.route.corners[k] is not None:
                 if proj.s_m >= self.plan.segments[i].s_end_m:
                     self._fire(FsmEvent.TURN_ENTRY)
@@ -458,9 +463,10 @@ class TrajectoryFsm:
         self.attempts += 1
         self.hover_timeouts += 1
         if self.attempts > prm.checkpoint_attempts:
+            seen = f"closest {self._closest_m:.3f} m" if math.isfinite(self._closest_m) else "no sample"
             self.failure = (
                 f"checkpoint {t} not reached after {prm.checkpoint_attempts} attempts "
-                f"(closest measured {self._closest_m:.3f} m, circle {self.radius_m:g} m)"
+                f"({seen}, circle {self.radius_m:g} m)"
             )
             _log.warning("%s: giving up", self.failure)
             self._fire(FsmEvent.GIVE_UP)

@@ -6,10 +6,15 @@ the FSM counts on the competition's own samples and flies back to a checkpoint p
 
 from __future__ import annotations
 
-import pytest
+from pathlib import Path
 
-from groundstation.benchmark import episode_seeds, run_episode
+import pytest
+import yaml
+
+from groundstation.benchmark import EpisodeSpec, episode_seeds, run_episode
+from groundstation.control.fsm import TrajectoryFsm
 from groundstation.evaluation import EvaluationConfig, evaluation_cases
+from sim_backend.shipped import shipped_file
 
 
 @pytest.mark.timeout(900)
@@ -26,3 +31,25 @@ def test_the_delay_and_wind_case_completes(profile: str) -> None:
     assert result["completed"] and result["waypoints_reached"] == result["waypoints_total"] == 6
     assert all(result["true_checkpoints_entered"])  # the true path entered every circle too
     assert result["truth_indices"]["d_max_m"] < 0.5  # stable by the evaluation's verdict
+
+
+@pytest.mark.timeout(900)
+def test_a_checkpoint_never_confirmed_ends_in_a_landing_with_the_reason(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The evidence never reaches the FSM (a feed that delivers nothing): it flies on from the first
+    turn on the prediction, goes back at the next, spends its attempts, and the runner aborts and
+    lands with the reason, long before the mission timeout."""
+    profile = yaml.safe_load(shipped_file("controllers", "high_speed").read_text(encoding="utf-8"))
+    profile["name"] = "high_speed_short_waits"
+    profile["fsm"] |= {"hover_max_s": 3.0, "checkpoint_attempts": 2}
+    path = tmp_path / "profile.yaml"
+    path.write_text(yaml.safe_dump(profile), encoding="utf-8")
+    monkeypatch.setattr(TrajectoryFsm, "observe_measured", lambda self, x_m, y_m: None)
+    result = run_episode(EpisodeSpec(case="no evidence", controller=str(path)), 1)
+    assert not result["completed"]
+    failsafe = result["failsafe"]
+    assert failsafe is not None and failsafe["action"] == "ABORT"
+    (reason,) = failsafe["reasons"]
+    assert "checkpoint 1 not reached after 2 attempts" in reason
+    assert failsafe["time_s"] < 0.5 * 120.0  # not the mission timeout

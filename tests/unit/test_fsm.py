@@ -30,8 +30,9 @@ def _fsm(points: list[tuple[float, float]] = SQUARE, d: float = 0.05) -> Traject
 def test_table_covers_the_paper_states() -> None:
     states = {s for s, _ in TRANSITIONS} | set(TRANSITIONS.values())
     assert states == set(FsmState)
-    # Every state but DONE can reach DONE; DONE is terminal.
-    assert not [k for k in TRANSITIONS if k[0] is FsmState.DONE]
+    # Every state but DONE can reach DONE; DONE is terminal, and so is FAILED (the runner lands).
+    assert not [k for k in TRANSITIONS if k[0] in (FsmState.DONE, FsmState.FAILED)]
+    assert [k for k, v in TRANSITIONS.items() if v is FsmState.FAILED] == [(FsmState.HOVER, FsmEvent.GIVE_UP)]
 
 
 def test_unlisted_event_is_an_error() -> None:
