@@ -36,7 +36,7 @@ update keeps filterpy's Joseph form, and the scalars (gating, history, estimate)
 """
 
 # Kalman-filter textbook names (F, B, Q, H, R, S, P) are kept upper case on purpose.
-# ruff: noqa: N803, N806
+# ruff: noqa: N802, N803, N806
 
 from __future__ import annotations
 
@@ -173,31 +173,39 @@ def closed_form_discretisation(axis: AxisParams, dt: float) -> AxisDiscretisatio
 
 class _StepTemplate:
     """What one step of ``dt`` needs that does not depend on the heading: both axes'
-    discretisations, F with its heading-free entries, B's LTI rows and the random-walk part of Q."""
+    discretisations, the heading-free part of the fused predict matrix ``G0 = [F0 | su B0 | L]``
+    (``su`` the input noise's standard deviation, ``L L^T`` the random walks' part of Q) and the
+    scalars."""
 
-    __slots__ = ("B0", "F0", "Q0", "coef", "mean")
+    __slots__ = ("G0", "coef", "mean")
 
     def __init__(self, model: SimplifiedParams, config: EstimatorConfig, dt: float) -> None:
         dx = closed_form_discretisation(model.x, dt)
         dy = closed_form_discretisation(model.y, dt)
-        F0 = np.eye(DIM_X)
-        F0[S1X, S1X], F0[S1X, S2X] = dx.ad[0]
-        F0[S2X, S1X], F0[S2X, S2X] = dx.ad[1]
-        F0[S1Y, S1Y], F0[S1Y, S2Y] = dy.ad[0]
-        F0[S2Y, S1Y], F0[S2Y, S2Y] = dy.ad[1]
-        B0 = np.zeros((DIM_X, 2))
-        B0[S1X, 0], B0[S2X, 0] = dx.bd
-        B0[S1Y, 1], B0[S2Y, 1] = dy.bd
-        Q0 = np.zeros((DIM_X, DIM_X))
-        Q0[WX, WX] = Q0[WY, WY] = config.wind_walk_mps_per_sqrt_s**2 * dt
-        Q0[PX, PX] = Q0[PY, PY] = config.position_walk_m_per_sqrt_s**2 * dt
-        self.F0, self.B0, self.Q0 = F0, B0, Q0
+        su = config.input_std_mps
+        G0 = np.zeros((DIM_X, _DIM_G))
+        G0[:, :DIM_X] = np.eye(DIM_X)
+        G0[S1X, S1X], G0[S1X, S2X] = dx.ad[0]
+        G0[S2X, S1X], G0[S2X, S2X] = dx.ad[1]
+        G0[S1Y, S1Y], G0[S1Y, S2Y] = dy.ad[0]
+        G0[S2Y, S1Y], G0[S2Y, S2Y] = dy.ad[1]
+        G0[S1X, DIM_X], G0[S2X, DIM_X] = su * dx.bd[0], su * dx.bd[1]
+        G0[S1Y, DIM_X + 1], G0[S2Y, DIM_X + 1] = su * dy.bd[0], su * dy.bd[1]
+        # The random walks' standard deviations over dt (Q0 = their squares on the diagonal).
+        wind, pos = (
+            config.wind_walk_mps_per_sqrt_s * math.sqrt(dt),
+            config.position_walk_m_per_sqrt_s * math.sqrt(dt),
+        )
+        for col, (row, std) in enumerate(((PX, pos), (PY, pos), (WX, wind), (WY, wind)), start=DIM_X + 2):
+            G0[row, col] = std
+        G0.setflags(write=False)
+        self.G0 = G0
         kx, ky = model.x.K, model.y.K
         self.coef = (
-            dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], dx.pb, dy.pb,
+            dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], su * dx.pb, su * dy.pb,
             dx.pb / kx, dy.pb / ky, dx.bd[0] / kx, dx.bd[1] / kx, dy.bd[0] / ky, dy.bd[1] / ky,
         )  # fmt: skip
-        # The same step as scalars, for propagating the mean alone (Estimator._mean_step).
+        # The same step as scalars, for propagating the mean alone (_mean_step).
         self.mean = (
             dx.ad[0][0], dx.ad[0][1], dx.ad[1][0], dx.ad[1][1], dy.ad[0][0], dy.ad[0][1],
             dy.ad[1][0], dy.ad[1][1], dx.bd[0], dx.bd[1], dy.bd[0], dy.bd[1],
@@ -205,47 +213,91 @@ class _StepTemplate:
         )  # fmt: skip
 
 
+# The covariance lives in the top-left corner of a 14 x 14 work matrix ``W = blockdiag(P, I6)``:
+# with ``G = [F | su B | L]`` (``L`` the random walks' standard deviations) the predict
+# ``F P F^T + su^2 B B^T + L L^T`` is ``G W G^T``, and with ``G = [I - K H | sqrt(r) K | 0]`` the
+# Joseph update ``(I - KH) P (I - KH)^T + r K K^T`` is ``G W G^T`` too: two matrix products per
+# predict or update instead of six or seven small numpy calls (each costs about as much as 50
+# Python float operations, whatever the size of these arrays).
+_DIM_G = DIM_X + 6
+
+
 def _flat(*cells: tuple[int, int]) -> npt.NDArray[np.intp]:
     # An index array, not a list: numpy would convert a list on every assignment.
-    return np.array([r * DIM_X + c for r, c in cells], dtype=np.intp)
+    return np.array([r * _DIM_G + c for r, c in cells], dtype=np.intp)
 
 
-# The heading-dependent cells of F and B, in the order :meth:`Estimator.transition` fills them.
-_F_CELLS = _flat(
+# The heading-dependent cells of G, in the order Estimator._build_predict fills them.
+_G_CELLS = _flat(
     (PX, S1X), (PX, S2X), (PX, S1Y), (PX, S2Y), (PY, S1X), (PY, S2X), (PY, S1Y), (PY, S2Y),
     (PX, WX), (PX, WY), (PY, WX), (PY, WY),
     (S1X, WX), (S1X, WY), (S2X, WX), (S2X, WY), (S1Y, WX), (S1Y, WY), (S2Y, WX), (S2Y, WY),
+    (PX, DIM_X), (PY, DIM_X), (PX, DIM_X + 1), (PY, DIM_X + 1),
 )  # fmt: skip
-_B_CELLS = np.array([PX * 2, PY * 2, PX * 2 + 1, PY * 2 + 1], dtype=np.intp)
-
-
-class _Transition:
-    """F, B and Q of one ``(dt, yaw)`` step."""
-
-    __slots__ = ("B", "F", "Q")
-
-    def __init__(self, F: FloatArray, B: FloatArray, Q: FloatArray) -> None:
-        self.F, self.B, self.Q = F, B, Q
-
-
-def _time_of(record: tuple[float, ...]) -> float:
-    return record[0]
 
 
 _I8 = np.eye(DIM_X)
 _I8.setflags(write=False)
+_E2 = np.ascontiguousarray(_I8[:, :2])  # H^T of the position fix
+_E2.setflags(write=False)
+_new_object = object.__new__
+_set_attr = object.__setattr__
+
+
+def _make_estimate(
+    t: float,
+    x_m: float,
+    y_m: float,
+    vx_mps: float,
+    vy_mps: float,
+    wind_x: float,
+    wind_y: float,
+    vx_body_mps: float,
+    vy_body_mps: float,
+    std_x_m: float,
+    std_y_m: float,
+    mocap_used: bool,
+) -> StateEstimate:
+    """``StateEstimate(...)`` without the frozen dataclass's ``__init__`` (one ``object.__setattr__``
+    per field: ~5x a plain constructor, and the filter makes two estimates per tick). The instance
+    is the same: same fields, equal, frozen."""
+    est: StateEstimate = _new_object(StateEstimate)
+    _set_attr(
+        est,
+        "__dict__",
+        {
+            "t": t, "x_m": x_m, "y_m": y_m, "vx_mps": vx_mps, "vy_mps": vy_mps, "wind_x": wind_x,
+            "wind_y": wind_y, "vx_body_mps": vx_body_mps, "vy_body_mps": vy_body_mps,
+            "std_x_m": std_x_m, "std_y_m": std_y_m, "mocap_used": mocap_used,
+        },
+    )  # fmt: skip
+    return est
 
 
 class _FilterState:
     """The filter's mean and covariance under the textbook names the flight log and the tests read:
     ``x`` (8 x 1 array, a fresh copy on each read; the filter keeps the mean as Python floats in
-    ``xl``, cheaper for 8 numbers) and ``P`` (8 x 8)."""
+    ``xl``, cheaper for 8 numbers) and ``P`` (8 x 8, a view of the work matrix ``W``: writes to it
+    are the filter's; assigning copies into it)."""
 
-    __slots__ = ("P", "xl")
+    __slots__ = ("W", "_P", "xl")
 
-    def __init__(self, x: list[float], P: FloatArray) -> None:
+    def __init__(self, x: list[float], P: npt.ArrayLike) -> None:
         self.xl = x
+        self.W = np.eye(_DIM_G)
+        self._P = self.W[:DIM_X, :DIM_X]
         self.P = P
+
+    @property
+    def P(self) -> FloatArray:
+        return self._P
+
+    @P.setter
+    def P(self, value: npt.ArrayLike) -> None:
+        values = np.asarray(value, dtype=float)
+        if values.shape != (DIM_X, DIM_X):
+            raise ValueError(f"P: expected {DIM_X} x {DIM_X} values, got {values.shape}")
+        self._P[...] = values
 
     @property
     def x(self) -> FloatArray:
@@ -279,8 +331,10 @@ class Estimator:
         self.model = design_model
         self.config = config
         self.dt = dt
+        self._gate = config.gate_chi2
         self._templates: dict[float, _StepTemplate] = {}
-        self._transitions: dict[tuple[float, float], _Transition] = {}
+        self._steps: dict[float, _StepTemplate] = {}  # by exact dt, to skip the rounding
+        self._predicts: dict[tuple[_StepTemplate, float], FloatArray] = {}
         # C of each axis does not depend on dt: the body speeds are v = C s.
         cx = closed_form_discretisation(design_model.x, dt).c
         cy = closed_form_discretisation(design_model.y, dt).c
@@ -289,12 +343,21 @@ class Estimator:
         Hv[0, S1X], Hv[0, S2X] = cx
         Hv[1, S1Y], Hv[1, S2Y] = cy
         Hv.setflags(write=False)
-        self._Hv, self._HvT = Hv, Hv.T.copy()
+        HvT = np.zeros((_DIM_G, 2))  # P H^T = W[:8] HvT (zero rows past the state)
+        HvT[:DIM_X] = Hv.T
+        self._Hv, self._HvT = Hv, HvT
         self._r_pos = config.mocap_std_m**2
         self._r_vel = config.velocity_std_mps**2
-        self._var_u = config.input_std_mps**2
-        self._input_key: tuple[float, float, float, float] | None = None
-        self._input_value = (0.0, 0.0)
+        # The update matrices G = [I - K H | sqrt(r) K], one per measurement (the position's keeps
+        # its identity columns 2..7 for good), and views of the parts each update rewrites.
+        self._G_pos = np.zeros((DIM_X, _DIM_G))
+        self._G_pos[:, :DIM_X] = _I8
+        self._G_pos_IKH, self._G_pos_K = self._G_pos[:, :2], self._G_pos[:, DIM_X : DIM_X + 2]
+        self._G_vel = np.zeros((DIM_X, _DIM_G))
+        self._G_vel_IKH, self._G_vel_K = self._G_vel[:, :DIM_X], self._G_vel[:, DIM_X : DIM_X + 2]
+        # The steady speeds of the last few (pitch, roll, gains): a command stays in effect over
+        # several steps, and a tick's step and ``ahead`` ask for two or three different ones.
+        self._inputs: dict[tuple[float, float, float, float], tuple[float, float]] = {}
         self.at_delay_s = 0.0
         self.navdata_delay_s = 0.0
         self.input_gain = (1.0, 1.0)  # the plant's identified gain per body axis (control/adaptation.py)
@@ -347,8 +410,12 @@ class Estimator:
         self._history: collections.deque[tuple[float, float, float, float, float]] = collections.deque(
             maxlen=64
         )
+        self._history_t: collections.deque[float] = collections.deque(maxlen=64)  # bisect without a key
 
     def _template(self, dt: float) -> _StepTemplate:
+        template = self._steps.get(dt)
+        if template is not None:
+            return template
         # Keyed to the nanosecond: lockstep steps (k * period differences) share one entry (a
         # sub-nanosecond step keeps its own length).
         key = round(dt, 9) or dt
@@ -356,51 +423,62 @@ class Estimator:
         if template is None:
             if len(self._templates) > 32:  # a jittery real-time dt must not grow it without bound
                 self._templates.clear()
+                self._predicts.clear()
             template = self._templates[key] = _StepTemplate(self.model, self.config, key)
+        if len(self._steps) > 64:
+            self._steps.clear()
+        self._steps[dt] = template
         return template
 
     def transition(self, dt: float, yaw_rad: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """F, B (per steady-speed input, body x/y) and Q for one step of ``dt`` at heading ``yaw``.
+        """F, B (per steady-speed input, body x/y) and Q for one step of ``dt`` at heading ``yaw``
+        (fresh arrays). The filter itself propagates the mean with :meth:`_mean_step` (the same
+        ``F x + B u``) and the covariance with the fused ``G = [F | su B]`` (``F P F^T + Q``)."""
+        G = self._predict_matrix(dt, yaw_rad)
+        F = G[:, :DIM_X].copy()
+        B = G[:, DIM_X : DIM_X + 2] / self.config.input_std_mps
+        noise = G[:, DIM_X:]
+        return F, B, noise @ noise.T
 
-        Cached for the last few ``(dt, yaw)``: the arrays are shared, callers must not modify them.
-        The filter itself propagates the mean with :meth:`_mean_step` (the same ``F x + B u``).
-        """
-        key = (round(dt, 9) or dt, yaw_rad)
-        entry = self._transitions.get(key)
-        if entry is None:
-            entry = self._build_transition(dt, yaw_rad)
-            if len(self._transitions) > 8:  # the heading changes with every navdata packet
-                self._transitions.clear()
-            self._transitions[key] = entry
-        return entry.F, entry.B, entry.Q
-
-    def _build_transition(self, dt: float, yaw_rad: float) -> _Transition:
+    def _predict_matrix(self, dt: float, yaw_rad: float) -> FloatArray:
+        """``G = [F | su B | L]`` of one ``(dt, yaw)`` step, cached for the last few (a tick's steps
+        share the heading of the last navdata packet; shared array, callers must not modify it)."""
         tpl = self._template(dt)
+        key = (tpl, yaw_rad)  # the template stands for its rounded dt
+        G = self._predicts.get(key)
+        if G is None:
+            G = self._build_predict(tpl, yaw_rad)
+            if len(self._predicts) > 8:  # the heading changes with every navdata packet
+                self._predicts.clear()
+            self._predicts[key] = G
+        return G
+
+    @staticmethod
+    def _build_predict(tpl: _StepTemplate, yaw_rad: float) -> FloatArray:
         pdx0, pdx1, pdy0, pdy1, pbx, pby, pbx_k, pby_k, bx0_k, bx1_k, by0_k, by1_k = tpl.coef
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         # LTI states: s' = Ad s + Bd (u + wind_body / K); body displacement dpb = Pd s + pb (u +
         # wind_body / K), world = R(yaw) dpb; wind_body = R(-yaw) w: x = c wx + s wy, y = -s wx + c wy.
         cs = c * s * (pbx_k - pby_k)
-        F = tpl.F0.copy()
-        F.ravel()[_F_CELLS] = (  # a view: F0.copy() is contiguous
+        G = tpl.G0.copy()
+        G.ravel()[_G_CELLS] = (  # a view: G0.copy() is contiguous
             c * pdx0, c * pdx1, -s * pdy0, -s * pdy1, s * pdx0, s * pdx1, c * pdy0, c * pdy1,
             c * c * pbx_k + s * s * pby_k, cs, cs, s * s * pbx_k + c * c * pby_k,
             c * bx0_k, s * bx0_k, c * bx1_k, s * bx1_k, -s * by0_k, c * by0_k, -s * by1_k, c * by1_k,
+            c * pbx, s * pbx, -s * pby, c * pby,
         )  # fmt: skip
-        # B: columns = body-x and body-y steady-speed inputs.
-        B = tpl.B0.copy()
-        B.ravel()[_B_CELLS] = (c * pbx, s * pbx, -s * pby, c * pby)
-        # Q: input noise through B (Q = B Σu B^T), wind and position random walks.
-        Q = B @ B.T
-        Q *= self._var_u
-        Q += tpl.Q0
-        return _Transition(F, B, Q)
+        G.setflags(write=False)
+        return G
 
-    def _mean_step(self, x: list[float], dt: float, c: float, s: float, ux: float, uy: float) -> list[float]:
-        """``F x + B u`` of :meth:`transition` at heading ``(c, s) = (cos, sin) yaw``, in scalars
-        (the mean alone is ~30 multiplications: cheaper than any array operation)."""
+    @staticmethod
+    def _mean_step(
+        x: list[float], mean: tuple[float, ...], c: float, s: float, ux: float, uy: float
+    ) -> list[float]:
+        """``F x + B u`` of one step (the template's ``mean`` scalars) at heading ``(c, s) = (cos,
+        sin) yaw``, in scalars (the mean alone is ~30 multiplications: cheaper than any array
+        operation)."""
         (ax00, ax01, ax10, ax11, ay00, ay01, ay10, ay11, bx0, bx1, by0, by1,
-         px0, px1, py0, py1, pbx, pby, ikx, iky) = self._template(dt).mean  # fmt: skip
+         px0, px1, py0, py1, pbx, pby, ikx, iky) = mean  # fmt: skip
         px, py, s1x, s2x, s1y, s2y, wx, wy = x
         # Each body axis's LTI input: the command's steady speed plus the wind's, R(-yaw) w / K.
         inx = ux + (c * wx + s * wy) * ikx
@@ -418,39 +496,69 @@ class Estimator:
             wy,
         ]
 
-    def _update(
-        self, y0: float, y1: float, H: FloatArray | None, HT: FloatArray | None, r: float
-    ) -> tuple[bool, tuple[float, float], float]:
-        """Gated update with ``R = r I`` and the innovation ``(y0, y1) = z - H x`` (``H`` None: the
-        position, the first two states): filterpy's equations with the 2x2 ``S`` inverted in
-        closed form."""
-        kf = self.kf
-        P = kf.P
-        if H is None or HT is None:
-            PHT = P[:, :2]
-            s00, s01, s10, s11 = P.item(0), P.item(1), P.item(DIM_X), P.item(DIM_X + 1)
-        else:
-            PHT = P @ HT
-            s00, s01, s10, s11 = (H @ PHT).ravel().tolist()  # S = H P H^T + R
-        s00 += r
-        s11 += r
+    def _gain(
+        self, PHT: FloatArray, s00: float, s01: float, s10: float, s11: float, y0: float, y1: float
+    ) -> tuple[FloatArray, float] | tuple[None, float]:
+        """``K = P H^T S^-1`` and the innovation's ``y^T S^-1 y`` with the 2x2 ``S`` inverted in
+        closed form; ``K`` None when the gate rejects the innovation."""
         det = s00 * s11 - s01 * s10
         i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
         nis = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)  # d^2 = y^T S^-1 y
-        if self.config.gate_chi2 > 0.0 and nis > self.config.gate_chi2:
+        if self._gate > 0.0 and nis > self._gate:
+            return None, nis
+        return PHT @ np.array(((i00, i01), (i10, i11))), nis
+
+    def _correct(self, K: FloatArray, y0: float, y1: float, G: FloatArray, r: float, KG: FloatArray) -> None:
+        """The mean ``x + K y`` and the Joseph-form covariance ``G W G^T`` (``G``'s ``[I - K H]``
+        part already written), filterpy's equations: ``P - K S K^T`` is cheaper but measurably
+        less accurate here (the first mocap fix shrinks P 1000-fold)."""
+        kf = self.kf
+        (k00, k01), (k10, k11), (k20, k21), (k30, k31), (k40, k41), (k50, k51), (k60, k61), (k70, k71) = (
+            K.tolist()
+        )
+        x0, x1, x2, x3, x4, x5, x6, x7 = kf.xl
+        kf.xl = [
+            x0 + k00 * y0 + k01 * y1,
+            x1 + k10 * y0 + k11 * y1,
+            x2 + k20 * y0 + k21 * y1,
+            x3 + k30 * y0 + k31 * y1,
+            x4 + k40 * y0 + k41 * y1,
+            x5 + k50 * y0 + k51 * y1,
+            x6 + k60 * y0 + k61 * y1,
+            x7 + k70 * y0 + k71 * y1,
+        ]
+        KG[...] = K * math.sqrt(r)
+        np.matmul(G @ kf.W, G.T, out=kf._P)
+
+    def _update_pos(self, y0: float, y1: float) -> tuple[bool, tuple[float, float], float]:
+        """Gated update with the position fix (``H = [I2 0]``, ``R = r I``), innovation ``z - H x``."""
+        kf = self.kf
+        W, r = kf.W, self._r_pos
+        K, nis = self._gain(
+            kf._P[:, :2], W.item(0) + r, W.item(1), W.item(_DIM_G), W.item(_DIM_G + 1) + r, y0, y1
+        )
+        if K is None:
             return False, (y0, y1), nis
-        K = PHT @ np.array(((i00, i01), (i10, i11)))  # K = P H^T S^-1
-        kf.xl = [xi + k0 * y0 + k1 * y1 for xi, (k0, k1) in zip(kf.xl, K.tolist(), strict=True)]
-        # Joseph form P = (I - K H) P (I - K H)^T + K R K^T, as filterpy: P - K S K^T is cheaper
-        # but measurably less accurate here (the first mocap fix shrinks P 1000-fold).
-        if H is None:
-            A = _I8.copy()
-            A[:, :2] -= K
-        else:
-            A = _I8 - K @ H
-        P = A @ P @ A.T
-        P += (r * K) @ K.T
-        kf.P = P
+        self._G_pos_IKH[...] = _E2 - K
+        self._correct(K, y0, y1, self._G_pos, r, self._G_pos_K)
+        return True, (y0, y1), nis
+
+    def _update_vel(self, y0: float, y1: float) -> tuple[bool, tuple[float, float], float]:
+        """Gated update with the body speeds (``H = Hv``, ``R = r I``), innovation ``z - H x``."""
+        kf = self.kf
+        r = self._r_vel
+        PHT = kf.W[:DIM_X] @ self._HvT  # rows of W: contiguous
+        (cx0, cx1), (cy0, cy1) = self._cx, self._cy
+        _, _, (a0, a1), (b0, b1), (c0, c1), (d0, d1), _, _ = PHT.tolist()
+        s00 = cx0 * a0 + cx1 * b0 + r  # S = H P H^T + R: Hv picks rows 2..5 of P H^T
+        s01 = cx0 * a1 + cx1 * b1
+        s10 = cy0 * c0 + cy1 * d0
+        s11 = cy0 * c1 + cy1 * d1 + r
+        K, nis = self._gain(PHT, s00, s01, s10, s11, y0, y1)
+        if K is None:
+            return False, (y0, y1), nis
+        self._G_vel_IKH[...] = _I8 - K @ self._Hv
+        self._correct(K, y0, y1, self._G_vel, r, self._G_vel_K)
         return True, (y0, y1), nis
 
     def step(
@@ -464,20 +572,21 @@ class Estimator:
         mocap_age_s: float = 0.0,
     ) -> StateEstimate:
         """``mocap_age_s``: how long before ``now`` the fix was taken (its frame time)."""
-        kf, cfg = self.kf, self.config
-        dt = self.dt if self._last_now is None else now - self._last_now
+        kf = self.kf
+        last = self._last_now
+        dt = self.dt if last is None else now - last
         self._last_now = now
         self._t = now
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         if dt > 0.0:
             # The command given here was sent at the previous step; with an AT delay the one acting
             # now was sent ``at_delay`` earlier.
             self._commands.append((now - dt, command_pitch, command_roll))
             ux, uy = self._input(*self._command_at(now - 0.5 * dt - self.at_delay_s))
-            F, _, Q = self.transition(dt, yaw_rad)
-            kf.xl = self._mean_step(kf.xl, dt, math.cos(yaw_rad), math.sin(yaw_rad), ux, uy)  # x = F x + B u
-            P = F @ kf.P @ F.T  # P = F P F^T + Q
-            P += Q
-            kf.P = P
+            tpl = self._template(dt)
+            kf.xl = self._mean_step(kf.xl, tpl.mean, c, s, ux, uy)  # x = F x + B u
+            G = self._predict_matrix(dt, yaw_rad)
+            np.matmul(G @ kf.W, G.T, out=kf._P)  # P = F P F^T + Q
         self._innov_pos = self._innov_vel = None
         self._nis_pos = self._nis_vel = None
         self._mocap_used = False
@@ -485,57 +594,62 @@ class Estimator:
             self.mocap_dropouts += 1
         else:
             zx, zy = mocap_xy
-            px, py = kf.xl[PX], kf.xl[PY]
+            xl = kf.xl
+            px, py = xl[PX], xl[PY]
             if mocap_age_s > 0.0:
                 then = self._past(now - mocap_age_s)
                 zx, zy = zx + (px - then[0]), zy + (py - then[1])
-            ok, self._innov_pos, self._nis_pos = self._update(
-                float(zx - px), float(zy - py), None, None, self._r_pos
-            )
+            ok, self._innov_pos, self._nis_pos = self._update_pos(float(zx - px), float(zy - py))
             if ok:
                 self._consecutive_rejects = 0
                 self._mocap_used = True
             else:
                 self.rejected_pos += 1
                 self._consecutive_rejects += 1
-                if self._consecutive_rejects >= cfg.reacquire_after:
+                if self._consecutive_rejects >= self.config.reacquire_after:
                     self._reacquire(mocap_xy)
-        if velocity_body is not None and cfg.use_velocity:
+        if velocity_body is not None and self.config.use_velocity:
             zx, zy = velocity_body
             vbx, vby = self._body_speeds(kf.xl)
             if self.navdata_delay_s > 0.0:
                 then = self._past(now - self.navdata_delay_s)
                 zx, zy = zx + (vbx - then[2]), zy + (vby - then[3])
-            ok, self._innov_vel, self._nis_vel = self._update(
-                float(zx - vbx), float(zy - vby), self._Hv, self._HvT, self._r_vel
-            )
+            ok, self._innov_vel, self._nis_vel = self._update_vel(float(zx - vbx), float(zy - vby))
             if not ok:
                 self.rejected_vel += 1
         x = kf.xl
         vbx, vby = self._body_speeds(x)
         self._history.append((now, x[PX], x[PY], vbx, vby))
-        return self._estimate_of(x, yaw_rad, now)
+        self._history_t.append(now)
+        W = kf.W
+        return _make_estimate(
+            now, x[PX], x[PY], c * vbx - s * vby, s * vbx + c * vby, x[WX], x[WY], vbx, vby,
+            math.sqrt(max(W.item(0), 0.0)), math.sqrt(max(W.item(_DIM_G + 1), 0.0)), self._mocap_used,
+        )  # fmt: skip
 
     def _body_speeds(self, x: list[float]) -> tuple[float, float]:
-        cx, cy = self._cx, self._cy
-        return cx[0] * x[S1X] + cx[1] * x[S2X], cy[0] * x[S1Y] + cy[1] * x[S2Y]
+        (cx0, cx1), (cy0, cy1) = self._cx, self._cy
+        return cx0 * x[S1X] + cx1 * x[S2X], cy0 * x[S1Y] + cy1 * x[S2Y]
 
     def _input(self, pitch: float, roll: float) -> tuple[float, float]:
         """Map-linearised command: the steady speed each body axis is driven towards."""
         gx, gy = self.input_gain
         key = (pitch, roll, gx, gy)
-        if key == self._input_key:  # a command stays in effect over several steps
-            return self._input_value
-        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
-        u = (gx * self.model.x.static_speed(pitch), gy * self.model.y.static_speed(roll))
-        self._input_key, self._input_value = key, u
+        u = self._inputs.get(key)
+        if u is None:
+            roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
+            u = (gx * self.model.x.static_speed(pitch), gy * self.model.y.static_speed(roll))
+            if len(self._inputs) > 16:
+                self._inputs.clear()
+            self._inputs[key] = u
         return u
 
     def _command_at(self, t: float) -> tuple[float, float]:
         """The command the drone executes at ``t``: the last one sent at or before it (0, 0 before
         the first)."""
+        t += 1e-9
         for t_sent, pitch, roll in reversed(self._commands):
-            if t_sent <= t + 1e-9:
+            if t_sent <= t:
                 return pitch, roll
         return 0.0, 0.0
 
@@ -549,7 +663,7 @@ class Estimator:
             return x[PX], x[PY], vbx, vby
         if t <= hist[0][0]:
             return hist[0][1:]
-        i = bisect.bisect_left(hist, t, key=_time_of)  # the first record at or after t
+        i = bisect.bisect_left(self._history_t, t)  # the first record at or after t
         if i >= len(hist):
             return hist[-1][1:]
         prev, rec = hist[i - 1], hist[i]
@@ -574,17 +688,18 @@ class Estimator:
         step = self.dt
         while t < end - 1e-9:
             h = min(step, end - t)
-            ux, uy = self._input(*self._command_at(t + 0.5 * h - self.at_delay_s))
-            x = self._mean_step(x, h, c, s, ux, uy)
+            ux, uy = self._input(*self._command_at(t + 0.5 * h - horizon))
+            x = self._mean_step(x, self._template(h).mean, c, s, ux, uy)
             t += h
         return self._estimate_of(x, yaw_rad, self._t + horizon)
 
     def _reacquire(self, xy: tuple[float, float]) -> None:
         kf = self.kf
         kf.xl[PX], kf.xl[PY] = float(xy[0]), float(xy[1])
-        kf.P[PX, :] = kf.P[:, PX] = 0.0
-        kf.P[PY, :] = kf.P[:, PY] = 0.0
-        kf.P[PX, PX] = kf.P[PY, PY] = self.config.initial_position_std_m**2
+        P = kf.P
+        P[PX, :] = P[:, PX] = 0.0
+        P[PY, :] = P[:, PY] = 0.0
+        P[PX, PX] = P[PY, PY] = self.config.initial_position_std_m**2
         self._consecutive_rejects = 0
         self.reacquisitions += 1
         self._mocap_used = True
@@ -595,21 +710,11 @@ class Estimator:
     def _estimate_of(self, x: list[float], yaw_rad: float, t: float) -> StateEstimate:
         vbx, vby = self._body_speeds(x)
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        P = self.kf.P
-        return StateEstimate(
-            t=t,
-            x_m=x[PX],
-            y_m=x[PY],
-            vx_mps=c * vbx - s * vby,
-            vy_mps=s * vbx + c * vby,
-            wind_x=x[WX],
-            wind_y=x[WY],
-            vx_body_mps=vbx,
-            vy_body_mps=vby,
-            std_x_m=math.sqrt(max(P.item(0), 0.0)),
-            std_y_m=math.sqrt(max(P.item(DIM_X + 1), 0.0)),
-            mocap_used=self._mocap_used,
-        )
+        W = self.kf.W
+        return _make_estimate(
+            t, x[PX], x[PY], c * vbx - s * vby, s * vbx + c * vby, x[WX], x[WY], vbx, vby,
+            math.sqrt(max(W.item(0), 0.0)), math.sqrt(max(W.item(_DIM_G + 1), 0.0)), self._mocap_used,
+        )  # fmt: skip
 
     @property
     def output(self) -> EstimatorOutput:

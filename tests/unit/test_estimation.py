@@ -124,3 +124,21 @@ def test_config_validation() -> None:
         EstimatorConfig(mocap_std_m=0.0)
     with pytest.raises(ValueError, match="gate_chi2"):
         EstimatorConfig(gate_chi2=-1.0)
+
+
+def test_the_fast_estimate_is_a_frozen_state_estimate() -> None:
+    """The filter builds its estimates without the dataclass's ``__init__`` (issue 17): they must be
+    the same objects the constructor gives (equal, same fields, still frozen)."""
+    import dataclasses
+
+    from groundstation.estimation import StateEstimate, _make_estimate
+
+    values = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0, True)
+    fast, slow = _make_estimate(*values), StateEstimate(*values)
+    assert fast == slow and repr(fast) == repr(slow) and hash(fast) == hash(slow)
+    assert dataclasses.astuple(fast) == values
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.x_m = 0.0  # type: ignore[misc]
+    est = Estimator(MODEL, EstimatorConfig(), DT)
+    got = est.step(0.0, 0.1, 0.0, (0.0, 0.0), (0.0, 0.0), 0.3)
+    assert isinstance(got, StateEstimate) and dataclasses.replace(got, x_m=1.0).x_m == 1.0
