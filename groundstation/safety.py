@@ -498,6 +498,45 @@ class Supervisor:
             and k.nav_age_s <= self.config.navdata_stale_s
         )
 
+    def _quiet(
+        self,
+        now: float,
+        health: Health,
+        nav_age: float,
+        mocap_age: float,
+        position: tuple[float, float, float] | None,
+    ) -> bool:
+        """True when no rule of :data:`RULES` fires and nothing is latched, pending or held for
+        prediction: each test is the negation of a rule's condition (same comparisons), so the
+        table's verdict would be the shared all-clear. Costs a fraction of walking the table, which
+        builds a tick record and calls thirteen rules (issue 17: the control tick's cost)."""
+        cfg = self.config
+        if (
+            self.latched is not Action.CONTINUE
+            or self._lost_after is not None
+            or self._fence_breach_at is not None
+        ):
+            return False
+        if (
+            health.operator_cut
+            or health.operator_requests >= 1
+            or int(health.state) & (_EMERGENCY | _VBAT_LOW)
+        ):
+            return False
+        pct = health.battery_percent
+        if pct is not None and not pct > cfg.battery_land_percent:
+            return False
+        if nav_age > cfg.navdata_stale_s:  # stale < lost: covers navdata_lost and the link-down hold
+            return False
+        # mocap_stale < hold < land: the stale test covers the three mocap age rules.
+        if cfg.require_mocap and (mocap_age > cfg.mocap_stale_s or self._implausible is not None):
+            return False
+        if position is not None:
+            fence = cfg.geofence
+            if fence.outside_by(*position) > fence.margin_m:
+                return False
+        return True
+
     def _ingest_mocap(self, health: Health) -> None:
         pose = health.mocap_pose
         if pose is None or (self._last_pose_t is not None and not pose.t_rx > self._last_pose_t):
@@ -522,10 +561,13 @@ class Supervisor:
         position = health.position_m
         if position is None and self._good_pose is not None:
             position = self._good_pose[1:]
+        nav_age = self._nav_age(now, health)
+        if not self._active and self._quiet(now, health, nav_age, mocap_age, position):
+            return _ALL_CLEAR  # the usual tick, without walking the table
         tick = _Tick(
             now=now,
             health=health,
-            nav_age_s=self._nav_age(now, health),
+            nav_age_s=nav_age,
             mocap_age_s=mocap_age,
             implausible=self._implausible,
             position=position,

@@ -492,3 +492,23 @@ def test_safety_config_loads_from_yaml_with_key_paths(tmp_path: Path) -> None:
     path.write_text("version: 1\nsafety:\n  navdata_stal_s: 0.3\n")
     with pytest.raises(ConfigFileError, match=r"safety\.navdata_stal_s: unknown key"):
         load_config(path, SafetyConfig, section="safety")
+
+
+@pytest.mark.parametrize("sc", SCENARIOS, ids=[s.name for s in SCENARIOS])
+def test_the_quiet_fast_path_gives_the_tables_verdict(sc: Scenario, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``update`` skips the table when nothing can fire (issue 17): every scenario must give the
+    same decisions, events and latches as the table alone."""
+    quiet = Supervisor._quiet
+    taken = []
+
+    def counted(*args: object) -> bool:
+        taken.append(quiet(*args))  # type: ignore[arg-type]
+        return taken[-1]
+
+    monkeypatch.setattr(Supervisor, "_quiet", counted)
+    fast_sup, fast = fly(sc)
+    assert any(taken)  # the fast path was taken
+    monkeypatch.setattr(Supervisor, "_quiet", lambda *args: False)
+    slow_sup, slow = fly(sc)
+    assert fast == slow
+    assert fast_sup.events == slow_sup.events and fast_sup.latched == slow_sup.latched
