@@ -243,7 +243,11 @@ class _RecordingIndices(RouteIndexAccumulator):
     def add(self, t: float, x: float, y: float, target_index: int) -> float:
         d = super().add(t, x, y, target_index)
         if self.with_quirk:
-            self.quirk.add(t, x, y, target_index)
+            # The quirk's distance on the line this sample was checked against: the signed x offset
+            # on a vertical line, else the same distance (one pass instead of a second add).
+            line = self.line()
+            assert line is not None
+            self.quirk.add_distance(t, x, y, x - line[0] if line[2] == 0.0 else d)
         if self.keep:
             self.rows.append((t, x, y, d, target_index))
         return d

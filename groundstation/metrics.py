@@ -270,6 +270,18 @@ class RouteIndexAccumulator:
             d = math.hypot(x - ax, y - ay)
         else:
             d = abs(dx * (y - ay) - dy * (x - ax)) / norm
+        self.add_distance(t, x, y, d)
+        return d
+
+    def line(self) -> tuple[float, float, float, float, float] | None:
+        """The current reference line as ``(ax, ay, dx, dy, |b - a|)`` (None before the first sample
+        on it)."""
+        return self._line
+
+    def add_distance(self, t: float, x: float, y: float, d: float) -> None:
+        """Account one sample whose distance ``d`` is already known (a twin accumulator fed along
+        with another that checked the sample and found the line: the quirk indices of the same
+        samples, issue 17). :meth:`add` ends here."""
         self._sum += d
         if d > self._max:
             self._max = d
@@ -281,7 +293,6 @@ class RouteIndexAccumulator:
         if last is not None:
             self._flown += math.hypot(x - last[0], y - last[1])
         self._last_pos = (x, y)
-        return d
 
     @property
     def d_mean_m(self) -> float:

@@ -341,17 +341,20 @@ class FlightRunner:
                 off = math.dist((truth.x_m, truth.y_m), self.mission.start)
                 self.start_hover_max_m = max(self.start_hover_max_m, off)
             return
-        if self.target_index >= len(self.targets):
+        index, targets = self.target_index, self.targets
+        if index >= len(targets):
             return
-        self.indices.add(now, x, y, self.target_index)
+        self.indices.add(now, x, y, index)
         truth = self.backend.truth()
         radius = self.mission.checkpoint_radius_m
         if truth is not None:
-            self.truth_indices.add(now, truth.x_m, truth.y_m, self.target_index)
-            for k in (self.target_index - 1, self.target_index):
-                if k >= 0 and math.dist((truth.x_m, truth.y_m), self.targets[k]) <= radius:
+            tx, ty = truth.x_m, truth.y_m
+            self.truth_indices.add(now, tx, ty, index)
+            for k in (index - 1, index):
+                if k >= 0 and math.hypot(tx - targets[k][0], ty - targets[k][1]) <= radius:
                     self._true_entered[k] = True
-        if math.dist((x, y), self.targets[self.target_index]) <= radius:
+        target = targets[index]
+        if math.hypot(x - target[0], y - target[1]) <= radius:
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
             if self.target_index == len(self.targets):

@@ -36,7 +36,7 @@ from groundstation.benchmark import (
 )
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
-from groundstation.metrics import route_indices
+from groundstation.metrics import RouteIndexAccumulator, route_indices
 from groundstation.mission import load_mission
 from sim_backend.emulator import EmulatorConfig
 from sim_backend.models.common import VehicleInput, VehicleLimits
@@ -277,6 +277,18 @@ def test_recording_indices_reproduce_the_kit_quirk_on_vertical_segments() -> Non
     # On x = 2 the kit's distance is x - 2 (signed): -0.1, +0.2, -0.2 lower the mean.
     assert acc.quirk.d_mean_m < acc.d_mean_m
     assert [r[3] for r in acc.rows][2:] == pytest.approx([0.1, 0.2, 0.2])
+    # The twin is fed in the same pass (issue 17): exactly what a quirk accumulator of its own gives.
+    own = RouteIndexAccumulator(route, quirk=True)
+    for t, x, y, k in samples:
+        own.add(t, x, y, k)
+    got, want = acc.quirk, own
+    assert (got.d_mean_m, got.d_max_m, got.route_time_s, got.samples) == (
+        want.d_mean_m,
+        want.d_max_m,
+        want.route_time_s,
+        want.samples,
+    )
+    assert got.result() == want.result()
 
 
 def _result(**kw: Any) -> dict[str, Any]:
