@@ -51,8 +51,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
-import scipy.signal
 
 from sim_backend.configfile import load_config
 from sim_backend.models.common import (
@@ -254,6 +252,8 @@ def _discretise(axis: AxisParams, dt: float) -> AxisDiscretisation:
     m[1, 3] = 1.0
     m[2, 0] = c[0]
     m[2, 1] = c[1]
+    import scipy.linalg  # lazy (issue 17): the ground station imports this module, only plants call this
+
     e = scipy.linalg.expm(m * dt)
     return AxisDiscretisation(
         dt=dt,
@@ -366,6 +366,8 @@ def _simulate_uniform(axis: AxisParams, dt: float, u: FloatArray, v0: float) -> 
     # Filter only the stable 2nd-order part (well conditioned); the integrator is a cumulative sum.
     ad = np.array(d.ad)
     bd = np.array(d.bd).reshape(2, 1)
+    import scipy.signal  # lazy: ~1.5 s to import, only identification simulates this way (issue 17)
+
     num, den = scipy.signal.ss2tf(ad, bd, np.eye(2), np.zeros((2, 1)))
     du = u - u0
     s1 = scipy.signal.lfilter(num[0], den, du)
