@@ -1,6 +1,6 @@
 """Sweep throughput: flights per CPU-second on the ``model`` backend against ``lockstep``, same run.
 
-Run: ``.venv/bin/python bench/bench_model_backend.py [--flights N] [--repeat R]``.
+Run: ``.venv/bin/python bench/bench_model_backend.py [--flights N] [--repeat R] [--against REF]``.
 
 Flies the first ``N`` cases of the quick evaluation set (held-out plants, mocap latency / 30 Hz,
 navdata noise, wind, Wi-Fi delay, loss) with the evaluation seeds, each case on both backends one
@@ -16,6 +16,11 @@ FSM and controller: the code both backends share and neither may skip), the back
 (the plant: firmware, 200 Hz physics, fake Motive, fault queues), and the rest (runner loop, link,
 AT/navdata codecs, index bookkeeping). The control tick's share bounds what any plumbing can reach:
 ``1 / (control CPU per flight)`` flights per CPU-second with a plant that costs nothing.
+With ``--against REF`` (e.g. ``main``) the same model-backend flights are also flown with the code
+of git ref ``REF`` (``git archive`` into a temporary directory), both checkouts in child processes
+of the same kind, interleaved case by case: the ratio ``REF CPU / this CPU`` is the speed-up of a
+sweep, and whether both give the same indices is printed.
+
 Nothing is asserted (not a test).
 """
 
@@ -24,7 +29,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -90,14 +99,113 @@ def _max_diff(a: tuple[Any, ...], b: tuple[Any, ...]) -> float:
     return worst
 
 
+# One JSON result per line on stdout for one JSON command per line on stdin: {"fly": i, "repeat": r}
+# -> {"cpu_s": least CPU of r flights of quick case i on the model backend, "indices": [...]}.
+# Runs inside the checkout under test (its own packages first on sys.path).
+_WORKER = r"""
+import dataclasses, gc, json, sys, time
+sys.path.insert(0, sys.argv[1])
+from groundstation.benchmark import EpisodeSpec, episode_seeds, run_episode
+from groundstation.evaluation import evaluation_cases
+cases = [c for c in evaluation_cases(quick=True) if "unseen:" not in c.case]  # held out: never flown
+(seed,) = episode_seeds(2013, 1)
+run_episode(EpisodeSpec(case="warm-up", controller="high_speed", backend="model"), 0)
+for line in sys.stdin:
+    cmd = json.loads(line)
+    spec = dataclasses.replace(cases[cmd["fly"]], backend="model")
+    best = float("inf")
+    for _ in range(cmd["repeat"]):
+        gc.collect()
+        t0 = time.process_time()
+        r = run_episode(spec, seed)
+        best = min(best, time.process_time() - t0)
+    m, t = r.get("indices") or {}, r.get("truth_indices") or {}
+    keys = ("d_mean_m", "d_max_m", "v_mean_mps")
+    out = [r["completed"], r["waypoints_reached"], *(m.get(k) for k in keys), *(t.get(k) for k in keys)]
+    print(json.dumps({"cpu_s": best, "indices": out}), flush=True)
+"""
+
+
+class _Child:
+    """A worker process flying model-backend cases with one checkout's code."""
+
+    def __init__(self, checkout: Path) -> None:
+        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _WORKER, str(checkout)],
+            cwd=checkout,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+
+    def fly(self, index: int, repeat: int) -> dict[str, Any]:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(json.dumps({"fly": index, "repeat": repeat}) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"the worker of {self.proc.args[-1]} exited")
+        result: dict[str, Any] = json.loads(line)
+        return result
+
+    def close(self) -> None:
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+            self.proc.wait(timeout=30)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def _against(ref: str, flights: int, repeat: int) -> dict[str, Any]:
+    """Model-backend CPU of the first ``flights`` quick cases, this checkout against git ``ref``."""
+    with tempfile.TemporaryDirectory(prefix="bench-model-") as tmp:
+        archive = Path(tmp) / "ref.tar"
+        with archive.open("wb") as fh:
+            subprocess.run(["git", "-C", str(ROOT), "archive", ref], stdout=fh, check=True)
+        tree = Path(tmp) / "tree"
+        with tarfile.open(archive) as tar:
+            tar.extractall(tree, filter="data")
+        here, base = _Child(ROOT), _Child(tree)
+        try:
+            cpu = {"here": 0.0, "base": 0.0}
+            same = True
+            for i in range(flights):  # interleaved: a load spike hits both alike
+                a, b = here.fly(i, repeat), base.fly(i, repeat)
+                cpu["here"] += a["cpu_s"]
+                cpu["base"] += b["cpu_s"]
+                same = same and a["indices"] == b["indices"]
+        finally:
+            here.close()
+            base.close()
+    print(f"model backend, this checkout against {ref} ({flights} quick cases, least of {repeat}):")
+    for name, label in (("here", "this checkout"), ("base", ref)):
+        print(
+            f"  {label:14s}: {cpu[name] / flights:5.3f} CPU s per flight, "
+            f"{flights / cpu[name]:5.2f} flights per CPU-s"
+        )
+    print(
+        f"  speed-up {ref} CPU / this CPU: {cpu['base'] / cpu['here']:.2f}x; "
+        f"same indices for every case: {same}"
+    )
+    return {"speedup_vs_ref": round(cpu["base"] / cpu["here"], 3), "same_indices_as_ref": same}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--flights", type=int, default=6, help="evaluation cases flown on each backend")
     parser.add_argument(
         "--repeat", type=int, default=1, help="fly each case this often per backend; keep the fastest"
     )
+    parser.add_argument("--against", metavar="REF", help="also fly the model backend with git ref REF's code")
     args = parser.parse_args(argv)
-    cases = evaluation_cases(quick=True)[: max(1, args.flights)]
+    compared = _against(args.against, max(1, args.flights), max(1, args.repeat)) if args.against else {}
+    # Cases named "unseen:" are the held-out group: never flown here.
+    cases = [c for c in evaluation_cases(quick=True) if "unseen:" not in c.case][: max(1, args.flights)]
     (seed,) = episode_seeds(2013, 1)
     run_episode(EpisodeSpec(case="warm-up", controller="high_speed", backend="model"), 0)  # imports, caches
     cpu = {"lockstep": 0.0, "model": 0.0}  # per case: the fastest of --repeat flights
@@ -128,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         "lockstep_flights_per_cpu_s": round(rate["lockstep"], 3),
         "model_vs_lockstep": round(rate["model"] / rate["lockstep"], 3),
         "index_max_abs_diff": worst,
+        **compared,
     }
     print(
         "  indices (completed, checkpoints, d_mean, d_max, v_mean; measured and true): "
