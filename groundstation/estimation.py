@@ -27,10 +27,13 @@ next command will start acting on (a Smith predictor on the filter).
 
 Implementation (issue 17: the tick's p99 < 1 ms): the textbook Kalman filter (x, P, F, B, Q, H, R)
 written out for this model, without filterpy. The per-axis discretisation is a closed form of the
-2x2 matrix exponential (no ``expm``, so a jittery real-time ``dt`` costs microseconds), F/B/Q are
-assembled from per-``dt`` templates and cached for the last few ``(dt, yaw)`` (a tick's predict and
-:meth:`Estimator.ahead` share them), the 2x2 innovation covariance is inverted in closed form, the
-update keeps filterpy's Joseph form, and the scalars (gating, history, estimate) are plain Python floats.
+2x2 matrix exponential (no ``expm``, so a jittery real-time ``dt`` costs microseconds); the predict
+matrix ``G = [F | su B | L]`` (Q folded in as ``G``'s extra columns) is assembled from per-``dt``
+templates and cached for the last few ``(dt, yaw)``; P lives in the corner of a work matrix
+``W = blockdiag(P, I6)`` so that the predict and each gated Joseph-form update (filterpy's) are one
+``G W G^T`` each; the 2x2 innovation covariance is inverted in closed form, and the mean, gating,
+history and estimate are plain Python floats (each numpy call on arrays this small costs about as
+much as 50 float operations: issue 17 counts calls, not flops).
 ``bench/baseline_estimator.py`` keeps the previous filterpy-based version;
 ``tests/unit/test_estimation_equivalence.py`` checks both give the same estimates.
 """
