@@ -368,6 +368,7 @@ def run_episode(case: EpisodeSpec, seed: int) -> dict[str, Any]:
         "indices_quirk": _indices_dict(measured.quirk, completed),
         "truth_indices": _indices_dict(truth, completed),
         "true_checkpoints_entered": report.get("truth", {}).get("checkpoints_entered"),
+        "true_checkpoints_closest_m": report.get("truth", {}).get("checkpoints_closest_m"),
         "start_hover_max_m": report.get("truth", {}).get("start_hover_max_m"),
         "hover_timeouts": getattr(getattr(runner.controller, "fsm", None), "hover_timeouts", 0),
         "link": report["link"],

@@ -203,6 +203,7 @@ class FlightRunner:
         # Per checkpoint: did the true path enter its circle (watched from its approach until the
         # next one is counted, as the measured count may come a sample before the truth's entry).
         self._true_entered = [False] * len(self.targets)
+        self._true_closest_m = [math.inf] * len(self.targets)  # and how near it came
         # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
         # the start point; ours first has to get back there from wherever take-off put it).
         self.route_start_s: float | None = None
@@ -351,8 +352,12 @@ class FlightRunner:
             tx, ty = truth.x_m, truth.y_m
             self.truth_indices.add(now, tx, ty, index)
             for k in (index - 1, index):
-                if k >= 0 and math.hypot(tx - targets[k][0], ty - targets[k][1]) <= radius:
-                    self._true_entered[k] = True
+                if k >= 0:
+                    d = math.hypot(tx - targets[k][0], ty - targets[k][1])
+                    if d < self._true_closest_m[k]:
+                        self._true_closest_m[k] = d
+                        if d <= radius:
+                            self._true_entered[k] = True
         fsm = getattr(self.controller, "fsm", None)
         if fsm is not None and fsm.count_on_measured:
             fsm.observe_measured(x, y)  # the very samples counted below, so the two never disagree
@@ -877,6 +882,7 @@ class FlightRunner:
                 "d_max_m": truth.d_max_m,
                 # Checkpoints counted on the measured position; did the true path enter each?
                 "checkpoints_entered": self._true_entered[: self.target_index],
+                "checkpoints_closest_m": [round(d, 4) for d in self._true_closest_m[: self.target_index]],
                 # Before the route starts: the farthest the drone was from the start point.
                 "start_hover_max_m": self.start_hover_max_m,
             }
