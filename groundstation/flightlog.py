@@ -264,6 +264,10 @@ def encode_payload(payload: Mapping[str, Any]) -> bytes:
         return orjson.dumps(to_json_value(payload))
 
 
+_dumps = orjson.dumps
+_OPT_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+
+
 def upper_triangle(matrix: Sequence[Sequence[float]]) -> list[float]:
     """A symmetric matrix's upper triangle row by row (the log's compact covariance)."""
     return [v for i, row in enumerate(matrix) for v in row[i:]]
@@ -306,6 +310,85 @@ def _quat(fm: Any, q: tuple[float, float, float, float]) -> Any:
     return fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
 
 
+# The per-frame poses (/tf, /pose/*) are protobuf-encoded here, byte for byte as the SDK's
+# ``encode()`` writes them (proto3: a zero or empty field is left out), but without building seven
+# SDK objects per pose: the frame's timestamp, translation and rotation are encoded once and shared
+# by its FrameTransforms and PoseInFrame messages (tested against the SDK's encoding).
+_VEC3 = struct.Struct("<BdBdBd").pack
+_QUAT = struct.Struct("<BdBdBdBd").pack
+_DOUBLE = struct.Struct("<d").pack
+_DOUBLE_TAGS = (b"\x09", b"\x11", b"\x19", b"\x21")  # fields 1..4, wire type 1 (64-bit)
+
+
+def _varint(value: int) -> bytes:
+    """Protobuf base-128 varint (a negative int64 as its 64-bit two's complement)."""
+    if value < 0x4000:
+        if value >= 0x80:
+            return bytes(((value & 0x7F) | 0x80, value >> 7))
+        if value >= 0:
+            return bytes((value,))
+        value += 1 << 64
+    elif value < 0x10000000:  # nanoseconds are mostly 4 bytes: unrolled
+        if value < 0x200000:
+            return bytes(((value & 0x7F) | 0x80, ((value >> 7) & 0x7F) | 0x80, value >> 14))
+        return bytes(
+            ((value & 0x7F) | 0x80, ((value >> 7) & 0x7F) | 0x80, ((value >> 14) & 0x7F) | 0x80, value >> 21)
+        )
+    out = bytearray()
+    while value > 0x7F:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _field(tag: bytes, body: bytes) -> bytes:
+    """A length-delimited field (``tag`` already holds the field number and wire type 2)."""
+    n = len(body)
+    return tag + (bytes((n,)) if n < 0x80 else _varint(n)) + body
+
+
+def _doubles(values: Sequence[float]) -> bytes:
+    """A message of double fields 1..n (foxglove.Vector3, foxglove.Quaternion); zeros left out."""
+    if all(values):  # the usual case: one struct call (NaN is truthy: written, like the SDK does)
+        return _VEC3(9, values[0], 17, values[1], 25, values[2]) if len(values) == 3 else _QUAT(
+            9, values[0], 17, values[1], 25, values[2], 33, values[3]
+        )
+    return b"".join(_DOUBLE_TAGS[i] + _DOUBLE(v) for i, v in enumerate(values) if v)
+
+
+class _PoseEncoder:
+    """foxglove.FrameTransforms (one transform world -> ``child``) and foxglove.PoseInFrame (frame
+    world) of one pose, as protobuf bytes, logged on the two channels given."""
+
+    def __init__(self, child: str, tf_channel: Any, pose_channel: Any) -> None:
+        world = _field(b"\x12", WORLD_FRAME.encode())  # parent_frame_id / frame_id: field 2
+        self._tf_frames = world + _field(b"\x1a", child.encode())  # child_frame_id: field 3
+        self._pose_frame = world
+        self._tf_channel = tf_channel
+        self._pose_channel = pose_channel
+        self._sec = -1
+        self._sec_field = b""
+
+    def log(self, ns: int, xyz: Sequence[float], q: Sequence[float]) -> None:
+        sec, nsec = divmod(ns, _NS_PER_S)
+        if sec != self._sec:  # seconds change once a second: their varint is kept
+            self._sec = sec
+            self._sec_field = b"\x08" + _varint(sec) if sec else b""
+        # google.protobuf.Timestamp {1 seconds, 2 nanos}: at most 18 bytes, one length byte.
+        stamp = self._sec_field + b"\x10" + _varint(nsec) if nsec else self._sec_field
+        stamp = b"\x0a" + bytes((len(stamp),)) + stamp
+        x, y, z = xyz
+        position = _VEC3(9, x, 17, y, 25, z) if x and y and z else _doubles(xyz)
+        qx, qy, qz, qw = q
+        orientation = _QUAT(9, qx, 17, qy, 25, qz, 33, qw) if qx and qy and qz and qw else _doubles(q)
+        p_len, q_len = bytes((len(position),)), bytes((len(orientation),))  # <= 27 and <= 36 bytes
+        transform = b"".join((stamp, self._tf_frames, b"\x22", p_len, position, b"\x2a", q_len, orientation))
+        pose = b"".join((b"\x0a", p_len, position, b"\x12", q_len, orientation))
+        self._tf_channel.log(_field(b"\x0a", transform), ns)
+        self._pose_channel.log(b"".join((stamp, self._pose_frame, b"\x1a", bytes((len(pose),)), pose)), ns)
+
+
 WORLD_FRAME = "world"
 WELL_KNOWN_TOPICS: Mapping[str, str] = {
     "/tf": "foxglove.FrameTransforms",
@@ -317,6 +400,17 @@ WELL_KNOWN_TOPICS: Mapping[str, str] = {
     "/log": "foxglove.Log",
     "/video": "foxglove.CompressedVideo",
 }
+_RAW_TOPICS = frozenset({"/tf", "/pose/truth", "/pose/mocap", "/pose/estimate"})
+"""Logged as bytes encoded here, on a plain channel declaring the SDK's own schema."""
+_SDK_SCHEMAS: dict[str, Any] = {}
+
+
+def _sdk_schema(fg: Any, fc: Any, kind: str) -> Any:
+    """The SDK's schema of a well-known message (read off a typed channel in a throwaway context)."""
+    schema = _SDK_SCHEMAS.get(kind)
+    if schema is None:
+        schema = _SDK_SCHEMAS[kind] = getattr(fc, f"{kind}Channel")("/schema", context=fg.Context()).schema()
+    return schema
 
 
 class FoxgloveMapper:
@@ -328,9 +422,11 @@ class FoxgloveMapper:
     """
 
     def __init__(self, context: Any, mission: Mission | None = None) -> None:
+        import foxglove as fg
         import foxglove.channels as fc
         import foxglove.messages as fm
 
+        self._fg = fg
         self._fm = fm
         self._fc = fc
         self._context = context
@@ -342,37 +438,41 @@ class FoxgloveMapper:
         self.mocap_period_ns = 30_000_000
         self._next_mocap_ns = 0
         self._next_reference_ns = 0
+        self._encoders: dict[str, _PoseEncoder] = {}
+        self.handlers: Mapping[str, Any] = {
+            "/mocap": self._map_mocap,
+            "/estimate": self._map_estimate,
+            "/navdata": self._map_navdata,
+            "/truth": self._map_truth,
+            "/references": self._map_references,
+            "/events": self._map_event,
+            "/fsm": self._map_fsm,
+            VIDEO_CHANNEL: self._map_video,
+        }
+        """Per documented channel, what turns its record into well-known messages (``(ns, payload)``)."""
 
     def _channel(self, topic: str) -> Any:
         ch = self._channels.get(topic)
         if ch is None:
             kind = WELL_KNOWN_TOPICS[topic].split(".", 1)[1]
-            ch = getattr(self._fc, f"{kind}Channel")(topic, context=self._context)
+            if topic in _RAW_TOPICS:
+                schema = _sdk_schema(self._fg, self._fc, kind)
+                ch = self._fg.Channel(
+                    topic, schema=schema, message_encoding=schema.encoding, context=self._context
+                ).base
+            else:
+                ch = getattr(self._fc, f"{kind}Channel")(topic, context=self._context)
             self._channels[topic] = ch
         return ch
 
     def _stamp(self, ns: int) -> Any:
         return self._fm.Timestamp(ns // _NS_PER_S, ns % _NS_PER_S)
 
-    def _pose(
-        self, topic: str, child: str, ns: int, xyz: tuple[float, float, float], q: tuple[float, ...]
-    ) -> None:
-        fm = self._fm
-        stamp = self._stamp(ns)
-        translation = fm.Vector3(x=xyz[0], y=xyz[1], z=xyz[2])
-        rotation = fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
-        transform = fm.FrameTransform(
-            timestamp=stamp,
-            parent_frame_id=WORLD_FRAME,
-            child_frame_id=child,
-            translation=translation,
-            rotation=rotation,
-        )
-        self._channel("/tf").log(fm.FrameTransforms(transforms=[transform]), log_time=ns)
-        pose = fm.PoseInFrame(
-            timestamp=stamp, frame_id=WORLD_FRAME, pose=fm.Pose(position=translation, orientation=rotation)
-        )
-        self._channel(topic).log(pose, log_time=ns)
+    def _pose(self, topic: str, child: str, ns: int, xyz: Sequence[float], q: Sequence[float]) -> None:
+        encoder = self._encoders.get(child)
+        if encoder is None:
+            encoder = self._encoders[child] = _PoseEncoder(child, self._channel("/tf"), self._channel(topic))
+        encoder.log(ns, xyz, q)
 
     def write_mission_scene(self, ns: int) -> None:
         """Route, checkpoint circles and geofence as one ``/scene/mission`` update."""
@@ -448,47 +548,56 @@ class FoxgloveMapper:
 
     def map(self, base: str, ns: int, payload: Mapping[str, Any]) -> None:
         """The well-known messages of one record (``base``: its documented channel)."""
-        if base == "/mocap":
-            # Decimated to the control rate: a 3D view needs no 100 Hz, the JSON /mocap keeps every pose.
-            if payload.get("valid") and ns >= self._next_mocap_ns:
-                self._next_mocap_ns = ns + self.mocap_period_ns
-                z = float(payload["z_m"])
-                self._z = z
-                q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
-                self._pose("/pose/mocap", "drone_mocap", ns, (payload["x_m"], payload["y_m"], z), q)
-        elif base == "/estimate":
-            x, y = payload["x_m"], payload["y_m"]
-            self._est_xy = (x, y)
-            self._pose("/pose/estimate", "drone_estimate", ns, (x, y, self._z), _yaw_quaternion(self._yaw))
-        elif base == "/navdata":
-            psi = payload.get("psi_rad")
-            if psi is not None:
-                self._yaw = -psi  # SDK heading is clockwise; the world's yaw counter-clockwise
-            if self._z == 0.0 and payload.get("altitude_m") is not None:
-                self._z = payload["altitude_m"]
-        elif base == "/truth":
-            q = _rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
-            self._pose("/pose/truth", "drone_truth", ns, (payload["x_m"], payload["y_m"], payload["z_m"]), q)
-        elif base == "/references":
-            if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
-                self._next_reference_ns = ns + 100_000_000
-                self._reference(ns, payload)
-        elif base == "/events":
-            self._log(
-                ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"])
-            )
-        elif base == "/fsm":
-            self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
-        elif base == VIDEO_CHANNEL:
-            fm = self._fm
-            stamp_ns = int(payload.get("timestamp_ns", ns))
-            frame = fm.CompressedVideo(
-                timestamp=self._stamp(stamp_ns),
-                frame_id=str(payload.get("frame_id", "camera")),
-                data=base64.b64decode(payload["data_b64"]),
-                format=str(payload.get("format", "h264")),
-            )
-            self._channel(VIDEO_CHANNEL).log(frame, log_time=ns)
+        handler = self.handlers.get(base)
+        if handler is not None:
+            handler(ns, payload)
+
+    def _map_mocap(self, ns: int, payload: Mapping[str, Any]) -> None:
+        # Decimated to the control rate: a 3D view needs no 100 Hz, the JSON /mocap keeps every pose.
+        if ns >= self._next_mocap_ns and payload.get("valid"):
+            self._next_mocap_ns = ns + self.mocap_period_ns
+            z = float(payload["z_m"])
+            self._z = z
+            q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
+            self._pose("/pose/mocap", "drone_mocap", ns, (payload["x_m"], payload["y_m"], z), q)
+
+    def _map_estimate(self, ns: int, payload: Mapping[str, Any]) -> None:
+        x, y = payload["x_m"], payload["y_m"]
+        self._est_xy = (x, y)
+        self._pose("/pose/estimate", "drone_estimate", ns, (x, y, self._z), _yaw_quaternion(self._yaw))
+
+    def _map_navdata(self, ns: int, payload: Mapping[str, Any]) -> None:
+        psi = payload.get("psi_rad")
+        if psi is not None:
+            self._yaw = -psi  # SDK heading is clockwise; the world's yaw counter-clockwise
+        if self._z == 0.0 and payload.get("altitude_m") is not None:
+            self._z = payload["altitude_m"]
+
+    def _map_truth(self, ns: int, payload: Mapping[str, Any]) -> None:
+        q = _rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
+        self._pose("/pose/truth", "drone_truth", ns, (payload["x_m"], payload["y_m"], payload["z_m"]), q)
+
+    def _map_references(self, ns: int, payload: Mapping[str, Any]) -> None:
+        if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
+            self._next_reference_ns = ns + 100_000_000
+            self._reference(ns, payload)
+
+    def _map_event(self, ns: int, payload: Mapping[str, Any]) -> None:
+        self._log(ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"]))
+
+    def _map_fsm(self, ns: int, payload: Mapping[str, Any]) -> None:
+        self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
+
+    def _map_video(self, ns: int, payload: Mapping[str, Any]) -> None:
+        fm = self._fm
+        stamp_ns = int(payload.get("timestamp_ns", ns))
+        frame = fm.CompressedVideo(
+            timestamp=self._stamp(stamp_ns),
+            frame_id=str(payload.get("frame_id", "camera")),
+            data=base64.b64decode(payload["data_b64"]),
+            format=str(payload.get("format", "h264")),
+        )
+        self._channel(VIDEO_CHANNEL).log(frame, log_time=ns)
 
     def _reference(self, ns: int, payload: Mapping[str, Any]) -> None:
         fm = self._fm
@@ -573,26 +682,27 @@ class RecordChannels:
         self._fg = fg
         self._context = context
         self.start_unix_ns = start_unix_ns
-        self._channels: dict[str, tuple[Any, str]] = {}
+        self._channels: dict[str, tuple[Any, Any]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
         self.mapping_errors = 0
         self.mapper = FoxgloveMapper(context, mission) if foxglove else None
 
-    def _open_channel(self, channel: str) -> tuple[Any, str]:
+    def _open_channel(self, channel: str) -> tuple[Any, Any]:
+        """``(native channel or None, the mapper's handler or None)`` of a topic, made once."""
         base = _base_channel(channel)
-        if base == VIDEO_CHANNEL:
-            entry: tuple[Any, str] = (None, base)
-        else:
+        target = None
+        if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
             schema = CHANNEL_SCHEMAS[base]
             fg_schema = self._fg.Schema(
                 name=str(schema["title"]), encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
             )
             # The SDK's native channel: its Python wrapper's per-call checks cost more than the write.
-            native = self._fg.Channel(
+            target = self._fg.Channel(
                 channel, schema=fg_schema, message_encoding="json", context=self._context
-            )
-            entry = (native.base, base)
+            ).base
+        handler = self.mapper.handlers.get(base) if self.mapper is not None else None
+        entry = (target, handler)
         self._channels[channel] = entry
         return entry
 
@@ -604,16 +714,20 @@ class RecordChannels:
             raise ValueError(f"now: not finite: {now!r}")
         if type(payload) is not dict and not isinstance(payload, Mapping):
             raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
-        target, base = entry
+        target, handler = entry
         ns = self.start_unix_ns + round(now * _NS_PER_S)
         if ns < self.last_ns:
             ns = self.last_ns
         if target is not None:
-            target.log(encode_payload(payload), log_time=ns)
+            try:  # one native call for the runner's plain dicts
+                data = _dumps(payload, option=_OPT_NUMPY)
+            except TypeError:
+                data = encode_payload(payload)
+            target.log(data, ns)
             self.message_count += 1
-        if self.mapper is not None:
+        if handler is not None:
             try:
-                self.mapper.map(base, ns, payload)
+                handler(ns, payload)
             except (KeyError, TypeError, ValueError) as exc:
                 # A malformed record loses its Foxglove view, never the log (its JSON is written).
                 self.mapping_errors += 1
@@ -623,6 +737,15 @@ class RecordChannels:
                     )
         self.last_ns = ns
         return ns
+
+
+_COMPRESSION_OPTIONS: Mapping[str, Any] = {
+    # zstd's level 1: as small a file as its default level 3 for these messages, at ~60 % of the CPU.
+    "zstd": lambda c: {"compression": c.Zstd, "compression_level": 1},
+    "lz4": lambda c: {"compression": c.Lz4},
+    "none": lambda c: {"compression": None},
+}
+"""The chunk compressions a log can be written with (every MCAP reader handles all three)."""
 
 
 class FlightLogWriter:
@@ -643,11 +766,14 @@ class FlightLogWriter:
         start_unix_ns: int | None = None,
         mission: Mission | None = None,
         foxglove: bool = True,
+        compression: str = "zstd",
     ) -> None:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
+        if compression not in _COMPRESSION_OPTIONS:
+            raise ValueError(f"compression: expected one of {', '.join(_COMPRESSION_OPTIONS)}, got {compression!r}")
         import foxglove as fg
-        from foxglove.mcap import MCAPWriteOptions
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         self.path = Path(path)
         self.start_unix_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
@@ -660,7 +786,10 @@ class FlightLogWriter:
                 context=context,
                 # No compression threads: the machine's cores belong to the control loop.
                 writer_options=MCAPWriteOptions(
-                    profile=PROFILE, chunk_size=256 * 1024, compression_threads=0
+                    profile=PROFILE,
+                    chunk_size=256 * 1024,
+                    compression_threads=0,
+                    **_COMPRESSION_OPTIONS[compression](MCAPCompression),
                 ),
             )
         except Exception as exc:  # the SDK raises its own error type for I/O failures
