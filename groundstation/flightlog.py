@@ -43,7 +43,7 @@ import logging
 import math
 import struct
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, TYPE_CHECKING, Any
@@ -55,6 +55,13 @@ from mcap.stream_reader import StreamReader
 
 from groundstation import __version__
 from groundstation.errors import UserError
+from groundstation.flightlog_proto import (
+    PoseEncoder,
+    StampEncoder,
+    field,
+    rpy_quaternion,
+    yaw_quaternion,
+)
 
 if TYPE_CHECKING:
     from groundstation.mission import Mission
@@ -290,103 +297,8 @@ def from_upper_triangle(values: Sequence[float]) -> list[list[float]]:
 # --- Foxglove well-known schemas ------------------------------------------------------------------
 
 
-def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
-
-
-def _rpy_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
 def _quat(fm: Any, q: tuple[float, float, float, float]) -> Any:
     return fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
-
-
-# The per-frame poses (/tf, /pose/*) are protobuf-encoded here, byte for byte as the SDK's
-# ``encode()`` writes them (proto3: a zero or empty field is left out), but without building seven
-# SDK objects per pose: the frame's timestamp, translation and rotation are encoded once and shared
-# by its FrameTransforms and PoseInFrame messages (tested against the SDK's encoding).
-_VEC3 = struct.Struct("<BdBdBd").pack
-_QUAT = struct.Struct("<BdBdBdBd").pack
-_DOUBLE = struct.Struct("<d").pack
-_DOUBLE_TAGS = (b"\x09", b"\x11", b"\x19", b"\x21")  # fields 1..4, wire type 1 (64-bit)
-
-
-def _varint(value: int) -> bytes:
-    """Protobuf base-128 varint (a negative int64 as its 64-bit two's complement)."""
-    if value < 0x4000:
-        if value >= 0x80:
-            return bytes(((value & 0x7F) | 0x80, value >> 7))
-        if value >= 0:
-            return bytes((value,))
-        value += 1 << 64
-    elif value < 0x10000000:  # nanoseconds are mostly 4 bytes: unrolled
-        if value < 0x200000:
-            return bytes(((value & 0x7F) | 0x80, ((value >> 7) & 0x7F) | 0x80, value >> 14))
-        return bytes(
-            ((value & 0x7F) | 0x80, ((value >> 7) & 0x7F) | 0x80, ((value >> 14) & 0x7F) | 0x80, value >> 21)
-        )
-    out = bytearray()
-    while value > 0x7F:
-        out.append((value & 0x7F) | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
-
-
-def _field(tag: bytes, body: bytes) -> bytes:
-    """A length-delimited field (``tag`` already holds the field number and wire type 2)."""
-    n = len(body)
-    return tag + (bytes((n,)) if n < 0x80 else _varint(n)) + body
-
-
-def _doubles(values: Sequence[float]) -> bytes:
-    """A message of double fields 1..n (foxglove.Vector3, foxglove.Quaternion); zeros left out."""
-    if all(values):  # the usual case: one struct call (NaN is truthy: written, like the SDK does)
-        return _VEC3(9, values[0], 17, values[1], 25, values[2]) if len(values) == 3 else _QUAT(
-            9, values[0], 17, values[1], 25, values[2], 33, values[3]
-        )
-    return b"".join(_DOUBLE_TAGS[i] + _DOUBLE(v) for i, v in enumerate(values) if v)
-
-
-class _PoseEncoder:
-    """foxglove.FrameTransforms (one transform world -> ``child``) and foxglove.PoseInFrame (frame
-    world) of one pose, as protobuf bytes, logged on the two channels given."""
-
-    def __init__(self, child: str, tf_channel: Any, pose_channel: Any) -> None:
-        world = _field(b"\x12", WORLD_FRAME.encode())  # parent_frame_id / frame_id: field 2
-        self._tf_frames = world + _field(b"\x1a", child.encode())  # child_frame_id: field 3
-        self._pose_frame = world
-        self._tf_channel = tf_channel
-        self._pose_channel = pose_channel
-        self._sec = -1
-        self._sec_field = b""
-
-    def log(self, ns: int, xyz: Sequence[float], q: Sequence[float]) -> None:
-        sec, nsec = divmod(ns, _NS_PER_S)
-        if sec != self._sec:  # seconds change once a second: their varint is kept
-            self._sec = sec
-            self._sec_field = b"\x08" + _varint(sec) if sec else b""
-        # google.protobuf.Timestamp {1 seconds, 2 nanos}: at most 18 bytes, one length byte.
-        stamp = self._sec_field + b"\x10" + _varint(nsec) if nsec else self._sec_field
-        stamp = b"\x0a" + bytes((len(stamp),)) + stamp
-        x, y, z = xyz
-        position = _VEC3(9, x, 17, y, 25, z) if x and y and z else _doubles(xyz)
-        qx, qy, qz, qw = q
-        orientation = _QUAT(9, qx, 17, qy, 25, qz, 33, qw) if qx and qy and qz and qw else _doubles(q)
-        p_len, q_len = bytes((len(position),)), bytes((len(orientation),))  # <= 27 and <= 36 bytes
-        transform = b"".join((stamp, self._tf_frames, b"\x22", p_len, position, b"\x2a", q_len, orientation))
-        pose = b"".join((b"\x0a", p_len, position, b"\x12", q_len, orientation))
-        self._tf_channel.log(_field(b"\x0a", transform), ns)
-        self._pose_channel.log(b"".join((stamp, self._pose_frame, b"\x1a", bytes((len(pose),)), pose)), ns)
 
 
 WORLD_FRAME = "world"
@@ -438,7 +350,10 @@ class FoxgloveMapper:
         self.mocap_period_ns = 30_000_000
         self._next_mocap_ns = 0
         self._next_reference_ns = 0
-        self._encoders: dict[str, _PoseEncoder] = {}
+        self._encoders: dict[str, tuple[PoseEncoder, Any]] = {}
+        self._stamps = StampEncoder()
+        self._pending_tf: dict[str, bytes] = {}
+        self._pending_ns = 0
         self.handlers: Mapping[str, Any] = {
             "/mocap": self._map_mocap,
             "/estimate": self._map_estimate,
@@ -468,11 +383,30 @@ class FoxgloveMapper:
     def _stamp(self, ns: int) -> Any:
         return self._fm.Timestamp(ns // _NS_PER_S, ns % _NS_PER_S)
 
-    def _pose(self, topic: str, child: str, ns: int, xyz: Sequence[float], q: Sequence[float]) -> None:
-        encoder = self._encoders.get(child)
-        if encoder is None:
-            encoder = self._encoders[child] = _PoseEncoder(child, self._channel("/tf"), self._channel(topic))
-        encoder.log(ns, xyz, q)
+    def _pose(
+        self, topic: str, child: str, ns: int, x: float, y: float, z: float, q: tuple[float, ...]
+    ) -> None:
+        entry = self._encoders.get(child)
+        if entry is None:
+            entry = self._encoders[child] = (PoseEncoder(WORLD_FRAME, child), self._channel(topic).log)
+        encoder, log_pose = entry
+        transform, pose = encoder.encode(self._stamps(ns), x, y, z, *q)
+        log_pose(pose, ns)
+        # One /tf message per frame of poses (a control tick's truth, estimate and mocap), not one
+        # per pose: the batch goes out when a child comes round again, or on flush.
+        pending = self._pending_tf
+        if child in pending:
+            self.flush_transforms(ns)
+        pending[child] = transform
+        self._pending_ns = ns
+
+    def flush_transforms(self, ns: int | None = None) -> None:
+        """Log the transforms not yet logged as one ``/tf`` message (at ``ns``, else the latest's time)."""
+        pending = self._pending_tf
+        if pending:
+            data = b"".join([field(b"\x0a", t) for t in pending.values()])
+            pending.clear()
+            self._channel("/tf").log(data, self._pending_ns if ns is None else ns)
 
     def write_mission_scene(self, ns: int) -> None:
         """Route, checkpoint circles and geofence as one ``/scene/mission`` update."""
@@ -559,12 +493,12 @@ class FoxgloveMapper:
             z = float(payload["z_m"])
             self._z = z
             q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
-            self._pose("/pose/mocap", "drone_mocap", ns, (payload["x_m"], payload["y_m"], z), q)
+            self._pose("/pose/mocap", "drone_mocap", ns, payload["x_m"], payload["y_m"], z, q)
 
     def _map_estimate(self, ns: int, payload: Mapping[str, Any]) -> None:
         x, y = payload["x_m"], payload["y_m"]
         self._est_xy = (x, y)
-        self._pose("/pose/estimate", "drone_estimate", ns, (x, y, self._z), _yaw_quaternion(self._yaw))
+        self._pose("/pose/estimate", "drone_estimate", ns, x, y, self._z, yaw_quaternion(self._yaw))
 
     def _map_navdata(self, ns: int, payload: Mapping[str, Any]) -> None:
         psi = payload.get("psi_rad")
@@ -574,8 +508,8 @@ class FoxgloveMapper:
             self._z = payload["altitude_m"]
 
     def _map_truth(self, ns: int, payload: Mapping[str, Any]) -> None:
-        q = _rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
-        self._pose("/pose/truth", "drone_truth", ns, (payload["x_m"], payload["y_m"], payload["z_m"]), q)
+        q = rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
+        self._pose("/pose/truth", "drone_truth", ns, payload["x_m"], payload["y_m"], payload["z_m"], q)
 
     def _map_references(self, ns: int, payload: Mapping[str, Any]) -> None:
         if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
@@ -583,7 +517,8 @@ class FoxgloveMapper:
             self._reference(ns, payload)
 
     def _map_event(self, ns: int, payload: Mapping[str, Any]) -> None:
-        self._log(ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"]))
+        message = f"{payload['kind']} - {payload['detail']}"
+        self._log(ns, _event_level(payload), message, str(payload["source"]))
 
     def _map_fsm(self, ns: int, payload: Mapping[str, Any]) -> None:
         self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
@@ -612,7 +547,7 @@ class FoxgloveMapper:
                 entity["arrows"] = [
                     fm.ArrowPrimitive(
                         pose=fm.Pose(
-                            position=origin, orientation=_quat(fm, _yaw_quaternion(math.atan2(vy, vx)))
+                            position=origin, orientation=_quat(fm, yaw_quaternion(math.atan2(vy, vx)))
                         ),
                         shaft_length=speed,
                         shaft_diameter=0.02,
@@ -672,24 +607,37 @@ def flight_metadata(**fields: Any) -> dict[str, str]:
 class RecordChannels:
     """The runner's records on Foxglove channels of one ``foxglove.Context``: each record as JSON on
     its own channel and, through :class:`FoxgloveMapper`, as well-known messages. The MCAP writer and
-    the live WebSocket server each own one (:func:`log` returns the Unix-ns time used)."""
+    the live WebSocket server each own one.
+
+    :meth:`log` is the one Python call a record costs here (issue 17: the writer's own ``log`` is
+    this method): per channel, the native channel and the mapper's handler are looked up once.
+    ``on_due(ns)`` is called when the log time reaches :attr:`next_due_ns` (the writer's flush).
+    """
 
     def __init__(
-        self, context: Any, start_unix_ns: int, *, mission: Mission | None = None, foxglove: bool = True
+        self,
+        context: Any,
+        start_unix_ns: int,
+        *,
+        mission: Mission | None = None,
+        foxglove: bool = True,
+        on_due: Callable[[int], None] | None = None,
     ) -> None:
         import foxglove as fg
 
         self._fg = fg
         self._context = context
         self.start_unix_ns = start_unix_ns
-        self._channels: dict[str, tuple[Any, Any]] = {}
+        self._entries: dict[str, tuple[Any, Any]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
         self.mapping_errors = 0
         self.mapper = FoxgloveMapper(context, mission) if foxglove else None
+        self._on_due = on_due
+        self.next_due_ns = _NEVER
 
-    def _open_channel(self, channel: str) -> tuple[Any, Any]:
-        """``(native channel or None, the mapper's handler or None)`` of a topic, made once."""
+    def open(self, channel: str) -> tuple[Any, Any]:
+        """``(native channel's log or None, the mapper's handler or None)`` of a topic, made once."""
         base = _base_channel(channel)
         target = None
         if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
@@ -700,43 +648,55 @@ class RecordChannels:
             # The SDK's native channel: its Python wrapper's per-call checks cost more than the write.
             target = self._fg.Channel(
                 channel, schema=fg_schema, message_encoding="json", context=self._context
-            ).base
+            ).base.log
         handler = self.mapper.handlers.get(base) if self.mapper is not None else None
-        entry = (target, handler)
-        self._channels[channel] = entry
+        entry = self._entries[channel] = (target, handler)
         return entry
 
-    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> int:
-        entry = self._channels.get(channel)
+    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
+        """Log ``payload`` (a JSON-able mapping) on ``channel`` at ``now`` (seconds from the start)."""
+        entry = self._entries.get(channel)
         if entry is None:
-            entry = self._open_channel(channel)
-        if not math.isfinite(now):
-            raise ValueError(f"now: not finite: {now!r}")
+            entry = self.open(channel)
+        try:
+            ns = self.start_unix_ns + round(now * _NS_PER_S)
+        except (OverflowError, TypeError, ValueError):
+            raise ValueError(f"now: expected finite seconds, got {now!r}") from None
         if type(payload) is not dict and not isinstance(payload, Mapping):
             raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
-        target, handler = entry
-        ns = self.start_unix_ns + round(now * _NS_PER_S)
-        if ns < self.last_ns:
+        if ns < self.last_ns:  # kept monotonic
             ns = self.last_ns
+        else:
+            self.last_ns = ns
+        target, handler = entry
         if target is not None:
             try:  # one native call for the runner's plain dicts
-                data = _dumps(payload, option=_OPT_NUMPY)
+                data = _dumps(payload, None, _OPT_NUMPY)
             except TypeError:
                 data = encode_payload(payload)
-            target.log(data, ns)
+            target(data, ns)
             self.message_count += 1
         if handler is not None:
             try:
                 handler(ns, payload)
             except (KeyError, TypeError, ValueError) as exc:
-                # A malformed record loses its Foxglove view, never the log (its JSON is written).
-                self.mapping_errors += 1
-                if self.mapping_errors == 1:
-                    logger.warning(
-                        "%s: no Foxglove message for this record (%r); counting further ones", channel, exc
-                    )
-        self.last_ns = ns
-        return ns
+                self._mapping_error(channel, exc)
+        if ns >= self.next_due_ns and self._on_due is not None:
+            self._on_due(ns)
+
+    def _mapping_error(self, channel: str, exc: Exception) -> None:
+        # A malformed record loses its Foxglove view, never the log (its JSON is written).
+        self.mapping_errors += 1
+        if self.mapping_errors == 1:
+            logger.warning("%s: no Foxglove message for this record (%r); counting more", channel, exc)
+
+    def flush_transforms(self) -> None:
+        """Log the ``/tf`` transforms still held (before a flush or the end)."""
+        if self.mapper is not None:
+            self.mapper.flush_transforms(self.last_ns)
+
+
+_NEVER = 1 << 126
 
 
 _COMPRESSION_OPTIONS: Mapping[str, Any] = {
@@ -771,7 +731,8 @@ class FlightLogWriter:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
         if compression not in _COMPRESSION_OPTIONS:
-            raise ValueError(f"compression: expected one of {', '.join(_COMPRESSION_OPTIONS)}, got {compression!r}")
+            choices = ", ".join(_COMPRESSION_OPTIONS)
+            raise ValueError(f"compression: expected one of {choices}, got {compression!r}")
         import foxglove as fg
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
@@ -794,7 +755,6 @@ class FlightLogWriter:
             )
         except Exception as exc:  # the SDK raises its own error type for I/O failures
             raise OSError(f"{self.path}: cannot write ({exc})") from None
-        self._last_flush_ns = self.start_unix_ns
         self.closed = False
         start = datetime.datetime.fromtimestamp(self.start_unix_ns // _NS_PER_S, datetime.UTC).replace(
             microsecond=(self.start_unix_ns % _NS_PER_S) // 1000  # truncated, never rounded up a second
@@ -816,7 +776,13 @@ class FlightLogWriter:
                 media_type="application/yaml",
                 data=mission_yaml_text.encode("utf-8"),
             )
-        self.channels = RecordChannels(context, self.start_unix_ns, mission=mission, foxglove=foxglove)
+        self.channels = RecordChannels(
+            context, self.start_unix_ns, mission=mission, foxglove=foxglove, on_due=self._due
+        )
+        self.channels.next_due_ns = self.start_unix_ns + self._flush_interval_ns
+        self.log: Callable[[str, float, Mapping[str, Any]], None] = self.channels.log
+        """Log ``payload`` (a JSON-able mapping) on ``channel`` at time ``now`` (seconds): the
+        channels' own method, so a record costs one Python call here."""
         if self.channels.mapper is not None:
             self.channels.mapper.write_mission_scene(self.start_unix_ns)
         self._writer.flush()
@@ -836,26 +802,27 @@ class FlightLogWriter:
         """JSON messages written (the well-known ones derived from them not counted)."""
         return self.channels.message_count
 
-    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
-        """Log ``payload`` (a JSON-able mapping) on ``channel`` at time ``now`` (seconds)."""
-        if self.closed:
-            raise ValueError("log: the flight log is closed")
-        ns = self.channels.log(channel, now, payload)
-        if ns - self._last_flush_ns >= self._flush_interval_ns:
-            self.flush()
+    def _closed_log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
+        raise ValueError("log: the flight log is closed")
+
+    def _due(self, ns: int) -> None:
+        self.flush()
 
     def flush(self) -> None:
         """Finish the current chunk and flush it to the file (survives a crash after this)."""
         if self.closed:
             return
+        self.channels.flush_transforms()
         self._writer.flush()
-        self._last_flush_ns = self.channels.last_ns
+        self.channels.next_due_ns = self.channels.last_ns + self._flush_interval_ns
 
     def close(self) -> None:
         """Write the summary and close the file. Idempotent."""
         if self.closed:
             return
+        self.channels.flush_transforms()
         self.closed = True
+        self.log = self._closed_log
         self._writer.close()
 
     def __enter__(self) -> FlightLogWriter:
@@ -1135,23 +1102,23 @@ def pose_record(now: float, pose: Any) -> dict[str, Any]:
     return record
 
 
-def _pair(value: Any) -> list[float] | None:
-    return None if value is None else [float(value[0]), float(value[1])]
-
-
 _TRIU: dict[int, Any] = {}
+"""Per state size, the flat indices of the covariance's upper triangle (row by row)."""
 
 
 def estimate_record(est: Any, estimator: Any) -> dict[str, Any]:
     """``/estimate``: the state the controller used, the filter state, the covariance's upper
     triangle (36 values for 8 states instead of 64), the innovations and the filter's counters."""
-    import numpy as np
-
     kf = estimator.kf
-    n = kf.P.shape[0]
+    cov = kf.P
+    n = cov.shape[0]
     triu = _TRIU.get(n)
     if triu is None:
-        triu = _TRIU[n] = np.triu_indices(n)
+        import numpy as np
+
+        triu = _TRIU[n] = np.flatnonzero(np.triu(np.ones((n, n), dtype=bool)))
+    mean = getattr(kf, "xl", None)  # the estimator's own list of floats (``x`` is a fresh array)
+    innov_pos, innov_vel = estimator._innov_pos, estimator._innov_vel
     return {
         "t": est.t, "x_m": est.x_m, "y_m": est.y_m, "vx_mps": est.vx_mps, "vy_mps": est.vy_mps,
         "wind_x": est.wind_x, "wind_y": est.wind_y, "vx_body_mps": est.vx_body_mps,
@@ -1159,11 +1126,11 @@ def estimate_record(est: Any, estimator: Any) -> dict[str, Any]:
         "mocap_used": bool(est.mocap_used),
         "filter": {
             "t": est.t,
-            "x": kf.x[:, 0].tolist(),
-            "P_upper": kf.P[triu].tolist(),
-            "innovation_pos": _pair(estimator._innov_pos),
+            "x": list(mean) if mean is not None else kf.x[:, 0].tolist(),
+            "P_upper": cov.take(triu).tolist(),
+            "innovation_pos": None if innov_pos is None else [float(innov_pos[0]), float(innov_pos[1])],
             "nis_pos": estimator._nis_pos,
-            "innovation_vel": _pair(estimator._innov_vel),
+            "innovation_vel": None if innov_vel is None else [float(innov_vel[0]), float(innov_vel[1])],
             "nis_vel": estimator._nis_vel,
             "rejected_pos": estimator.rejected_pos,
             "rejected_vel": estimator.rejected_vel,
@@ -1183,8 +1150,19 @@ def references_record(out: Any) -> dict[str, Any]:
     }  # fmt: skip
 
 
+_PLAIN_TRUTH: dict[type, bool] = {}
+"""Per truth type: are its instances' ``__dict__`` exactly the record (the fields, in order)?"""
+
+
 def truth_record(truth: Any) -> dict[str, Any]:
-    """``/truth``: the emulated drone's true state."""
+    """``/truth``: the emulated drone's true state (a copy of a dataclass's ``__dict__`` when that
+    is exactly the record: one C call instead of 13 attribute reads)."""
+    kind = type(truth)
+    plain = _PLAIN_TRUTH.get(kind)
+    if plain is None:
+        plain = _PLAIN_TRUTH[kind] = tuple(getattr(truth, "__dict__", ())) == _TRUTH_FIELDS
+    if plain:
+        return truth.__dict__.copy()  # type: ignore[no-any-return]
     return {name: getattr(truth, name) for name in _TRUTH_FIELDS}
 
 

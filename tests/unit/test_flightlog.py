@@ -152,7 +152,9 @@ def test_well_known_messages_match_the_sdk_encoding(tmp_path: Path) -> None:
             )
         ]
     )  # fmt: skip
-    assert raws["/tf"].data == tf.encode() and raws["/tf"].log_time_ns == ns
+    # The transform carries its pose's time; the /tf message goes out with the next frame of poses
+    # (here: at the end), at the log's latest time (file order stays log-time order).
+    assert raws["/tf"].data == tf.encode() and raws["/tf"].log_time_ns == START_NS + 600_000_000
     pose = fm.PoseInFrame(
         timestamp=stamp, frame_id="world", pose=fm.Pose(position=translation, orientation=rotation)
     )
