@@ -10,8 +10,12 @@ seconds of each and the ratio ``log / no log`` (issue 17's target: <= 1.15). Not
 
 CPU seconds on a shared, loaded machine vary by tens of percent from run to run; ``--instructions``
 counts instructions instead (every user-space instruction, native code included, under valgrind's
-callgrind; minutes per flight): three child processes do the imports and one warm-up flight, then
-nothing, a flight without log, a flight with log; the ratio is (log - base) / (none - base).
+callgrind; minutes per flight): three child processes do the imports (foxglove-sdk's included: a
+process imports it once, whatever number of flights it logs; a fourth child without it prints that
+cost) and one warm-up flight, then nothing, a flight without log, a flight with log (side by side);
+the ratio is (log - base) / (none - base), and the log's own cost (log - none) is printed in
+instructions per flight too (the ratio rises when the flight itself gets cheaper).
+``--compression`` picks the MCAP chunk compression (zstd, the writer's default; lz4; none).
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from groundstation.mission import load_mission, resolve_mission_path  # noqa: E4
 from groundstation.runner import FlightRunner  # noqa: E402
 
 
-def fly_once(mission_name: str, log_dir: Path | None) -> tuple[float, int, bool]:
+def fly_once(mission_name: str, log_dir: Path | None, compression: str = "zstd") -> tuple[float, int, bool]:
     """CPU seconds of one flight (set-up included), messages logged, completed."""
     path = resolve_mission_path(mission_name)
     mission = load_mission(path)
@@ -49,7 +53,9 @@ def fly_once(mission_name: str, log_dir: Path | None) -> tuple[float, int, bool]
     start = time.process_time()
     log = None
     if log_dir is not None:
-        log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"))
+        # (the writer's default compression passed as no argument: the script also runs on older trees)
+        options = {} if compression == "zstd" else {"compression": compression}
+        log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"), **options)
     try:
         report = FlightRunner(mission, profile, design, backend, log=log).run()
     finally:
@@ -59,28 +65,54 @@ def fly_once(mission_name: str, log_dir: Path | None) -> tuple[float, int, bool]
     return cpu, (log.message_count if log is not None else 0), bool(report["completed"])
 
 
-def count_instructions(mission: str) -> int:
+def count_instructions(mission: str, compression: str) -> int:
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         print("--instructions: valgrind is not installed", file=sys.stderr)
         return 2
-    counts: dict[str, int] = {}
-    for mode in ("base", "none", "log"):
-        cmd = [valgrind, "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, __file__]
-        done = subprocess.run(
-            [*cmd, "--mission", mission, "--child", mode], capture_output=True, text=True, check=True
+    cmd = [valgrind, "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, __file__]
+    # The children run side by side (the counts do not depend on the load).
+    children = {
+        mode: subprocess.Popen(
+            [*cmd, "--mission", mission, "--compression", compression, "--child", mode],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
-        match = re.search(r"Collected : (\d+)", done.stderr)
-        if match is None:
-            print(f"no instruction count from valgrind: {done.stderr[-500:]}", file=sys.stderr)
+        for mode in ("bare", "base", "none", "log")
+    }
+    counts: dict[str, int] = {}
+    messages = 0
+    for mode, child in children.items():
+        out, err = child.communicate()
+        match = re.search(r"Collected : (\d+)", err)
+        if child.returncode != 0 or match is None:
+            print(f"no instruction count from valgrind: {err[-500:]}", file=sys.stderr)
             return 1
         counts[mode] = int(match.group(1))
+        if mode == "log":
+            messages = int(out.split()[-1])
+    sdk_import = counts["base"] - counts["bare"]
     flight = counts["none"] - counts["base"]
     logged = counts["log"] - counts["base"]
+    cost = logged - flight
     print(f"mission {mission}: instructions of one lockstep flight (imports and a warm-up flight subtracted)")
     print(f"without log: {flight / 1e9:.3f} G")
-    print(f"with log:    {logged / 1e9:.3f} G")
+    print(f"with log:    {logged / 1e9:.3f} G ({compression} chunks)")
+    per_message = cost / max(messages, 1)
+    print(f"log cost:    {cost / 1e6:.1f} M instructions ({messages} JSON messages, {per_message:.0f} each)")
     print(f"ratio log / no log: {logged / flight:.3f}  (target <= 1.15)")
+    print(f"(once per process, not counted above: importing foxglove-sdk, {sdk_import / 1e6:.1f} M)")
+    print(
+        "RESULT "
+        + json.dumps(
+            {
+                "log_cost_ratio_instructions": round(logged / flight, 4),
+                "log_cost_minstructions": round(cost / 1e6, 1),
+                "flight_ginstructions": round(flight / 1e9, 4),
+            }
+        )
+    )
     return 0
 
 
@@ -89,25 +121,37 @@ def main() -> int:
     parser.add_argument("--mission", default="line_short")
     parser.add_argument("--repeat", type=int, default=6)
     parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
-    parser.add_argument("--child", choices=("base", "none", "log"), help=argparse.SUPPRESS)
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunks")
+    parser.add_argument("--child", choices=("bare", "base", "none", "log"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child is not None:
+        if args.child != "bare":
+            # The SDK's import is a process's, like the project's own: subtracted with them.
+            import foxglove.channels
+            import foxglove.mcap
+            import foxglove.messages
         fly_once(args.mission, None)
-        if args.child != "base":
+        messages = 0
+        if args.child in ("none", "log"):
             with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
-                fly_once(args.mission, Path(tmp) if args.child == "log" else None)
+                _, messages, _ = fly_once(
+                    args.mission, Path(tmp) if args.child == "log" else None, args.compression
+                )
+        print(messages)
         return 0
     if args.instructions:
-        return count_instructions(args.mission)
+        return count_instructions(args.mission, args.compression)
     without: list[float] = []
     with_log: list[float] = []
     messages = 0
+    import foxglove.mcap  # noqa: F401  (the SDK's import, once per process: not a flight's cost)
+
     fly_once(args.mission, None)  # warm-up: imports, caches
     for _ in range(args.repeat):
         cpu, _, ok = fly_once(args.mission, None)
         without.append(cpu)
         with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
-            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp))
+            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp), args.compression)
         with_log.append(cpu_log)
         if not (ok and ok_log):
             print("warning: a flight did not complete", file=sys.stderr)
