@@ -635,9 +635,12 @@ class RecordChannels:
         self.mapper = FoxgloveMapper(context, mission) if foxglove else None
         self._on_due = on_due
         self.next_due_ns = _NEVER
+        self.closed = False
 
     def open(self, channel: str) -> tuple[Any, Any]:
         """``(native channel's log or None, the mapper's handler or None)`` of a topic, made once."""
+        if self.closed:
+            raise ValueError("log: the flight log is closed")
         base = _base_channel(channel)
         target = None
         if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
@@ -692,8 +695,14 @@ class RecordChannels:
 
     def flush_transforms(self) -> None:
         """Log the ``/tf`` transforms still held (before a flush or the end)."""
-        if self.mapper is not None:
+        if self.mapper is not None and not self.closed:
             self.mapper.flush_transforms(self.last_ns)
+
+    def close(self) -> None:
+        """Log what is held; from now on :meth:`log` raises ``ValueError`` (the sink is gone)."""
+        self.flush_transforms()
+        self.closed = True
+        self._entries.clear()
 
 
 _NEVER = 1 << 126
@@ -802,9 +811,6 @@ class FlightLogWriter:
         """JSON messages written (the well-known ones derived from them not counted)."""
         return self.channels.message_count
 
-    def _closed_log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
-        raise ValueError("log: the flight log is closed")
-
     def _due(self, ns: int) -> None:
         self.flush()
 
@@ -820,9 +826,8 @@ class FlightLogWriter:
         """Write the summary and close the file. Idempotent."""
         if self.closed:
             return
-        self.channels.flush_transforms()
+        self.channels.close()
         self.closed = True
-        self.log = self._closed_log
         self._writer.close()
 
     def __enter__(self) -> FlightLogWriter:
