@@ -295,3 +295,22 @@ def test_a_malformed_video_record_loses_its_view_not_the_log(tmp_path: Path) -> 
         log.log("/events", 0.2, {"time_s": 0.2, "source": "phase", "kind": "k", "detail": "d"})
         assert log.channels.mapping_errors == 1
     assert [c for c, _, _ in read_flight_log(path)] == ["/events"]
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_every_chunk_compression_reads_back(tmp_path: Path, compression: str) -> None:
+    path = tmp_path / f"{compression}.mcap"
+    mission = load_mission(shipped_file("missions", "line_short"))
+    options = {"start_unix_ns": START_NS, "mission": mission, "compression": compression}
+    with FlightLogWriter(path, MISSION, **options) as log:
+        for i in range(50):
+            log.log("/mocap", 0.5 + i * 0.01, _pose(0.5 + i * 0.01, i * 0.1))
+    assert [p for _, _, p in read_flight_log(path)] == [_pose(0.5 + i * 0.01, i * 0.1) for i in range(50)]
+    with path.open("rb") as stream:  # the mcap library's own reader (what rosbags and others use)
+        reader = make_reader(stream)
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {
+            "" if compression == "none" else compression
+        }
+        assert sum(1 for _ in reader.iter_messages(topics=["/mocap"])) == 50
+    with pytest.raises(ValueError, match="compression"):
+        FlightLogWriter(tmp_path / "bad.mcap", compression="gzip")
