@@ -15,7 +15,7 @@ process imports it once, whatever number of flights it logs; a fourth child with
 cost) and one warm-up flight, then nothing, a flight without log, a flight with log (side by side);
 the ratio is (log - base) / (none - base), and the log's own cost (log - none) is printed in
 instructions per flight too (the ratio rises when the flight itself gets cheaper).
-``--compression`` picks the MCAP chunk compression (zstd, the writer's default; lz4; none).
+``--compression`` picks the MCAP chunk compression (none, the writer's default; zstd; lz4).
 """
 
 from __future__ import annotations
@@ -43,7 +43,9 @@ from groundstation.mission import load_mission, resolve_mission_path  # noqa: E4
 from groundstation.runner import FlightRunner  # noqa: E402
 
 
-def fly_once(mission_name: str, log_dir: Path | None, compression: str = "zstd") -> tuple[float, int, bool]:
+def fly_once(
+    mission_name: str, log_dir: Path | None, compression: str | None = None
+) -> tuple[float, int, bool]:
     """CPU seconds of one flight (set-up included), messages logged, completed."""
     path = resolve_mission_path(mission_name)
     mission = load_mission(path)
@@ -54,7 +56,7 @@ def fly_once(mission_name: str, log_dir: Path | None, compression: str = "zstd")
     log = None
     if log_dir is not None:
         # (the writer's default compression passed as no argument: the script also runs on older trees)
-        options = {} if compression == "zstd" else {"compression": compression}
+        options = {} if compression is None else {"compression": compression}
         log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"), **options)
     try:
         report = FlightRunner(mission, profile, design, backend, log=log).run()
@@ -65,16 +67,17 @@ def fly_once(mission_name: str, log_dir: Path | None, compression: str = "zstd")
     return cpu, (log.message_count if log is not None else 0), bool(report["completed"])
 
 
-def count_instructions(mission: str, compression: str) -> int:
+def count_instructions(mission: str, compression: str | None) -> int:
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         print("--instructions: valgrind is not installed", file=sys.stderr)
         return 2
     cmd = [valgrind, "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, __file__]
     # The children run side by side (the counts do not depend on the load).
+    picked = ["--compression", compression] if compression else []
     children = {
         mode: subprocess.Popen(
-            [*cmd, "--mission", mission, "--compression", compression, "--child", mode],
+            [*cmd, "--mission", mission, *picked, "--child", mode],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -98,7 +101,7 @@ def count_instructions(mission: str, compression: str) -> int:
     cost = logged - flight
     print(f"mission {mission}: instructions of one lockstep flight (imports and a warm-up flight subtracted)")
     print(f"without log: {flight / 1e9:.3f} G")
-    print(f"with log:    {logged / 1e9:.3f} G ({compression} chunks)")
+    print(f"with log:    {logged / 1e9:.3f} G ({compression or 'default'} chunks)")
     per_message = cost / max(messages, 1)
     print(f"log cost:    {cost / 1e6:.1f} M instructions ({messages} JSON messages, {per_message:.0f} each)")
     print(f"ratio log / no log: {logged / flight:.3f}  (target <= 1.15)")
@@ -121,7 +124,7 @@ def main() -> int:
     parser.add_argument("--mission", default="line_short")
     parser.add_argument("--repeat", type=int, default=6)
     parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
-    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunks")
+    parser.add_argument("--compression", choices=("none", "zstd", "lz4"), help="default: the writer's")
     parser.add_argument("--child", choices=("bare", "base", "none", "log"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child is not None:

@@ -29,7 +29,8 @@ readable (the reader stops cleanly at a truncated tail).
 
 Speed (issue 17): payloads arrive as plain dicts built directly by the runner and are encoded with
 one ``json.dumps`` (the generic :func:`to_json_value` walk runs only when that fails: NaN, bytes,
-dataclasses); the MCAP writing and compression run in the SDK's native code.
+dataclasses); the MCAP writing runs in the SDK's native code, uncompressed by default (see
+``_COMPRESSION_OPTIONS``).
 """
 
 from __future__ import annotations
@@ -709,12 +710,19 @@ _NEVER = 1 << 126
 
 
 _COMPRESSION_OPTIONS: Mapping[str, Any] = {
-    # zstd's level 1: as small a file as its default level 3 for these messages, at ~60 % of the CPU.
+    "none": lambda c: {"compression": None},
+    # zstd's level 1: as small a file as its default level 3 for these messages, at ~70 % of the CPU.
     "zstd": lambda c: {"compression": c.Zstd, "compression_level": 1},
     "lz4": lambda c: {"compression": c.Lz4},
-    "none": lambda c: {"compression": None},
 }
-"""The chunk compressions a log can be written with (every MCAP reader handles all three)."""
+"""The chunk compressions a log can be written with (every MCAP reader handles all three).
+
+The default is none (issue 17, callgrind on line_short, ``bench/bench_flightlog.py --instructions
+--compression X``): the SDK compresses as it streams each record, and that costs 34 M instructions
+per flight for zstd and 24 M for lz4 on top of the 103 M of the uncompressed log, against a budget
+of 107 M (15 % of the flight). Files are ~3x larger (1.3 MB vs 0.42 MB zstd for that 10 s flight);
+``compression="zstd"`` is there when disk matters more than the CPU."""
+DEFAULT_COMPRESSION = "none"
 
 
 class FlightLogWriter:
@@ -735,7 +743,7 @@ class FlightLogWriter:
         start_unix_ns: int | None = None,
         mission: Mission | None = None,
         foxglove: bool = True,
-        compression: str = "zstd",
+        compression: str = DEFAULT_COMPRESSION,
     ) -> None:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
