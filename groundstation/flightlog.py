@@ -29,7 +29,8 @@ readable (the reader stops cleanly at a truncated tail).
 
 Speed (issue 17): payloads arrive as plain dicts built directly by the runner and are encoded with
 one ``json.dumps`` (the generic :func:`to_json_value` walk runs only when that fails: NaN, bytes,
-dataclasses); the MCAP writing and compression run in the SDK's native code.
+dataclasses); the MCAP writing runs in the SDK's native code, uncompressed by default (see
+``_COMPRESSION_OPTIONS``).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ import logging
 import math
 import struct
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO, TYPE_CHECKING, Any
@@ -55,6 +56,13 @@ from mcap.stream_reader import StreamReader
 
 from groundstation import __version__
 from groundstation.errors import UserError
+from groundstation.flightlog_proto import (
+    PoseEncoder,
+    StampEncoder,
+    field,
+    rpy_quaternion,
+    yaw_quaternion,
+)
 
 if TYPE_CHECKING:
     from groundstation.mission import Mission
@@ -264,6 +272,10 @@ def encode_payload(payload: Mapping[str, Any]) -> bytes:
         return orjson.dumps(to_json_value(payload))
 
 
+_dumps = orjson.dumps
+_OPT_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+
+
 def upper_triangle(matrix: Sequence[Sequence[float]]) -> list[float]:
     """A symmetric matrix's upper triangle row by row (the log's compact covariance)."""
     return [v for i, row in enumerate(matrix) for v in row[i:]]
@@ -286,22 +298,6 @@ def from_upper_triangle(values: Sequence[float]) -> list[list[float]]:
 # --- Foxglove well-known schemas ------------------------------------------------------------------
 
 
-def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
-
-
-def _rpy_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
-
-
 def _quat(fm: Any, q: tuple[float, float, float, float]) -> Any:
     return fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
 
@@ -317,6 +313,17 @@ WELL_KNOWN_TOPICS: Mapping[str, str] = {
     "/log": "foxglove.Log",
     "/video": "foxglove.CompressedVideo",
 }
+_RAW_TOPICS = frozenset({"/tf", "/pose/truth", "/pose/mocap", "/pose/estimate"})
+"""Logged as bytes encoded here, on a plain channel declaring the SDK's own schema."""
+_SDK_SCHEMAS: dict[str, Any] = {}
+
+
+def _sdk_schema(fg: Any, fc: Any, kind: str) -> Any:
+    """The SDK's schema of a well-known message (read off a typed channel in a throwaway context)."""
+    schema = _SDK_SCHEMAS.get(kind)
+    if schema is None:
+        schema = _SDK_SCHEMAS[kind] = getattr(fc, f"{kind}Channel")("/schema", context=fg.Context()).schema()
+    return schema
 
 
 class FoxgloveMapper:
@@ -328,9 +335,11 @@ class FoxgloveMapper:
     """
 
     def __init__(self, context: Any, mission: Mission | None = None) -> None:
+        import foxglove as fg
         import foxglove.channels as fc
         import foxglove.messages as fm
 
+        self._fg = fg
         self._fm = fm
         self._fc = fc
         self._context = context
@@ -342,12 +351,33 @@ class FoxgloveMapper:
         self.mocap_period_ns = 30_000_000
         self._next_mocap_ns = 0
         self._next_reference_ns = 0
+        self._encoders: dict[str, tuple[PoseEncoder, Any]] = {}
+        self._stamps = StampEncoder()
+        self._pending_tf: dict[str, bytes] = {}
+        self._pending_ns = 0
+        self.handlers: Mapping[str, Any] = {
+            "/mocap": self._map_mocap,
+            "/estimate": self._map_estimate,
+            "/navdata": self._map_navdata,
+            "/truth": self._map_truth,
+            "/references": self._map_references,
+            "/events": self._map_event,
+            "/fsm": self._map_fsm,
+            VIDEO_CHANNEL: self._map_video,
+        }
+        """Per documented channel, what turns its record into well-known messages (``(ns, payload)``)."""
 
     def _channel(self, topic: str) -> Any:
         ch = self._channels.get(topic)
         if ch is None:
             kind = WELL_KNOWN_TOPICS[topic].split(".", 1)[1]
-            ch = getattr(self._fc, f"{kind}Channel")(topic, context=self._context)
+            if topic in _RAW_TOPICS:
+                schema = _sdk_schema(self._fg, self._fc, kind)
+                ch = self._fg.Channel(
+                    topic, schema=schema, message_encoding=schema.encoding, context=self._context
+                ).base
+            else:
+                ch = getattr(self._fc, f"{kind}Channel")(topic, context=self._context)
             self._channels[topic] = ch
         return ch
 
@@ -355,24 +385,29 @@ class FoxgloveMapper:
         return self._fm.Timestamp(ns // _NS_PER_S, ns % _NS_PER_S)
 
     def _pose(
-        self, topic: str, child: str, ns: int, xyz: tuple[float, float, float], q: tuple[float, ...]
+        self, topic: str, child: str, ns: int, x: float, y: float, z: float, q: tuple[float, ...]
     ) -> None:
-        fm = self._fm
-        stamp = self._stamp(ns)
-        translation = fm.Vector3(x=xyz[0], y=xyz[1], z=xyz[2])
-        rotation = fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
-        transform = fm.FrameTransform(
-            timestamp=stamp,
-            parent_frame_id=WORLD_FRAME,
-            child_frame_id=child,
-            translation=translation,
-            rotation=rotation,
-        )
-        self._channel("/tf").log(fm.FrameTransforms(transforms=[transform]), log_time=ns)
-        pose = fm.PoseInFrame(
-            timestamp=stamp, frame_id=WORLD_FRAME, pose=fm.Pose(position=translation, orientation=rotation)
-        )
-        self._channel(topic).log(pose, log_time=ns)
+        entry = self._encoders.get(child)
+        if entry is None:
+            entry = self._encoders[child] = (PoseEncoder(WORLD_FRAME, child), self._channel(topic).log)
+        encoder, log_pose = entry
+        transform, pose = encoder.encode(self._stamps(ns), x, y, z, *q)
+        log_pose(pose, ns)
+        # One /tf message per frame of poses (a control tick's truth, estimate and mocap), not one
+        # per pose: the batch goes out when a child comes round again, or on flush.
+        pending = self._pending_tf
+        if child in pending:
+            self.flush_transforms(ns)
+        pending[child] = transform
+        self._pending_ns = ns
+
+    def flush_transforms(self, ns: int | None = None) -> None:
+        """Log the transforms not yet logged as one ``/tf`` message (at ``ns``, else the latest's time)."""
+        pending = self._pending_tf
+        if pending:
+            data = b"".join([field(b"\x0a", t) for t in pending.values()])
+            pending.clear()
+            self._channel("/tf").log(data, self._pending_ns if ns is None else ns)
 
     def write_mission_scene(self, ns: int) -> None:
         """Route, checkpoint circles and geofence as one ``/scene/mission`` update."""
@@ -448,47 +483,57 @@ class FoxgloveMapper:
 
     def map(self, base: str, ns: int, payload: Mapping[str, Any]) -> None:
         """The well-known messages of one record (``base``: its documented channel)."""
-        if base == "/mocap":
-            # Decimated to the control rate: a 3D view needs no 100 Hz, the JSON /mocap keeps every pose.
-            if payload.get("valid") and ns >= self._next_mocap_ns:
-                self._next_mocap_ns = ns + self.mocap_period_ns
-                z = float(payload["z_m"])
-                self._z = z
-                q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
-                self._pose("/pose/mocap", "drone_mocap", ns, (payload["x_m"], payload["y_m"], z), q)
-        elif base == "/estimate":
-            x, y = payload["x_m"], payload["y_m"]
-            self._est_xy = (x, y)
-            self._pose("/pose/estimate", "drone_estimate", ns, (x, y, self._z), _yaw_quaternion(self._yaw))
-        elif base == "/navdata":
-            psi = payload.get("psi_rad")
-            if psi is not None:
-                self._yaw = -psi  # SDK heading is clockwise; the world's yaw counter-clockwise
-            if self._z == 0.0 and payload.get("altitude_m") is not None:
-                self._z = payload["altitude_m"]
-        elif base == "/truth":
-            q = _rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
-            self._pose("/pose/truth", "drone_truth", ns, (payload["x_m"], payload["y_m"], payload["z_m"]), q)
-        elif base == "/references":
-            if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
-                self._next_reference_ns = ns + 100_000_000
-                self._reference(ns, payload)
-        elif base == "/events":
-            self._log(
-                ns, _event_level(payload), f"{payload['kind']} - {payload['detail']}", str(payload["source"])
-            )
-        elif base == "/fsm":
-            self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
-        elif base == VIDEO_CHANNEL:
-            fm = self._fm
-            stamp_ns = int(payload.get("timestamp_ns", ns))
-            frame = fm.CompressedVideo(
-                timestamp=self._stamp(stamp_ns),
-                frame_id=str(payload.get("frame_id", "camera")),
-                data=base64.b64decode(payload["data_b64"]),
-                format=str(payload.get("format", "h264")),
-            )
-            self._channel(VIDEO_CHANNEL).log(frame, log_time=ns)
+        handler = self.handlers.get(base)
+        if handler is not None:
+            handler(ns, payload)
+
+    def _map_mocap(self, ns: int, payload: Mapping[str, Any]) -> None:
+        # Decimated to the control rate: a 3D view needs no 100 Hz, the JSON /mocap keeps every pose.
+        if ns >= self._next_mocap_ns and payload.get("valid"):
+            self._next_mocap_ns = ns + self.mocap_period_ns
+            z = float(payload["z_m"])
+            self._z = z
+            q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
+            self._pose("/pose/mocap", "drone_mocap", ns, payload["x_m"], payload["y_m"], z, q)
+
+    def _map_estimate(self, ns: int, payload: Mapping[str, Any]) -> None:
+        x, y = payload["x_m"], payload["y_m"]
+        self._est_xy = (x, y)
+        self._pose("/pose/estimate", "drone_estimate", ns, x, y, self._z, yaw_quaternion(self._yaw))
+
+    def _map_navdata(self, ns: int, payload: Mapping[str, Any]) -> None:
+        psi = payload.get("psi_rad")
+        if psi is not None:
+            self._yaw = -psi  # SDK heading is clockwise; the world's yaw counter-clockwise
+        if self._z == 0.0 and payload.get("altitude_m") is not None:
+            self._z = payload["altitude_m"]
+
+    def _map_truth(self, ns: int, payload: Mapping[str, Any]) -> None:
+        q = rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
+        self._pose("/pose/truth", "drone_truth", ns, payload["x_m"], payload["y_m"], payload["z_m"], q)
+
+    def _map_references(self, ns: int, payload: Mapping[str, Any]) -> None:
+        if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
+            self._next_reference_ns = ns + 100_000_000
+            self._reference(ns, payload)
+
+    def _map_event(self, ns: int, payload: Mapping[str, Any]) -> None:
+        message = f"{payload['kind']} - {payload['detail']}"
+        self._log(ns, _event_level(payload), message, str(payload["source"]))
+
+    def _map_fsm(self, ns: int, payload: Mapping[str, Any]) -> None:
+        self._log(ns, "info", f"{payload.get('from')} -> {payload.get('to')}", "fsm")
+
+    def _map_video(self, ns: int, payload: Mapping[str, Any]) -> None:
+        fm = self._fm
+        stamp_ns = int(payload.get("timestamp_ns", ns))
+        frame = fm.CompressedVideo(
+            timestamp=self._stamp(stamp_ns),
+            frame_id=str(payload.get("frame_id", "camera")),
+            data=base64.b64decode(payload["data_b64"]),
+            format=str(payload.get("format", "h264")),
+        )
+        self._channel(VIDEO_CHANNEL).log(frame, log_time=ns)
 
     def _reference(self, ns: int, payload: Mapping[str, Any]) -> None:
         fm = self._fm
@@ -503,7 +548,7 @@ class FoxgloveMapper:
                 entity["arrows"] = [
                     fm.ArrowPrimitive(
                         pose=fm.Pose(
-                            position=origin, orientation=_quat(fm, _yaw_quaternion(math.atan2(vy, vx)))
+                            position=origin, orientation=_quat(fm, yaw_quaternion(math.atan2(vy, vx)))
                         ),
                         shaft_length=speed,
                         shaft_diameter=0.02,
@@ -563,66 +608,121 @@ def flight_metadata(**fields: Any) -> dict[str, str]:
 class RecordChannels:
     """The runner's records on Foxglove channels of one ``foxglove.Context``: each record as JSON on
     its own channel and, through :class:`FoxgloveMapper`, as well-known messages. The MCAP writer and
-    the live WebSocket server each own one (:func:`log` returns the Unix-ns time used)."""
+    the live WebSocket server each own one.
+
+    :meth:`log` is the one Python call a record costs here (issue 17: the writer's own ``log`` is
+    this method): per channel, the native channel and the mapper's handler are looked up once.
+    ``on_due(ns)`` is called when the log time reaches :attr:`next_due_ns` (the writer's flush).
+    """
 
     def __init__(
-        self, context: Any, start_unix_ns: int, *, mission: Mission | None = None, foxglove: bool = True
+        self,
+        context: Any,
+        start_unix_ns: int,
+        *,
+        mission: Mission | None = None,
+        foxglove: bool = True,
+        on_due: Callable[[int], None] | None = None,
     ) -> None:
         import foxglove as fg
 
         self._fg = fg
         self._context = context
         self.start_unix_ns = start_unix_ns
-        self._channels: dict[str, tuple[Any, str]] = {}
+        self._entries: dict[str, tuple[Any, Any]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
         self.mapping_errors = 0
         self.mapper = FoxgloveMapper(context, mission) if foxglove else None
+        self._on_due = on_due
+        self.next_due_ns = _NEVER
+        self.closed = False
 
-    def _open_channel(self, channel: str) -> tuple[Any, str]:
+    def open(self, channel: str) -> tuple[Any, Any]:
+        """``(native channel's log or None, the mapper's handler or None)`` of a topic, made once."""
+        if self.closed:
+            raise ValueError("log: the flight log is closed")
         base = _base_channel(channel)
-        if base == VIDEO_CHANNEL:
-            entry: tuple[Any, str] = (None, base)
-        else:
+        target = None
+        if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
             schema = CHANNEL_SCHEMAS[base]
             fg_schema = self._fg.Schema(
                 name=str(schema["title"]), encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
             )
             # The SDK's native channel: its Python wrapper's per-call checks cost more than the write.
-            native = self._fg.Channel(
+            target = self._fg.Channel(
                 channel, schema=fg_schema, message_encoding="json", context=self._context
-            )
-            entry = (native.base, base)
-        self._channels[channel] = entry
+            ).base.log
+        handler = self.mapper.handlers.get(base) if self.mapper is not None else None
+        entry = self._entries[channel] = (target, handler)
         return entry
 
-    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> int:
-        entry = self._channels.get(channel)
+    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
+        """Log ``payload`` (a JSON-able mapping) on ``channel`` at ``now`` (seconds from the start)."""
+        entry = self._entries.get(channel)
         if entry is None:
-            entry = self._open_channel(channel)
-        if not math.isfinite(now):
-            raise ValueError(f"now: not finite: {now!r}")
+            entry = self.open(channel)
+        try:
+            ns = self.start_unix_ns + round(now * _NS_PER_S)
+        except (OverflowError, TypeError, ValueError):
+            raise ValueError(f"now: expected finite seconds, got {now!r}") from None
         if type(payload) is not dict and not isinstance(payload, Mapping):
             raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
-        target, base = entry
-        ns = self.start_unix_ns + round(now * _NS_PER_S)
-        if ns < self.last_ns:
+        if ns < self.last_ns:  # kept monotonic
             ns = self.last_ns
+        else:
+            self.last_ns = ns
+        target, handler = entry
         if target is not None:
-            target.log(encode_payload(payload), log_time=ns)
+            try:  # one native call for the runner's plain dicts
+                data = _dumps(payload, None, _OPT_NUMPY)
+            except TypeError:
+                data = encode_payload(payload)
+            target(data, ns)
             self.message_count += 1
-        if self.mapper is not None:
+        if handler is not None:
             try:
-                self.mapper.map(base, ns, payload)
+                handler(ns, payload)
             except (KeyError, TypeError, ValueError) as exc:
-                # A malformed record loses its Foxglove view, never the log (its JSON is written).
-                self.mapping_errors += 1
-                if self.mapping_errors == 1:
-                    logger.warning(
-                        "%s: no Foxglove message for this record (%r); counting further ones", channel, exc
-                    )
-        self.last_ns = ns
-        return ns
+                self._mapping_error(channel, exc)
+        if ns >= self.next_due_ns and self._on_due is not None:
+            self._on_due(ns)
+
+    def _mapping_error(self, channel: str, exc: Exception) -> None:
+        # A malformed record loses its Foxglove view, never the log (its JSON is written).
+        self.mapping_errors += 1
+        if self.mapping_errors == 1:
+            logger.warning("%s: no Foxglove message for this record (%r); counting more", channel, exc)
+
+    def flush_transforms(self) -> None:
+        """Log the ``/tf`` transforms still held (before a flush or the end)."""
+        if self.mapper is not None and not self.closed:
+            self.mapper.flush_transforms(self.last_ns)
+
+    def close(self) -> None:
+        """Log what is held; from now on :meth:`log` raises ``ValueError`` (the sink is gone)."""
+        self.flush_transforms()
+        self.closed = True
+        self._entries.clear()
+
+
+_NEVER = 1 << 126
+
+
+_COMPRESSION_OPTIONS: Mapping[str, Any] = {
+    "none": lambda c: {"compression": None},
+    # zstd's level 1: as small a file as its default level 3 for these messages, at ~70 % of the CPU.
+    "zstd": lambda c: {"compression": c.Zstd, "compression_level": 1},
+    "lz4": lambda c: {"compression": c.Lz4},
+}
+"""The chunk compressions a log can be written with (every MCAP reader handles all three).
+
+The default is none (issue 17, callgrind on line_short, ``bench/bench_flightlog.py --instructions
+--compression X``): the SDK compresses as it streams each record, and that costs 34 M instructions
+per flight for zstd and 24 M for lz4 on top of the 103 M of the uncompressed log, against a budget
+of 107 M (15 % of the flight). Files are ~3x larger (1.3 MB vs 0.42 MB zstd for that 10 s flight);
+``compression="zstd"`` is there when disk matters more than the CPU."""
+DEFAULT_COMPRESSION = "none"
 
 
 class FlightLogWriter:
@@ -643,11 +743,15 @@ class FlightLogWriter:
         start_unix_ns: int | None = None,
         mission: Mission | None = None,
         foxglove: bool = True,
+        compression: str = DEFAULT_COMPRESSION,
     ) -> None:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
+        if compression not in _COMPRESSION_OPTIONS:
+            choices = ", ".join(_COMPRESSION_OPTIONS)
+            raise ValueError(f"compression: expected one of {choices}, got {compression!r}")
         import foxglove as fg
-        from foxglove.mcap import MCAPWriteOptions
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         self.path = Path(path)
         self.start_unix_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
@@ -660,12 +764,14 @@ class FlightLogWriter:
                 context=context,
                 # No compression threads: the machine's cores belong to the control loop.
                 writer_options=MCAPWriteOptions(
-                    profile=PROFILE, chunk_size=256 * 1024, compression_threads=0
+                    profile=PROFILE,
+                    chunk_size=256 * 1024,
+                    compression_threads=0,
+                    **_COMPRESSION_OPTIONS[compression](MCAPCompression),
                 ),
             )
         except Exception as exc:  # the SDK raises its own error type for I/O failures
             raise OSError(f"{self.path}: cannot write ({exc})") from None
-        self._last_flush_ns = self.start_unix_ns
         self.closed = False
         start = datetime.datetime.fromtimestamp(self.start_unix_ns // _NS_PER_S, datetime.UTC).replace(
             microsecond=(self.start_unix_ns % _NS_PER_S) // 1000  # truncated, never rounded up a second
@@ -687,7 +793,13 @@ class FlightLogWriter:
                 media_type="application/yaml",
                 data=mission_yaml_text.encode("utf-8"),
             )
-        self.channels = RecordChannels(context, self.start_unix_ns, mission=mission, foxglove=foxglove)
+        self.channels = RecordChannels(
+            context, self.start_unix_ns, mission=mission, foxglove=foxglove, on_due=self._due
+        )
+        self.channels.next_due_ns = self.start_unix_ns + self._flush_interval_ns
+        self.log: Callable[[str, float, Mapping[str, Any]], None] = self.channels.log
+        """Log ``payload`` (a JSON-able mapping) on ``channel`` at time ``now`` (seconds): the
+        channels' own method, so a record costs one Python call here."""
         if self.channels.mapper is not None:
             self.channels.mapper.write_mission_scene(self.start_unix_ns)
         self._writer.flush()
@@ -707,25 +819,22 @@ class FlightLogWriter:
         """JSON messages written (the well-known ones derived from them not counted)."""
         return self.channels.message_count
 
-    def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
-        """Log ``payload`` (a JSON-able mapping) on ``channel`` at time ``now`` (seconds)."""
-        if self.closed:
-            raise ValueError("log: the flight log is closed")
-        ns = self.channels.log(channel, now, payload)
-        if ns - self._last_flush_ns >= self._flush_interval_ns:
-            self.flush()
+    def _due(self, ns: int) -> None:
+        self.flush()
 
     def flush(self) -> None:
         """Finish the current chunk and flush it to the file (survives a crash after this)."""
         if self.closed:
             return
+        self.channels.flush_transforms()
         self._writer.flush()
-        self._last_flush_ns = self.channels.last_ns
+        self.channels.next_due_ns = self.channels.last_ns + self._flush_interval_ns
 
     def close(self) -> None:
         """Write the summary and close the file. Idempotent."""
         if self.closed:
             return
+        self.channels.close()
         self.closed = True
         self._writer.close()
 
@@ -1006,23 +1115,23 @@ def pose_record(now: float, pose: Any) -> dict[str, Any]:
     return record
 
 
-def _pair(value: Any) -> list[float] | None:
-    return None if value is None else [float(value[0]), float(value[1])]
-
-
 _TRIU: dict[int, Any] = {}
+"""Per state size, the flat indices of the covariance's upper triangle (row by row)."""
 
 
 def estimate_record(est: Any, estimator: Any) -> dict[str, Any]:
     """``/estimate``: the state the controller used, the filter state, the covariance's upper
     triangle (36 values for 8 states instead of 64), the innovations and the filter's counters."""
-    import numpy as np
-
     kf = estimator.kf
-    n = kf.P.shape[0]
+    cov = kf.P
+    n = cov.shape[0]
     triu = _TRIU.get(n)
     if triu is None:
-        triu = _TRIU[n] = np.triu_indices(n)
+        import numpy as np
+
+        triu = _TRIU[n] = np.flatnonzero(np.triu(np.ones((n, n), dtype=bool)))
+    mean = getattr(kf, "xl", None)  # the estimator's own list of floats (``x`` is a fresh array)
+    innov_pos, innov_vel = estimator._innov_pos, estimator._innov_vel
     return {
         "t": est.t, "x_m": est.x_m, "y_m": est.y_m, "vx_mps": est.vx_mps, "vy_mps": est.vy_mps,
         "wind_x": est.wind_x, "wind_y": est.wind_y, "vx_body_mps": est.vx_body_mps,
@@ -1030,11 +1139,11 @@ def estimate_record(est: Any, estimator: Any) -> dict[str, Any]:
         "mocap_used": bool(est.mocap_used),
         "filter": {
             "t": est.t,
-            "x": kf.x[:, 0].tolist(),
-            "P_upper": kf.P[triu].tolist(),
-            "innovation_pos": _pair(estimator._innov_pos),
+            "x": list(mean) if mean is not None else kf.x[:, 0].tolist(),
+            "P_upper": cov.take(triu).tolist(),
+            "innovation_pos": None if innov_pos is None else [float(innov_pos[0]), float(innov_pos[1])],
             "nis_pos": estimator._nis_pos,
-            "innovation_vel": _pair(estimator._innov_vel),
+            "innovation_vel": None if innov_vel is None else [float(innov_vel[0]), float(innov_vel[1])],
             "nis_vel": estimator._nis_vel,
             "rejected_pos": estimator.rejected_pos,
             "rejected_vel": estimator.rejected_vel,
@@ -1054,8 +1163,19 @@ def references_record(out: Any) -> dict[str, Any]:
     }  # fmt: skip
 
 
+_PLAIN_TRUTH: dict[type, bool] = {}
+"""Per truth type: are its instances' ``__dict__`` exactly the record (the fields, in order)?"""
+
+
 def truth_record(truth: Any) -> dict[str, Any]:
-    """``/truth``: the emulated drone's true state."""
+    """``/truth``: the emulated drone's true state (a copy of a dataclass's ``__dict__`` when that
+    is exactly the record: one C call instead of 13 attribute reads)."""
+    kind = type(truth)
+    plain = _PLAIN_TRUTH.get(kind)
+    if plain is None:
+        plain = _PLAIN_TRUTH[kind] = tuple(getattr(truth, "__dict__", ())) == _TRUTH_FIELDS
+    if plain:
+        return truth.__dict__.copy()  # type: ignore[no-any-return]
     return {name: getattr(truth, name) for name in _TRUTH_FIELDS}
 
 
