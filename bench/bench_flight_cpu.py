@@ -29,19 +29,18 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
-import os
 import pickle
 import pstats
 import statistics
-import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+from _checkout import JsonWorker, export_ref  # noqa: E402  (re-exported for bench_backend_instructions)
 
 # The lockstep backend side of a flight (emulator, fake Motive, NatNet encode and decode, the
 # backend's wait loop) replayed from a recorded call log: the ground station's sends and waits at
@@ -126,53 +125,14 @@ COMPONENTS: tuple[tuple[str, tuple[str, ...]], ...] = (
 )
 
 
-class Child:
-    """A worker process flying episodes with another checkout's code."""
+class Child(JsonWorker):
+    """A worker process flying episodes with one checkout's code."""
 
     def __init__(self, checkout: Path, controller: str) -> None:
-        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-c", _WORKER, str(checkout), controller, _REPLAY],
-            cwd=checkout,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
+        super().__init__(_WORKER, checkout, controller, _REPLAY)
 
     def fly(self, seed: int) -> dict[str, Any]:
         return self.ask({"fly": seed})
-
-    def ask(self, command: dict[str, Any]) -> dict[str, Any]:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(json.dumps(command) + "\n")
-        self.proc.stdin.flush()
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError("the baseline worker exited")
-        result: dict[str, Any] = json.loads(line)
-        return result
-
-    def close(self) -> None:
-        try:
-            if self.proc.stdin is not None:
-                self.proc.stdin.close()
-            self.proc.wait(timeout=30)
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait()
-
-
-def export_ref(ref: str, dest: Path) -> Path:
-    """The tree of git ``ref`` of this repository, unpacked under ``dest``."""
-    archive = dest / "ref.tar"
-    with archive.open("wb") as fh:
-        subprocess.run(["git", "-C", str(ROOT), "archive", ref], stdout=fh, check=True)
-    out = dest / "tree"
-    with tarfile.open(archive) as tar:
-        tar.extractall(out, filter="data")
-    return out
 
 
 def record_backend_log(controller: str, seed: int, path: Path) -> None:

@@ -29,10 +29,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from collections.abc import Callable
@@ -40,6 +37,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+from _checkout import JsonWorker, export_ref  # noqa: E402
+
 sys.path.insert(0, str(ROOT))  # this checkout, not an installed copy
 
 from groundstation import runner as runner_module  # noqa: E402
@@ -126,50 +126,20 @@ for line in sys.stdin:
 """
 
 
-class _Child:
+class _Child(JsonWorker):
     """A worker process flying model-backend cases with one checkout's code."""
 
     def __init__(self, checkout: Path) -> None:
-        env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-c", _WORKER, str(checkout)],
-            cwd=checkout,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-            env=env,
-        )
+        super().__init__(_WORKER, checkout)
 
     def fly(self, index: int, repeat: int) -> dict[str, Any]:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(json.dumps({"fly": index, "repeat": repeat}) + "\n")
-        self.proc.stdin.flush()
-        line = self.proc.stdout.readline()
-        if not line:
-            raise RuntimeError(f"the worker of {self.proc.args[-1]} exited")
-        result: dict[str, Any] = json.loads(line)
-        return result
-
-    def close(self) -> None:
-        try:
-            if self.proc.stdin is not None:
-                self.proc.stdin.close()
-            self.proc.wait(timeout=30)
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait()
+        return self.ask({"fly": index, "repeat": repeat})
 
 
 def _against(ref: str, flights: int, repeat: int) -> dict[str, Any]:
     """Model-backend CPU of the first ``flights`` quick cases, this checkout against git ``ref``."""
     with tempfile.TemporaryDirectory(prefix="bench-model-") as tmp:
-        archive = Path(tmp) / "ref.tar"
-        with archive.open("wb") as fh:
-            subprocess.run(["git", "-C", str(ROOT), "archive", ref], stdout=fh, check=True)
-        tree = Path(tmp) / "tree"
-        with tarfile.open(archive) as tar:
-            tar.extractall(tree, filter="data")
+        tree = export_ref(ref, Path(tmp))
         here, base = _Child(ROOT), _Child(tree)
         try:
             cpu = {"here": 0.0, "base": 0.0}
