@@ -68,8 +68,10 @@ def open_flight_log(
     plant: str,
     plant_file: Path | None,
     extra: Mapping[str, Any] | None = None,
+    compression: str = "none",
 ) -> FlightLogWriter:
-    """The flight's MCAP log; an unwritable path is the user's mistake (``--log``)."""
+    """The flight's MCAP log (chunks compressed as ``compression``: none, zstd or lz4); an
+    unwritable path is the user's mistake (``--log``)."""
     from groundstation.flightlog import FlightLogWriter, flight_metadata
 
     metadata = flight_metadata(
@@ -86,7 +88,7 @@ def open_flight_log(
     )
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        log = FlightLogWriter(path, mission_text, metadata=metadata, mission=mission)
+        log = FlightLogWriter(path, mission_text, metadata=metadata, mission=mission, compression=compression)
     except OSError as exc:
         raise UserError(f"--log: cannot write {path} ({exc.strerror or exc})") from None
     for name, text in (

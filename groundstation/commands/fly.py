@@ -74,6 +74,13 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--report", type=output_file, help="write the JSON report here")
     parser.add_argument("--log", type=output_file, help="write the MCAP flight log here")
+    parser.add_argument(
+        "--log-compression",
+        choices=("none", "zstd", "lz4"),
+        default="none",
+        help="the flight log's MCAP chunk compression: none (cheapest per record, the default), "
+        "zstd (~3x smaller files) or lz4; every MCAP reader opens all three",
+    )
     parser.add_argument("--controller", help="controller profile name or path (default: the mission's)")
     parser.add_argument(
         "--model",
@@ -405,6 +412,7 @@ def run(args: argparse.Namespace) -> int:
         flight_log = open_flight_log(
             log_path,
             mission_text,
+            compression=args.log_compression,
             mission=mission,
             profile_name=profile.name,
             profile_path=profile_file,

@@ -105,6 +105,25 @@ def test_fly_cli_writes_report_and_a_complete_log(tmp_path: Path) -> None:
     assert any("AT*REF=" in r and "AT*PCMD=" in r for r in raw)  # REF + PCMD in one datagram
 
 
+@pytest.mark.timeout(300)
+def test_fly_cli_log_compression_is_the_users_choice(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mcap.reader import make_reader
+
+    fly = ["fly", str(MISSIONS / "line_short.yaml"), "--backend", "lockstep", "--quiet", "--no-keys"]
+    log_path = tmp_path / "z.mcap"
+    assert main([*fly, "--log", str(log_path), "--log-compression", "zstd"]) == 0
+    with log_path.open("rb") as stream:
+        assert {c.compression for c in make_reader(stream).get_summary().chunk_indexes} == {"zstd"}
+    assert read_flight_log_info(log_path).complete
+    capsys.readouterr()
+    assert main([*fly, "--log", str(tmp_path / "g.mcap"), "--log-compression", "gzip"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--log-compression" in err[0] and "zstd" in err[0]
+    assert not (tmp_path / "g.mcap").exists()
+
+
 def test_fly_cli_rejects_an_unknown_backend(capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["fly", str(MISSIONS / "line_short.yaml"), "--backend", "moon"])
     assert code == 2
