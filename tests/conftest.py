@@ -19,7 +19,7 @@ REGEN_ENV = "GROUNDSTATION_REGEN"
 CLUSTER_ENV = "GROUNDSTATION_CLUSTER"
 # marker -> (environment variable that runs it, why it is not in the everyday suite)
 TIERS = {
-    "regen": (REGEN_ENV, "model regeneration (~15 CPU-min)"),
+    "regen": (REGEN_ENV, "model regeneration and the quick CV on the organisers' data (~18 CPU-min)"),
     "cluster": (CLUSTER_ENV, "a separately started Dask scheduler + 2 workers (~2.5 min)"),
 }
 

@@ -39,6 +39,7 @@ def _identify(args: list[str], timeout_s: float) -> subprocess.CompletedProcess[
 
 
 @pytest.mark.slow
+@pytest.mark.regen  # ~2.5 min: in .ci/run's regeneration tier, so the everyday suite keeps its budget
 @pytest.mark.timeout(1200)
 def test_quick_cv_on_cea_data_picks_a_model_that_wins_held_out(cea_data: Path, tmp_path: Path) -> None:
     data = cea_data / "exp_ini_fase1_b.txt"
