@@ -202,8 +202,7 @@ class FlightRunner:
         self._mocap_clock_offset: float | None = None  # min(receive - frame time): the fastest delivery
         # Per checkpoint: did the true path enter its circle (watched from its approach until the
         # next one is counted, as the measured count may come a sample before the truth's entry).
-        self._true_entered = [False] * len(self.targets)
-        self._true_closest_m = [math.inf] * len(self.targets)  # and how near it came
+        self._true_closest_m = [math.inf] * len(self.targets)  # entered: closest <= the radius
         # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
         # the start point; ours first has to get back there from wherever take-off put it).
         self.route_start_s: float | None = None
@@ -356,8 +355,6 @@ class FlightRunner:
                     d = math.hypot(tx - targets[k][0], ty - targets[k][1])
                     if d < self._true_closest_m[k]:
                         self._true_closest_m[k] = d
-                        if d <= radius:
-                            self._true_entered[k] = True
         fsm = getattr(self.controller, "fsm", None)
         if fsm is not None and fsm.count_on_measured:
             fsm.observe_measured(x, y)  # the very samples counted below, so the two never disagree
@@ -877,12 +874,14 @@ class FlightRunner:
         }
         if self.truth_indices.samples:
             truth = self.truth_indices.result()
+            radius = self.mission.checkpoint_radius_m
+            closest = self._true_closest_m[: self.target_index]
             report["truth"] = {
                 "d_mean_m": truth.d_mean_m,
                 "d_max_m": truth.d_max_m,
                 # Checkpoints counted on the measured position; did the true path enter each?
-                "checkpoints_entered": self._true_entered[: self.target_index],
-                "checkpoints_closest_m": [round(d, 4) for d in self._true_closest_m[: self.target_index]],
+                "checkpoints_entered": [d <= radius for d in closest],
+                "checkpoints_closest_m": [round(d, 4) for d in closest],
                 # Before the route starts: the farthest the drone was from the start point.
                 "start_hover_max_m": self.start_hover_max_m,
             }
