@@ -83,6 +83,23 @@ UNSEEN_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
 )
 
 
+SEALED_KIND = "sealed held-out case (fixed in session 5 before it was flown; flown only for the report)"
+"""The description of every sealed case. The session-4 unseen cases were flown and read for the
+README before the session-5 controller changes (lag-scaled filter model, deeper checkpoint
+approach), so they no longer judge those changes. These cases were written in the commit that added
+them, before any session-5 controller change, and are flown only by the full evaluation run the
+README reports (never in ``quick``)."""
+SEALED_CEA_SPREAD = 0.12
+SEALED_CEA_DRAW_SEEDS: tuple[int, ...] = (5101, 5102, 5103)
+SEALED_FIG6_DRAW_SEEDS: tuple[int, ...] = (5201, 5202)
+SEALED_ALT_DRAW_SEEDS: tuple[int, ...] = (5301, 5302)
+SEALED_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
+    ("heavy, brisk", PhysicalVariant(mass_scale=1.12, drag_scale=1.1, attitude_bandwidth_scale=1.15)),
+    ("light, slow attitude", PhysicalVariant(mass_scale=0.88, drag_scale=1.0, attitude_bandwidth_scale=0.8)),
+    ("draggy", PhysicalVariant(mass_scale=1.0, drag_scale=1.4, attitude_bandwidth_scale=1.0)),
+)
+
+
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
     a = math.radians(heading_deg)
     return (round(speed * math.cos(a), 4), round(speed * math.sin(a), 4))
@@ -154,7 +171,64 @@ def evaluation_cases(
         cases += fresh_cases(design, case, quick=quick)
         if not quick:
             cases += unseen_cases(design, case)
+            cases += sealed_cases(design, case)
     return cases
+
+
+def sealed_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
+    """The sealed held-out cases (:data:`SEALED_KIND`) for one profile: new draws of the design
+    model, the Fig. 6 model and ``cea2013_alt``, three more perturbed physical plants, and
+    combinations at the edge of the issue's envelope (1 m/s wind, 150 ms, 30 % loss)."""
+    out: list[EpisodeSpec] = []
+    pct = f"{SEALED_CEA_SPREAD * 100:g}"
+    for i, seed in enumerate(SEALED_CEA_DRAW_SEEDS):
+        variant = PlantVariant(params_file=str(design), draw_seed=seed, draw_fraction=SEALED_CEA_SPREAD)
+        out.append(case(f"sealed: {design.stem} ±{pct} % #{i}", SEALED_KIND, plant=variant))
+    for stem, seeds in (("paper_fig6", SEALED_FIG6_DRAW_SEEDS), ("cea2013_alt", SEALED_ALT_DRAW_SEEDS)):
+        for i, seed in enumerate(seeds):
+            variant = PlantVariant(params_file=str(repo_path(stem)), draw_seed=seed, draw_fraction=0.1)
+            out.append(case(f"sealed: {stem} ±10 % #{i}", SEALED_KIND, plant=variant))
+    for name, physical in SEALED_PHYSICAL:
+        out.append(
+            case(
+                f"sealed: physical {name} ({physical.label()})", SEALED_KIND, model="physical", plant=physical
+            )
+        )
+    out.append(
+        case(
+            "sealed: physical, 130 + [0, 20] ms, wind 1.0 m/s from 110 deg",
+            SEALED_KIND,
+            model="physical",
+            link_delay_s=0.13,
+            link_jitter_s=0.02,
+            wind_mps=_wind(1.0, 110.0),
+        )
+    )
+    out.append(
+        case(
+            "sealed: cea2013_alt draw, 30 % loss, ~30 Hz / 20 ms mocap, navdata 0.25 m/s, gusts 0.4 m/s",
+            SEALED_KIND,
+            plant=PlantVariant(params_file=str(repo_path("cea2013_alt")), draw_seed=5401, draw_fraction=0.1),
+            navdata_loss=0.3,
+            at_loss=0.3,
+            mocap_rate_hz=MOCAP_30HZ,
+            mocap_latency_s=0.02,
+            navdata_noise_std_mps=0.25,
+            wind_mps=_wind(0.4, 250.0),
+            gust_mps=0.4,
+        )
+    )
+    out.append(
+        case(
+            "sealed: paper_fig6 draw, 90 + [0, 40] ms, wind 0.8 m/s from 340 deg",
+            SEALED_KIND,
+            plant=PlantVariant(params_file=str(repo_path("paper_fig6")), draw_seed=5501, draw_fraction=0.1),
+            link_delay_s=0.09,
+            link_jitter_s=0.04,
+            wind_mps=_wind(0.8, 340.0),
+        )
+    )
+    return out
 
 
 def unseen_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
