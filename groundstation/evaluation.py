@@ -175,25 +175,48 @@ def evaluation_cases(
     return cases
 
 
+def _held_out_group(
+    tag: str,
+    kind: str,
+    design: Path,
+    case: Callable[..., EpisodeSpec],
+    *,
+    cea: tuple[float, Sequence[int]],
+    fig6_seeds: Sequence[int],
+    alt_seeds: Sequence[int],
+    physical: Sequence[tuple[str, PhysicalVariant]],
+) -> list[EpisodeSpec]:
+    """A held-out group's plants: draws of the design model (``cea``: spread, seeds), ±10 % draws of
+    the Fig. 6 model and ``cea2013_alt``, and perturbed physical plants, named ``<tag>: ...``."""
+    out: list[EpisodeSpec] = []
+    spread_fraction, seeds = cea
+    pct = f"{spread_fraction * 100:g}"
+    for i, seed in enumerate(seeds):
+        variant = PlantVariant(params_file=str(design), draw_seed=seed, draw_fraction=spread_fraction)
+        out.append(case(f"{tag}: {design.stem} ±{pct} % #{i}", kind, plant=variant))
+    for stem, stem_seeds in (("paper_fig6", fig6_seeds), ("cea2013_alt", alt_seeds)):
+        for i, seed in enumerate(stem_seeds):
+            variant = PlantVariant(params_file=str(repo_path(stem)), draw_seed=seed, draw_fraction=0.1)
+            out.append(case(f"{tag}: {stem} ±10 % #{i}", kind, plant=variant))
+    for name, plant in physical:
+        out.append(case(f"{tag}: physical {name} ({plant.label()})", kind, model="physical", plant=plant))
+    return out
+
+
 def sealed_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
     """The sealed held-out cases (:data:`SEALED_KIND`) for one profile: new draws of the design
     model, the Fig. 6 model and ``cea2013_alt``, three more perturbed physical plants, and
     combinations at the edge of the issue's envelope (1 m/s wind, 150 ms, 30 % loss)."""
-    out: list[EpisodeSpec] = []
-    pct = f"{SEALED_CEA_SPREAD * 100:g}"
-    for i, seed in enumerate(SEALED_CEA_DRAW_SEEDS):
-        variant = PlantVariant(params_file=str(design), draw_seed=seed, draw_fraction=SEALED_CEA_SPREAD)
-        out.append(case(f"sealed: {design.stem} ±{pct} % #{i}", SEALED_KIND, plant=variant))
-    for stem, seeds in (("paper_fig6", SEALED_FIG6_DRAW_SEEDS), ("cea2013_alt", SEALED_ALT_DRAW_SEEDS)):
-        for i, seed in enumerate(seeds):
-            variant = PlantVariant(params_file=str(repo_path(stem)), draw_seed=seed, draw_fraction=0.1)
-            out.append(case(f"sealed: {stem} ±10 % #{i}", SEALED_KIND, plant=variant))
-    for name, physical in SEALED_PHYSICAL:
-        out.append(
-            case(
-                f"sealed: physical {name} ({physical.label()})", SEALED_KIND, model="physical", plant=physical
-            )
-        )
+    out = _held_out_group(
+        "sealed",
+        SEALED_KIND,
+        design,
+        case,
+        cea=(SEALED_CEA_SPREAD, SEALED_CEA_DRAW_SEEDS),
+        fig6_seeds=SEALED_FIG6_DRAW_SEEDS,
+        alt_seeds=SEALED_ALT_DRAW_SEEDS,
+        physical=SEALED_PHYSICAL,
+    )
     out.append(
         case(
             "sealed: physical, 130 + [0, 20] ms, wind 1.0 m/s from 110 deg",
@@ -235,21 +258,16 @@ def unseen_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[Episode
     """The unseen held-out cases (:data:`UNSEEN_KIND`) for one profile: new draws of the design
     model, the Fig. 6 model and ``cea2013_alt``, three more perturbed physical plants, and
     combinations of plant, wind, gusts, delay, loss and degraded sensors no other case has."""
-    out: list[EpisodeSpec] = []
-    pct = f"{UNSEEN_CEA_SPREAD * 100:g}"
-    for i, seed in enumerate(UNSEEN_CEA_DRAW_SEEDS):
-        variant = PlantVariant(params_file=str(design), draw_seed=seed, draw_fraction=UNSEEN_CEA_SPREAD)
-        out.append(case(f"unseen: {design.stem} ±{pct} % #{i}", UNSEEN_KIND, plant=variant))
-    for stem, seeds in (("paper_fig6", UNSEEN_FIG6_DRAW_SEEDS), ("cea2013_alt", UNSEEN_ALT_DRAW_SEEDS)):
-        for i, seed in enumerate(seeds):
-            variant = PlantVariant(params_file=str(repo_path(stem)), draw_seed=seed, draw_fraction=0.1)
-            out.append(case(f"unseen: {stem} ±10 % #{i}", UNSEEN_KIND, plant=variant))
-    for name, physical in UNSEEN_PHYSICAL:
-        out.append(
-            case(
-                f"unseen: physical {name} ({physical.label()})", UNSEEN_KIND, model="physical", plant=physical
-            )
-        )
+    out = _held_out_group(
+        "unseen",
+        UNSEEN_KIND,
+        design,
+        case,
+        cea=(UNSEEN_CEA_SPREAD, UNSEEN_CEA_DRAW_SEEDS),
+        fig6_seeds=UNSEEN_FIG6_DRAW_SEEDS,
+        alt_seeds=UNSEEN_ALT_DRAW_SEEDS,
+        physical=UNSEEN_PHYSICAL,
+    )
     out.append(
         case(
             "unseen: cea2013 draw, 120 + [0, 30] ms, wind 0.9 m/s from 290 deg + gusts 0.3 m/s",
