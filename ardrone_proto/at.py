@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar
 
+from ardrone_proto.config import CONFIG_KEYS
 from ardrone_proto.constants import (
     AT_MAX_DATAGRAM_BYTES,
     REF_BASE,
@@ -65,6 +66,7 @@ _I32 = struct.Struct("<i")
 _U32 = struct.Struct("<I")
 
 _REF_KNOWN_BITS = REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
+_REF_FIELD_BITS = REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
 
 # Fast paths (the control loop builds a REF and a PCMD per tick): the four PCMD fractions are
 # rounded to float32 and read as int32 with one pack of all four and the flag, plain ints stand in for the
@@ -81,45 +83,168 @@ def _at_format(name: str, wire: str) -> bytes:
     return f"AT*{name}=%d{wire.replace('%', '%%')}\r".encode("ascii")
 
 
-def _interned_call(build: Callable[..., object]) -> Callable[..., object]:
-    """The class call of an immutable command a link re-sends unchanged (REF, CONFIG): interned.
+# REF and CONFIG (immutable commands a link re-sends unchanged) are interned: their class call is
+# a cache, so ``Ref(takeoff=True)`` or ``Config(key, value)`` with arguments seen before returns
+# the instance built then: a C-level lookup, where a class call through Python ``__new__`` /
+# ``__init__`` and their validation costs several times more. Arguments are keyed with their
+# types (``typed=True``), so ``1.0`` never stands in for ``1`` nor a ``str`` subclass for a
+# ``str``; a call that raises caches nothing, so a bad value raises every time. The cache is an
+# unbounded ``lru_cache`` (a dict: no linked list to update, no eviction per miss) that the
+# builder clears every ``_INTERN_MAX`` builds, so it stays bounded.
+# It is the metaclass's ``__call__`` as a ``staticmethod``: the cache is then called directly,
+# without the bound method and the argument tuple with the class prepended that
+# ``lru_cache(type.__call__)`` costs. So each such class has its own metaclass and is final
+# (its builder makes that class only).
+_INTERN_MAX = 256
+_ref_builds = 0
 
-    ``Ref(takeoff=True)`` or ``Config(key, value)`` with arguments seen before returns the
-    instance built then: a C-level lookup, where a class call through Python ``__new__`` /
-    ``__init__`` and their validation costs several times more. Arguments are keyed with their
-    types (``typed=True``), so ``1.0`` never stands in for ``1`` nor a ``str`` subclass for a
-    ``str``; a call that raises caches nothing, so a bad value raises every time. Bounded (LRU).
 
-    It is the metaclass's ``__call__`` as a ``staticmethod``: the cache is then called directly,
-    without the bound method and the argument tuple with the class prepended that
-    ``lru_cache(type.__call__)`` costs (~60 ns of ~250 per call). So each such class has its own
-    metaclass and is final (``build`` makes that class only).
-    """
-    return staticmethod(functools.lru_cache(maxsize=256, typed=True)(build))
+class _RefDraft:
+    """A :class:`Ref` being filled: the same slots, no frozen ``__setattr__`` (see _ConfigDraft)."""
+
+    __slots__ = ("_fmt", "base_bits", "emergency", "other_bits", "takeoff")
+    _fmt: bytes
+    base_bits: bool
+    emergency: bool
+    other_bits: int
+    takeoff: bool
 
 
-def _build_ref(*args: object, **kwargs: object) -> Ref:
-    return Ref.__new__(Ref, *args, **kwargs)  # type: ignore[arg-type]
+def _build_ref(
+    takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
+) -> Ref:
+    """A REF: without other_bits one of eight shared instances (the REF sent every tick costs a
+    table lookup on a cache miss too), else built with its template; bad other_bits raise."""
+    global _ref_builds
+    t = takeoff is True or (takeoff is not False and bool(takeoff))
+    e = emergency is True or (emergency is not False and bool(emergency))
+    b = base_bits is True or (base_bits is not False and bool(base_bits))
+    if type(other_bits) is int and other_bits == 0 and _REF_SHARED:
+        return _REF_SHARED[t + 2 * e + 4 * b]
+    if (
+        type(other_bits) is int
+        and 0 <= other_bits <= UINT32_MAX
+        and not other_bits & _REF_FIELD_BITS
+        and (other_bits & REF_BASE) != REF_BASE
+        and not (b and other_bits & REF_BASE)
+    ):
+        other = other_bits
+    else:
+        other = _ref_other_checked(other_bits, b)
+    value = other | (REF_BASE if b else 0) | (REF_TAKEOFF_BIT if t else 0) | (REF_EMERGENCY_BIT if e else 0)
+    self = _RefDraft()
+    self.takeoff, self.emergency, self.base_bits, self.other_bits = t, e, b, other
+    self._fmt = b"AT*REF=%%d,%d\r" % value
+    self.__class__ = Ref  # type: ignore[assignment]
+    _ref_builds += 1
+    if _ref_builds >= _INTERN_MAX and _REF_SHARED:
+        _ref_builds = 0
+        _ref_cache_clear()  # this call's result is stored after it returns
+    return self  # type: ignore[return-value]
+
+
+def _ref_other_checked(other_bits: object, base_bits: bool) -> int:
+    other = _check_int("other_bits", other_bits, 0, UINT32_MAX)
+    if other & _REF_FIELD_BITS:
+        raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
+    if (other & REF_BASE) == REF_BASE or (base_bits and other & REF_BASE):
+        raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
+    return other
+
+
+# A CONFIG's first build (issue 17: a ground station sends many distinct ones at start-up).
+# - The keys of the registry (and every key validated since, up to _CONFIG_HEADS_MAX) are a
+#   precompiled table: key -> the command's %-template up to the value, '%' escaped. A known key
+#   costs one dict lookup instead of a pass over its characters.
+# - The value is checked with C string predicates, cheapest first: ASCII letters and digits only
+#   ("TRUE", "3000", an id) is certainly valid; else printable ASCII without '"' or '%'; anything
+#   else takes the checked path, which raises naming the key, or escapes a '%'.
+# - The instance is filled as a slotted draft with plain attribute stores and then given its
+#   class (same slots, so a layout-compatible __class__ assignment): a frozen dataclass's own
+#   route (object.__setattr__ per field, or a materialised __dict__) costs about twice as much.
+# - The intern cache is an unbounded lru_cache (a dict: no linked list, no eviction per miss)
+#   cleared every _INTERN_MAX builds, so it stays bounded.
+_CONFIG_HEADS_MAX = 4096
+_CONFIG_HEADS: dict[str, str] = {}
+_config_builds = 0
+
+
+class _ConfigDraft:
+    """A :class:`Config` being filled: the same slots, no frozen ``__setattr__``."""
+
+    __slots__ = ("_fmt", "key", "value")
+    _fmt: bytes
+    key: str
+    value: str
+
+
+def _config_head(key: str) -> str:
+    """``AT*CONFIG=%d,"key","`` as a %-template (a '%' in the key doubled)."""
+    return 'AT*CONFIG=%d,"' + key.replace("%", "%%") + '","'
 
 
 def _build_config(key: str, value: str) -> Config:
-    self = object.__new__(Config)
-    Config.__init__(self, key, value)
-    return self
+    global _config_builds
+    head = _CONFIG_HEADS.get(key) if type(key) is str else None
+    self = _ConfigDraft()
+    if (
+        head is not None
+        and type(value) is str
+        and value.isascii()
+        and (value.isalnum() or (value.isprintable() and '"' not in value and "%" not in value))
+    ):
+        self._fmt = f'{head}{value}"\r'.encode()
+    else:
+        self._fmt = _config_checked(key, value)
+    self.key = key
+    self.value = value
+    self.__class__ = Config  # type: ignore[assignment]
+    _config_builds += 1
+    if _config_builds >= _INTERN_MAX:
+        _config_builds = 0
+        _config_cache_clear()  # this call's result is stored after it returns
+    return self  # type: ignore[return-value]
+
+
+def _config_checked(key: object, value: object) -> bytes:
+    """The template of a CONFIG off the fast path; raises ``AtEncodeError`` naming the key."""
+    _check_string("key", key)  # names the argument and the character
+    assert isinstance(key, str)
+    if not isinstance(value, str):
+        raise AtEncodeError(f"value of {key!r} must be a str, got {value!r}")
+    for ch in value:
+        if ch == '"' or not " " <= ch <= "~":
+            raise AtEncodeError(
+                f"value of {key!r} contains {ch!r}: AT strings are printable ASCII without '\"'"
+            )
+    head = _CONFIG_HEADS.get(key) if type(key) is str else None
+    if head is None:
+        head = _config_head(key)
+        if type(key) is str and len(_CONFIG_HEADS) < _CONFIG_HEADS_MAX:
+            _CONFIG_HEADS[key] = head  # validated: its next CONFIG takes the fast path
+    return f'{head}{value.replace("%", "%%")}"\r'.encode("ascii")
+
+
+_ref_call = functools.lru_cache(maxsize=None, typed=True)(_build_ref)
+_ref_cache_clear = _ref_call.cache_clear
 
 
 class _RefCall(type):
-    """Metaclass of :class:`Ref`: its class call is interned (:func:`_interned_call`)."""
+    """Metaclass of :class:`Ref`: its class call is interned (see above)."""
 
     if not TYPE_CHECKING:  # mypy keeps reading the class's own __new__ signature
-        __call__ = _interned_call(_build_ref)
+        __call__ = staticmethod(_ref_call)
+
+
+_config_call = functools.lru_cache(maxsize=None, typed=True)(_build_config)
+_config_cache_clear = _config_call.cache_clear
 
 
 class _ConfigCall(type):
-    """Metaclass of :class:`Config`: its class call is interned (:func:`_interned_call`)."""
+    """Metaclass of :class:`Config`: its class call is interned (see above)."""
 
     if not TYPE_CHECKING:  # mypy keeps reading the class's own __init__ signature
-        __call__ = _interned_call(_build_config)
+        __call__ = staticmethod(_config_call)
 
 
 # The eight REF values without other_bits, indexed by takeoff + 2 * emergency + 4 * base_bits;
@@ -223,57 +348,34 @@ def _fmt_f(x: float) -> str:
 # --- commands ----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True, init=False, slots=True)
 class Ref(metaclass=_RefCall):
     """``AT*REF``: take-off (bit 9 held), emergency (bit 8), on the always-set base 0x11540000.
 
     ``other_bits`` keeps whatever else a client set (bits 0-7, a partial base), so that decoding
-    any REF and encoding it again gives the same number.
+    any REF and encoding it again gives the same number. Built by :func:`_build_ref` (the
+    interned class call).
     """
 
     takeoff: bool = False
     emergency: bool = False
     base_bits: bool = True
     other_bits: int = 0
-    # The argument text and the command's template, built once (the link re-sends them every 30 ms).
-    _wire: str = field(init=False, repr=False, compare=False)
+    # The command's template, built once (the link re-sends it every 30 ms).
     _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "REF"
 
-    # Built in __new__ (the class has no __init__, see the decorator's init=False): a REF without
-    # other_bits is one of eight values, and those eight instances are made once and shared (they
-    # are immutable), so the REF sent every tick costs a table lookup. Others are built as usual,
-    # filling the instance dict directly (a frozen dataclass's own __init__ would go through
-    # object.__setattr__ per field).
+    # Only for a direct Ref.__new__ call: Ref(...) itself goes to _build_ref (see above).
     def __new__(
         cls, takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
     ) -> Ref:
-        t = takeoff is True or (takeoff is not False and bool(takeoff))
-        e = emergency is True or (emergency is not False and bool(emergency))
-        b = base_bits is True or (base_bits is not False and bool(base_bits))
-        plain = other_bits == 0 and type(other_bits) is int
-        if plain and cls is Ref and _REF_SHARED:
-            return _REF_SHARED[t + 2 * e + 4 * b]
-        other = 0
-        if not plain:
-            other = _check_int("other_bits", other_bits, 0, UINT32_MAX)
-            if other & (REF_EMERGENCY_BIT | REF_TAKEOFF_BIT):
-                raise AtEncodeError("other_bits must not hold the takeoff/emergency bits (use the fields)")
-            if (other & REF_BASE) == REF_BASE or (b and other & REF_BASE):
-                raise AtEncodeError("other_bits must not hold the base bits (use base_bits)")
-        self = object.__new__(cls)
-        d = self.__dict__
-        d["takeoff"], d["emergency"], d["base_bits"], d["other_bits"] = t, e, b, other
-        d["_wire"] = wire = f",{self.value}"
-        d["_fmt"] = _at_format("REF", wire)
-        return self
+        return _build_ref(takeoff, emergency, base_bits, other_bits)
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         raise TypeError("Ref is final: its interned class call builds a Ref only")
 
     def __reduce__(self) -> tuple[type[Ref], tuple[bool, bool, bool, int]]:
-        # copy/pickle would otherwise make the object with cls.__new__(cls), which may return a
-        # shared instance, and then overwrite its state.
+        # copy/pickle rebuild through the class call (which may return a shared instance).
         return (type(self), (self.takeoff, self.emergency, self.base_bits, self.other_bits))
 
     @property
@@ -300,7 +402,8 @@ class Ref(metaclass=_RefCall):
         )
 
     def wire_args(self) -> str:
-        return self._wire
+        # The template without "AT*REF=%d" and "\r" (REF text holds no '%').
+        return self._fmt[9:-1].decode("ascii")
 
 
 _REF_SHARED = tuple(Ref(bool(i & 1), bool(i & 2), bool(i & 4)) for i in range(8))
@@ -419,9 +522,13 @@ class Calib:
         return f",{self.device}"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False, slots=True)
 class Config(metaclass=_ConfigCall):
-    """``AT*CONFIG``: set one configuration key; the value is always sent as a quoted string."""
+    """``AT*CONFIG``: set one configuration key; the value is always sent as a quoted string.
+
+    Built by :func:`_build_config` (the interned class call); key and value must be printable
+    ASCII without '"' (the wire has no escaping), else ``AtEncodeError`` names the key.
+    """
 
     key: str
     value: str
@@ -429,28 +536,28 @@ class Config(metaclass=_ConfigCall):
     _fmt: bytes = field(init=False, repr=False, compare=False)
     name: ClassVar[str] = "CONFIG"
 
-    # By hand: the instance dict filled directly, as in Ref.__new__ (why there).
+    # Only for a direct Config.__init__ call: Config(...) itself never runs it (see above).
     def __init__(self, key: str, value: str) -> None:
-        d = self.__dict__
-        if type(key) is str and type(value) is str:
-            # Both checked at once on the argument text: for ASCII, isprintable() is exactly
-            # " " <= ch <= "~" (what _check_string allows); then ASCII is its own UTF-8.
-            args = f'"{key}","{value}"'
-            quotes = '"' in key or '"' in value
-            if not quotes and args.isascii() and args.isprintable() and "%" not in args:
-                d["key"], d["value"] = key, value
-                d["_fmt"] = f"AT*CONFIG=%d,{args}\r".encode()
-                return
-        _check_string("key", key)  # raises, naming the argument and the character
-        _check_string("value", value)
-        d["key"], d["value"] = key, value
-        d["_fmt"] = _at_format("CONFIG", self.wire_args())  # (a '%' in the text, escaped)
+        fmt = _config_checked(key, value)
+        object.__setattr__(self, "key", key)
+        object.__setattr__(self, "value", value)
+        object.__setattr__(self, "_fmt", fmt)
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         raise TypeError("Config is final: its interned class call builds a Config only")
 
+    def __reduce__(self) -> tuple[type[Config], tuple[str, str]]:
+        # copy/pickle rebuild through the class call: validated, and interned like any other.
+        return (type(self), (self.key, self.value))
+
     def wire_args(self) -> str:
         return f',"{self.key}","{self.value}"'
+
+
+for _key in CONFIG_KEYS:
+    _config_checked(_key, "")  # the registry's keys are valid AT strings (and fill the table)
+assert type(Config("general:navdata_demo", "TRUE")) is Config  # the draft's layout is Config's
+_config_cache_clear()
 
 
 @dataclass(frozen=True)
@@ -627,7 +734,8 @@ def encode_command(cmd: AtCommand, seq: int) -> bytes:
     """``AT*NAME=seq,args\\r`` as ASCII bytes."""
     # An exact int (not a bool, whose class is bool) in range: REF, PCMD and CONFIG carry their
     # whole command as a template, filled with one C-level bytes % (node's serialize(seq)).
-    if seq.__class__ is int and 0 <= seq <= SEQ_MAX:
+    # (type() is specialised by the interpreter: cheaper than reading seq.__class__.)
+    if type(seq) is int and 0 <= seq <= 4294967295:  # SEQ_MAX, as a constant
         try:
             return cmd._fmt % seq  # type: ignore[union-attr]
         except AttributeError:

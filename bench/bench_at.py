@@ -10,11 +10,16 @@ iteration count, so the printed ratios (ours / baseline) are comparable across m
   *serialize* (``creator.ref({fly: true}).serialize(seq)`` then ``Buffer.from``, against our
   ``encode_command(Ref(takeoff=True), seq)``: the same work, bytes out) and *sequencer* (node's
   ``UdpControl`` ``ref(); flush()`` with a socket stub, against our ``encoder.encode([...])``).
-  REF and CONFIG are interned, so those rows are a command re-sent; CONFIG_NEW builds one never
-  seen before. Both sides run the statement inline in the timed loop (``timeit``'s way; node's
-  JIT inlines its closure), in windows of ``WINDOW`` calls with the best window of a round kept
-  (time descheduled on a loaded machine is not counted); node and Python alternate ``ROUNDS``
-  times and the medians over the rounds are printed, ratios taken within a round.
+  REF and CONFIG are interned, so those rows are a command re-sent; the first builds are
+  CONFIG_NEW (one key, a value never seen before), CONFIG_FIRST (a distinct key/value pair per
+  call, every registry key with values in its own format: a ground station's start-up),
+  PCMD_NEW (new values per call) and REF_NEW (other_bits never seen before; node builds every REF
+  afresh, so its side is its REF). Node is given the same CONFIG pairs and PCMD values (a JSON
+  file) and the bytes of both sides are compared before timing. Both sides run the statement
+  inline in the timed loop (``timeit``'s way; node's JIT inlines its closure), in windows of
+  ``WINDOW`` calls with the best window of a round kept (time descheduled on a loaded machine is
+  not counted); node and Python alternate ``ROUNDS`` times and the medians over the rounds are
+  printed, ratios taken within a round.
 
 The last line is ``RESULT {json}`` (``at_encode_<cmd>_vs_node`` is the serialize ratio against
 node's Buffer: the like-for-like figure). Nothing here is asserted.
@@ -36,6 +41,7 @@ from pathlib import Path
 # The checkout this script lives in, not whichever copy the venv has installed.
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from ardrone_proto.at import AtEncoder, Config, Pcmd, Ref, decode_datagram, encode_command
+from ardrone_proto.config import CONFIG_KEYS, format_value
 
 ROLL, PITCH, GAZ, YAW = 0.1, -0.25, 0.0, 0.5
 WINDOW = 500
@@ -45,19 +51,85 @@ NODE_DRIVER = Path(__file__).resolve().parent / "node_encode_at.js"
 CONFIG_VALUES = tuple(str(1000 + i) for i in range(1000))  # as node_encode_at.js's values
 
 
+def _config_pairs(per_key: int = 8) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Distinct (key, value) pairs a ground station could send: every registry key, ``per_key``
+    values each in the key's own text format (ints, TRUE/FALSE, ``%.7e`` floats, ``{ a b c }``
+    vectors, ids and names), interleaved so that consecutive calls differ in key. More pairs
+    than the intern cache holds, so in the timed loop every CONFIG is a first build."""
+    seen: set[tuple[str, str]] = set()
+    keys: list[str] = []
+    values: list[str] = []
+    for j in range(per_key):
+        for key, spec in CONFIG_KEYS.items():
+            d = spec.default
+            if spec.type == "bool":
+                value = "TRUE" if j % 2 else "FALSE"
+            elif spec.type == "int":
+                value = format_value(key, int(d) + 7 * j)  # type: ignore[arg-type]
+            elif spec.type == "float":
+                value = format_value(key, float(d) + 0.013 * j)  # type: ignore[arg-type]
+            elif spec.type == "vector":
+                value = format_value(key, tuple(float(x) + 0.5 * j for x in d))  # type: ignore[union-attr]
+            elif key.endswith("_id"):
+                value = f"{0x3A9E1F00 + 977 * j:08x}"  # multiconfig ids: 8 hex digits
+            else:
+                value = f"{d} {j}" if d else f"ground station {j}"
+            if (key, value) not in seen:
+                seen.add((key, value))
+                keys.append(key)
+                values.append(value)
+    return tuple(keys), tuple(values)
+
+
+CONFIG_FIRST_KEYS, CONFIG_FIRST_VALUES = _config_pairs()
+# PCMD_NEW: 1000 distinct quadruples in [-1, 1] (no zeros: node prints no flag for an empty pcmd).
+PCMD_NEW_VALUES = tuple(
+    tuple(
+        round(((i * m + o) % 1999 - 999) / 1000.0, 3) or 0.001
+        for m, o in ((37, 11), (53, 7), (71, 3), (89, 5))
+    )
+    for i in range(1000)
+)
+PR, PP, PG, PY = (tuple(v[k] for v in PCMD_NEW_VALUES) for k in range(4))
+# REF_NEW: 1024 distinct other_bits (bits 0-7 and 10-11: none of the fields' or the base's).
+REF_OTHER = tuple((i % 256) | ((i // 256) % 4) << 10 for i in range(1024))
+
+
+def _tables_file() -> Path:
+    """The inputs node_encode_at.js reads, so that both sides encode the same commands."""
+    import tempfile
+
+    tables = {
+        "config_keys": CONFIG_FIRST_KEYS,
+        "config_values": CONFIG_FIRST_VALUES,
+        "pcmd_roll": PR,
+        "pcmd_pitch": PP,
+        "pcmd_gaz": PG,
+        "pcmd_yaw": PY,
+    }
+    fd, name = tempfile.mkstemp(prefix="bench_at_", suffix=".json")
+    with open(fd, "w", encoding="utf-8") as f:
+        json.dump(tables, f)
+    return Path(name)
+
+
 def node_encode_ns(iterations: int, prefix: Path, window: int = WINDOW) -> dict[str, dict[str, object]]:
     """node-ar-drone's figures per case (PCMD, REF, CONFIG); empty when node or the module is absent."""
     module = prefix / "node_modules" / "ar-drone" / "lib" / "control" / "AtCommandCreator.js"
     if shutil.which("node") is None or not module.exists():
         print(f"node or {module} absent: skipping the node-ar-drone comparison", file=sys.stderr)
         return {}
-    out = subprocess.run(
-        ["node", str(NODE_DRIVER), str(prefix), str(iterations), str(window)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=True,
-    )
+    tables = _tables_file()
+    try:
+        out = subprocess.run(
+            ["node", str(NODE_DRIVER), str(prefix), str(iterations), str(window), str(tables)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=True,
+        )
+    finally:
+        tables.unlink()
     rows = [json.loads(line) for line in out.stdout.splitlines() if line.strip()]
     return {str(r["case"]): r for r in rows}
 
@@ -189,6 +261,15 @@ SERIALIZE = {
     # REF and CONFIG are interned: the rows above are what a re-sent command costs; this one
     # builds a CONFIG never seen before (1000 values, more than the intern cache holds).
     "CONFIG_NEW": 'encode_command(Config("control:altitude_max", CONFIG_VALUES[i % 1000]), i)',
+    # A CONFIG never built before, the key changing too: a distinct pair per call (more pairs than
+    # the intern cache holds), every registry key with values in its own format; node:
+    # creator.config(key, value).serialize(seq) on the same pairs.
+    "CONFIG_FIRST": "encode_command(Config(CK[i % NP], CV[i % NP]), i)",
+    # A PCMD with new values per call (1000 quadruples; node's pcmd on the same values).
+    "PCMD_NEW": "encode_command(Pcmd.progressive(PR[i % 1000], PP[i % 1000], PG[i % 1000], PY[i % 1000]), i)",
+    # A REF never built before (1024 distinct other_bits, more than the intern cache holds);
+    # node has no such bits and builds every REF afresh, so its side is its REF row.
+    "REF_NEW": "encode_command(Ref(takeoff=True, other_bits=REF_OTHER[i % 1024]), i)",
     # A control tick: REF then PCMD, one datagram (node: both serialized and concatenated).
     "TICK": (
         "encode_command(Ref(takeoff=True), i)"
@@ -200,6 +281,9 @@ SEQUENCER = {
     "REF": "encoder.encode([Ref(takeoff=True)])",
     "CONFIG": 'encoder.encode([Config("general:navdata_demo", "TRUE")])',
     "CONFIG_NEW": 'encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])])',
+    "CONFIG_FIRST": "encoder.encode([Config(CK[i % NP], CV[i % NP])])",
+    "PCMD_NEW": "encoder.encode([Pcmd.progressive(PR[i % 1000], PP[i % 1000], PG[i % 1000], PY[i % 1000])])",
+    "REF_NEW": "encoder.encode([Ref(takeoff=True, other_bits=REF_OTHER[i % 1024])])",
     "TICK": "encoder.encode([Ref(takeoff=True), Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
 }
 
@@ -220,6 +304,14 @@ def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
         "GAZ": GAZ,
         "YAW": YAW,
         "CONFIG_VALUES": CONFIG_VALUES,
+        "CK": CONFIG_FIRST_KEYS,
+        "CV": CONFIG_FIRST_VALUES,
+        "NP": len(CONFIG_FIRST_KEYS),
+        "PR": PR,
+        "PP": PP,
+        "PG": PG,
+        "PY": PY,
+        "REF_OTHER": REF_OTHER,
     }
     ser = {name: _inline_loop(stmt, env) for name, stmt in SERIALIZE.items()}
     seqr = {name: _inline_loop(stmt, env) for name, stmt in SEQUENCER.items()}
@@ -231,6 +323,12 @@ def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
         rows = node_encode_ns(iterations, prefix)
         if not rows:
             return {}
+        for name in ("CONFIG_FIRST", "PCMD_NEW"):
+            # The same bytes on both sides, or the race is unfair (node's wire: its seq 1).
+            ours = _inline_loop(f"out.append({SERIALIZE[name]})", {**env, "out": (got := [])})
+            ours(1, 1)
+            if got[0].decode("ascii") != rows[name]["wire"]:
+                print(f"{name}: ours {got[0]!r} != node {rows[name]['wire']!r}", file=sys.stderr)
         for name in SERIALIZE:
             r = per.setdefault(name, {})
             row = rows[name]

@@ -7,7 +7,7 @@
 //    socket.send, here a stub that only counts the bytes); ours: encoder.encode([Ref(...)]).
 //    PCMD, REF and TICK (REF + PCMD in one datagram) only: UdpControl sends a CONFIG once and
 //    then waits for the drone's ack.
-// Usage: node node_encode_at.js NODE_PREFIX N WINDOW
+// Usage: node node_encode_at.js NODE_PREFIX N WINDOW [TABLES_JSON]
 // N calls per case are timed in windows of WINDOW calls; the best window is reported, so that time
 // the process spent descheduled on a shared machine is not counted. Prints one JSON line per case:
 // ns_per_call (the string, best window), buffer_ns_per_call (string then Buffer bytes),
@@ -15,7 +15,7 @@
 'use strict';
 const path = require('path');
 
-const [prefix, nArg, windowArg] = process.argv.slice(2);
+const [prefix, nArg, windowArg, tablesArg] = process.argv.slice(2);
 const control = path.resolve(prefix, 'node_modules', 'ar-drone', 'lib', 'control');
 const AtCommandCreator = require(path.join(control, 'AtCommandCreator'));
 const UdpControl = require(path.join(control, 'UdpControl'));
@@ -23,6 +23,9 @@ const n = Number(nArg);
 const window = Math.max(1, Number(windowArg));
 const creator = new AtCommandCreator();
 const values = Array.from({ length: 1000 }, (_, i) => String(1000 + i));
+// bench_at.py's tables (a JSON file): distinct CONFIG key/value pairs and PCMD values, the same
+// inputs on both sides.
+const tables = tablesArg ? JSON.parse(require('fs').readFileSync(tablesArg, 'utf8')) : null;
 let sent = 0;
 const udp = new UdpControl({ socket: { send(buffer, offset, length) { sent += length; } } });
 
@@ -37,6 +40,22 @@ const cases = {
   // A control tick: REF then PCMD, one datagram (bench_at.py's TICK).
   TICK: (seq) => creator.ref({ fly: true }).serialize(seq) + creator.pcmd(pcmdArgs).serialize(seq + 1),
 };
+if (tables) {
+  const keys = tables.config_keys;
+  const vals = tables.config_values;
+  const nPairs = keys.length;
+  const pr = tables.pcmd_roll, pp = tables.pcmd_pitch, pg = tables.pcmd_gaz, py = tables.pcmd_yaw;
+  const nPcmd = pr.length;
+  // A CONFIG never sent before: a distinct key/value pair per call (bench_at.py's CONFIG_FIRST).
+  cases.CONFIG_FIRST = (seq) => creator.config(keys[seq % nPairs], vals[seq % nPairs]).serialize(seq);
+  // A PCMD with new values per call (bench_at.py's PCMD_NEW).
+  cases.PCMD_NEW = (seq) => {
+    const j = seq % nPcmd;
+    return creator.pcmd({ right: pr[j], back: pp[j], up: pg[j], clockwise: py[j] }).serialize(seq);
+  };
+  // Node builds every REF afresh: its REF_NEW is its REF (ours builds one never seen before).
+  cases.REF_NEW = cases.REF;
+}
 const sequencer = {
   PCMD: () => { udp.pcmd(pcmdArgs); udp.flush(); return 1; },
   REF: () => { udp.ref({ fly: true }); udp.flush(); return 1; },
