@@ -143,7 +143,11 @@ class AxisFit:
 
 class AxisGainEstimator:
     """RLS with forgetting on ``v = g v_twin + c`` for one body axis (``v_twin``: the design
-    model's speed for the commands flown). Scalar 2x2 algebra: ten of these run per flight."""
+    model's speed for the commands flown). Scalar 2x2 algebra on plain floats (issue 17: ten of
+    these run per estimate; ``theta`` and ``P`` are built only when read)."""
+
+    __slots__ = ("P0", "_c", "_g", "_p00", "_p01", "_p11", "_q00", "_q11", "outliers", "params", "power",
+                 "samples", "scale")  # fmt: skip
 
     def __init__(self, params: AdaptationParams) -> None:
         self.params = params
@@ -151,9 +155,10 @@ class AxisGainEstimator:
 
     def reset(self) -> None:
         p = self.params
-        self.theta: FloatArray = np.array([1.0, 0.0])
+        self._g, self._c = 1.0, 0.0
         self.P0: FloatArray = np.diag([p.prior_std_gain**2, p.prior_std_offset_mps**2])
-        self.P: FloatArray = self.P0.copy()
+        self._q00, self._q11 = float(self.P0[0, 0]), float(self.P0[1, 1])
+        self._p00, self._p01, self._p11 = self._q00, 0.0, self._q11
         self.scale = p.noise_std_mps
         # Prediction-error power (the residual before each update, clipped): what the lag
         # identification compares candidate twins by.
@@ -161,15 +166,38 @@ class AxisGainEstimator:
         self.samples = 0
         self.outliers = 0
 
+    @property
+    def theta(self) -> FloatArray:
+        """(gain, offset), a copy (assign to set it; a bank's fit follows at its next update)."""
+        return np.array([self._g, self._c])
+
+    @theta.setter
+    def theta(self, value: FloatArray) -> None:
+        self._g, self._c = float(value[0]), float(value[1])
+
+    @property
+    def P(self) -> FloatArray:  # noqa: N802  (the RLS covariance's usual name)
+        """The parameters' covariance, a copy (assign to set it)."""
+        return np.array([[self._p00, self._p01], [self._p01, self._p11]])
+
+    @P.setter
+    def P(self, value: FloatArray) -> None:  # noqa: N802
+        self._p00, self._p01, self._p11 = float(value[0, 0]), float(value[0, 1]), float(value[1, 1])
+
     def update(self, twin_speed_mps: float, speed_mps: float, dt_s: float) -> None:
         """One sample: the design model's speed and the plant's (the filter's) at the same time."""
         p = self.params
-        x = twin_speed_mps
-        g, c = float(self.theta[0]), float(self.theta[1])
+        dt = max(dt_s, 0.0)
+        inv_lam, decay = math.exp(p.forgetting_per_s * dt), math.exp(-p.lag_forgetting_per_s * dt)
+        self._update(twin_speed_mps, speed_mps, inv_lam, decay)
+
+    def _update(self, x: float, speed_mps: float, inv_lam: float, decay: float) -> None:
+        """:meth:`update` with the interval's forgetting factors (shared by a bank's estimators)."""
+        p = self.params
+        g, c = self._g, self._c
         # Forgetting over the interval, with the covariance capped at the prior (no wind-up).
-        inv_lam = math.exp(p.forgetting_per_s * max(dt_s, 0.0))
-        p00, p01, p11 = self.P[0, 0] * inv_lam, self.P[0, 1] * inv_lam, self.P[1, 1] * inv_lam
-        q00, q11 = self.P0[0, 0], self.P0[1, 1]
+        p00, p01, p11 = self._p00 * inv_lam, self._p01 * inv_lam, self._p11 * inv_lam
+        q00, q11 = self._q00, self._q11
         if p00 > q00:
             f = math.sqrt(q00 / p00)
             p00 *= f * f
@@ -183,7 +211,6 @@ class AxisGainEstimator:
         if abs(resid) > limit:
             self.outliers += 1
             resid = math.copysign(limit, resid)
-        decay = math.exp(-p.lag_forgetting_per_s * max(dt_s, 0.0))
         self.power = decay * self.power + (1.0 - decay) * resid * resid
         # Robust running scale of the residual (mean absolute, as a std), floored.
         self.scale = max(p.noise_floor_mps, 0.98 * self.scale + 0.02 * 1.25 * abs(resid))
@@ -192,26 +219,24 @@ class AxisGainEstimator:
         a1 = p01 * x + p11
         den = self.scale**2 + x * a0 + a1
         k0, k1 = a0 / den, a1 / den
-        g = min(p.gain_max, max(p.gain_min, g + k0 * resid))
-        c = c + k1 * resid
-        self.theta = np.array([g, c])
-        p00, p01, p11 = p00 - k0 * a0, p01 - k0 * a1, p11 - k1 * a1
-        self.P = np.array([[p00, p01], [p01, p11]])
+        self._g = min(p.gain_max, max(p.gain_min, g + k0 * resid))
+        self._c = c + k1 * resid
+        self._p00, self._p01, self._p11 = p00 - k0 * a0, p01 - k0 * a1, p11 - k1 * a1
         self.samples += 1
 
     def confidence(self) -> float:
         """How far the information on the gain grew past the prior (0 ... 1)."""
-        info = 1.0 - math.sqrt(max(self.P[0, 0], 0.0) / self.P0[0, 0])
+        info = 1.0 - math.sqrt(max(self._p00, 0.0) / self._q00)
         return max(0.0, min(1.0, info / self.params.confidence_full))
 
     def fit(self) -> AxisFit:
         p = self.params
-        raw = float(self.theta[0])
+        raw = self._g
         conf = self.confidence()
         gain = 1.0 + conf * (raw - 1.0)
         if abs(gain - 1.0) < p.gain_deadband:
             gain = 1.0
-        return AxisFit(gain, conf, raw, float(self.theta[1]), self.samples, self.outliers)
+        return AxisFit(gain, conf, raw, self._c, self.samples, self.outliers)
 
 
 def best_scale(scales: tuple[float, ...], powers: list[float], margin: float) -> float:
@@ -239,12 +264,14 @@ class AxisLagBank:
         self.params = params
         self.estimators = [AxisGainEstimator(params) for _ in params.lag_scales]
         self.twins = [_Twin(scaled_axis(axis, s), step_s) for s in params.lag_scales]
+        self._fit: AxisFit | None = None  # the fit of the estimators' current state
 
     def reset(self) -> None:
         for est in self.estimators:
             est.reset()
         for twin in self.twins:
             twin.settle(0.0)
+        self._fit = None
 
     @property
     def design(self) -> AxisGainEstimator:
@@ -259,16 +286,29 @@ class AxisLagBank:
             twin.settle(speed_mps)
 
     def advance(self, u_mps: float) -> None:
-        for twin in self.twins:
-            twin.advance(u_mps)
+        for t in self.twins:  # _Twin.advance inlined (issue 17: 10 twins per 5 ms step)
+            s1, s2 = t.s1, t.s2
+            t.s1 = t.a11 * s1 + t.a12 * s2 + t.b1 * u_mps
+            t.s2 = t.a21 * s1 + t.a22 * s2 + t.b2 * u_mps
 
     def update(self, speed_mps: float, dt_s: float) -> None:
+        p = self.params
+        dt = max(dt_s, 0.0)
+        inv_lam = math.exp(p.forgetting_per_s * dt)
+        decay = math.exp(-p.lag_forgetting_per_s * dt)
         for twin, est in zip(self.twins, self.estimators, strict=True):
-            est.update(twin.speed, speed_mps, dt_s)
+            est._update(twin.c0 * twin.s1 + twin.c1 * twin.s2, speed_mps, inv_lam, decay)
+        self._fit = None
 
     def fit(self) -> AxisFit:
         """The gain of the best-predicting scale (interpolated between grid points) and the scale,
-        blended with the prior by the gain fit's confidence, in their dead bands the prior."""
+        blended with the prior by the gain fit's confidence, in their dead bands the prior. The
+        same object until the next update (the controller asks every tick)."""
+        if self._fit is None:
+            self._fit = self._compute_fit()
+        return self._fit
+
+    def _compute_fit(self) -> AxisFit:
         p = self.params
         scales = p.lag_scales
         raw_scale = best_scale(scales, [e.power for e in self.estimators], p.lag_margin)
@@ -313,30 +353,33 @@ def extended_forward(fmap: FrictionMap, command: float) -> float:
 
 
 class _Twin:
-    """The design model's LTI block of one axis driven by the same commands (exact ZOH steps)."""
+    """The design model's LTI block of one axis driven by the same commands (exact ZOH steps).
+    The discretisation's coefficients are unpacked into slots: the bank steps ten twins inline."""
+
+    __slots__ = ("a11", "a12", "a21", "a22", "b1", "b2", "c0", "c1", "d", "s1", "s2", "step_s")
 
     def __init__(self, axis: AxisParams, step_s: float) -> None:
         self.d = discretise_axis(axis, step_s)
         self.step_s = step_s
+        (self.a11, self.a12), (self.a21, self.a22) = self.d.ad
+        self.b1, self.b2 = self.d.bd
+        self.c0, self.c1 = self.d.c
         self.s1 = self.s2 = 0.0
 
     def advance(self, u_mps: float) -> None:
-        (a11, a12), (a21, a22) = self.d.ad
-        b1, b2 = self.d.bd
         # The block's input is the map's steady speed itself (steady output K u).
-        self.s1, self.s2 = (
-            a11 * self.s1 + a12 * self.s2 + b1 * u_mps,
-            a21 * self.s1 + a22 * self.s2 + b2 * u_mps,
-        )
+        s1, s2 = self.s1, self.s2
+        self.s1 = self.a11 * s1 + self.a12 * s2 + self.b1 * u_mps
+        self.s2 = self.a21 * s1 + self.a22 * s2 + self.b2 * u_mps
 
     def settle(self, speed_mps: float) -> None:
         """The steady state of ``speed_mps``."""
-        self.s1 = speed_mps / self.d.c[0] if self.d.c[0] != 0.0 else 0.0
+        self.s1 = speed_mps / self.c0 if self.c0 != 0.0 else 0.0
         self.s2 = 0.0
 
     @property
     def speed(self) -> float:
-        return self.d.c[0] * self.s1 + self.d.c[1] * self.s2
+        return self.c0 * self.s1 + self.c1 * self.s2
 
 
 class PlantAdaptation:

@@ -156,6 +156,7 @@ class TrajectoryController:
         self.replans = 0
         self._gains = (1.0, 1.0)
         self._lag_scales = (1.0, 1.0)
+        self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
 
     @property
     def at_delay_s(self) -> float:
@@ -197,12 +198,18 @@ class TrajectoryController:
         if not self.profile.adaptation.enabled:
             return
         fx, fy = self.adaptation.fits()
+        # The fits are the same objects until the identification takes a sample (~1 tick in 4):
+        # the cascade already has them and the re-plan check would find the same limits.
+        if self._adapted is not None and fx is self._adapted[0] and fy is self._adapted[1]:
+            return
         self._gains = (fx.gain, fy.gain)
         self._lag_scales = (fx.lag_scale, fy.lag_scale)
         self.midlevel.set_plant(self._gains, self._lag_scales)
         prm = self.profile.adaptation
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
+            self._adapted = None  # checked again next tick, once the interval is over
             return
+        self._adapted = (fx, fy)
         # A weaker plant: less reach and proportionally less acceleration (a stronger one is not
         # planned faster than designed: the margins were tuned there). A slower one: the drive's
         # lag is the identified time constant, so the model's accelerations (reach -/+ v) / T
@@ -244,6 +251,7 @@ class TrajectoryController:
         self.fsm.start(now)
         self.midlevel.reset()
         self.adaptation.reset()
+        self._adapted = None
         self._gains = (1.0, 1.0)
         self._lag_scales = (1.0, 1.0)
         self.midlevel.set_plant(self._gains, self._lag_scales)

@@ -215,7 +215,7 @@ def test_the_controller_replans_for_a_weak_plant() -> None:
     t_design = ctl.plan.nominal_time_s()
     ctl.reset(0.0)
     for axis in ctl.adaptation.axes:
-        axis.theta[0] = 0.5
+        axis.theta = np.array([0.5, 0.0])
         axis.P = axis.P0 * 1e-4  # as after a long, well excited flight
     ctl._adapt(1.0)
     assert ctl.replans == 1
