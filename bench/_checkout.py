@@ -12,6 +12,26 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("ardrone_proto", "groundstation", "sim_backend")
+
+# The first lines of every child that runs a checkout's code (``sys.argv[1]``: the checkout). Its
+# packages go first on sys.path, and the finders of an editable install are dropped: the venv maps
+# the project's packages to another checkout (``pip install -e``), so a module the measured tree
+# lacks would otherwise be imported from that one without a word, and the "baseline" would run
+# today's code. ``foreign_modules()`` then lists any project module loaded from elsewhere.
+PRELUDE = r"""
+import sys
+sys.path.insert(0, sys.argv[1])
+sys.meta_path[:] = [f for f in sys.meta_path if not getattr(f, "__module__", "").startswith("__editable__")]
+def foreign_modules():
+    import os
+    root = os.path.realpath(sys.argv[1]) + os.sep
+    return sorted(
+        name for name, mod in list(sys.modules.items())
+        if name.split(".")[0] in ("ardrone_proto", "groundstation", "sim_backend")
+        and getattr(mod, "__file__", None) and not os.path.realpath(mod.__file__).startswith(root)
+    )
+"""
 
 
 def export_ref(ref: str, dest: Path) -> Path:
@@ -32,7 +52,7 @@ class JsonWorker:
         env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
         self.checkout = checkout
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", worker, str(checkout), *args],
+            [sys.executable, "-c", PRELUDE + worker, str(checkout), *args],
             cwd=checkout,
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
@@ -48,6 +68,9 @@ class JsonWorker:
         if not line:
             raise RuntimeError(f"the bench worker for {self.checkout} exited")
         result: dict[str, Any] = json.loads(line)
+        if result.get("foreign"):
+            foreign = result["foreign"]
+            raise RuntimeError(f"the worker for {self.checkout} ran modules of another tree: {foreign}")
         return result
 
     def close(self) -> None:

@@ -28,13 +28,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT))  # this checkout's packages (the flight is recorded with them)
 
+from _checkout import PRELUDE  # noqa: E402
 from bench_flight_cpu import _REPLAY, export_ref, record_backend_log  # noqa: E402
 
 # Replays the log twice in the checkout given as argv[1]; prints READY before the second replay
 # and waits for the file argv[3], prints DONE after it and waits for argv[4].
 _CHILD = r"""
 import gc, os, pickle, sys, time
-sys.path.insert(0, sys.argv[1])
 ns = {}
 exec(sys.argv[5], ns)
 from groundstation.backends import LockstepBackend
@@ -58,7 +58,7 @@ for rep in range(2):
         else:
             backend.wait(a)
     if rep == 1:
-        print("DONE", flush=True)
+        print("DONE" if not foreign_modules() else f"FOREIGN {foreign_modules()}", flush=True)
         wait_for(sys.argv[4])
     backend.close()
 """
@@ -71,7 +71,8 @@ def count(checkout: Path, log: Path, controller: str, work: Path) -> int:
         f.unlink(missing_ok=True)
     cmd = [
         "valgrind", "--tool=callgrind", "--instr-atstart=no", f"--callgrind-out-file={out}",
-        sys.executable, "-c", _CHILD, str(checkout), str(log), str(go), str(stop), _REPLAY, controller,
+        sys.executable, "-c", PRELUDE + _CHILD,
+        str(checkout), str(log), str(go), str(stop), _REPLAY, controller,
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=checkout)
     try:
@@ -80,8 +81,9 @@ def count(checkout: Path, log: Path, controller: str, work: Path) -> int:
             raise RuntimeError("the replay child did not start")
         subprocess.run(["callgrind_control", "-i", "on", str(proc.pid)], check=True, capture_output=True)
         go.touch()
-        if proc.stdout.readline().strip() != "DONE":
-            raise RuntimeError("the replay child failed")
+        done = proc.stdout.readline().strip()
+        if done != "DONE":
+            raise RuntimeError(f"the replay child failed: {done or 'no output'}")
         subprocess.run(["callgrind_control", "-i", "off", str(proc.pid)], check=True, capture_output=True)
         stop.touch()
         _, err = proc.communicate(timeout=600)

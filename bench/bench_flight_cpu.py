@@ -88,10 +88,9 @@ def replay_backend(log_path, controller, seed, repeat):
 # One result per line of JSON on stdout, for one JSON command per line on stdin:
 # {"fly": seed} -> {"seed", "cpu_s", "sim_s", "completed", "indices"};
 # {"replay": path, "seed": s, "repeat": n} -> {"cpu_s", "poses", "navdata"}.
-# Runs inside the checkout under test (its own packages first on sys.path).
+# Runs inside the checkout under test after _checkout.PRELUDE (its own packages only).
 _WORKER = r"""
 import json, sys, time
-sys.path.insert(0, sys.argv[1])
 from groundstation.benchmark import EpisodeSpec, run_episode
 case = EpisodeSpec(case="bench", controller=sys.argv[2])
 ns = {}
@@ -108,6 +107,7 @@ for line in sys.stdin:
         cpu = time.process_time() - t0
         out = {"seed": seed, "cpu_s": cpu, "sim_s": float(r.get("simulated_s", 0.0)),
                "completed": bool(r.get("completed")), "indices": r.get("indices")}
+    out["foreign"] = foreign_modules()  # JsonWorker refuses a result computed with another tree's code
     print(json.dumps(out), flush=True)
 """
 

@@ -101,10 +101,9 @@ def _max_diff(a: tuple[Any, ...], b: tuple[Any, ...]) -> float:
 
 # One JSON result per line on stdout for one JSON command per line on stdin: {"fly": i, "repeat": r}
 # -> {"cpu_s": least CPU of r flights of quick case i on the model backend, "indices": [...]}.
-# Runs inside the checkout under test (its own packages first on sys.path).
+# Runs inside the checkout under test after _checkout.PRELUDE (its own packages only).
 _WORKER = r"""
 import dataclasses, gc, json, sys, time
-sys.path.insert(0, sys.argv[1])
 from groundstation.benchmark import EpisodeSpec, episode_seeds, run_episode
 from groundstation.evaluation import evaluation_cases
 cases = [c for c in evaluation_cases(quick=True) if "unseen:" not in c.case]  # held out: never flown
@@ -122,7 +121,7 @@ for line in sys.stdin:
     m, t = r.get("indices") or {}, r.get("truth_indices") or {}
     keys = ("d_mean_m", "d_max_m", "v_mean_mps")
     out = [r["completed"], r["waypoints_reached"], *(m.get(k) for k in keys), *(t.get(k) for k in keys)]
-    print(json.dumps({"cpu_s": best, "indices": out}), flush=True)
+    print(json.dumps({"cpu_s": best, "indices": out, "foreign": foreign_modules()}), flush=True)
 """
 
 
