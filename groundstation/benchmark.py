@@ -44,6 +44,7 @@ from groundstation.backends_model import ModelBackend
 from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time, plant_limits
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
+from groundstation.filememo import load_memoised
 from groundstation.flightlog import FlightLogWriter, read_flight_log
 from groundstation.metrics import RouteIndexAccumulator, controller_preferences, gpp_detail
 from groundstation.mission import Mission, load_mission, resolve_controller_path
@@ -202,7 +203,8 @@ def resolve_profile(controller: str) -> tuple[ControllerProfile, str]:
         raise UserError(f"controller profile {controller!r}: {exc.detail}") from None
     if not path.exists():
         raise UserError(f"controller profile {controller!r}: no such file")
-    return load_config(path, ControllerProfile), _rel(path)
+    profile = load_memoised(path, "controller", lambda: load_config(path, ControllerProfile))
+    return profile, _rel(path)
 
 
 def repo_path(name: str) -> Path:

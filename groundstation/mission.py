@@ -32,6 +32,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from groundstation.filememo import load_memoised
 from groundstation.mocap import MocapConfig
 from groundstation.safety import Geofence, SafetyConfig
 from sim_backend.configfile import ConfigFileError, config_from_mapping, load_config, read_yaml
@@ -179,11 +180,14 @@ def resolve_mission_path(path_or_name: str | Path) -> Path:
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file; raises :class:`ConfigFileError` naming file and key path."""
     path = resolve_mission_path(path)
-    file = str(path)
-    data = read_yaml(path)
-    mission = config_from_mapping(data, Mission, file=file)
-    object.__setattr__(mission, "source", Path(path).resolve())
-    return mission
+
+    def load() -> Mission:
+        data = read_yaml(path)
+        mission = config_from_mapping(data, Mission, file=str(path))
+        object.__setattr__(mission, "source", Path(path).resolve())
+        return mission
+
+    return load_memoised(path, "mission", load)
 
 
 def load_controller_profile(path_or_name: str | Path) -> ControllerProfile:

@@ -503,18 +503,27 @@ class Emulator:
             if now >= until:
                 return now, []
             # next_output_time(), inline (the same expressions in the same order).
+            # min(a, b) as ``b if b < a else a``: the builtin's own rule (the first of equal
+            # values), without a call (several per visit).
             k = self._tick
-            nxt = min(
-                at_q[0][0] if at_q else inf, nav_q[0][0] if nav_q else inf, mocap_q[0][0] if mocap_q else inf
-            )
+            nxt = at_q[0][0] if at_q else inf
+            if nav_q and nav_q[0][0] < nxt:
+                nxt = nav_q[0][0]
+            if mocap_q and mocap_q[0][0] < nxt:
+                nxt = mocap_q[0][0]
             if self._mocap_replies:
-                nxt = min(nxt, k * dt)
+                if k * dt < nxt:
+                    nxt = k * dt
             else:
                 if fw.streaming and self._dest is not None:
                     period = self._ticks_per_base * (1 if fw.navdata_mode is full else _DEMO_DIVIDER)
-                    nxt = min(nxt, (k // period + 1) * period * dt)
+                    t_nav = (k // period + 1) * period * dt
+                    if t_nav < nxt:
+                        nxt = t_nav
                 if mocap_ticks:
-                    nxt = min(nxt, (k // mocap_ticks + 1) * mocap_ticks * dt)
+                    t_mocap = (k // mocap_ticks + 1) * mocap_ticks * dt
+                    if t_mocap < nxt:
+                        nxt = t_mocap
             nxt = epoch + nxt
             target = until if not nxt < until else nxt  # min(until, nxt)
             if target > now:  # the simulated clock never goes back
