@@ -376,7 +376,8 @@ class FlightRunner:
         position = None
         if self._estimate is not None:
             position = (self._estimate.x_m, self._estimate.y_m, self._altitude())
-        return Health(
+        health: Health = object.__new__(Health)  # Health(...) without the frozen __init__ (per tick)
+        health.__dict__.update(
             navdata_time_s=link.last_navdata_time,
             state=navdata.state if navdata is not None else ArdroneState(0),
             battery_percent=float(demo.battery_percent) if demo is not None else None,
@@ -385,6 +386,7 @@ class FlightRunner:
             operator_requests=self.operator.requests,
             operator_cut=self.control is not None and self.control.cut_requested,
         )
+        return health
 
     def _altitude(self) -> float:
         pose = self._pose

@@ -289,7 +289,10 @@ class TrajectoryController:
             ref.ay_mps2,
             self._disturbance_body(estimate, yaw_rad),
         )
-        return ControlOutput(
+        # ControlOutput(...) with its dict filled directly (per tick; the frozen __init__ sets each
+        # field through object.__setattr__): every field, hover at its default.
+        result: ControlOutput = object.__new__(ControlOutput)
+        result.__dict__.update(
             pitch=out.pitch,
             roll=out.roll,
             fsm_state=ref.state,
@@ -302,4 +305,6 @@ class TrajectoryController:
             vx_plan=ref.vx_mps,
             vy_plan=ref.vy_mps,
             segment_index=ref.segment_index,
+            hover=False,
         )
+        return result

@@ -468,4 +468,9 @@ class MidLevelController:
         pitch = max(-1.0, min(1.0, pitch))
         roll = max(-1.0, min(1.0, roll))
         self._cmd = (pitch, roll)
-        return MidLevelOutput(pitch, roll, vrx, vry, ubx_c, uby_c, saturated)
+        result: MidLevelOutput = object.__new__(MidLevelOutput)  # MidLevelOutput(...) without __init__
+        result.__dict__.update(
+            pitch=pitch, roll=roll, vx_ref_mps=vrx, vy_ref_mps=vry, ux_ss_mps=ubx_c, uy_ss_mps=uby_c,
+            saturated=saturated,
+        )  # fmt: skip
+        return result

@@ -165,6 +165,21 @@ class TruthState:
     r: float
 
 
+def new_truth_state(
+    t: float, x_m: float, y_m: float, z_m: float, vx_mps: float, vy_mps: float, vz_mps: float,
+    roll_rad: float, pitch_rad: float, yaw_rad: float, p: float, q: float, r: float,
+) -> TruthState:
+    """``TruthState(...)`` with its instance dict filled directly: the frozen dataclass's
+    ``__init__`` sets each of its 13 fields through ``object.__setattr__`` (~5x the cost), and
+    the models build one per mocap sample and control tick (issue 17). Same fields, same values."""
+    state: TruthState = object.__new__(TruthState)
+    state.__dict__.update(
+        t=t, x_m=x_m, y_m=y_m, z_m=z_m, vx_mps=vx_mps, vy_mps=vy_mps, vz_mps=vz_mps,
+        roll_rad=roll_rad, pitch_rad=pitch_rad, yaw_rad=yaw_rad, p=p, q=q, r=r,
+    )
+    return state
+
+
 @dataclass(frozen=True)
 class SensorReadings:
     """What navdata reports: the drone's estimates, with sensor noise.

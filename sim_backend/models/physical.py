@@ -38,6 +38,7 @@ from sim_backend.models.common import (
     check_non_negative,
     check_positive,
     drain_battery,
+    new_truth_state,
     saturate_tilt,
 )
 
@@ -302,21 +303,10 @@ class PhysicalModel(VehicleStateMixin):
 
     def truth(self) -> TruthState:
         s = self._s
-        return TruthState(
-            t=self._t,
-            x_m=s[_X],
-            y_m=s[_Y],
-            z_m=s[_Z],
-            vx_mps=s[_VX],
-            vy_mps=s[_VY],
-            vz_mps=s[_VZ],
-            roll_rad=-s[_PHI],
-            pitch_rad=-s[_THETA],
-            yaw_rad=math.remainder(s[_PSI], math.tau),
-            p=-s[_P],
-            q=-s[_Q],
-            r=s[_R],
-        )
+        return new_truth_state(
+            self._t, s[_X], s[_Y], s[_Z], s[_VX], s[_VY], s[_VZ], -s[_PHI], -s[_THETA],
+            math.remainder(s[_PSI], math.tau), -s[_P], -s[_Q], s[_R],
+        )  # fmt: skip
 
     def attitude(self) -> tuple[float, float]:
         """``(truth().roll_rad, truth().pitch_rad)`` without building the whole state (per tick)."""

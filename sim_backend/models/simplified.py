@@ -64,6 +64,7 @@ from sim_backend.models.common import (
     VehicleStateMixin,
     check_finite,
     check_positive,
+    new_truth_state,
 )
 
 __all__ = [
@@ -444,21 +445,10 @@ class SimplifiedModel(VehicleStateMixin):
     def truth(self) -> TruthState:
         vbx, vby = self._body_speed()
         c, s = math.cos(self._yaw), math.sin(self._yaw)
-        return TruthState(
-            t=self._t,
-            x_m=self._px,
-            y_m=self._py,
-            z_m=self._pz,
-            vx_mps=c * vbx - s * vby,
-            vy_mps=s * vbx + c * vby,
-            vz_mps=self._vz,
-            roll_rad=self._roll,
-            pitch_rad=self._pitch,
-            yaw_rad=self._yaw,
-            p=self._p_rate,
-            q=self._q_rate,
-            r=self._r,
-        )
+        return new_truth_state(
+            self._t, self._px, self._py, self._pz, c * vbx - s * vby, s * vbx + c * vby, self._vz,
+            self._roll, self._pitch, self._yaw, self._p_rate, self._q_rate, self._r,
+        )  # fmt: skip
 
     def sensors(self) -> SensorReadings:
         # Built on demand: the emulator reads navdata less often than it steps.
