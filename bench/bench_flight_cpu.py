@@ -14,9 +14,10 @@ Run: ``.venv/bin/python bench/bench_flight_cpu.py [--flights 5] [--against REF] 
   flights so both see the same load. The ratio ``REF CPU / this CPU`` is the speed-up, and both
   must give the same indices for every seed.
 * The backend side alone: the seed-1 flight's calls into ``LockstepBackend`` (sends and waits, with
-  their times) are recorded, then replayed against a fresh backend in both checkouts (least CPU of
-  ``--repeat``): the emulator, fake Motive, NatNet encode + decode and the wait loop, without the
-  runner, estimator and controller. Deterministic, and far less noisy than whole flights.
+  their times) are recorded, then replayed against a fresh backend in both checkouts, alternating
+  one replay each (least CPU of ``--repeat``): the emulator, fake Motive, NatNet encode + decode and
+  the wait loop, without the runner, estimator and controller. Deterministic, and far less noisy
+  than whole flights.
 * The per-component split from cProfile of one flight (inclusive time of each component's entry
   points, so the nested codecs are counted where they are called from; cProfile inflates the call
   overhead of small functions, so the split is a guide, the un-profiled CPU above is the figure).
@@ -250,9 +251,17 @@ def main(argv: list[str] | None = None) -> int:
                     base.append(child.fly(seed))
             log_path = Path(tmp) / "backend-log.pickle"
             record_backend_log(a.controller, 1, log_path)
-            replay = {"replay": str(log_path), "seed": 1, "repeat": a.repeat}
-            side_here = mine.ask(replay)
-            side_base = child.ask(replay) if child is not None else None
+            # One replay per request, alternating between the checkouts (the least of each side's
+            # counts): three in a row on one side let a burst of neighbour load decide the ratio.
+            replay = {"replay": str(log_path), "seed": 1, "repeat": 1}
+            runs_here: list[dict[str, Any]] = []
+            runs_base: list[dict[str, Any]] = []
+            for _ in range(a.repeat):
+                runs_here.append(mine.ask(replay))
+                if child is not None:
+                    runs_base.append(child.ask(replay))
+            side_here = min(runs_here, key=lambda r: float(r["cpu_s"]))
+            side_base = min(runs_base, key=lambda r: float(r["cpu_s"])) if runs_base else None
         finally:
             mine.close()
             if child is not None:
