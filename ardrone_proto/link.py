@@ -242,6 +242,12 @@ class BadNavdata(LinkEvent):
 
 # Beyond these no AR.Drone flies: the demo option's angles are within a turn or two, its speeds
 # within tens of m/s, its altitude within the int32 millimetres of the wire.
+_FLY = int(ArdroneState.FLY)
+_EMERGENCY = int(ArdroneState.EMERGENCY)
+_NAVDATA_BOOTSTRAP = int(ArdroneState.NAVDATA_BOOTSTRAP)
+_COMMAND = int(ArdroneState.COMMAND)
+_COM_WATCHDOG = int(ArdroneState.COM_WATCHDOG)
+
 _DEMO_MAX_ANGLE_RAD = 4.0 * math.pi
 _DEMO_MAX_SPEED_MPS = 100.0
 _DEMO_MAX_ALTITUDE_M = 10_000.0
@@ -251,6 +257,18 @@ def implausible_demo(nav: Navdata) -> str | None:
     """Why the demo option of ``nav`` cannot be a measurement (non-finite or absurd), or None."""
     demo = nav.demo
     if demo is None:
+        return None
+    isfinite, a, s, h = math.isfinite, _DEMO_MAX_ANGLE_RAD, _DEMO_MAX_SPEED_MPS, _DEMO_MAX_ALTITUDE_M
+    # The per-packet case (every value plausible) in one expression; the loop names the culprit.
+    if (
+        isfinite(demo.theta_rad) and abs(demo.theta_rad) <= a
+        and isfinite(demo.phi_rad) and abs(demo.phi_rad) <= a
+        and isfinite(demo.psi_rad) and abs(demo.psi_rad) <= a
+        and isfinite(demo.vx_mps) and abs(demo.vx_mps) <= s
+        and isfinite(demo.vy_mps) and abs(demo.vy_mps) <= s
+        and isfinite(demo.vz_mps) and abs(demo.vz_mps) <= s
+        and isfinite(demo.altitude_m) and abs(demo.altitude_m) <= h
+    ):  # fmt: skip
         return None
     for name, value, limit in (
         ("theta", demo.theta_rad, _DEMO_MAX_ANGLE_RAD),
@@ -423,7 +441,7 @@ class DroneLink:
             return self._drain()
 
         silent = self._last_rx is None or now - self._last_rx > cfg.navdata_seq_reset_after_s
-        watchdog = bool(nav.state & ArdroneState.COM_WATCHDOG)
+        watchdog = bool(int(nav.state) & _COM_WATCHDOG)
         if self._last_seq is not None and not silent and not watchdog and nav.sequence <= self._last_seq:
             self._c["navdata_dropped_out_of_order"] += 1
             self._events.append(
@@ -442,11 +460,12 @@ class DroneLink:
         self._last_seq = nav.sequence
         self._next_trigger = now + cfg.navdata_retrigger_s
         self._c["navdata_received"] += 1
-        state = nav.state
-        flying = bool(state & ArdroneState.FLY)
-        emergency = bool(state & ArdroneState.EMERGENCY)
-        bootstrap = bool(state & ArdroneState.NAVDATA_BOOTSTRAP)
-        ack = bool(state & ArdroneState.COMMAND)
+        # The state word's bits as ints: ``IntFlag & member`` builds a flag object per test.
+        state = int(nav.state)
+        flying = bool(state & _FLY)
+        emergency = bool(state & _EMERGENCY)
+        bootstrap = bool(state & _NAVDATA_BOOTSTRAP)
+        ack = bool(state & _COMMAND)
 
         if not self._connected:
             self._connected = True
@@ -462,7 +481,7 @@ class DroneLink:
         self._last_nav = nav
         self._events.append(NavdataReceived(nav))
 
-        if bool(state & ArdroneState.COM_WATCHDOG) and not bootstrap:
+        if bool(state & _COM_WATCHDOG) and not bootstrap:
             self._comwdg_pending = True
 
         # Emergency first: it overrides the flight goals.
@@ -849,7 +868,7 @@ class DroneLink:
 
     def _config_tick(self, now: float, tick_cmds: list[AtCommand]) -> list[AtCommand]:
         """Advance the handshake at a tick: CTRL 5 into ``tick_cmds``; returns the CONFIG datagram."""
-        ack = self._last_nav is not None and bool(self._last_nav.state & ArdroneState.COMMAND)
+        ack = self._last_nav is not None and bool(int(self._last_nav.state) & _COMMAND)
         if not self._connected:
             return []
         if self._cfg_item is None and self._cfg_queue:
