@@ -265,10 +265,14 @@ class AxisLagBank:
         self.estimators = [AxisGainEstimator(params) for _ in params.lag_scales]
         self.twins = [_Twin(scaled_axis(axis, s), step_s) for s in params.lag_scales]
         self._fit: AxisFit | None = None  # the fit of the estimators' current state
+        # Twin inputs not yet stepped: the twins are read only at a sample, so their steps run
+        # there, each twin's recurrence in one tight loop (the same operations in the same order).
+        self._pending: list[float] = []
 
     def reset(self) -> None:
         for est in self.estimators:
             est.reset()
+        self._pending.clear()
         for twin in self.twins:
             twin.settle(0.0)
         self._fit = None
@@ -282,16 +286,32 @@ class AxisLagBank:
         return self.estimators[0].samples
 
     def settle(self, speed_mps: float) -> None:
+        self._pending.clear()  # a steady state replaces whatever the steps would have given
         for twin in self.twins:
             twin.settle(speed_mps)
 
     def advance(self, u_mps: float) -> None:
-        for t in self.twins:  # _Twin.advance inlined (issue 17: 10 twins per 5 ms step)
+        """One twin step with input ``u_mps`` (run by :meth:`flush`, at the latest at a sample)."""
+        self._pending.append(u_mps)
+        if len(self._pending) >= 256:
+            self.flush()
+
+    def flush(self) -> None:
+        """Step every twin through the pending inputs: :meth:`_Twin.advance` per input, inlined
+        (issue 17: ten twins per 5 ms step were ~8 % of a flight's CPU as method calls)."""
+        pending = self._pending
+        if not pending:
+            return
+        for t in self.twins:
+            a11, a12, a21, a22, b1, b2 = t.a11, t.a12, t.a21, t.a22, t.b1, t.b2
             s1, s2 = t.s1, t.s2
-            t.s1 = t.a11 * s1 + t.a12 * s2 + t.b1 * u_mps
-            t.s2 = t.a21 * s1 + t.a22 * s2 + t.b2 * u_mps
+            for u in pending:
+                s1, s2 = a11 * s1 + a12 * s2 + b1 * u, a21 * s1 + a22 * s2 + b2 * u
+            t.s1, t.s2 = s1, s2
+        pending.clear()
 
     def update(self, speed_mps: float, dt_s: float) -> None:
+        self.flush()
         p = self.params
         dt = max(dt_s, 0.0)
         inv_lam = math.exp(p.forgetting_per_s * dt)
