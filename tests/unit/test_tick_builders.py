@@ -109,3 +109,28 @@ def test_the_float_rls_is_the_matrix_rls() -> None:
     np.testing.assert_allclose(est.P, cov, rtol=1e-9, atol=1e-15)
     assert est.power == pytest.approx(power, rel=1e-9)
     assert est.outliers > 0
+
+
+def test_deferred_twin_steps_equal_stepping_each_twin() -> None:
+    from groundstation.control.adaptation import AxisLagBank, _Twin, scaled_axis
+    from sim_backend.models.simplified import load_simplified_params
+    from sim_backend.shipped import shipped_file
+
+    axis = load_simplified_params(shipped_file("models", "cea2013")).x
+    params = AdaptationParams()
+    bank = AxisLagBank(params, axis, 0.005)
+    plain = [_Twin(scaled_axis(axis, s), 0.005) for s in params.lag_scales]
+    bank.settle(0.4)
+    for t in plain:
+        t.settle(0.4)
+    rng = random.Random(3)
+    for i in range(700):
+        u = rng.uniform(-1.5, 1.5)
+        bank.advance(u)
+        for t in plain:
+            t.advance(u)
+        if i % 9 == 0:
+            bank.update(0.1, 0.045)  # a sample reads the twins: they must be current
+            assert [t.speed for t in bank.twins] == [t.speed for t in plain]
+    bank.flush()
+    assert [(t.s1, t.s2) for t in bank.twins] == [(t.s1, t.s2) for t in plain]  # bit for bit
