@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -134,3 +135,19 @@ def test_deferred_twin_steps_equal_stepping_each_twin() -> None:
             assert [t.speed for t in bank.twins] == [t.speed for t in plain]
     bank.flush()
     assert [(t.s1, t.s2) for t in bank.twins] == [(t.s1, t.s2) for t in plain]  # bit for bit
+
+
+def test_memoised_mission_follows_a_quick_same_size_rewrite(tmp_path: Path) -> None:
+    from groundstation.mission import load_mission
+    from sim_backend.shipped import shipped_file
+
+    src = Path(shipped_file("missions", "cea2012")).read_text()
+    path = tmp_path / "m.yaml"
+    path.write_text(src)
+    first = load_mission(path)
+    assert load_mission(path) is first  # memoised
+    alt = 0.2 if first.altitude_m != 0.2 else 0.3
+    edited = src.replace(f"altitude_m: {first.altitude_m}", f"altitude_m: {alt}")
+    assert edited != src
+    path.write_text(edited)  # at once: the mtime may not move
+    assert load_mission(path).altitude_m == alt
