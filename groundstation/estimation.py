@@ -72,13 +72,27 @@ class EstimatorConfig:
     gate_chi2: float = 16.0  # 2 dof: 99.97 %; 0 disables the gate
     reacquire_after: int = 10
     use_velocity: bool = True
+    # The plant's identified lag scale ``s`` per axis (control/adaptation.py, :attr:`Estimator.
+    # lag_scale`): the filter predicts with the design's LTI block ``1 + f (s - 1)`` times slower
+    # (``f = lag_model_fraction``; 0: the design's lag) and takes its model error (the input noise)
+    # ``s ** lag_noise_power`` times the design's. docs/estimator.md has what each does on the
+    # benchmark's plants (the physical plant's identified lag is not a time scale of its
+    # response: predicting with it costs more than it gains; the noise is what helps).
+    lag_model_fraction: float = 0.0
+    lag_noise_power: float = 1.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if isinstance(value, bool):
                 continue
-            if field.name == "gate_chi2":
+            if field.name == "lag_model_fraction":
+                if not 0.0 <= value <= 1.0:
+                    raise ValueError(f"lag_model_fraction: got {value!r}, expected a fraction in [0, 1]")
+            elif field.name == "lag_noise_power":
+                if not 0.0 <= value <= 4.0:
+                    raise ValueError(f"lag_noise_power: got {value!r}, expected a number in [0, 4]")
+            elif field.name == "gate_chi2":
                 if value < 0.0:
                     raise ValueError(f"gate_chi2: got {value!r}, expected a number >= 0 (0 = off)")
             elif field.name == "reacquire_after":
@@ -174,26 +188,76 @@ def closed_form_discretisation(axis: AxisParams, dt: float) -> AxisDiscretisatio
     )
 
 
+def scaled_discretisation(axis: AxisParams, dt: float, scale: float) -> AxisDiscretisation:
+    """One axis's step with its LTI block ``scale`` times slower (every pole and zero divided by
+    ``scale``, as :func:`groundstation.control.adaptation.scaled_axis`), in the realisation
+    ``(A / scale, B / scale, C)`` of the design's canonical states.
+
+    ``C`` is the design's whatever the scale, so the speed ``v = C s`` (what the filter fuses and
+    hands out) stays continuous when the identified scale changes in flight. With ``tau = t /
+    scale`` the step is the design's over ``dt / scale``: ``Ad`` and ``Bd`` are its own, and the
+    displacement integrals (over real time) are its ``Pd`` and ``pb`` times ``scale``.
+    """
+    if scale == 1.0:
+        return closed_form_discretisation(axis, dt)
+    if not scale > 0.0:
+        raise ValueError(f"scale: got {scale!r}, expected a positive number")
+    d = closed_form_discretisation(axis, dt / scale)
+    return AxisDiscretisation(
+        dt=dt,
+        ad=d.ad,
+        bd=d.bd,
+        c=d.c,
+        pd=(scale * d.pd[0], scale * d.pd[1]),
+        pb=scale * d.pb,
+        input_per_speed=d.input_per_speed,
+    )
+
+
+LAG_SCALE_STEP = 0.05
+"""The filter's lag scale is quantised to this (its step templates are cached per scale: a
+continuously moving identified scale would rebuild them every tick)."""
+
+
+def quantise_scale(scale: float) -> float:
+    """The lag scale the filter predicts with: ``scale`` rounded to :data:`LAG_SCALE_STEP`, at
+    least that step (1.0 stays exactly 1.0, the design's own step)."""
+    q = round(scale / LAG_SCALE_STEP) * LAG_SCALE_STEP
+    return max(LAG_SCALE_STEP, round(q, 6))
+
+
 class _StepTemplate:
     """What one step of ``dt`` needs that does not depend on the heading: both axes'
-    discretisations, the heading-free part of the fused predict matrix ``G0 = [F0 | su B0 | L]``
-    (``su`` the input noise's standard deviation, ``L L^T`` the random walks' part of Q) and the
-    scalars."""
+    discretisations (each at its lag scale), the heading-free part of the fused predict matrix
+    ``G0 = [F0 | su B0 | L]`` (``su`` the input noise's standard deviation, ``L L^T`` the random
+    walks' part of Q) and the scalars."""
 
     __slots__ = ("G0", "coef", "mean")
 
-    def __init__(self, model: SimplifiedParams, config: EstimatorConfig, dt: float) -> None:
-        dx = closed_form_discretisation(model.x, dt)
-        dy = closed_form_discretisation(model.y, dt)
-        su = config.input_std_mps
+    def __init__(
+        self,
+        model: SimplifiedParams,
+        config: EstimatorConfig,
+        dt: float,
+        scales: tuple[float, float] = (1.0, 1.0),
+    ) -> None:
+        f = config.lag_model_fraction
+        dx = scaled_discretisation(model.x, dt, 1.0 + f * (scales[0] - 1.0))
+        dy = scaled_discretisation(model.y, dt, 1.0 + f * (scales[1] - 1.0))
+        # The model error as input noise, per axis, grown with the identified lag: a plant off the
+        # design by that much is that much less predictable by it (and a time-scaled model passes
+        # only ``1 / scale`` of its input noise to the speed per step: with power 1 the speed's
+        # uncertainty per second stays the design's).
+        pw = config.lag_noise_power
+        sux, suy = config.input_std_mps * scales[0] ** pw, config.input_std_mps * scales[1] ** pw
         G0 = np.zeros((DIM_X, _DIM_G))
         G0[:, :DIM_X] = np.eye(DIM_X)
         G0[S1X, S1X], G0[S1X, S2X] = dx.ad[0]
         G0[S2X, S1X], G0[S2X, S2X] = dx.ad[1]
         G0[S1Y, S1Y], G0[S1Y, S2Y] = dy.ad[0]
         G0[S2Y, S1Y], G0[S2Y, S2Y] = dy.ad[1]
-        G0[S1X, DIM_X], G0[S2X, DIM_X] = su * dx.bd[0], su * dx.bd[1]
-        G0[S1Y, DIM_X + 1], G0[S2Y, DIM_X + 1] = su * dy.bd[0], su * dy.bd[1]
+        G0[S1X, DIM_X], G0[S2X, DIM_X] = sux * dx.bd[0], sux * dx.bd[1]
+        G0[S1Y, DIM_X + 1], G0[S2Y, DIM_X + 1] = suy * dy.bd[0], suy * dy.bd[1]
         # The random walks' standard deviations over dt (Q0 = their squares on the diagonal).
         wind, pos = (
             config.wind_walk_mps_per_sqrt_s * math.sqrt(dt),
@@ -205,7 +269,7 @@ class _StepTemplate:
         self.G0 = G0
         kx, ky = model.x.K, model.y.K
         self.coef = (
-            dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], su * dx.pb, su * dy.pb,
+            dx.pd[0], dx.pd[1], dy.pd[0], dy.pd[1], sux * dx.pb, suy * dy.pb,
             dx.pb / kx, dy.pb / ky, dx.bd[0] / kx, dx.bd[1] / kx, dy.bd[0] / ky, dy.bd[1] / ky,
         )  # fmt: skip
         # The same step as scalars, for propagating the mean alone (_mean_step).
@@ -335,8 +399,10 @@ class Estimator:
         self.config = config
         self.dt = dt
         self._gate = config.gate_chi2
-        self._templates: dict[float, _StepTemplate] = {}
-        self._steps: dict[float, _StepTemplate] = {}  # by exact dt, to skip the rounding
+        self._templates: dict[tuple[float, float, float], _StepTemplate] = {}  # (dt, scale x, scale y)
+        self._steps: dict[float, _StepTemplate] = {}  # by exact dt at the current scales (no rounding)
+        self._scales = (1.0, 1.0)
+        self._raw_scales = (1.0, 1.0)  # the last value set, before quantising
         self._predicts: dict[tuple[_StepTemplate, float], FloatArray] = {}
         # C of each axis does not depend on dt: the body speeds are v = C s.
         cx = closed_form_discretisation(design_model.x, dt).c
@@ -366,6 +432,24 @@ class Estimator:
         self.input_gain = (1.0, 1.0)  # the plant's identified gain per body axis (control/adaptation.py)
         self.kf = _FilterState([0.0] * DIM_X, np.eye(DIM_X))
         self.reset(x0_m, y0_m)
+
+    @property
+    def lag_scale(self) -> tuple[float, float]:
+        """The plant's time constant per body axis relative to the design model's (1, 1: as
+        designed), quantised (:func:`quantise_scale`): the filter predicts with the design model's
+        LTI block that many times slower (control/adaptation.py identifies it in flight). Without
+        it a slower plant's lag ends up in the wind states after every corner."""
+        return self._scales
+
+    @lag_scale.setter
+    def lag_scale(self, value: tuple[float, float]) -> None:
+        if value == self._raw_scales:
+            return  # the common case, every tick: nothing to quantise
+        self._raw_scales = value
+        scales = (quantise_scale(value[0]), quantise_scale(value[1]))
+        if scales != self._scales:
+            self._scales = scales
+            self._steps.clear()  # its templates are the old scales'
 
     def set_delays(self, at_delay_s: float, navdata_delay_s: float) -> None:
         """The one-way link delays to propagate over (measured or configured; 0: none)."""
@@ -421,13 +505,15 @@ class Estimator:
             return template
         # Keyed to the nanosecond: lockstep steps (k * period differences) share one entry (a
         # sub-nanosecond step keeps its own length).
-        key = round(dt, 9) or dt
+        step = round(dt, 9) or dt
+        sx, sy = self._scales
+        key = (step, sx, sy)
         template = self._templates.get(key)
         if template is None:
             if len(self._templates) > 32:  # a jittery real-time dt must not grow it without bound
                 self._templates.clear()
                 self._predicts.clear()
-            template = self._templates[key] = _StepTemplate(self.model, self.config, key)
+            template = self._templates[key] = _StepTemplate(self.model, self.config, step, self._scales)
         if len(self._steps) > 64:
             self._steps.clear()
         self._steps[dt] = template
@@ -439,7 +525,9 @@ class Estimator:
         ``F x + B u``) and the covariance with the fused ``G = [F | su B]`` (``F P F^T + Q``)."""
         G = self._predict_matrix(dt, yaw_rad)
         F = G[:, :DIM_X].copy()
-        B = G[:, DIM_X : DIM_X + 2] / self.config.input_std_mps
+        pw = self.config.lag_noise_power
+        su = self.config.input_std_mps
+        B = G[:, DIM_X : DIM_X + 2] / np.array([su * self._scales[0] ** pw, su * self._scales[1] ** pw])
         noise = G[:, DIM_X:]
         return F, B, noise @ noise.T
 

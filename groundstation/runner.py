@@ -45,7 +45,7 @@ from ardrone_proto.link import (
 from ardrone_proto.navdata import Navdata
 from groundstation.backends import Backend
 from groundstation.control.controller import ControllerProfile, ControlOutput, TrajectoryController
-from groundstation.control.fsm import FsmState
+from groundstation.control.fsm import FinishGate, FsmState
 from groundstation.crashonly import GuardedSink, minimal_report, recover
 from groundstation.estimation import Estimator, StateEstimate
 from groundstation.flightlog import (
@@ -203,6 +203,7 @@ class FlightRunner:
         # Per checkpoint: did the true path enter its circle (watched from its approach until the
         # next one is counted, as the measured count may come a sample before the truth's entry).
         self._true_closest_m = [math.inf] * len(self.targets)  # entered: closest <= the radius
+        self._finish: FinishGate | None = None  # the last one counted: when the mission ends
         # The route starts when the drone leaves the start hover (the kit's drone starts at rest on
         # the start point; ours first has to get back there from wherever take-off put it).
         self.route_start_s: float | None = None
@@ -343,6 +344,8 @@ class FlightRunner:
             return
         index, targets = self.target_index, self.targets
         if index >= len(targets):
+            if self._finish is not None and self.mission_end_s is None:
+                self._finish_sample(now, x, y)
             return
         self.indices.add(now, x, y, index)
         truth = self.backend.truth()
@@ -363,8 +366,22 @@ class FlightRunner:
             self._event(now, "mission", "waypoint", f"checkpoint {self.target_index + 1} reached")
             self.target_index += 1
             if self.target_index == len(self.targets):
-                self.mission_end_s = now
-                self._event(now, "mission", "complete", "every checkpoint reached")
+                # Counted (the competition's rule); the mission ends once the measurement is the
+                # profile's margin inside (control/fsm.py FinishGate), so the truth is inside too.
+                margin = self.profile.fsm.finish_margin_m if self.controller is not None else 0.0
+                self._finish = FinishGate(target, radius, margin, now)
+                self._finish_sample(now, x, y)
+
+    def _finish_sample(self, now: float, x: float, y: float) -> None:
+        assert self._finish is not None
+        truth = self.backend.truth()
+        if truth is not None:
+            k = len(self.targets) - 1
+            d = math.hypot(truth.x_m - self.targets[k][0], truth.y_m - self.targets[k][1])
+            self._true_closest_m[k] = min(self._true_closest_m[k], d)
+        if self._finish.observe(now, x, y):
+            self.mission_end_s = now
+            self._event(now, "mission", "complete", "every checkpoint reached")
 
     # --- the control tick -------------------------------------------------------------------------
 
@@ -558,6 +575,9 @@ class FlightRunner:
         gain = getattr(self.controller, "plant_gain", None)  # the identified plant (issue 11)
         if gain is not None:
             estimator.input_gain = gain
+        lag = getattr(self.controller, "plant_lag_scale", None)  # ... and its lag: the filter's model
+        if lag is not None:
+            estimator.lag_scale = lag
         self._estimate = est = estimator.step(now, pitch, roll, mocap_xy, velocity, self._yaw(), mocap_age)
         observe = getattr(self.controller, "observe", None)  # online plant identification (issue 11)
         if observe is not None:

@@ -102,6 +102,17 @@ class FsmParams:
     # The controller counts a checkpoint only this far inside its circle (on the estimate), so the
     # true path enters the circle with margin although the competition counts on the measurement.
     checkpoint_margin_m: float = 0.02
+    # The mission ends this far inside the last circle (measured; :class:`FinishGate`): the
+    # competition still counts it at the rim, the true path then enters with margin too.
+    finish_margin_m: float = 0.015
+    # The approach to the last checkpoint: within
+    # ``approach_distance_m`` of it, a cross-track error beyond ``approach_error_fraction`` of the
+    # circle's inner radius (the radius less the margin) slows the plan, linearly down to
+    # ``approach_speed_fraction`` of it at the inner radius, so the position loop brings the path
+    # back inside before the checkpoint instead of passing it on the rim at full speed.
+    approach_distance_m: float = 1.5
+    approach_error_fraction: float = 0.5
+    approach_speed_fraction: float = 0.4
     settle_timeout_s: float = 4.0
     relaxed_settle_radius_m: float = 0.15
     hover_max_s: float = 10.0
@@ -118,6 +129,44 @@ class FsmParams:
                 raise ValueError(
                     f"{field.name}: got {getattr(self, field.name)!r}, expected a positive number"
                 )
+
+
+class FinishGate:
+    """When the flight ends after the competition counted the last checkpoint (issue 11).
+
+    The competition counts the last checkpoint on the first measured sample inside its circle and
+    the runner keeps that count; ending the mission on that very sample ended it with the true
+    path at the rim (2 mm of mocap noise decide, and 10 of 92 evaluation flights ended 0.1-3.1 mm
+    outside). The approach the route plans goes on to the checkpoint itself (the FSM holds it once
+    DONE), so the mission ends only when the measured position is ``margin_m`` inside the circle,
+    or its closest approach has passed (``hysteresis_m`` farther again: an approach off the centre
+    by more than ``radius - margin`` cannot go deeper), or ``max_s`` after the count."""
+
+    __slots__ = ("centre", "closest_m", "counted_s", "hysteresis_m", "inner_m", "max_s")
+
+    def __init__(
+        self,
+        centre: Point,
+        radius_m: float,
+        margin_m: float,
+        now: float,
+        hysteresis_m: float = 0.01,
+        max_s: float = 1.0,
+    ) -> None:
+        self.centre = centre
+        self.inner_m = max(radius_m - margin_m, 0.0)
+        self.hysteresis_m = hysteresis_m
+        self.max_s = max_s
+        self.counted_s = now
+        self.closest_m = math.inf
+
+    def observe(self, now: float, x_m: float, y_m: float) -> bool:
+        """One measured sample (the count's own first); True: the mission ends here."""
+        d = math.dist((x_m, y_m), self.centre)
+        if d <= self.inner_m or d > self.closest_m + self.hysteresis_m or now - self.counted_s >= self.max_s:
+            return True
+        self.closest_m = min(self.closest_m, d)
+        return False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -501,6 +550,23 @@ class TrajectoryFsm:
         # Rises at once (a large error must slow the plan now), decays with tau.
         self._err_lp = err if err > self._err_lp else self._err_lp + a * (err - self._err_lp)
 
+    def _approach_scale(self, seg_index: int, remaining_m: float, cross_m: float) -> float:
+        """The planned speed's factor on the approach to the last checkpoint (the end of straight
+        ``seg_index``) before it is counted: 1 unless the cross-track error threatens to pass it
+        outside its inner circle (the radius less ``finish_margin_m``)."""
+        k = seg_index + 1
+        prm = self.params
+        # The last checkpoint only: every true-path miss of the evaluation set was there (the
+        # mission ends on it at full end speed); a slowed pivot approach hovers back and forth.
+        if k != len(self.route.segments) or remaining_m > prm.approach_distance_m or self.target_index > k:
+            return 1.0
+        inner = max(self.radius_m - prm.finish_margin_m, 0.5 * self.radius_m)
+        start = prm.approach_error_fraction * inner
+        if cross_m <= start:
+            return 1.0
+        f = min(1.0, (cross_m - start) / (inner - start))
+        return 1.0 - f * (1.0 - prm.approach_speed_fraction)
+
     def _reference(self, p: Point, speed: float) -> Reference:
         n = len(self.route.checkpoints)
         target = min(self.target_index, n)
@@ -538,6 +604,10 @@ class TrajectoryFsm:
                     self.state, end[0] - p[0], end[1] - p[1], 0.0, 0.0, None, 0.0, 0.0, target, i, False
                 )
             ref = proj.nearest
+            scale = self._approach_scale(i, seg.length_m - proj.s_m, math.dist(ref, p))
+            if scale < 1.0:
+                v *= scale
+                a = min(a, 0.0)  # no acceleration feed-forward into the slowed approach
             return Reference(
                 self.state,
                 ref[0] - p[0],

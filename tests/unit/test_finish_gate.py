@@ -1,0 +1,55 @@
+"""The mission ends margin-deep in the last circle, not on its rim (issue 11, control/fsm.py)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from groundstation.control.fsm import FinishGate, FsmParams
+
+
+def _approach(gate: FinishGate, start: tuple[float, float], step: tuple[float, float], n: int) -> int | None:
+    """Samples along a straight line every 10 ms; the index at which the gate ends the mission."""
+    for k in range(n):
+        x, y = start[0] + k * step[0], start[1] + k * step[1]
+        if gate.observe(k * 0.01, x, y):
+            return k
+    return None
+
+
+def test_a_straight_approach_ends_margin_deep() -> None:
+    gate = FinishGate((0.0, 0.0), 0.1, 0.015, now=0.0)
+    # Counted at the rim (0.0999 m), flying at 2.5 m/s (25 mm per sample) straight at the centre.
+    k = _approach(gate, (-0.0999, 0.0), (0.025, 0.0), 20)
+    assert k == 1  # 0.0749 m from the centre: the first sample 15 mm inside
+
+
+def test_an_approach_off_the_centre_ends_at_its_closest() -> None:
+    # A chord 0.095 m from the centre never gets 15 mm inside: it ends once the samples recede.
+    gate = FinishGate((0.0, 0.0), 0.1, 0.015, now=0.0)
+    y = 0.095
+    x0 = -math.sqrt(0.1**2 - y**2) + 1e-4
+    k = _approach(gate, (x0, y), (0.005, 0.0), 200)
+    assert k is not None
+    x_end = x0 + k * 0.005
+    assert math.hypot(x_end, y) > gate.closest_m + gate.hysteresis_m  # past its closest, receding
+    assert gate.closest_m == pytest.approx(y, abs=1e-4)  # the closest approach was seen
+
+
+def test_a_hovering_drone_ends_on_the_time_bound() -> None:
+    gate = FinishGate((0.0, 0.0), 0.1, 0.015, now=5.0, max_s=1.0)
+    assert not gate.observe(5.0, 0.099, 0.0)
+    assert not gate.observe(5.5, 0.0985, 0.0)
+    assert gate.observe(6.0, 0.0985, 0.0)
+
+
+def test_zero_margin_ends_on_the_count() -> None:
+    gate = FinishGate((0.0, 0.0), 0.1, 0.0, now=0.0)
+    assert gate.observe(0.0, 0.0999, 0.0)
+
+
+def test_profile_key() -> None:
+    assert FsmParams().finish_margin_m == pytest.approx(0.015)
+    with pytest.raises(ValueError, match="finish_margin_m"):
+        FsmParams(finish_margin_m=-0.01)
