@@ -105,14 +105,14 @@ class FsmParams:
     # The mission ends this far inside the last circle (measured; :class:`FinishGate`): the
     # competition still counts it at the rim, the true path then enters with margin too.
     finish_margin_m: float = 0.015
-    # The approach to the last checkpoint: within
-    # ``approach_distance_m`` of it, a cross-track error beyond ``approach_error_fraction`` of the
-    # circle's inner radius (the radius less the margin) slows the plan, linearly down to
-    # ``approach_speed_fraction`` of it at the inner radius, so the position loop brings the path
-    # back inside before the checkpoint instead of passing it on the rim at full speed.
+    # The approach to the last checkpoint: within ``approach_distance_m`` of it, a cross-track
+    # error beyond ``approach_error_fraction`` of the circle's inner radius (the radius less the
+    # margin) is pressed harder by the position loop, up to ``1 + approach_error_gain`` times at
+    # the inner radius, so the path comes back inside before the checkpoint instead of passing it
+    # on the rim at full speed.
     approach_distance_m: float = 1.5
     approach_error_fraction: float = 0.5
-    approach_speed_fraction: float = 0.4
+    approach_error_gain: float = 2.0
     settle_timeout_s: float = 4.0
     relaxed_settle_radius_m: float = 0.15
     hover_max_s: float = 10.0
@@ -550,22 +550,22 @@ class TrajectoryFsm:
         # Rises at once (a large error must slow the plan now), decays with tau.
         self._err_lp = err if err > self._err_lp else self._err_lp + a * (err - self._err_lp)
 
-    def _approach_scale(self, seg_index: int, remaining_m: float, cross_m: float) -> float:
-        """The planned speed's factor on the approach to the last checkpoint (the end of straight
-        ``seg_index``) before it is counted: 1 unless the cross-track error threatens to pass it
-        outside its inner circle (the radius less ``finish_margin_m``)."""
+    def _approach_gain(self, seg_index: int, remaining_m: float, cross_m: float) -> float:
+        """The factor on the cross-track position error on the approach to the last checkpoint
+        (the end of straight ``seg_index``) before it is counted: 1 unless the error threatens to
+        pass it outside its inner circle (the radius less ``finish_margin_m``), then growing
+        linearly to ``1 + approach_error_gain`` at that inner radius."""
         k = seg_index + 1
         prm = self.params
         # The last checkpoint only: every true-path miss of the evaluation set was there (the
-        # mission ends on it at full end speed); a slowed pivot approach hovers back and forth.
+        # mission ends on it at the plan's full end speed); the pivots are flown slowly.
         if k != len(self.route.segments) or remaining_m > prm.approach_distance_m or self.target_index > k:
             return 1.0
         inner = max(self.radius_m - prm.finish_margin_m, 0.5 * self.radius_m)
         start = prm.approach_error_fraction * inner
         if cross_m <= start:
             return 1.0
-        f = min(1.0, (cross_m - start) / (inner - start))
-        return 1.0 - f * (1.0 - prm.approach_speed_fraction)
+        return 1.0 + prm.approach_error_gain * min(1.0, (cross_m - start) / (inner - start))
 
     def _reference(self, p: Point, speed: float) -> Reference:
         n = len(self.route.checkpoints)
@@ -604,14 +604,15 @@ class TrajectoryFsm:
                     self.state, end[0] - p[0], end[1] - p[1], 0.0, 0.0, None, 0.0, 0.0, target, i, False
                 )
             ref = proj.nearest
-            scale = self._approach_scale(i, seg.length_m - proj.s_m, math.dist(ref, p))
-            if scale < 1.0:
-                v *= scale
-                a = min(a, 0.0)  # no acceleration feed-forward into the slowed approach
+            # The last approach: the cross-track error is pressed harder as it threatens the
+            # circle (braking instead was tried: on a plant with one slow axis braking itself
+            # bends the path off the line, 0.56 m on the Fig. 6 plant).
+            g = self._approach_gain(i, seg.length_m - proj.s_m, math.dist(ref, p))
+            ex, ey = g * (ref[0] - p[0]), g * (ref[1] - p[1])
             return Reference(
                 self.state,
-                ref[0] - p[0],
-                ref[1] - p[1],
+                ex,
+                ey,
                 v * seg.u[0],
                 v * seg.u[1],
                 seg.u,

@@ -1,4 +1,5 @@
-"""The mission ends margin-deep in the last circle, not on its rim (issue 11, control/fsm.py)."""
+"""The last checkpoint (issue 11, control/fsm.py): the approach presses a cross-track error that
+threatens its circle, and the mission ends margin-deep in it, not on its rim."""
 
 from __future__ import annotations
 
@@ -6,7 +7,10 @@ import math
 
 import pytest
 
-from groundstation.control.fsm import FinishGate, FsmParams
+from groundstation.control.fsm import FinishGate, FsmParams, FsmState, TrajectoryFsm
+from groundstation.control.geometry import build_route
+from groundstation.control.planner import PlannerParams, SpeedPlan
+from groundstation.mission import KinematicLimits
 
 
 def _approach(gate: FinishGate, start: tuple[float, float], step: tuple[float, float], n: int) -> int | None:
@@ -53,3 +57,44 @@ def test_profile_key() -> None:
     assert FsmParams().finish_margin_m == pytest.approx(0.015)
     with pytest.raises(ValueError, match="finish_margin_m"):
         FsmParams(finish_margin_m=-0.01)
+
+
+def _line_fsm() -> TrajectoryFsm:
+    """One straight leg (0, 0) -> (5, 0): its end is the last checkpoint, counted on measurement."""
+    points = [(0.0, 0.0), (5.0, 0.0)]
+    route = build_route(points, d_m=0.05)
+    plan = SpeedPlan(route, KinematicLimits(), PlannerParams(model_accel=False, end_speed_mps=2.0))
+    fsm = TrajectoryFsm(route, plan, 0.1, FsmParams())
+    fsm.count_on_measured = True
+    fsm.step(0.0, 0.0, 0.0, 0.0, 0.0)  # at rest on the start: settled, the leg
+    assert fsm.state is FsmState.STRAIGHT
+    return fsm
+
+
+@pytest.mark.parametrize(
+    ("x", "cross", "gain"),
+    [
+        (2.0, 0.09, 1.0),  # 3 m out: the approach zone has not begun
+        (4.0, 0.03, 1.0),  # inside the zone, well within the inner circle: as planned
+        (4.0, 0.0425, 1.0),  # at the onset (half the inner radius 0.085)
+        (4.0, 0.06375, 2.0),  # halfway to the inner radius: 1 + 2 * 0.5
+        (4.0, 0.085, 3.0),  # at the inner radius and beyond: 1 + approach_error_gain
+        (4.5, 0.2, 3.0),
+    ],
+)
+def test_the_last_approach_presses_a_threatening_cross_error(x: float, cross: float, gain: float) -> None:
+    fsm = _line_fsm()
+    ref = fsm.step(1.0, x, cross, 1.5, 0.0)
+    assert fsm.state is FsmState.STRAIGHT
+    assert ref.dy_m == pytest.approx(-gain * cross)
+    assert ref.dx_m == pytest.approx(0.0)
+    assert math.hypot(ref.vx_mps, ref.vy_mps) > 0.0  # pressed, not braked
+
+
+def test_pressing_stops_once_the_last_checkpoint_is_counted() -> None:
+    fsm = _line_fsm()
+    fsm.step(1.0, 4.95, 0.08, 1.5, 0.0)
+    fsm.observe_measured(4.95, 0.08)  # inside the circle: counted
+    ref = fsm.step(1.03, 4.97, 0.08, 1.5, 0.0)
+    assert fsm.done
+    assert ref.dy_m == pytest.approx(-0.08)  # the hold on the checkpoint, as designed
