@@ -25,6 +25,12 @@ history at that time (``z - h(x(t - lag))``), applied to the current state. :met
 the current estimate over ``at_delay`` with the commands already in flight, which is the state the
 next command will start acting on (a Smith predictor on the filter).
 
+The identified plant (issue 11, control/adaptation.py): ``input_gain`` scales each axis's
+steady-speed input and :attr:`Estimator.lag_scale` is the plant's time constant per the design's;
+the config's ``lag_model_fraction`` says how much of it the LTI block takes (exact steps of the
+time-scaled block, :func:`scaled_discretisation`) and ``lag_noise_power`` how much the model error
+grows with it (docs/estimator.md: what each does on the benchmark's plants).
+
 Implementation (issue 17: the tick's p99 < 1 ms): the textbook Kalman filter (x, P, F, B, Q, H, R)
 written out for this model, without filterpy. The per-axis discretisation is a closed form of the
 2x2 matrix exponential (no ``expm``, so a jittery real-time ``dt`` costs microseconds); the predict
