@@ -624,6 +624,10 @@ class FlightRunner:
     def _fly(self, now: float, decision: Decision) -> None:
         link, controller, est = self.link, self.controller, self._estimate
         assert link is not None and controller is not None and est is not None
+        finish = self._finish  # counted: its time bound holds even if no mocap sample comes
+        if self.mission_end_s is None and finish is not None and now - finish.counted_s >= finish.max_s:
+            self.mission_end_s = now
+            self._event(now, "mission", "complete", "every checkpoint reached")
         if self.mission_end_s is not None:
             self._set_pcmd(now, Pcmd.hover())
             link.land()
