@@ -370,13 +370,19 @@ class FlightRunner:
                 # profile's margin inside (control/fsm.py FinishGate), so the truth is inside too.
                 margin = self.profile.fsm.finish_margin_m if self.controller is not None else 0.0
                 self._finish = FinishGate(target, radius, margin, now)
-                self._finish_sample(now, x, y)
+                self._finish_sample(now, x, y, counted=True)
 
-    def _finish_sample(self, now: float, x: float, y: float) -> None:
+    def _finish_sample(self, now: float, x: float, y: float, counted: bool = False) -> None:
+        """A sample between the last count and the mission's end: part of the route (its indices,
+        the truth's closest approach), as the route time runs to the end."""
         assert self._finish is not None
+        k = len(self.targets) - 1
         truth = self.backend.truth()
+        if not counted:  # the count's own sample is accounted already
+            self.indices.add(now, x, y, k)
+            if truth is not None:
+                self.truth_indices.add(now, truth.x_m, truth.y_m, k)
         if truth is not None:
-            k = len(self.targets) - 1
             d = math.hypot(truth.x_m - self.targets[k][0], truth.y_m - self.targets[k][1])
             self._true_closest_m[k] = min(self._true_closest_m[k], d)
         if self._finish.observe(now, x, y):
