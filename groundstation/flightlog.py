@@ -29,8 +29,8 @@ readable (the reader stops cleanly at a truncated tail).
 
 Speed (issue 17): payloads arrive as plain dicts built directly by the runner and are encoded with
 one ``json.dumps`` (the generic :func:`to_json_value` walk runs only when that fails: NaN, bytes,
-dataclasses); the MCAP writing runs in the SDK's native code, uncompressed by default (see
-``_COMPRESSION_OPTIONS``).
+dataclasses); the MCAP file is written by :mod:`groundstation.flightlog_mcap` (one ``bytearray`` append per
+message, whole chunks to the file), uncompressed by default (``DEFAULT_COMPRESSION``).
 """
 
 from __future__ import annotations
@@ -56,6 +56,7 @@ from mcap.stream_reader import StreamReader
 
 from groundstation import __version__
 from groundstation.errors import UserError
+from groundstation.flightlog_mcap import COMPRESSIONS, McapFile, open_channel
 from groundstation.flightlog_proto import (
     PoseEncoder,
     StampEncoder,
@@ -313,37 +314,54 @@ WELL_KNOWN_TOPICS: Mapping[str, str] = {
     "/log": "foxglove.Log",
     "/video": "foxglove.CompressedVideo",
 }
-_RAW_TOPICS = frozenset({"/tf", "/pose/truth", "/pose/mocap", "/pose/estimate"})
-"""Logged as bytes encoded here, on a plain channel declaring the SDK's own schema."""
-_SDK_SCHEMAS: dict[str, Any] = {}
+_SDK_SCHEMAS: dict[str, tuple[str, str, bytes]] = {}
 
 
-def _sdk_schema(fg: Any, fc: Any, kind: str) -> Any:
-    """The SDK's schema of a well-known message (read off a typed channel in a throwaway context)."""
+def sdk_schema(kind: str) -> tuple[str, str, bytes]:
+    """``(name, encoding, data)`` of a Foxglove well-known schema (``kind``: ``"PoseInFrame"``), as
+    the SDK declares it."""
     schema = _SDK_SCHEMAS.get(kind)
     if schema is None:
-        schema = _SDK_SCHEMAS[kind] = getattr(fc, f"{kind}Channel")("/schema", context=fg.Context()).schema()
+        import foxglove.messages as fm
+
+        sdk = getattr(fm, kind).get_schema()
+        schema = _SDK_SCHEMAS[kind] = (str(sdk.name), str(sdk.encoding), bytes(sdk.data))
     return schema
 
 
+ChannelOpener = Callable[[str, str, str, bytes, str], Callable[[bytes, int], None]]
+"""``open(topic, schema name, schema encoding, schema data, message encoding)``: the channel's
+``log(data, log_time_ns)``. The flight log's file (:func:`groundstation.flightlog_mcap.open_channel`)
+and a ``foxglove.Context`` (:func:`sdk_channel_opener`: the live WebSocket server) each give one."""
+
+
+def sdk_channel_opener(context: Any) -> ChannelOpener:
+    """Channels of a ``foxglove.Context`` (the SDK's native channel: its Python wrapper's per-call
+    checks cost more than the write)."""
+    import foxglove as fg
+
+    def opener(topic: str, name: str, encoding: str, data: bytes, message_encoding: str) -> Any:
+        schema = fg.Schema(name=name, encoding=encoding, data=data)
+        return fg.Channel(topic, schema=schema, message_encoding=message_encoding, context=context).base.log
+
+    return opener
+
+
 class FoxgloveMapper:
-    """Turns the runner's records into Foxglove's well-known messages on channels of ``context``
-    (the flight log's MCAP writer, or the live WebSocket server). Channels are created on first use.
+    """Turns the runner's records into Foxglove's well-known messages (protobuf bytes) on channels
+    opened by ``opener`` (the flight log's file, or the live WebSocket server's context). Channels are
+    created on first use.
 
     The estimate has no altitude or heading of its own: its transform takes z from the last mocap
     pose (else navdata's altitude) and yaw from navdata's heading, as the runner's control does.
     """
 
-    def __init__(self, context: Any, mission: Mission | None = None) -> None:
-        import foxglove as fg
-        import foxglove.channels as fc
+    def __init__(self, opener: ChannelOpener, mission: Mission | None = None) -> None:
         import foxglove.messages as fm
 
-        self._fg = fg
         self._fm = fm
-        self._fc = fc
-        self._context = context
-        self._channels: dict[str, Any] = {}
+        self._opener = opener
+        self._channels: dict[str, Callable[[bytes, int], None]] = {}
         self.mission = mission
         self._z = 0.0
         self._yaw = 0.0
@@ -367,19 +385,13 @@ class FoxgloveMapper:
         }
         """Per documented channel, what turns its record into well-known messages (``(ns, payload)``)."""
 
-    def _channel(self, topic: str) -> Any:
-        ch = self._channels.get(topic)
-        if ch is None:
-            kind = WELL_KNOWN_TOPICS[topic].split(".", 1)[1]
-            if topic in _RAW_TOPICS:
-                schema = _sdk_schema(self._fg, self._fc, kind)
-                ch = self._fg.Channel(
-                    topic, schema=schema, message_encoding=schema.encoding, context=self._context
-                ).base
-            else:
-                ch = getattr(self._fc, f"{kind}Channel")(topic, context=self._context)
-            self._channels[topic] = ch
-        return ch
+    def _channel(self, topic: str) -> Callable[[bytes, int], None]:
+        """The ``log(data, ns)`` of a well-known topic's channel (opened on first use)."""
+        log = self._channels.get(topic)
+        if log is None:
+            name, encoding, data = sdk_schema(WELL_KNOWN_TOPICS[topic].split(".", 1)[1])
+            log = self._channels[topic] = self._opener(topic, name, encoding, data, encoding)
+        return log
 
     def _stamp(self, ns: int) -> Any:
         return self._fm.Timestamp(ns // _NS_PER_S, ns % _NS_PER_S)
@@ -389,7 +401,7 @@ class FoxgloveMapper:
     ) -> None:
         entry = self._encoders.get(child)
         if entry is None:
-            entry = self._encoders[child] = (PoseEncoder(WORLD_FRAME, child), self._channel(topic).log)
+            entry = self._encoders[child] = (PoseEncoder(WORLD_FRAME, child), self._channel(topic))
         encoder, log_pose = entry
         transform, pose = encoder.encode(self._stamps(ns), x, y, z, *q)
         log_pose(pose, ns)
@@ -407,7 +419,7 @@ class FoxgloveMapper:
         if pending:
             data = b"".join([field(b"\x0a", t) for t in pending.values()])
             pending.clear()
-            self._channel("/tf").log(data, self._pending_ns if ns is None else ns)
+            self._channel("/tf")(data, self._pending_ns if ns is None else ns)
 
     def write_mission_scene(self, ns: int) -> None:
         """Route, checkpoint circles and geofence as one ``/scene/mission`` update."""
@@ -479,7 +491,7 @@ class FoxgloveMapper:
                 fm.SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id="geofence", lines=[fence]),
             ]
         )
-        self._channel("/scene/mission").log(update, log_time=ns)
+        self._channel("/scene/mission")(update.encode(), ns)
 
     def map(self, base: str, ns: int, payload: Mapping[str, Any]) -> None:
         """The well-known messages of one record (``base``: its documented channel)."""
@@ -533,7 +545,7 @@ class FoxgloveMapper:
             data=base64.b64decode(payload["data_b64"]),
             format=str(payload.get("format", "h264")),
         )
-        self._channel(VIDEO_CHANNEL).log(frame, log_time=ns)
+        self._channel(VIDEO_CHANNEL)(frame.encode(), ns)
 
     def _reference(self, ns: int, payload: Mapping[str, Any]) -> None:
         fm = self._fm
@@ -569,15 +581,13 @@ class FoxgloveMapper:
                     color=fm.Color(r=1.0, g=0.8, b=0.0, a=1.0),
                 )
             ]
-        self._channel("/scene/reference").log(
-            fm.SceneUpdate(entities=[fm.SceneEntity(**entity)]), log_time=ns
-        )
+        self._channel("/scene/reference")(fm.SceneUpdate(entities=[fm.SceneEntity(**entity)]).encode(), ns)
 
     def _log(self, ns: int, level: str, message: str, name: str) -> None:
         fm = self._fm
         levels = {"info": fm.LogLevel.Info, "warning": fm.LogLevel.Warning, "error": fm.LogLevel.Error}
         record = fm.Log(timestamp=self._stamp(ns), level=levels[level], message=message, name=name)
-        self._channel("/log").log(record, log_time=ns)
+        self._channel("/log")(record.encode(), ns)
 
 
 def _event_level(payload: Mapping[str, Any]) -> str:
@@ -606,53 +616,49 @@ def flight_metadata(**fields: Any) -> dict[str, str]:
 
 
 class RecordChannels:
-    """The runner's records on Foxglove channels of one ``foxglove.Context``: each record as JSON on
-    its own channel and, through :class:`FoxgloveMapper`, as well-known messages. The MCAP writer and
-    the live WebSocket server each own one.
+    """The runner's records on the channels of one target: each record as JSON on its own channel
+    and, through :class:`FoxgloveMapper`, as well-known messages. ``target`` is a
+    :data:`ChannelOpener` (the flight log's MCAP file) or a ``foxglove.Context`` (the live WebSocket
+    server's). The flight log and the live stream each own one.
 
     :meth:`log` is the one Python call a record costs here (issue 17: the writer's own ``log`` is
-    this method): per channel, the native channel and the mapper's handler are looked up once.
+    this method): per channel, the channel's ``log`` and the mapper's handler are looked up once.
     ``on_due(ns)`` is called when the log time reaches :attr:`next_due_ns` (the writer's flush).
     """
 
     def __init__(
         self,
-        context: Any,
+        target: Any,
         start_unix_ns: int,
         *,
         mission: Mission | None = None,
         foxglove: bool = True,
         on_due: Callable[[int], None] | None = None,
     ) -> None:
-        import foxglove as fg
-
-        self._fg = fg
-        self._context = context
+        opener: ChannelOpener = target if callable(target) else sdk_channel_opener(target)
+        self._opener = opener
         self.start_unix_ns = start_unix_ns
         self._entries: dict[str, tuple[Any, Any]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
         self.mapping_errors = 0
-        self.mapper = FoxgloveMapper(context, mission) if foxglove else None
+        self.mapper = FoxgloveMapper(opener, mission) if foxglove else None
         self._on_due = on_due
         self.next_due_ns = _NEVER
         self.closed = False
 
     def open(self, channel: str) -> tuple[Any, Any]:
-        """``(native channel's log or None, the mapper's handler or None)`` of a topic, made once."""
+        """``(the channel's log or None, the mapper's handler or None)`` of a topic, made once."""
         if self.closed:
             raise ValueError("log: the flight log is closed")
         base = _base_channel(channel)
         target = None
         if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
             schema = CHANNEL_SCHEMAS[base]
-            fg_schema = self._fg.Schema(
-                name=str(schema["title"]), encoding="jsonschema", data=json.dumps(schema).encode("utf-8")
-            )
-            # The SDK's native channel: its Python wrapper's per-call checks cost more than the write.
-            target = self._fg.Channel(
-                channel, schema=fg_schema, message_encoding="json", context=self._context
-            ).base.log
+            data = _SCHEMA_BYTES.get(base)
+            if data is None:
+                data = _SCHEMA_BYTES[base] = json.dumps(schema).encode("utf-8")
+            target = self._opener(channel, str(schema["title"]), "jsonschema", data, "json")
         handler = self.mapper.handlers.get(base) if self.mapper is not None else None
         entry = self._entries[channel] = (target, handler)
         return entry
@@ -707,22 +713,15 @@ class RecordChannels:
 
 
 _NEVER = 1 << 126
+_SCHEMA_BYTES: dict[str, bytes] = {}
 
 
-_COMPRESSION_OPTIONS: Mapping[str, Any] = {
-    "none": lambda c: {"compression": None},
-    # zstd's level 1: as small a file as its default level 3 for these messages, at ~70 % of the CPU.
-    "zstd": lambda c: {"compression": c.Zstd, "compression_level": 1},
-    "lz4": lambda c: {"compression": c.Lz4},
-}
-"""The chunk compressions a log can be written with (every MCAP reader handles all three).
-
-The default is none (issue 17, callgrind on line_short, ``bench/bench_flightlog.py --instructions
---compression X``): the SDK compresses as it streams each record, and that costs 34 M instructions
-per flight for zstd and 24 M for lz4 on top of the 103 M of the uncompressed log, against a budget
-of 107 M (15 % of the flight). Files are ~3x larger (1.3 MB vs 0.42 MB zstd for that 10 s flight);
-``compression="zstd"`` is there when disk matters more than the CPU."""
+# The chunk compressions (COMPRESSIONS: none, zstd, lz4; every MCAP reader handles all three). The
+# default is none (issue 17, ``bench/bench_flightlog.py --compression X``): compression costs CPU
+# once per chunk (zstd at level 1: as small a file as its default level 3 for these messages, at
+# ~70 % of the CPU); files are ~3x larger (~1.3 MB vs ~0.4 MB zstd for a 10 s flight).
 DEFAULT_COMPRESSION = "none"
+CHUNK_SIZE = 256 * 1024
 
 
 class FlightLogWriter:
@@ -730,7 +729,7 @@ class FlightLogWriter:
 
     ``start_unix_ns`` is the wall-clock time of the runner's ``now == 0`` (default: now); ``mission``
     adds the route / checkpoints / geofence scene; ``foxglove=False`` writes the project's JSON
-    channels only.
+    channels only. The file is written by :class:`groundstation.flightlog_mcap.McapFile`.
     """
 
     def __init__(
@@ -747,31 +746,22 @@ class FlightLogWriter:
     ) -> None:
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
-        if compression not in _COMPRESSION_OPTIONS:
-            choices = ", ".join(_COMPRESSION_OPTIONS)
+        if compression not in COMPRESSIONS:
+            choices = ", ".join(COMPRESSIONS)
             raise ValueError(f"compression: expected one of {choices}, got {compression!r}")
-        import foxglove as fg
-        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-
         self.path = Path(path)
         self.start_unix_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
         self._flush_interval_ns = int(flush_interval_s * _NS_PER_S)
-        context = fg.Context()
         try:
-            self._writer = fg.open_mcap(
+            self._file = McapFile(
                 self.path,
-                allow_overwrite=True,
-                context=context,
-                # No compression threads: the machine's cores belong to the control loop.
-                writer_options=MCAPWriteOptions(
-                    profile=PROFILE,
-                    chunk_size=256 * 1024,
-                    compression_threads=0,
-                    **_COMPRESSION_OPTIONS[compression](MCAPCompression),
-                ),
+                profile=PROFILE,
+                library=f"ardrone-groundstation/{__version__}",
+                compression=compression,
+                chunk_size=CHUNK_SIZE,
             )
-        except Exception as exc:  # the SDK raises its own error type for I/O failures
-            raise OSError(f"{self.path}: cannot write ({exc})") from None
+        except OSError as exc:
+            raise OSError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
         self.closed = False
         start = datetime.datetime.fromtimestamp(self.start_unix_ns // _NS_PER_S, datetime.UTC).replace(
             microsecond=(self.start_unix_ns % _NS_PER_S) // 1000  # truncated, never rounded up a second
@@ -784,17 +774,11 @@ class FlightLogWriter:
             "project_version": __version__,
         }
         meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
-        self._writer.write_metadata(METADATA_NAME, meta)
+        self._file.write_metadata(METADATA_NAME, meta)
         if mission_yaml_text is not None:
-            self._writer.attach(
-                log_time=self.start_unix_ns,
-                create_time=self.start_unix_ns,
-                name=MISSION_ATTACHMENT,
-                media_type="application/yaml",
-                data=mission_yaml_text.encode("utf-8"),
-            )
+            self.attach(MISSION_ATTACHMENT, mission_yaml_text)
         self.channels = RecordChannels(
-            context, self.start_unix_ns, mission=mission, foxglove=foxglove, on_due=self._due
+            open_channel(self._file), self.start_unix_ns, mission=mission, foxglove=foxglove, on_due=self._due
         )
         self.channels.next_due_ns = self.start_unix_ns + self._flush_interval_ns
         self.log: Callable[[str, float, Mapping[str, Any]], None] = self.channels.log
@@ -802,17 +786,11 @@ class FlightLogWriter:
         channels' own method, so a record costs one Python call here."""
         if self.channels.mapper is not None:
             self.channels.mapper.write_mission_scene(self.start_unix_ns)
-        self._writer.flush()
+        self._file.flush()
 
     def attach(self, name: str, text: str, media_type: str = "application/yaml") -> None:
         """Store ``text`` as the attachment ``name`` (the controller profile, the design model)."""
-        self._writer.attach(
-            log_time=self.start_unix_ns,
-            create_time=self.start_unix_ns,
-            name=name,
-            media_type=media_type,
-            data=text.encode("utf-8"),
-        )
+        self._file.attach(name, media_type, text.encode("utf-8"), self.start_unix_ns, self.start_unix_ns)
 
     @property
     def message_count(self) -> int:
@@ -823,11 +801,11 @@ class FlightLogWriter:
         self.flush()
 
     def flush(self) -> None:
-        """Finish the current chunk and flush it to the file (survives a crash after this)."""
+        """Finish the current chunk and write it to the file (survives a crash after this)."""
         if self.closed:
             return
         self.channels.flush_transforms()
-        self._writer.flush()
+        self._file.flush()
         self.channels.next_due_ns = self.channels.last_ns + self._flush_interval_ns
 
     def close(self) -> None:
@@ -836,7 +814,7 @@ class FlightLogWriter:
             return
         self.channels.close()
         self.closed = True
-        self._writer.close()
+        self._file.close()
 
     def __enter__(self) -> FlightLogWriter:
         return self
