@@ -634,6 +634,7 @@ class RecordChannels:
         mission: Mission | None = None,
         foxglove: bool = True,
         on_due: Callable[[int], None] | None = None,
+        batch_size: int = 1,
     ) -> None:
         opener: ChannelOpener = target if callable(target) else sdk_channel_opener(target)
         self._opener = opener
@@ -644,6 +645,9 @@ class RecordChannels:
         self.mapping_errors = 0
         self.mapper = FoxgloveMapper(opener, mission) if foxglove else None
         self._on_due = on_due
+        self.batch_size = batch_size
+        """Records held before they are encoded (1: each at once, as the live stream does)."""
+        self._pending: list[tuple[str, int, Mapping[str, Any]]] = []
         self.next_due_ns = _NEVER
         self.closed = False
 
@@ -664,35 +668,67 @@ class RecordChannels:
         return entry
 
     def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
-        """Log ``payload`` (a JSON-able mapping) on ``channel`` at ``now`` (seconds from the start)."""
-        entry = self._entries.get(channel)
-        if entry is None:
-            entry = self.open(channel)
+        """Log ``payload`` (a JSON-able mapping, not to be changed afterwards) on ``channel`` at
+        ``now`` (seconds from the start). The record joins the batch; a full batch, or one whose
+        log time reached :attr:`next_due_ns`, is encoded at once (:meth:`drain`)."""
+        if channel not in self._entries:
+            self.open(channel)
         try:
             ns = self.start_unix_ns + round(now * _NS_PER_S)
         except (OverflowError, TypeError, ValueError):
             raise ValueError(f"now: expected finite seconds, got {now!r}") from None
         if type(payload) is not dict and not isinstance(payload, Mapping):
             raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
-        if ns < self.last_ns:  # kept monotonic
-            ns = self.last_ns
-        else:
-            self.last_ns = ns
-        target, handler = entry
-        if target is not None:
-            try:  # one native call for the runner's plain dicts
-                data = _dumps(payload, None, _OPT_NUMPY)
-            except TypeError:
-                data = encode_payload(payload)
-            target(data, ns)
-            self.message_count += 1
-        if handler is not None:
-            try:
-                handler(ns, payload)
-            except (KeyError, TypeError, ValueError) as exc:
-                self._mapping_error(channel, exc)
-        if ns >= self.next_due_ns and self._on_due is not None:
-            self._on_due(ns)
+        pending = self._pending
+        pending.append((channel, ns, payload))
+        if len(pending) >= self.batch_size or ns >= self.next_due_ns:
+            self.drain()
+            if ns >= self.next_due_ns and self._on_due is not None:
+                self._on_due(ns)
+
+    def drain(self) -> None:
+        """Encode and write the batched records, in order (issue 17: the same code run over a batch
+        costs about half the CPU it costs run once per record between control ticks, whose code
+        and data evict it from the caches). A record that cannot be encoded as JSON is left out and
+        its ``TypeError`` raised once the others are written."""
+        pending = self._pending
+        if not pending:
+            return
+        self._pending = []
+        entries = self._entries
+        last = self.last_ns
+        written = 0
+        error: TypeError | None = None
+        for channel, ns, payload in pending:
+            if ns < last:  # kept monotonic
+                ns = last
+            else:
+                last = ns
+            target, handler = entries[channel]
+            if target is not None:
+                try:  # one native call for the runner's plain dicts
+                    data = _dumps(payload, None, _OPT_NUMPY)
+                except TypeError:
+                    try:
+                        data = encode_payload(payload)
+                    except TypeError as exc:
+                        error = error or exc
+                        continue
+                target(data, ns)
+                written += 1
+            if handler is not None:
+                try:
+                    handler(ns, payload)
+                except (KeyError, TypeError, ValueError) as exc:
+                    self._mapping_error(channel, exc)
+        self.last_ns = last
+        self.message_count += written
+        if error is not None:
+            raise error
+
+    def latest_ns(self) -> int:
+        """The log time of the latest record, batched ones included."""
+        return max(self.last_ns, max((ns for _, ns, _ in self._pending), default=0))
 
     def _mapping_error(self, channel: str, exc: Exception) -> None:
         # A malformed record loses its Foxglove view, never the log (its JSON is written).
@@ -701,15 +737,22 @@ class RecordChannels:
             logger.warning("%s: no Foxglove message for this record (%r); counting more", channel, exc)
 
     def flush_transforms(self) -> None:
-        """Log the ``/tf`` transforms still held (before a flush or the end)."""
-        if self.mapper is not None and not self.closed:
-            self.mapper.flush_transforms(self.last_ns)
+        """Log the batched records and the ``/tf`` transforms still held (before a flush or the end)."""
+        if self.closed:
+            return
+        try:
+            self.drain()
+        finally:
+            if self.mapper is not None:
+                self.mapper.flush_transforms(self.last_ns)
 
     def close(self) -> None:
         """Log what is held; from now on :meth:`log` raises ``ValueError`` (the sink is gone)."""
-        self.flush_transforms()
-        self.closed = True
-        self._entries.clear()
+        try:
+            self.flush_transforms()
+        finally:
+            self.closed = True
+            self._entries.clear()
 
 
 _NEVER = 1 << 126
@@ -722,6 +765,8 @@ _SCHEMA_BYTES: dict[str, bytes] = {}
 # ~70 % of the CPU); files are ~3x larger (~1.3 MB vs ~0.4 MB zstd for a 10 s flight).
 DEFAULT_COMPRESSION = "none"
 CHUNK_SIZE = 256 * 1024
+BATCH_SIZE = 64
+"""Records a flight log holds before it encodes them together (and at every flush: ~1 s)."""
 
 
 class FlightLogWriter:
@@ -743,7 +788,10 @@ class FlightLogWriter:
         mission: Mission | None = None,
         foxglove: bool = True,
         compression: str = DEFAULT_COMPRESSION,
+        batch_size: int = BATCH_SIZE,
     ) -> None:
+        if batch_size < 1:
+            raise ValueError(f"batch_size: must be >= 1, got {batch_size!r}")
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
             raise ValueError(f"flush_interval_s: must be > 0, got {flush_interval_s!r}")
         if compression not in COMPRESSIONS:
@@ -778,7 +826,12 @@ class FlightLogWriter:
         if mission_yaml_text is not None:
             self.attach(MISSION_ATTACHMENT, mission_yaml_text)
         self.channels = RecordChannels(
-            open_channel(self._file), self.start_unix_ns, mission=mission, foxglove=foxglove, on_due=self._due
+            open_channel(self._file),
+            self.start_unix_ns,
+            mission=mission,
+            foxglove=foxglove,
+            on_due=self._due,
+            batch_size=batch_size,
         )
         self.channels.next_due_ns = self.start_unix_ns + self._flush_interval_ns
         self.log: Callable[[str, float, Mapping[str, Any]], None] = self.channels.log
@@ -812,9 +865,11 @@ class FlightLogWriter:
         """Write the summary and close the file. Idempotent."""
         if self.closed:
             return
-        self.channels.close()
         self.closed = True
-        self._file.close()
+        try:
+            self.channels.close()
+        finally:
+            self._file.close()
 
     def __enter__(self) -> FlightLogWriter:
         return self
@@ -828,7 +883,7 @@ class FlightLogWriter:
         try:
             if exc is not None and not self.closed:
                 # The log says how the flight ended, at the last logged time.
-                now = (self.channels.last_ns - self.start_unix_ns) / _NS_PER_S
+                now = (self.channels.latest_ns() - self.start_unix_ns) / _NS_PER_S
                 detail = f"{exc_type.__name__ if exc_type else ''}: {exc}"
                 self.log(
                     "/events",

@@ -17,6 +17,7 @@ most a partial tail, which readers stop at.
 
 from __future__ import annotations
 
+import os
 import struct
 import sys
 import zlib
@@ -69,7 +70,7 @@ def _record(opcode: int, body: bytes) -> bytes:
     return _RECORD_HEAD(opcode, len(body)) + body
 
 
-def _compressor(compression: str, zstd_level: int) -> tuple[str, Callable[[bytes], bytes] | None]:
+def _compressor(compression: str, zstd_level: int) -> tuple[str, Callable[[bytes | bytearray], bytes] | None]:
     """The chunk's compression name in the file and its function (None: stored as is)."""
     if compression == "none":
         return "", None
@@ -129,13 +130,13 @@ class McapFile:
         self._compression, self._compress = _compressor(compression, zstd_level)
         self.path = Path(path)
         self._stream = open(self.path, "wb", buffering=0)  # noqa: SIM115 (closed by close())
+        self._fd = self._stream.fileno()
         self.chunk_size = chunk_size
         self.chunk = bytearray()
         self.index: list[tuple[int, int, int]] = []
         """The open chunk's messages: ``(channel id, log time, offset in the chunk)``."""
         self.closed = False
         self._position = 0
-        self._crc = 0
         self._schemas: dict[tuple[str, str, bytes], int] = {}
         self._schema_records: list[bytes] = []
         self._channels: list[McapChannel] = []
@@ -149,10 +150,13 @@ class McapFile:
 
     # --- records outside the hot path ---------------------------------------------------------
 
-    def _write(self, data: bytes) -> None:
-        self._stream.write(data)
-        self._position += len(data)
-        self._crc = zlib.crc32(data, self._crc)
+    def _write(self, *parts: bytes | bytearray) -> None:
+        """Append ``parts`` to the file in one system call (no joined copy of a chunk)."""
+        total = sum(len(p) for p in parts)
+        written = os.writev(self._fd, parts) if len(parts) > 1 else self._stream.write(parts[0])
+        if written != total:  # a short write (a full disk, a signal): the rest the plain way
+            self._stream.write(b"".join(parts)[written or 0 :])
+        self._position += total
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         """The id of a schema (the same schema twice: the same id)."""
@@ -224,7 +228,7 @@ class McapFile:
         index = self.index
         if not index:
             return  # schema and channel records wait for the chunk of their first message
-        records = bytes(self.chunk)
+        records = self.chunk  # written as is: no copy of the chunk's bytes
         self.chunk = bytearray()
         self.index = []
         per_channel: dict[int, list[int]] = {}
@@ -240,20 +244,19 @@ class McapFile:
             elif ns > end:
                 end = ns
         stored = records if self._compress is None else self._compress(records)
-        chunk = _record(
-            _OP_CHUNK,
+        fields = (
             _U64(start)
             + _U64(end)
             + _U64(len(records))
             + _U32(zlib.crc32(records))
             + _string(self._compression)
             + _U64(len(stored))
-            + stored,
         )
+        chunk_length = 9 + len(fields) + len(stored)
+        parts: list[bytes | bytearray] = [_RECORD_HEAD(_OP_CHUNK, len(fields) + len(stored)) + fields, stored]
         chunk_offset = self._position
-        parts = [chunk]
         index_offsets = []
-        position = chunk_offset + len(chunk)
+        position = chunk_offset + chunk_length
         for channel_id in sorted(per_channel):
             pairs = array("Q", per_channel[channel_id])
             if not _LITTLE:
@@ -272,10 +275,10 @@ class McapFile:
                 _U64(start)
                 + _U64(end)
                 + _U64(chunk_offset)
-                + _U64(len(chunk))
+                + _U64(chunk_length)
                 + _U32(len(offsets))
                 + offsets
-                + _U64(position - chunk_offset - len(chunk))
+                + _U64(position - chunk_offset - chunk_length)
                 + _string(self._compression)
                 + _U64(len(stored))
                 + _U64(len(records)),
@@ -285,7 +288,7 @@ class McapFile:
             self._message_start = start
         if end > self._message_end:
             self._message_end = end
-        self._write(b"".join(parts))
+        self._write(*parts)
 
     def flush(self) -> None:
         """Write the open chunk: every message logged so far is in the file (survives a crash)."""
@@ -302,7 +305,8 @@ class McapFile:
                 self._write(bytes(self.chunk))
                 self.chunk = bytearray()
             self.finish_chunk()
-            self._write(_record(_OP_DATA_END, _U32(self._crc)))
+            # No data section CRC (0: "not computed", as the format allows): each chunk has its own.
+            self._write(_record(_OP_DATA_END, _U32(0)))
             summary_start = self._position
             groups: list[tuple[int, list[bytes]]] = [
                 (_OP_SCHEMA, self._schema_records),

@@ -217,11 +217,18 @@ def test_log_rejects_misuse(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="now"):
         log.log("/events", math.inf, {})
     with pytest.raises(TypeError, match="payload"):
-        log.log("/events", 0.0, {"x": object()})
+        log.log("/events", 0.0, [("x", 1)])  # type: ignore[arg-type]
+    # A payload JSON cannot hold is found when its batch is encoded: the records beside it are kept.
+    log.log("/events", 0.0, {"time_s": 0.0, "source": "a", "kind": "k", "detail": ""})
+    log.log("/events", 0.1, {"x": object()})
+    log.log("/events", 0.2, {"time_s": 0.2, "source": "b", "kind": "k", "detail": ""})
+    with pytest.raises(TypeError, match="payload"):
+        log.flush()
     log.close()
     log.close()  # idempotent
     with pytest.raises(ValueError, match="closed"):
         log.log("/events", 0.0, {})
+    assert [p["source"] for _, _, p in read_flight_log(tmp_path / "x.mcap")] == ["a", "b"]
     assert {
         "/navdata",
         "/mocap",
@@ -293,6 +300,7 @@ def test_a_malformed_video_record_loses_its_view_not_the_log(tmp_path: Path) -> 
     with FlightLogWriter(path) as log:
         log.log("/video", 0.1, {"timestamp_ns": 1, "frame_id": "camera", "format": "h264"})  # no data_b64
         log.log("/events", 0.2, {"time_s": 0.2, "source": "phase", "kind": "k", "detail": "d"})
+        log.flush()  # the batch is mapped
         assert log.channels.mapping_errors == 1
     assert [c for c, _, _ in read_flight_log(path)] == ["/events"]
 
