@@ -304,6 +304,8 @@ def _quat(fm: Any, q: tuple[float, float, float, float]) -> Any:
 
 
 WORLD_FRAME = "world"
+_TF_KEYS = [bytes((0x0A, n)) for n in range(128)]
+"""``FrameTransforms.transforms`` field key and one-byte length, per length below 128."""
 WELL_KNOWN_TOPICS: Mapping[str, str] = {
     "/tf": "foxglove.FrameTransforms",
     "/pose/truth": "foxglove.PoseInFrame",
@@ -417,7 +419,9 @@ class FoxgloveMapper:
         """Log the transforms not yet logged as one ``/tf`` message (at ``ns``, else the latest's time)."""
         pending = self._pending_tf
         if pending:
-            data = b"".join([field(b"\x0a", t) for t in pending.values()])
+            data = b"".join(
+                [_TF_KEYS[len(t)] + t if len(t) < 128 else field(b"\x0a", t) for t in pending.values()]
+            )
             pending.clear()
             self._channel("/tf")(data, self._pending_ns if ns is None else ns)
 
@@ -639,7 +643,7 @@ class RecordChannels:
         opener: ChannelOpener = target if callable(target) else sdk_channel_opener(target)
         self._opener = opener
         self.start_unix_ns = start_unix_ns
-        self._entries: dict[str, tuple[Any, Any]] = {}
+        self._entries: dict[str, tuple[Any, Any, str]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
         self.mapping_errors = 0
@@ -647,12 +651,13 @@ class RecordChannels:
         self._on_due = on_due
         self.batch_size = batch_size
         """Records held before they are encoded (1: each at once, as the live stream does)."""
-        self._pending: list[tuple[str, int, Mapping[str, Any]]] = []
+        self._pending: list[tuple[tuple[Any, Any, str], int, Mapping[str, Any]]] = []
         self.next_due_ns = _NEVER
         self.closed = False
 
-    def open(self, channel: str) -> tuple[Any, Any]:
-        """``(the channel's log or None, the mapper's handler or None)`` of a topic, made once."""
+    def open(self, channel: str) -> tuple[Any, Any, str]:
+        """``(the channel's log or None, the mapper's handler or None, channel)`` of a topic, made
+        once."""
         if self.closed:
             raise ValueError("log: the flight log is closed")
         base = _base_channel(channel)
@@ -664,15 +669,16 @@ class RecordChannels:
                 data = _SCHEMA_BYTES[base] = json.dumps(schema).encode("utf-8")
             target = self._opener(channel, str(schema["title"]), "jsonschema", data, "json")
         handler = self.mapper.handlers.get(base) if self.mapper is not None else None
-        entry = self._entries[channel] = (target, handler)
+        entry = self._entries[channel] = (target, handler, channel)
         return entry
 
     def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
         """Log ``payload`` (a JSON-able mapping, not to be changed afterwards) on ``channel`` at
         ``now`` (seconds from the start). The record joins the batch; a full batch, or one whose
         log time reached :attr:`next_due_ns`, is encoded at once (:meth:`drain`)."""
-        if channel not in self._entries:
-            self.open(channel)
+        entry = self._entries.get(channel)
+        if entry is None:
+            entry = self.open(channel)
         try:
             ns = self.start_unix_ns + round(now * _NS_PER_S)
         except (OverflowError, TypeError, ValueError):
@@ -680,7 +686,7 @@ class RecordChannels:
         if type(payload) is not dict and not isinstance(payload, Mapping):
             raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
         pending = self._pending
-        pending.append((channel, ns, payload))
+        pending.append((entry, ns, payload))
         if len(pending) >= self.batch_size or ns >= self.next_due_ns:
             self.drain()
             if ns >= self.next_due_ns and self._on_due is not None:
@@ -695,16 +701,14 @@ class RecordChannels:
         if not pending:
             return
         self._pending = []
-        entries = self._entries
         last = self.last_ns
         written = 0
         error: TypeError | None = None
-        for channel, ns, payload in pending:
+        for (target, handler, channel), ns, payload in pending:
             if ns < last:  # kept monotonic
                 ns = last
             else:
                 last = ns
-            target, handler = entries[channel]
             if target is not None:
                 try:  # one native call for the runner's plain dicts
                     data = _dumps(payload, None, _OPT_NUMPY)

@@ -45,7 +45,9 @@ _OP_SUMMARY_OFFSET = 0x0E
 _OP_DATA_END = 0x0F
 
 # opcode, record length, channel id, sequence, log time, publish time (the data follows).
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack
+_MESSAGE_HEAD_STRUCT = struct.Struct("<BQHIQQ")
+_MESSAGE_HEAD_INTO = _MESSAGE_HEAD_STRUCT.pack_into
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD_STRUCT.size
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 _RECORD_HEAD = struct.Struct("<BQ").pack
 _U16 = struct.Struct("<H").pack
@@ -54,6 +56,7 @@ _U64 = struct.Struct("<Q").pack
 _LITTLE = sys.byteorder == "little"
 
 COMPRESSIONS = ("none", "zstd", "lz4")
+Buffer = bytes | bytearray | memoryview
 
 
 def _string(text: str) -> bytes:
@@ -70,7 +73,7 @@ def _record(opcode: int, body: bytes) -> bytes:
     return _RECORD_HEAD(opcode, len(body)) + body
 
 
-def _compressor(compression: str, zstd_level: int) -> tuple[str, Callable[[bytes | bytearray], bytes] | None]:
+def _compressor(compression: str, zstd_level: int) -> tuple[str, Callable[[Buffer], bytes] | None]:
     """The chunk's compression name in the file and its function (None: stored as is)."""
     if compression == "none":
         return "", None
@@ -98,22 +101,28 @@ class McapChannel:
     def log(self, data: bytes, log_time_ns: int) -> None:
         """Append one message (``data``: the encoded message) at ``log_time_ns`` (also its publish time)."""
         f = self._file
+        pos = f.size
+        end = pos + _MESSAGE_HEAD_SIZE + len(data)
+        if end > f.capacity:
+            pos = f.make_room(_MESSAGE_HEAD_SIZE + len(data))
+            end = pos + _MESSAGE_HEAD_SIZE + len(data)
         buf = f.chunk
-        f.index.append((self.id, log_time_ns, len(buf)))
-        buf += _MESSAGE_HEAD(
-            _OP_MESSAGE, _MESSAGE_FIXED + len(data), self.id, self.count, log_time_ns, log_time_ns
+        # Packed in place: the chunk's buffer is allocated once (no growth, no temporary bytes).
+        _MESSAGE_HEAD_INTO(
+            buf, pos, _OP_MESSAGE, _MESSAGE_FIXED + len(data), self.id, self.count, log_time_ns, log_time_ns
         )
-        buf += data
+        buf[pos + _MESSAGE_HEAD_SIZE : end] = data
+        f.size = end
+        f.index.append((self.id, log_time_ns, pos))
         self.count += 1
-        if len(buf) >= f.chunk_size:
-            f.finish_chunk()
 
 
 class McapFile:
     """A chunked, indexed MCAP file (``compression``: none, zstd or lz4 chunks).
 
-    Messages accumulate in the open chunk (:attr:`chunk`, :attr:`index`); :meth:`finish_chunk`
-    writes it with its message indexes in one ``write`` call, when it reaches ``chunk_size`` or on
+    Messages accumulate in the open chunk (the first :attr:`size` bytes of :attr:`chunk`, a buffer
+    of ``chunk_size`` bytes allocated once; :attr:`index`); :meth:`finish_chunk` writes it with its
+    message indexes in one ``writev`` call when the next message would not fit, or on
     :meth:`flush`. Metadata and attachments are written outside chunks (the open chunk first).
     """
 
@@ -131,8 +140,10 @@ class McapFile:
         self.path = Path(path)
         self._stream = open(self.path, "wb", buffering=0)  # noqa: SIM115 (closed by close())
         self._fd = self._stream.fileno()
-        self.chunk_size = chunk_size
-        self.chunk = bytearray()
+        self.capacity = chunk_size
+        self.chunk = bytearray(chunk_size)
+        self.size = 0
+        """Bytes of :attr:`chunk` in use: the open chunk's records."""
         self.index: list[tuple[int, int, int]] = []
         """The open chunk's messages: ``(channel id, log time, offset in the chunk)``."""
         self.closed = False
@@ -150,7 +161,7 @@ class McapFile:
 
     # --- records outside the hot path ---------------------------------------------------------
 
-    def _write(self, *parts: bytes | bytearray) -> None:
+    def _write(self, *parts: Buffer) -> None:
         """Append ``parts`` to the file in one system call (no joined copy of a chunk)."""
         total = sum(len(p) for p in parts)
         written = os.writev(self._fd, parts) if len(parts) > 1 else self._stream.write(parts[0])
@@ -168,7 +179,7 @@ class McapFile:
                 _OP_SCHEMA, _U16(schema_id) + _string(name) + _string(encoding) + _U32(len(data)) + data
             )
             self._schema_records.append(record)
-            self.chunk += record  # before the messages that need it, for streaming readers
+            self._put(record)  # before the messages that need it, for streaming readers
         return schema_id
 
     def add_channel(
@@ -188,7 +199,7 @@ class McapFile:
         )
         self._channels.append(channel)
         self._channel_records.append(record)
-        self.chunk += record
+        self._put(record)
         return channel
 
     def write_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
@@ -223,13 +234,30 @@ class McapFile:
 
     # --- chunks ------------------------------------------------------------------------------
 
+    def _put(self, record: bytes) -> None:
+        pos = self.size
+        if pos + len(record) > self.capacity:
+            pos = self.make_room(len(record))
+        self.chunk[pos : pos + len(record)] = record
+        self.size = pos + len(record)
+
+    def make_room(self, need: int) -> int:
+        """Finish the open chunk (if it holds a message) so that ``need`` more bytes fit; the buffer
+        grows when a single record is larger. Returns where the next record goes."""
+        self.finish_chunk()
+        if self.size + need > self.capacity:
+            self.chunk.extend(bytes(self.size + need - self.capacity))
+            self.capacity = len(self.chunk)
+        return self.size
+
     def finish_chunk(self) -> None:
         """Write the open chunk (if it holds a message) and its message indexes to the file."""
         index = self.index
         if not index:
             return  # schema and channel records wait for the chunk of their first message
-        records = self.chunk  # written as is: no copy of the chunk's bytes
-        self.chunk = bytearray()
+        view = memoryview(self.chunk)
+        records = view[: self.size]  # written as is: no copy of the chunk's bytes
+        self.size = 0
         self.index = []
         per_channel: dict[int, list[int]] = {}
         start = end = index[0][1]
@@ -253,7 +281,7 @@ class McapFile:
             + _U64(len(stored))
         )
         chunk_length = 9 + len(fields) + len(stored)
-        parts: list[bytes | bytearray] = [_RECORD_HEAD(_OP_CHUNK, len(fields) + len(stored)) + fields, stored]
+        parts: list[Buffer] = [_RECORD_HEAD(_OP_CHUNK, len(fields) + len(stored)) + fields, stored]
         chunk_offset = self._position
         index_offsets = []
         position = chunk_offset + chunk_length
@@ -289,6 +317,8 @@ class McapFile:
         if end > self._message_end:
             self._message_end = end
         self._write(*parts)
+        records.release()
+        view.release()
 
     def flush(self) -> None:
         """Write the open chunk: every message logged so far is in the file (survives a crash)."""
@@ -300,10 +330,10 @@ class McapFile:
         if self.closed:
             return
         try:
-            if self.chunk and not self.index:
+            if self.size and not self.index:
                 # Channels that never carried a message: their records still belong in the data.
-                self._write(bytes(self.chunk))
-                self.chunk = bytearray()
+                self._write(bytes(self.chunk[: self.size]))
+                self.size = 0
             self.finish_chunk()
             # No data section CRC (0: "not computed", as the format allows): each chunk has its own.
             self._write(_record(_OP_DATA_END, _U32(0)))

@@ -25,6 +25,9 @@ NS_PER_S = 1_000_000_000
 _TF_BODY = struct.Struct("<BBBdBdBdBBBdBdBdBd").pack
 # PoseInFrame's pose (field 3, 67 bytes: Pose {1 position 27 bytes, 2 orientation 36 bytes}).
 _POSE_BODY = struct.Struct("<BBBBBdBdBdBBBdBdBdBd").pack
+# The same with a yaw-only rotation (x = y = 0: the estimate's), rotation 18 bytes.
+_TF_BODY_YAW = struct.Struct("<BBBdBdBdBBBdBd").pack
+_POSE_BODY_YAW = struct.Struct("<BBBBBdBdBdBBBdBd").pack
 _DOUBLE = struct.Struct("<d").pack
 _VEC3 = struct.Struct("<BdBdBd").pack
 _QUAT = struct.Struct("<BdBdBdBd").pack
@@ -59,6 +62,10 @@ def _nsec_varint(value: int) -> bytes:
                 ((value >> 21) & 0x7F) | 0x80,
                 value >> 28,
             )
+        )
+    if value >= 0x200000:
+        return bytes(
+            ((value & 0x7F) | 0x80, ((value >> 7) & 0x7F) | 0x80, ((value >> 14) & 0x7F) | 0x80, value >> 21)
         )
     return varint(value)
 
@@ -116,6 +123,10 @@ class PoseEncoder:
         if x and y and z and qx and qy and qz and qw:
             tf = _TF_BODY(0x22, 27, 9, x, 17, y, 25, z, 0x2A, 36, 9, qx, 17, qy, 25, qz, 33, qw)
             pose = _POSE_BODY(0x1A, 67, 0x0A, 27, 9, x, 17, y, 25, z, 0x12, 36, 9, qx, 17, qy, 25, qz, 33, qw)
+            return stamp + self._tf_frames + tf, stamp + self._pose_frame + pose
+        if x and y and z and qz and qw and not qx and not qy:  # a yaw-only rotation (the estimate's)
+            tf = _TF_BODY_YAW(0x22, 27, 9, x, 17, y, 25, z, 0x2A, 18, 25, qz, 33, qw)
+            pose = _POSE_BODY_YAW(0x1A, 49, 0x0A, 27, 9, x, 17, y, 25, z, 0x12, 18, 25, qz, 33, qw)
             return stamp + self._tf_frames + tf, stamp + self._pose_frame + pose
         position = _VEC3(9, x, 17, y, 25, z) if x and y and z else doubles(x, y, z)
         if qx and qy and qz and qw:
