@@ -16,6 +16,12 @@ cost) and one warm-up flight, then nothing, a flight without log, a flight with 
 the ratio is (log - base) / (none - base), and the log's own cost (log - none) is printed in
 instructions per flight too (the ratio rises when the flight itself gets cheaper).
 ``--compression`` picks the MCAP chunk compression (none, the writer's default; zstd; lz4).
+
+The two figures differ (issue 17, ``docs/flightlog.md``): instructions count work, CPU seconds also
+count how fast it runs. The log's code run once per record between control ticks finds its code and
+data evicted by the flight's and runs at about half the instructions per cycle it reaches in a
+tight loop; and system time (the write calls) is not an instruction. ``--batch-size 1`` writes each
+record as it comes (the writer's former behaviour), for comparison with the batched default.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from groundstation.runner import FlightRunner  # noqa: E402
 
 
 def fly_once(
-    mission_name: str, log_dir: Path | None, compression: str | None = None
+    mission_name: str, log_dir: Path | None, compression: str | None = None, batch_size: int | None = None
 ) -> tuple[float, int, bool]:
     """CPU seconds of one flight (set-up included), messages logged, completed."""
     path = resolve_mission_path(mission_name)
@@ -56,7 +62,9 @@ def fly_once(
     log = None
     if log_dir is not None:
         # (the writer's default compression passed as no argument: the script also runs on older trees)
-        options = {} if compression is None else {"compression": compression}
+        options: dict[str, object] = {} if compression is None else {"compression": compression}
+        if batch_size is not None:
+            options["batch_size"] = batch_size
         log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"), **options)
     try:
         report = FlightRunner(mission, profile, design, backend, log=log).run()
@@ -125,6 +133,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=6)
     parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), help="default: the writer's")
+    parser.add_argument("--batch-size", type=int, help="records encoded together (default: the writer's)")
     parser.add_argument("--child", choices=("bare", "base", "none", "log"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child is not None:
@@ -154,7 +163,7 @@ def main() -> int:
         cpu, _, ok = fly_once(args.mission, None)
         without.append(cpu)
         with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
-            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp), args.compression)
+            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp), args.compression, args.batch_size)
         with_log.append(cpu_log)
         if not (ok and ok_log):
             print("warning: a flight did not complete", file=sys.stderr)

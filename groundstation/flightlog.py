@@ -406,7 +406,7 @@ class FoxgloveMapper:
         if entry is None:
             entry = self._encoders[child] = (PoseEncoder(WORLD_FRAME, child), self._channel(topic))
         encoder, log_pose = entry
-        transform, pose = encoder.encode(self._stamps(ns), x, y, z, *q)
+        transform, pose = encoder.encode(self._stamps(ns), x, y, z, q[0], q[1], q[2], q[3])
         log_pose(pose, ns)
         # One /tf message per frame of poses (a control tick's truth, estimate and mocap), not one
         # per pose: the batch goes out when a child comes round again, or on flush.
