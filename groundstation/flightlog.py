@@ -1,4 +1,4 @@
-"""Flight log: one MCAP file per flight, written through ``foxglove-sdk``; Foxglove opens it as is.
+"""Flight log: one MCAP file per flight (:mod:`groundstation.flightlog_mcap`); Foxglove opens it as is.
 
 Two kinds of channels (``docs/flightlog.md``):
 
@@ -27,10 +27,12 @@ exception as an ``/events`` message and finishes the file, and it flushes a comp
 every ``flush_interval_s`` of log time, so even a killed process leaves every flushed message
 readable (the reader stops cleanly at a truncated tail).
 
-Speed (issue 17): payloads arrive as plain dicts built directly by the runner and are encoded with
-one ``json.dumps`` (the generic :func:`to_json_value` walk runs only when that fails: NaN, bytes,
-dataclasses); the MCAP file is written by :mod:`groundstation.flightlog_mcap` (one ``bytearray`` append per
-message, whole chunks to the file), uncompressed by default (``DEFAULT_COMPRESSION``).
+Speed (issue 17, ``docs/flightlog.md``): payloads arrive as plain dicts built directly by the
+runner; the log batches them (a flush's worth in lockstep, 64 from a writer thread) and encodes a
+batch in one pass: one ``orjson.dumps`` per record (the generic :func:`to_json_value` walk only when
+that fails: NaN, bytes, dataclasses) and one message packed into the open chunk of
+:mod:`groundstation.flightlog_mcap`, which writes whole chunks; uncompressed by default
+(``DEFAULT_COMPRESSION``).
 """
 
 from __future__ import annotations
