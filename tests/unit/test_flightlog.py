@@ -322,3 +322,32 @@ def test_every_chunk_compression_reads_back(tmp_path: Path, compression: str) ->
         assert sum(1 for _ in reader.iter_messages(topics=["/mocap"])) == 50
     with pytest.raises(ValueError, match="compression"):
         FlightLogWriter(tmp_path / "bad.mcap", compression="gzip")
+
+
+def test_records_are_batched_and_a_writer_thread_keeps_batches_small(tmp_path: Path) -> None:
+    import threading
+
+    from groundstation.flightlog import BATCH_SIZE, THREAD_BATCH_SIZE
+
+    main = FlightLogWriter(tmp_path / "main.mcap", start_unix_ns=START_NS, foxglove=False)
+    for i in range(THREAD_BATCH_SIZE + 1):
+        main.log("/mocap", i * 0.001, _pose(i * 0.001, float(i)))
+    assert main.channels.batch_size == BATCH_SIZE and main.message_count == 0  # held, not yet encoded
+    main.close()
+    assert [p["x_m"] for _, _, p in read_flight_log(tmp_path / "main.mcap")] == [
+        float(i) for i in range(THREAD_BATCH_SIZE + 1)
+    ]
+
+    threaded = FlightLogWriter(tmp_path / "thread.mcap", start_unix_ns=START_NS, foxglove=False)
+
+    def writer() -> None:
+        for i in range(THREAD_BATCH_SIZE + 1):
+            threaded.log("/mocap", i * 0.001, _pose(i * 0.001, float(i)))
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    thread.join(60)
+    assert threaded.channels.batch_size == THREAD_BATCH_SIZE
+    assert threaded.message_count == THREAD_BATCH_SIZE  # one batch encoded, one record held
+    threaded.close()
+    assert len(list(read_flight_log(tmp_path / "thread.mcap"))) == THREAD_BATCH_SIZE + 1

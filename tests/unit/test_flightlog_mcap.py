@@ -159,3 +159,18 @@ def test_unknown_compression_is_refused_before_the_file_is_made(tmp_path: Path) 
     with pytest.raises(ValueError, match="compression"):
         McapFile(tmp_path / "x.mcap", compression="gzip")
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_message_larger_than_the_chunk_buffer_grows_it(tmp_path: Path) -> None:
+    path = tmp_path / "big.mcap"
+    f = McapFile(path, chunk_size=1024)
+    channel = f.add_channel("/video", "protobuf", f.add_schema("v", "protobuf", b""))
+    frames = [bytes([i]) * size for i, size in enumerate((100, 5000, 10, 70_000, 900))]
+    for i, frame in enumerate(frames):
+        channel.log(frame, T0 + i)
+    f.close()
+    with path.open("rb") as stream:
+        reader = SeekingReader(stream, validate_crcs=True)
+        assert [m.data for _, _, m in reader.iter_messages()] == frames
+        summary = reader.get_summary()
+        assert summary is not None and len(summary.chunk_indexes) >= 3
