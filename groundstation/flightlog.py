@@ -783,13 +783,63 @@ BATCH_SIZE = 4096
 (``flush_interval_s``: ~300 records a second). ``THREAD_BATCH_SIZE`` when a writer thread logs."""
 THREAD_BATCH_SIZE = 64
 
+_SDK_COMPRESSION: Mapping[str, Any] = {
+    "none": lambda c: {"compression": None},
+    # zstd's level 1: as small a file as its default level 3 for these messages, at ~70 % of the CPU.
+    "zstd": lambda c: {"compression": c.Zstd, "compression_level": 1},
+    "lz4": lambda c: {"compression": c.Lz4},
+}
+
+
+class _SdkMcap:
+    """The flight log's file through foxglove-sdk's native MCAP writer (``writer="sdk"``): the same
+    calls as :class:`groundstation.flightlog_mcap.McapFile`."""
+
+    def __init__(self, path: Path, compression: str) -> None:
+        import foxglove as fg
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        self.context = fg.Context()
+        self._writer = fg.open_mcap(
+            path,
+            allow_overwrite=True,
+            context=self.context,
+            # No compression threads: the machine's cores belong to the control loop.
+            writer_options=MCAPWriteOptions(
+                profile=PROFILE,
+                chunk_size=CHUNK_SIZE,
+                compression_threads=0,
+                **_SDK_COMPRESSION[compression](MCAPCompression),
+            ),
+        )
+
+    def write_metadata(self, name: str, metadata: Mapping[str, str]) -> None:
+        self._writer.write_metadata(name, dict(metadata))
+
+    def attach(self, name: str, media_type: str, data: bytes, log_time: int, create_time: int) -> None:
+        self._writer.attach(
+            log_time=log_time, create_time=create_time, name=name, media_type=media_type, data=data
+        )
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+WRITERS = ("sdk", "python")
+"""Who writes the file: foxglove-sdk's native writer (the default) or :mod:`groundstation.flightlog_mcap`.
+Both give the same channels, schemas and messages; ``bench/bench_flightlog.py --writer`` compares them."""
+DEFAULT_WRITER = "sdk"
+
 
 class FlightLogWriter:
     """Writes one flight's MCAP log. Use as a context manager, or call :meth:`close`.
 
     ``start_unix_ns`` is the wall-clock time of the runner's ``now == 0`` (default: now); ``mission``
     adds the route / checkpoints / geofence scene; ``foxglove=False`` writes the project's JSON
-    channels only. The file is written by :class:`groundstation.flightlog_mcap.McapFile`.
+    channels only; ``writer`` picks who writes the file (:data:`WRITERS`).
     """
 
     def __init__(
@@ -804,7 +854,10 @@ class FlightLogWriter:
         foxglove: bool = True,
         compression: str = DEFAULT_COMPRESSION,
         batch_size: int = BATCH_SIZE,
+        writer: str = DEFAULT_WRITER,
     ) -> None:
+        if writer not in WRITERS:
+            raise ValueError(f"writer: expected one of {', '.join(WRITERS)}, got {writer!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size: must be >= 1, got {batch_size!r}")
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
@@ -815,16 +868,23 @@ class FlightLogWriter:
         self.path = Path(path)
         self.start_unix_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
         self._flush_interval_ns = int(flush_interval_s * _NS_PER_S)
+        self._file: McapFile | _SdkMcap
         try:
-            self._file = McapFile(
-                self.path,
-                profile=PROFILE,
-                library=f"ardrone-groundstation/{__version__}",
-                compression=compression,
-                chunk_size=CHUNK_SIZE,
-            )
-        except OSError as exc:
-            raise OSError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+            if writer == "python":
+                self._file = McapFile(
+                    self.path,
+                    profile=PROFILE,
+                    library=f"ardrone-groundstation/{__version__}",
+                    compression=compression,
+                    chunk_size=CHUNK_SIZE,
+                )
+                target: Any = open_channel(self._file)
+            else:
+                self._file = _SdkMcap(self.path, compression)
+                target = self._file.context
+        except Exception as exc:  # the SDK raises its own error type for I/O failures
+            strerror = exc.strerror if isinstance(exc, OSError) else None
+            raise OSError(f"{self.path}: cannot write ({strerror or exc})") from None
         self.closed = False
         start = datetime.datetime.fromtimestamp(self.start_unix_ns // _NS_PER_S, datetime.UTC).replace(
             microsecond=(self.start_unix_ns % _NS_PER_S) // 1000  # truncated, never rounded up a second
@@ -841,7 +901,7 @@ class FlightLogWriter:
         if mission_yaml_text is not None:
             self.attach(MISSION_ATTACHMENT, mission_yaml_text)
         self.channels = RecordChannels(
-            open_channel(self._file),
+            target,
             self.start_unix_ns,
             mission=mission,
             foxglove=foxglove,
