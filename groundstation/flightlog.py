@@ -45,7 +45,6 @@ import json
 import logging
 import math
 import struct
-import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -642,7 +641,6 @@ class RecordChannels:
         foxglove: bool = True,
         on_due: Callable[[int], None] | None = None,
         batch_size: int = 1,
-        thread_batch_size: int | None = None,
     ) -> None:
         opener: ChannelOpener = target if callable(target) else sdk_channel_opener(target)
         self._opener = opener
@@ -655,7 +653,6 @@ class RecordChannels:
         self._on_due = on_due
         self.batch_size = batch_size
         """Records held before they are encoded (1: each at once, as the live stream does)."""
-        self._thread_batch_size = thread_batch_size
         self._pending: list[tuple[tuple[Any, Any, str], int, Mapping[str, Any]]] = []
         self.next_due_ns = _NEVER
         self.closed = False
@@ -665,10 +662,6 @@ class RecordChannels:
         once."""
         if self.closed:
             raise ValueError("log: the flight log is closed")
-        if self._thread_batch_size is not None and threading.current_thread() is not threading.main_thread():
-            # Logging from a writer thread (a real-time flight's QueuedSink): smaller batches, so that
-            # one batch never holds the interpreter lock long against the control tick.
-            self.batch_size = min(self.batch_size, self._thread_batch_size)
         base = _base_channel(channel)
         target = None
         if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
@@ -778,10 +771,10 @@ _SCHEMA_BYTES: dict[str, bytes] = {}
 # ~70 % of the CPU); files are ~3x larger (~1.3 MB vs ~0.4 MB zstd for a 10 s flight).
 DEFAULT_COMPRESSION = "none"
 CHUNK_SIZE = 256 * 1024
-BATCH_SIZE = 4096
-"""Records a flight log holds before it encodes them together; in practice the batch is a flush's
-(``flush_interval_s``: ~300 records a second). ``THREAD_BATCH_SIZE`` when a writer thread logs."""
-THREAD_BATCH_SIZE = 64
+BATCH_SIZE = 64
+"""Records a flight log holds before it encodes them together (and at every flush). A flush's worth
+(~300) is ~3 % cheaper in a lockstep flight, but a real-time flight that logs on its tick (the
+console's) would pay a whole batch in one tick: 64 keeps that to a fraction of a millisecond."""
 
 _SDK_COMPRESSION: Mapping[str, Any] = {
     "none": lambda c: {"compression": None},
@@ -907,7 +900,6 @@ class FlightLogWriter:
             foxglove=foxglove,
             on_due=self._due,
             batch_size=batch_size,
-            thread_batch_size=THREAD_BATCH_SIZE,
         )
         self.channels.next_due_ns = self.start_unix_ns + self._flush_interval_ns
         self.log: Callable[[str, float, Mapping[str, Any]], None] = self.channels.log

@@ -324,33 +324,22 @@ def test_every_chunk_compression_reads_back(tmp_path: Path, compression: str) ->
         FlightLogWriter(tmp_path / "bad.mcap", compression="gzip")
 
 
-def test_records_are_batched_and_a_writer_thread_keeps_batches_small(tmp_path: Path) -> None:
-    import threading
+def test_records_are_encoded_in_batches(tmp_path: Path) -> None:
+    from groundstation.flightlog import BATCH_SIZE
 
-    from groundstation.flightlog import BATCH_SIZE, THREAD_BATCH_SIZE
-
-    main = FlightLogWriter(tmp_path / "main.mcap", start_unix_ns=START_NS, foxglove=False)
-    for i in range(THREAD_BATCH_SIZE + 1):
-        main.log("/mocap", i * 0.001, _pose(i * 0.001, float(i)))
-    assert main.channels.batch_size == BATCH_SIZE and main.message_count == 0  # held, not yet encoded
-    main.close()
-    assert [p["x_m"] for _, _, p in read_flight_log(tmp_path / "main.mcap")] == [
-        float(i) for i in range(THREAD_BATCH_SIZE + 1)
+    log = FlightLogWriter(tmp_path / "b.mcap", start_unix_ns=START_NS, foxglove=False)
+    for i in range(BATCH_SIZE - 1):
+        log.log("/mocap", i * 0.001, _pose(i * 0.001, float(i)))
+    assert log.message_count == 0  # held, not yet encoded
+    log.log("/mocap", 0.5, _pose(0.5, 0.5))
+    assert log.message_count == BATCH_SIZE
+    log.log("/mocap", 0.6, _pose(0.6, 0.6))
+    log.close()
+    assert [p["x_m"] for _, _, p in read_flight_log(tmp_path / "b.mcap")] == [
+        *(float(i) for i in range(BATCH_SIZE - 1)),
+        0.5,
+        0.6,
     ]
-
-    threaded = FlightLogWriter(tmp_path / "thread.mcap", start_unix_ns=START_NS, foxglove=False)
-
-    def writer() -> None:
-        for i in range(THREAD_BATCH_SIZE + 1):
-            threaded.log("/mocap", i * 0.001, _pose(i * 0.001, float(i)))
-
-    thread = threading.Thread(target=writer)
-    thread.start()
-    thread.join(60)
-    assert threaded.channels.batch_size == THREAD_BATCH_SIZE
-    assert threaded.message_count == THREAD_BATCH_SIZE  # one batch encoded, one record held
-    threaded.close()
-    assert len(list(read_flight_log(tmp_path / "thread.mcap"))) == THREAD_BATCH_SIZE + 1
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd"])
