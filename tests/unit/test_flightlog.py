@@ -217,11 +217,18 @@ def test_log_rejects_misuse(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="now"):
         log.log("/events", math.inf, {})
     with pytest.raises(TypeError, match="payload"):
-        log.log("/events", 0.0, {"x": object()})
+        log.log("/events", 0.0, [("x", 1)])  # type: ignore[arg-type]
+    # A payload JSON cannot hold is found when its batch is encoded: the records beside it are kept.
+    log.log("/events", 0.0, {"time_s": 0.0, "source": "a", "kind": "k", "detail": ""})
+    log.log("/events", 0.1, {"x": object()})
+    log.log("/events", 0.2, {"time_s": 0.2, "source": "b", "kind": "k", "detail": ""})
+    with pytest.raises(TypeError, match="payload"):
+        log.flush()
     log.close()
     log.close()  # idempotent
     with pytest.raises(ValueError, match="closed"):
         log.log("/events", 0.0, {})
+    assert [p["source"] for _, _, p in read_flight_log(tmp_path / "x.mcap")] == ["a", "b"]
     assert {
         "/navdata",
         "/mocap",
@@ -293,6 +300,7 @@ def test_a_malformed_video_record_loses_its_view_not_the_log(tmp_path: Path) -> 
     with FlightLogWriter(path) as log:
         log.log("/video", 0.1, {"timestamp_ns": 1, "frame_id": "camera", "format": "h264"})  # no data_b64
         log.log("/events", 0.2, {"time_s": 0.2, "source": "phase", "kind": "k", "detail": "d"})
+        log.flush()  # the batch is mapped
         assert log.channels.mapping_errors == 1
     assert [c for c, _, _ in read_flight_log(path)] == ["/events"]
 
@@ -314,3 +322,50 @@ def test_every_chunk_compression_reads_back(tmp_path: Path, compression: str) ->
         assert sum(1 for _ in reader.iter_messages(topics=["/mocap"])) == 50
     with pytest.raises(ValueError, match="compression"):
         FlightLogWriter(tmp_path / "bad.mcap", compression="gzip")
+
+
+def test_records_are_encoded_in_batches(tmp_path: Path) -> None:
+    from groundstation.flightlog import BATCH_SIZE
+
+    log = FlightLogWriter(tmp_path / "b.mcap", start_unix_ns=START_NS, foxglove=False)
+    for i in range(BATCH_SIZE - 1):
+        log.log("/mocap", i * 0.001, _pose(i * 0.001, float(i)))
+    assert log.message_count == 0  # held, not yet encoded
+    log.log("/mocap", 0.5, _pose(0.5, 0.5))
+    assert log.message_count == BATCH_SIZE
+    log.log("/mocap", 0.6, _pose(0.6, 0.6))
+    log.close()
+    assert [p["x_m"] for _, _, p in read_flight_log(tmp_path / "b.mcap")] == [
+        *(float(i) for i in range(BATCH_SIZE - 1)),
+        0.5,
+        0.6,
+    ]
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_both_writers_give_the_same_messages(tmp_path: Path, compression: str) -> None:
+    from groundstation.flightlog import WRITERS
+
+    mission = load_mission(shipped_file("missions", "line_short"))
+    got = {}
+    for writer in WRITERS:
+        path = tmp_path / f"{writer}.mcap"
+        log = FlightLogWriter(
+            path, MISSION, start_unix_ns=START_NS, mission=mission, compression=compression, writer=writer
+        )
+        for i in range(150):
+            log.log("/mocap", 0.5 + i * 0.01, _pose(0.5 + i * 0.01, i * 0.1))
+            log.log("/navdata", 0.5 + i * 0.01, _nav(i))
+        shutil.copy(path, tmp_path / f"{writer}-killed.mcap")  # as a killed process leaves it
+        log.close()
+        info = read_flight_log_info(path)
+        assert info.complete and info.mission_yaml == MISSION
+        raws = [(m.topic, m.schema, m.log_time_ns, m.data) for m in read_raw_messages(path)]
+        killed = list(read_flight_log(tmp_path / f"{writer}-killed.mcap"))
+        with path.open("rb") as stream:
+            assert sum(1 for _ in make_reader(stream).iter_messages()) == len(raws)
+        got[writer] = (sorted(raws), info.schemas, len(killed))
+    assert got["sdk"] == got["python"]
+    assert got["sdk"][2] == 51 + 50  # flushed when the log time reached 1.0 s (the 51st pose)
+    with pytest.raises(ValueError, match="writer"):
+        FlightLogWriter(tmp_path / "bad.mcap", writer="rust")
