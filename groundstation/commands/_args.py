@@ -194,3 +194,17 @@ def add_console_options(parser: argparse.ArgumentParser, *, switch: bool) -> Non
         default="127.0.0.1",
         help="console address (default 127.0.0.1; any other needs the printed token to control)",
     )
+
+
+LOG_COMPRESSIONS = ("none", "zstd", "lz4")
+
+
+def add_log_compression_option(parser: argparse.ArgumentParser) -> None:
+    """``--log-compression`` (fly, console): the flight log's MCAP chunk compression."""
+    parser.add_argument(
+        "--log-compression",
+        choices=LOG_COMPRESSIONS,
+        default="none",
+        help="the flight log's MCAP chunk compression: none (cheapest per record, the default), "
+        "zstd (~3x smaller files) or lz4; every MCAP reader opens all three",
+    )

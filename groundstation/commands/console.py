@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from ardrone_proto.constants import DRONE_DEFAULT_IP
 from groundstation.commands._args import (
     add_console_options,
+    add_log_compression_option,
     finite_float,
     ipv4,
     output_file,
@@ -61,6 +62,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--report", type=output_file, help="write the JSON report here")
     parser.add_argument("--log", type=output_file, help="write the MCAP flight log here")
     parser.add_argument("--no-log", action="store_true", help="do not write a flight log")
+    add_log_compression_option(parser)
     parser.add_argument("--no-keys", action="store_true", help="do not watch the terminal for stop keys")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     # The emulated drone of --backend sim/lockstep (same meaning as for fly).
@@ -113,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.console import open_console
     from groundstation.flightlog import FlightLogWriter
     from groundstation.mission import load_mission, resolve_mission_path
+    from groundstation.observers import QueuedSink
     from groundstation.operator import ManualController, OperatorControl, key_poller, run_with_stop_keys
     from groundstation.runner import FlightRunner, OperatorInput, RunnerOptions, write_report
 
@@ -129,9 +132,13 @@ def run(args: argparse.Namespace) -> int:
     if log_path is not None:
         try:
             log_path.parent.mkdir(parents=True, exist_ok=True)
-            log = FlightLogWriter(log_path, mission_path.read_text(encoding="utf-8"))
+            log = FlightLogWriter(
+                log_path, mission_path.read_text(encoding="utf-8"), compression=args.log_compression
+            )
         except OSError as exc:
             raise UserError(f"--log: cannot write {log_path} ({exc.strerror or exc})") from None
+    # A real-time flight: the log is encoded and written on its own thread, off the tick.
+    queued = None if log is None else QueuedSink(log, maxlen=1 << 17, name="flight-log")
     console = None
     try:
         console = open_console(
@@ -148,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
             profile,
             design_model,
             backend,
-            log=console.attach(log),
+            log=console.attach(queued),
             options=RunnerOptions(mission_timeout_s=MANUAL_FLIGHT_LIMIT_S),
             progress=progress,
             operator=operator,
@@ -161,8 +168,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if console is not None:
             console.close()
-        if log is not None:
-            log.close()
+        if queued is not None:
+            queued.close()  # drains the queue, then closes the log
+            if queued.dropped:
+                print(f"warning: {queued.dropped} flight-log records dropped (too slow)", file=sys.stderr)
     if args.report:
         write_report(report, args.report)
     print(json.dumps({k: report[k] for k in ("duration_s", "failsafe", "control_ticks")}, default=str))

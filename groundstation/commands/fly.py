@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from ardrone_proto.constants import AT_PORT, DRONE_DEFAULT_IP, NAVDATA_PORT
 from groundstation.commands._args import (
     add_console_options,
+    add_log_compression_option,
     finite_float,
     ipv4,
     output_file,
@@ -74,13 +75,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--report", type=output_file, help="write the JSON report here")
     parser.add_argument("--log", type=output_file, help="write the MCAP flight log here")
-    parser.add_argument(
-        "--log-compression",
-        choices=("none", "zstd", "lz4"),
-        default="none",
-        help="the flight log's MCAP chunk compression: none (cheapest per record, the default), "
-        "zstd (~3x smaller files) or lz4; every MCAP reader opens all three",
-    )
+    add_log_compression_option(parser)
     parser.add_argument("--controller", help="controller profile name or path (default: the mission's)")
     parser.add_argument(
         "--model",

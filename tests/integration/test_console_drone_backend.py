@@ -20,8 +20,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mcap.reader import make_reader
 
 from ardrone_proto.constants import AT_PORT, NAVDATA_PORT
+from groundstation.flightlog import read_flight_log_info
 
 ROOT = Path(__file__).resolve().parents[2]
 NATNET_COMMAND_PORT = 1510
@@ -87,7 +89,9 @@ def _wait(what: str, check: Callable[[], Any], timeout_s: float) -> Any:
 
 
 @pytest.mark.timeout(240)
-def test_manual_flight_on_the_drone_backend_with_a_port_offset() -> None:
+def test_manual_flight_on_the_drone_backend_with_a_port_offset(tmp_path: Path) -> None:
+    # The console's flight log is written off the tick (a queue and a thread) and compressed as asked.
+    log_path = tmp_path / "console.mcap"
     offset = _offset()
     emulator = _spawn(
         [
@@ -118,7 +122,10 @@ def test_manual_flight_on_the_drone_backend_with_a_port_offset() -> None:
                 "--console-port",
                 "0",
                 "--no-keys",
-                "--no-log",
+                "--log",
+                str(log_path),
+                "--log-compression",
+                "zstd",
             ]
         )
         lines: list[str] = []
@@ -149,6 +156,10 @@ def test_manual_flight_on_the_drone_backend_with_a_port_offset() -> None:
         assert console.returncode == 0, "".join(lines)
         summary = json.loads(out.strip().splitlines()[-1])
         assert summary["failsafe"]["reasons"] == ["operator: land"]
+        with log_path.open("rb") as stream:
+            assert {c.compression for c in make_reader(stream).get_summary().chunk_indexes} == {"zstd"}
+        info = read_flight_log_info(log_path)
+        assert info.complete and "/tick" in info.channels
     finally:
         for proc in (console, emulator):
             if proc is not None and proc.poll() is None:
