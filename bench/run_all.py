@@ -192,6 +192,20 @@ FIGURES: tuple[Figure, ...] = (
         "AT CONFIG build + encode / node-ar-drone", "bench_at", "at_encode_config_vs_node", "{:.2f}", "<= 1"
     ),
     Figure(
+        "AT CONFIG first build (a key/value never sent before) / node-ar-drone",
+        "bench_at",
+        "at_encode_config_first_vs_node",
+        "{:.2f}",
+        "<= 1",
+    ),
+    Figure(
+        "AT REF first build (new extra bits) / node-ar-drone",
+        "bench_at",
+        "at_encode_ref_new_vs_node",
+        "{:.2f}",
+        "<= 1",
+    ),
+    Figure(
         "navdata decode, 2120 B packet / node-ar-drone",
         "bench_navdata",
         "navdata_decode_full2120_gps_spliced_vs_node",
