@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import tarfile
@@ -82,3 +83,36 @@ class JsonWorker:
             if self.proc.poll() is None:
                 self.proc.kill()
                 self.proc.wait()
+
+
+def callgrind_window(
+    cmd: list[str], checkout: Path, go: Path, stop: Path, timeout_s: float
+) -> tuple[int, str]:
+    """Run ``cmd`` (``valgrind --tool=callgrind --instr-atstart=no ... python -c CHILD ...``): the
+    child prints ``READY``, waits for the file ``go``, does the measured work, prints one line and
+    waits for the file ``stop``. Instrumentation is on from ``go`` to that line only.
+    Returns the instructions collected and the child's line."""
+    for f in (go, stop):
+        f.unlink(missing_ok=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=checkout)
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline().strip()
+        if first != "READY":
+            proc.kill()
+            _, err = proc.communicate(timeout=60)
+            raise RuntimeError(f"the measured child did not start: {first or err.strip()[-2000:]}")
+        subprocess.run(["callgrind_control", "-i", "on", str(proc.pid)], check=True, capture_output=True)
+        go.touch()
+        line = proc.stdout.readline().strip()
+        subprocess.run(["callgrind_control", "-i", "off", str(proc.pid)], check=True, capture_output=True)
+        stop.touch()
+        _, err = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    found = re.search(r"Collected : (\d+)", err)
+    if found is None or int(found.group(1)) == 0:
+        raise RuntimeError("callgrind collected nothing (instrumentation not switched on?)")
+    return int(found.group(1)), line

@@ -16,9 +16,7 @@ Prints ``RATIO backend_instructions_speedup_vs_REF``. Nothing is asserted (not a
 from __future__ import annotations
 
 import argparse
-import re
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,7 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT))  # this checkout's packages (the flight is recorded with them)
 
-from _checkout import PRELUDE  # noqa: E402
+from _checkout import PRELUDE, callgrind_window  # noqa: E402
 from bench_flight_cpu import _REPLAY, export_ref, record_backend_log  # noqa: E402
 
 # Replays the log twice in the checkout given as argv[1]; prints READY before the second replay
@@ -67,34 +65,15 @@ for rep in range(2):
 def count(checkout: Path, log: Path, controller: str, work: Path) -> int:
     """Instructions of one warm replay of ``log`` in ``checkout``."""
     go, stop, out = work / "go", work / "stop", work / "callgrind.out"
-    for f in (go, stop):
-        f.unlink(missing_ok=True)
     cmd = [
         "valgrind", "--tool=callgrind", "--instr-atstart=no", f"--callgrind-out-file={out}",
         sys.executable, "-c", PRELUDE + _CHILD,
         str(checkout), str(log), str(go), str(stop), _REPLAY, controller,
     ]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=checkout)
-    try:
-        assert proc.stdout is not None
-        if proc.stdout.readline().strip() != "READY":
-            raise RuntimeError("the replay child did not start")
-        subprocess.run(["callgrind_control", "-i", "on", str(proc.pid)], check=True, capture_output=True)
-        go.touch()
-        done = proc.stdout.readline().strip()
-        if done != "DONE":
-            raise RuntimeError(f"the replay child failed: {done or 'no output'}")
-        subprocess.run(["callgrind_control", "-i", "off", str(proc.pid)], check=True, capture_output=True)
-        stop.touch()
-        _, err = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    found = re.search(r"Collected : (\d+)", err)
-    if found is None or int(found.group(1)) == 0:
-        raise RuntimeError("callgrind collected nothing (instrumentation not switched on?)")
-    return int(found.group(1))
+    collected, done = callgrind_window(cmd, checkout, go, stop, timeout_s=600)
+    if done != "DONE":
+        raise RuntimeError(f"the replay child failed: {done or 'no output'}")
+    return collected
 
 
 def main(argv: list[str] | None = None) -> int:

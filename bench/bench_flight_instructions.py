@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
-from _checkout import PRELUDE, export_ref  # noqa: E402
+from _checkout import PRELUDE, callgrind_window, export_ref  # noqa: E402
 
 # Flies seed 99 (warm-up) then argv[2] in the checkout argv[1]; prints READY before the measured
 # flight and waits for the file argv[4]; prints the indices after it and waits for argv[5].
@@ -55,36 +53,17 @@ wait_for(sys.argv[5])
 def count(checkout: Path, seed: int, controller: str, work: Path) -> tuple[int, dict[str, object]]:
     """Instructions of one warm flight in ``checkout``, and its result."""
     go, stop, out = work / "go", work / "stop", work / "callgrind.out"
-    for f in (go, stop):
-        f.unlink(missing_ok=True)
     cmd = [
         "valgrind", "--tool=callgrind", "--instr-atstart=no", f"--callgrind-out-file={out}",
         sys.executable, "-c", PRELUDE + _CHILD, str(checkout), str(seed), controller, str(go), str(stop),
     ]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=checkout)
-    try:
-        assert proc.stdout is not None
-        if proc.stdout.readline().strip() != "READY":
-            raise RuntimeError("the flight child did not start")
-        subprocess.run(["callgrind_control", "-i", "on", str(proc.pid)], check=True, capture_output=True)
-        go.touch()
-        line = proc.stdout.readline()
-        if not line.startswith("{"):
-            raise RuntimeError("the flight child failed")
-        subprocess.run(["callgrind_control", "-i", "off", str(proc.pid)], check=True, capture_output=True)
-        stop.touch()
-        _, err = proc.communicate(timeout=900)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    found = re.search(r"Collected : (\d+)", err)
-    if found is None or int(found.group(1)) == 0:
-        raise RuntimeError("callgrind collected nothing (instrumentation not switched on?)")
+    collected, line = callgrind_window(cmd, checkout, go, stop, timeout_s=900)
+    if not line.startswith("{"):
+        raise RuntimeError("the flight child failed")
     result = json.loads(line)
     if result.pop("foreign"):
         raise RuntimeError(f"the flight child for {checkout} ran modules of another tree")
-    return int(found.group(1)), result
+    return collected, result
 
 
 def main(argv: list[str] | None = None) -> int:
