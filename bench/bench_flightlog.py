@@ -21,8 +21,7 @@ The two figures differ (issue 17, ``docs/flightlog.md``): instructions count wor
 count how fast it runs. The log's code run once per record between control ticks finds its code and
 data evicted by the flight's and runs at about half the instructions per cycle it reaches in a
 tight loop; and system time (the write calls) is not an instruction. ``--batch-size 1`` writes each
-record as it comes (the writer's former behaviour), for comparison with the batched default;
-``--writer python`` writes the file with ``groundstation.flightlog_mcap`` instead of foxglove-sdk.
+record as it comes (the writer's former behaviour), for comparison with the batched default.
 """
 
 from __future__ import annotations
@@ -55,7 +54,6 @@ def fly_once(
     log_dir: Path | None,
     compression: str | None = None,
     batch_size: int | None = None,
-    writer: str | None = None,
 ) -> tuple[float, int, bool]:
     """CPU seconds of one flight (set-up included), messages logged, completed."""
     path = resolve_mission_path(mission_name)
@@ -70,8 +68,6 @@ def fly_once(
         options: dict[str, object] = {} if compression is None else {"compression": compression}
         if batch_size is not None:
             options["batch_size"] = batch_size
-        if writer is not None:
-            options["writer"] = writer
         log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"), **options)
     try:
         report = FlightRunner(mission, profile, design, backend, log=log).run()
@@ -82,7 +78,7 @@ def fly_once(
     return cpu, (log.message_count if log is not None else 0), bool(report["completed"])
 
 
-def count_instructions(mission: str, compression: str | None, writer: str | None = None) -> int:
+def count_instructions(mission: str, compression: str | None) -> int:
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         print("--instructions: valgrind is not installed", file=sys.stderr)
@@ -90,7 +86,6 @@ def count_instructions(mission: str, compression: str | None, writer: str | None
     cmd = [valgrind, "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, __file__]
     # The children run side by side (the counts do not depend on the load).
     picked = ["--compression", compression] if compression else []
-    picked += ["--writer", writer] if writer else []
     children = {
         mode: subprocess.Popen(
             [*cmd, "--mission", mission, *picked, "--child", mode],
@@ -142,7 +137,6 @@ def main() -> int:
     parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), help="default: the writer's")
     parser.add_argument("--batch-size", type=int, help="records encoded together (default: the writer's)")
-    parser.add_argument("--writer", choices=("sdk", "python"), help="who writes the file (default: sdk)")
     parser.add_argument("--child", choices=("bare", "base", "none", "log"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child is not None:
@@ -159,12 +153,11 @@ def main() -> int:
                     args.mission,
                     Path(tmp) if args.child == "log" else None,
                     args.compression,
-                    writer=args.writer,
                 )
         print(messages)
         return 0
     if args.instructions:
-        return count_instructions(args.mission, args.compression, args.writer)
+        return count_instructions(args.mission, args.compression)
     without: list[float] = []
     with_log: list[float] = []
     messages = 0
@@ -175,9 +168,7 @@ def main() -> int:
         cpu, _, ok = fly_once(args.mission, None)
         without.append(cpu)
         with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
-            cpu_log, messages, ok_log = fly_once(
-                args.mission, Path(tmp), args.compression, args.batch_size, args.writer
-            )
+            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp), args.compression, args.batch_size)
         with_log.append(cpu_log)
         if not (ok and ok_log):
             print("warning: a flight did not complete", file=sys.stderr)

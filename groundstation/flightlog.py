@@ -1,4 +1,4 @@
-"""Flight log: one MCAP file per flight (:mod:`groundstation.flightlog_mcap`); Foxglove opens it as is.
+"""Flight log: one MCAP file per flight (foxglove-sdk's native writer); Foxglove opens it as is.
 
 Two kinds of channels (``docs/flightlog.md``):
 
@@ -30,9 +30,8 @@ readable (the reader stops cleanly at a truncated tail).
 Speed (issue 17, ``docs/flightlog.md``): payloads arrive as plain dicts built directly by the
 runner; the log batches them (a flush's worth in lockstep, 64 from a writer thread) and encodes a
 batch in one pass: one ``orjson.dumps`` per record (the generic :func:`to_json_value` walk only when
-that fails: NaN, bytes, dataclasses) and one message packed into the open chunk of
-:mod:`groundstation.flightlog_mcap`, which writes whole chunks; uncompressed by default
-(``DEFAULT_COMPRESSION``).
+that fails: NaN, bytes, dataclasses) and one call of the SDK's native channel per message;
+chunks uncompressed by default (``DEFAULT_COMPRESSION``).
 """
 
 from __future__ import annotations
@@ -58,7 +57,6 @@ from mcap.stream_reader import StreamReader
 
 from groundstation import __version__
 from groundstation.errors import UserError
-from groundstation.flightlog_mcap import COMPRESSIONS, McapFile, open_channel
 from groundstation.flightlog_proto import (
     PoseEncoder,
     StampEncoder,
@@ -335,8 +333,8 @@ def sdk_schema(kind: str) -> tuple[str, str, bytes]:
 
 ChannelOpener = Callable[[str, str, str, bytes, str], Callable[[bytes, int], None]]
 """``open(topic, schema name, schema encoding, schema data, message encoding)``: the channel's
-``log(data, log_time_ns)``. The flight log's file (:func:`groundstation.flightlog_mcap.open_channel`)
-and a ``foxglove.Context`` (:func:`sdk_channel_opener`: the live WebSocket server) each give one."""
+``log(data, log_time_ns)``: :func:`sdk_channel_opener` gives one for a ``foxglove.Context`` (the
+flight log's file and the live WebSocket server each have theirs)."""
 
 
 def sdk_channel_opener(context: Any) -> ChannelOpener:
@@ -622,10 +620,9 @@ def flight_metadata(**fields: Any) -> dict[str, str]:
 
 
 class RecordChannels:
-    """The runner's records on the channels of one target: each record as JSON on its own channel
-    and, through :class:`FoxgloveMapper`, as well-known messages. ``target`` is a
-    :data:`ChannelOpener` (the flight log's MCAP file) or a ``foxglove.Context`` (the live WebSocket
-    server's). The flight log and the live stream each own one.
+    """The runner's records on the channels of one ``foxglove.Context``: each record as JSON on its
+    own channel and, through :class:`FoxgloveMapper`, as well-known messages. The flight log's file
+    and the live WebSocket server each own one.
 
     :meth:`log` is the one Python call a record costs here (issue 17: the writer's own ``log`` is
     this method): per channel, the channel's ``log`` and the mapper's handler are looked up once.
@@ -634,7 +631,7 @@ class RecordChannels:
 
     def __init__(
         self,
-        target: Any,
+        context: Any,
         start_unix_ns: int,
         *,
         mission: Mission | None = None,
@@ -642,7 +639,7 @@ class RecordChannels:
         on_due: Callable[[int], None] | None = None,
         batch_size: int = 1,
     ) -> None:
-        opener: ChannelOpener = target if callable(target) else sdk_channel_opener(target)
+        opener = sdk_channel_opener(context)
         self._opener = opener
         self.start_unix_ns = start_unix_ns
         self._entries: dict[str, tuple[Any, Any, str]] = {}
@@ -765,7 +762,7 @@ _NEVER = 1 << 126
 _SCHEMA_BYTES: dict[str, bytes] = {}
 
 
-# The chunk compressions (COMPRESSIONS: none, zstd, lz4; every MCAP reader handles all three). The
+# The chunk compressions (none, zstd, lz4; every MCAP reader handles all three). The
 # default is none (issue 17, ``bench/bench_flightlog.py --compression X``): compression costs CPU
 # once per chunk (zstd at level 1: as small a file as its default level 3 for these messages, at
 # ~70 % of the CPU); files are ~3x larger (~1.3 MB vs ~0.4 MB zstd for a 10 s flight).
@@ -782,11 +779,11 @@ _SDK_COMPRESSION: Mapping[str, Any] = {
     "zstd": lambda c: {"compression": c.Zstd, "compression_level": 1},
     "lz4": lambda c: {"compression": c.Lz4},
 }
+COMPRESSIONS: tuple[str, ...] = tuple(_SDK_COMPRESSION)
 
 
 class _SdkMcap:
-    """The flight log's file through foxglove-sdk's native MCAP writer (``writer="sdk"``): the same
-    calls as :class:`groundstation.flightlog_mcap.McapFile`."""
+    """The flight log's file through foxglove-sdk's native MCAP writer."""
 
     def __init__(self, path: Path, compression: str) -> None:
         import foxglove as fg
@@ -821,18 +818,12 @@ class _SdkMcap:
         self._writer.close()
 
 
-WRITERS = ("sdk", "python")
-"""Who writes the file: foxglove-sdk's native writer (the default) or :mod:`groundstation.flightlog_mcap`.
-Both give the same channels, schemas and messages; ``bench/bench_flightlog.py --writer`` compares them."""
-DEFAULT_WRITER = "sdk"
-
-
 class FlightLogWriter:
     """Writes one flight's MCAP log. Use as a context manager, or call :meth:`close`.
 
     ``start_unix_ns`` is the wall-clock time of the runner's ``now == 0`` (default: now); ``mission``
     adds the route / checkpoints / geofence scene; ``foxglove=False`` writes the project's JSON
-    channels only; ``writer`` picks who writes the file (:data:`WRITERS`).
+    channels only.
     """
 
     def __init__(
@@ -847,10 +838,7 @@ class FlightLogWriter:
         foxglove: bool = True,
         compression: str = DEFAULT_COMPRESSION,
         batch_size: int = BATCH_SIZE,
-        writer: str = DEFAULT_WRITER,
     ) -> None:
-        if writer not in WRITERS:
-            raise ValueError(f"writer: expected one of {', '.join(WRITERS)}, got {writer!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size: must be >= 1, got {batch_size!r}")
         if not (math.isfinite(flush_interval_s) and flush_interval_s > 0.0):
@@ -861,20 +849,8 @@ class FlightLogWriter:
         self.path = Path(path)
         self.start_unix_ns = time.time_ns() if start_unix_ns is None else int(start_unix_ns)
         self._flush_interval_ns = int(flush_interval_s * _NS_PER_S)
-        self._file: McapFile | _SdkMcap
         try:
-            if writer == "python":
-                self._file = McapFile(
-                    self.path,
-                    profile=PROFILE,
-                    library=f"ardrone-groundstation/{__version__}",
-                    compression=compression,
-                    chunk_size=CHUNK_SIZE,
-                )
-                target: Any = open_channel(self._file)
-            else:
-                self._file = _SdkMcap(self.path, compression)
-                target = self._file.context
+            self._file = _SdkMcap(self.path, compression)
         except Exception as exc:  # the SDK raises its own error type for I/O failures
             strerror = exc.strerror if isinstance(exc, OSError) else None
             raise OSError(f"{self.path}: cannot write ({strerror or exc})") from None
@@ -894,7 +870,7 @@ class FlightLogWriter:
         if mission_yaml_text is not None:
             self.attach(MISSION_ATTACHMENT, mission_yaml_text)
         self.channels = RecordChannels(
-            target,
+            self._file.context,
             self.start_unix_ns,
             mission=mission,
             foxglove=foxglove,

@@ -386,8 +386,11 @@ class FlightRunner:
             d = math.hypot(truth.x_m - self.targets[k][0], truth.y_m - self.targets[k][1])
             self._true_closest_m[k] = min(self._true_closest_m[k], d)
         if self._finish.observe(now, x, y):
-            self.mission_end_s = now
-            self._event(now, "mission", "complete", "every checkpoint reached")
+            self._complete(now)
+
+    def _complete(self, now: float) -> None:
+        self.mission_end_s = now
+        self._event(now, "mission", "complete", "every checkpoint reached")
 
     # --- the control tick -------------------------------------------------------------------------
 
@@ -633,9 +636,8 @@ class FlightRunner:
         link, controller, est = self.link, self.controller, self._estimate
         assert link is not None and controller is not None and est is not None
         finish = self._finish  # counted: its time bound holds even if no mocap sample comes
-        if self.mission_end_s is None and finish is not None and now - finish.counted_s >= finish.max_s:
-            self.mission_end_s = now
-            self._event(now, "mission", "complete", "every checkpoint reached")
+        if self.mission_end_s is None and finish is not None and finish.expired(now):
+            self._complete(now)
         if self.mission_end_s is not None:
             self._set_pcmd(now, Pcmd.hover())
             link.land()

@@ -160,10 +160,14 @@ class FinishGate:
         self.counted_s = now
         self.closest_m = math.inf
 
+    def expired(self, now: float) -> bool:
+        """``max_s`` after the count: the mission ends, with or without a measured sample."""
+        return now - self.counted_s >= self.max_s
+
     def observe(self, now: float, x_m: float, y_m: float) -> bool:
         """One measured sample (the count's own first); True: the mission ends here."""
         d = math.dist((x_m, y_m), self.centre)
-        if d <= self.inner_m or d > self.closest_m + self.hysteresis_m or now - self.counted_s >= self.max_s:
+        if d <= self.inner_m or d > self.closest_m + self.hysteresis_m or self.expired(now):
             return True
         self.closest_m = min(self.closest_m, d)
         return False

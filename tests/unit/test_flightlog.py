@@ -343,29 +343,21 @@ def test_records_are_encoded_in_batches(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd"])
-def test_both_writers_give_the_same_messages(tmp_path: Path, compression: str) -> None:
-    from groundstation.flightlog import WRITERS
-
+def test_the_log_reads_back_complete_and_as_a_killed_process_leaves_it(
+    tmp_path: Path, compression: str
+) -> None:
     mission = load_mission(shipped_file("missions", "line_short"))
-    got = {}
-    for writer in WRITERS:
-        path = tmp_path / f"{writer}.mcap"
-        log = FlightLogWriter(
-            path, MISSION, start_unix_ns=START_NS, mission=mission, compression=compression, writer=writer
-        )
-        for i in range(150):
-            log.log("/mocap", 0.5 + i * 0.01, _pose(0.5 + i * 0.01, i * 0.1))
-            log.log("/navdata", 0.5 + i * 0.01, _nav(i))
-        shutil.copy(path, tmp_path / f"{writer}-killed.mcap")  # as a killed process leaves it
-        log.close()
-        info = read_flight_log_info(path)
-        assert info.complete and info.mission_yaml == MISSION
-        raws = [(m.topic, m.schema, m.log_time_ns, m.data) for m in read_raw_messages(path)]
-        killed = list(read_flight_log(tmp_path / f"{writer}-killed.mcap"))
-        with path.open("rb") as stream:
-            assert sum(1 for _ in make_reader(stream).iter_messages()) == len(raws)
-        got[writer] = (sorted(raws), info.schemas, len(killed))
-    assert got["sdk"] == got["python"]
-    assert got["sdk"][2] == 51 + 50  # flushed when the log time reached 1.0 s (the 51st pose)
-    with pytest.raises(ValueError, match="writer"):
-        FlightLogWriter(tmp_path / "bad.mcap", writer="rust")
+    path = tmp_path / "log.mcap"
+    log = FlightLogWriter(path, MISSION, start_unix_ns=START_NS, mission=mission, compression=compression)
+    for i in range(150):
+        log.log("/mocap", 0.5 + i * 0.01, _pose(0.5 + i * 0.01, i * 0.1))
+        log.log("/navdata", 0.5 + i * 0.01, _nav(i))
+    shutil.copy(path, tmp_path / "killed.mcap")  # as a killed process leaves it
+    log.close()
+    info = read_flight_log_info(path)
+    assert info.complete and info.mission_yaml == MISSION
+    raws = [(m.topic, m.schema, m.log_time_ns, m.data) for m in read_raw_messages(path)]
+    killed = list(read_flight_log(tmp_path / "killed.mcap"))
+    with path.open("rb") as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == len(raws)
+    assert len(killed) == 51 + 50  # flushed when the log time reached 1.0 s (the 51st pose)
