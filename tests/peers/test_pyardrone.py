@@ -26,6 +26,8 @@ def server(serve_emulator: Callable[..., EmulatorServer]) -> EmulatorServer:
     return serve_emulator(Emulator(EmulatorConfig(model="simplified", seed=2)))
 
 
+# The waits end as soon as the state is reached; their bounds are sized for a loaded machine (a
+# landing seen within 10 s failed once in CI while a wheel build ran beside the suite).
 def _wait(cond: Callable[[], bool], timeout: float, every: Callable[[], None] | None = None) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -58,15 +60,15 @@ def test_pyardrone_takes_off_flies_hovers_and_lands(server: EmulatorServer) -> N
         drone.send(at.CONFIG("general:navdata_demo", "TRUE"))
         assert _wait(lambda: major() == LANDED, 5, watch)
         drone.takeoff()
-        assert _wait(lambda: major() == HOVERING, 10, watch)
+        assert _wait(lambda: major() == HOVERING, 30, watch)
         assert drone.state.fly_mask
         assert drone.navdata.demo.altitude > 800  # mm
         assert not _wait(lambda: False, 2.0, lambda: (drone.move(forward=0.3), watch()))
         assert vx and max(vx) > 300  # mm/s
         drone.hover()
-        assert _wait(lambda: major() == HOVERING, 2, watch)
+        assert _wait(lambda: major() == HOVERING, 10, watch)
         drone.land()
-        assert _wait(lambda: major() == LANDED, 10, watch)
+        assert _wait(lambda: major() == LANDED, 30, watch)
         assert not drone.state.fly_mask
     finally:
         drone.close()
