@@ -63,6 +63,7 @@ class SimOptions:
     mocap_rate_hz: float = 100.0
     mocap_noise_std_m: float = 0.0
     mocap_latency_s: float = 0.0
+    mocap_uptime_s: float = 0.0  # the fake Motive's clock at the emulation's start (its frame times)
     natnet_version: Literal["3.0", "4.1"] = "3.0"
     at_faults: FaultConfig = field(default_factory=FaultConfig)
     navdata_faults: FaultConfig = field(default_factory=FaultConfig)
@@ -100,6 +101,7 @@ class SimOptions:
             rate_hz=self.mocap_rate_hz,
             position_noise_std_m=self.mocap_noise_std_m,
             latency_s=self.mocap_latency_s,
+            uptime_s=self.mocap_uptime_s,
             invalid_windows=self.mocap_invalid_windows,
             seed=self.seed,
             delivery="unicast",

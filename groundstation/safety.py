@@ -475,7 +475,12 @@ class Supervisor:
         """navdata time at the last link loss (-inf if none had arrived): newer navdata is "back"."""
         self._fence_breach_at: float | None = None
         self._last_pose_t: float | None = None
+        # (frame time, x, y, z) of the last pose that passed the gates: the speed gate divides by
+        # the sender's frame times ...
         self._good_pose: tuple[float, float, float, float] | None = None
+        # ... and its receive time (our clock) is what mocap's age counts from: the sender's clock
+        # has its own origin (Motive's is its uptime), so ``now - frame time`` is no age at all.
+        self._good_pose_rx: float | None = None
         self._implausible: str | None = None
 
     @property
@@ -547,6 +552,7 @@ class Supervisor:
         problem = pose_problem(pose, self._good_pose, health.position_m, self.config)
         if problem is None:
             self._good_pose = (frame_time(pose), pose.x_m, pose.y_m, pose.z_m)
+            self._good_pose_rx = pose.t_rx
         # A rejection stays in force until a pose passes the gates again.
         self._implausible = problem
 
@@ -557,7 +563,7 @@ class Supervisor:
             raise ValueError(f"now: went back in time ({now} after {self._last_now})")
         self._last_now = now
         self._ingest_mocap(health)
-        mocap_age = math.inf if self._good_pose is None else now - self._good_pose[0]
+        mocap_age = math.inf if self._good_pose_rx is None else now - self._good_pose_rx
         position = health.position_m
         if position is None and self._good_pose is not None:
             position = self._good_pose[1:]

@@ -141,6 +141,9 @@ class MotiveConfig:
     rate_hz: float = 100.0
     position_noise_std_m: float = 0.0
     latency_s: float = 0.0
+    # Motive's clock when the emulation starts: its frame times count from its own start, not from
+    # the client's (a ground station must never read them as its own time).
+    uptime_s: float = 0.0
     dropout_probability: float = 0.0
     invalid_windows: tuple[tuple[float, float], ...] = ()  # [start, end) in `now` seconds
     seed: int = 0
@@ -173,6 +176,8 @@ class MotiveConfig:
             raise ValueError(f"position_noise_std_m: must be >= 0, got {self.position_noise_std_m}")
         if not (math.isfinite(self.latency_s) and 0 <= self.latency_s <= 10):
             raise ValueError(f"latency_s: must be in [0, 10], got {self.latency_s}")
+        if not (math.isfinite(self.uptime_s) and 0 <= self.uptime_s <= 1e7):
+            raise ValueError(f"uptime_s: must be in [0, 1e7] s, got {self.uptime_s}")
         if not 0 <= self.dropout_probability < 1:
             raise ValueError(f"dropout_probability: must be in [0, 1), got {self.dropout_probability}")
         for start, end in self.invalid_windows:
@@ -408,7 +413,7 @@ class FakeMotive:
             return
         pairs = zip(self.config.bodies, truths, strict=True)
         bodies = tuple(self._body(body_id, now, t) for (body_id, _name), t in pairs)
-        stamp = next((t.t for t in truths if t is not None), now)
+        stamp = next((t.t for t in truths if t is not None), now) + self.config.uptime_s
         clock = self.config.high_res_clock_hz
         exposure = max(0, round(stamp * clock))
         transmit = exposure + round(self.config.latency_s * clock)
@@ -437,6 +442,7 @@ class FakeMotive:
         """The one-body frame of pose ``(x .. qw)`` (streamed axes) stamped ``stamp``, after
         ``_frame_number`` was advanced: noise, validity, encode, dropout."""
         cfg = self.config
+        stamp += cfg.uptime_s
         # Noise is drawn before the validity check, as it always was (same seeds).
         std = cfg.position_noise_std_m
         if std > 0:

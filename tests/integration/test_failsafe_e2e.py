@@ -298,13 +298,18 @@ def test_short_mocap_blackout_holds_and_recovers(tmp_path: Path) -> None:
     assert_completed(flight)
 
 
+# Motive's frame times count from its own start (uptime 0: the emulation's clock; an hour): the
+# failsafe times must not move with them.
+@pytest.mark.parametrize("uptime_s", [0.0, 3600.0])
 @pytest.mark.parametrize("kind", ["blackout", "tracking_invalid"])
-def test_mocap_loss_holds_after_half_a_second_and_lands_after_two(tmp_path: Path, kind: str) -> None:
+def test_mocap_loss_holds_after_half_a_second_and_lands_after_two(
+    tmp_path: Path, kind: str, uptime_s: float
+) -> None:
     t0, t1 = FAULT_AT_S, FAULT_AT_S + 3.0
     if kind == "blackout":
-        options = SimOptions(mocap_faults=_faults(blackouts=(Blackout(t0, t1),)))
+        options = SimOptions(mocap_faults=_faults(blackouts=(Blackout(t0, t1),)), mocap_uptime_s=uptime_s)
     else:
-        options = SimOptions(mocap_invalid_windows=((t0, t1),))
+        options = SimOptions(mocap_invalid_windows=((t0, t1),), mocap_uptime_s=uptime_s)
     flight = fly(tmp_path, options)
     hold = flight.event_time("safety", "HOLD")
     assert t0 + SAFETY.mocap_hold_s - 0.011 <= hold <= t0 + SAFETY.mocap_hold_s + CONTROL_PERIOD_S + 0.001

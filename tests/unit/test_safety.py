@@ -60,6 +60,8 @@ class Scenario:
     presses: tuple[float, ...] = ()
     cut_at: float | None = None
     config: SafetyConfig = field(default_factory=SafetyConfig)
+    sender_clock_s: float | None = None
+    """When set, each pose carries a frame time on the sender's own clock: ``t + sender_clock_s``."""
 
     def expected_at(self, t: float) -> Action:
         action = C
@@ -101,6 +103,7 @@ class Flight:
                 qx=qx,
                 qw=qw,
                 valid=not _inside(t, sc.mocap_invalid),
+                source_time_s=None if sc.sender_clock_s is None else t + sc.sender_clock_s,
             )
         presses = sum(1 for p in sc.presses if t >= p)
         return Health(
@@ -272,6 +275,14 @@ def test_failsafe_scenarios(sc: Scenario) -> None:
     if sc.expected == ((0.0, C),):
         assert sup.latched == C
         assert not any(e.action > C for e in sup.events)
+
+
+# Motive's frame times count from its own start (an hour of uptime here), or lag ours (an emulator
+# started a second after the ground station's clock): mocap's age is our clock's business.
+@pytest.mark.parametrize("sender_clock_s", [3600.0, -1.0, -3.0, 0.35])
+@pytest.mark.parametrize("sc", SCENARIOS, ids=lambda sc: sc.name)
+def test_failsafe_verdicts_do_not_depend_on_the_senders_clock(sc: Scenario, sender_clock_s: float) -> None:
+    fly(replace(sc, sender_clock_s=sender_clock_s))
 
 
 def test_navdata_loss_events_and_mission_over() -> None:
