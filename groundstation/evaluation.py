@@ -100,6 +100,21 @@ SEALED_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
 )
 
 
+VAULT_KIND = "vault held-out case (fixed in session 6 before it was flown; flown only for the report)"
+"""The description of every vault case. The session-5 sealed cases were flown and read for the
+README (and their one miss diagnosed), so they no longer judge later changes. These cases were
+written in the commit that added them, before any session-6 controller or estimator change, and
+are flown only by the full evaluation run the README reports (never in ``quick``)."""
+VAULT_CEA_SPREAD = 0.15
+VAULT_CEA_DRAW_SEEDS: tuple[int, ...] = (6101, 6102, 6103)
+VAULT_FIG6_DRAW_SEEDS: tuple[int, ...] = (6201, 6202)
+VAULT_ALT_DRAW_SEEDS: tuple[int, ...] = (6301, 6302)
+VAULT_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
+    ("heavy, slow attitude", PhysicalVariant(mass_scale=1.08, drag_scale=1.2, attitude_bandwidth_scale=0.8)),
+    ("light, brisk", PhysicalVariant(mass_scale=0.9, drag_scale=0.9, attitude_bandwidth_scale=1.25)),
+    ("draggy, brisk", PhysicalVariant(mass_scale=1.05, drag_scale=1.3, attitude_bandwidth_scale=1.1)),
+)
+
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
     a = math.radians(heading_deg)
     return (round(speed * math.cos(a), 4), round(speed * math.sin(a), 4))
@@ -172,6 +187,7 @@ def evaluation_cases(
         if not quick:
             cases += unseen_cases(design, case)
             cases += sealed_cases(design, case)
+            cases += vault_cases(design, case)
     return cases
 
 
@@ -253,6 +269,57 @@ def sealed_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[Episode
     )
     return out
 
+
+def vault_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
+    """The vault held-out cases (:data:`VAULT_KIND`) for one profile: new draws of the design
+    model, the Fig. 6 model and ``cea2013_alt``, three more perturbed physical plants, and three
+    combinations inside the issue's envelope that no other group has."""
+    out = _held_out_group(
+        "vault",
+        VAULT_KIND,
+        design,
+        case,
+        cea=(VAULT_CEA_SPREAD, VAULT_CEA_DRAW_SEEDS),
+        fig6_seeds=VAULT_FIG6_DRAW_SEEDS,
+        alt_seeds=VAULT_ALT_DRAW_SEEDS,
+        physical=VAULT_PHYSICAL,
+    )
+    out.append(
+        case(
+            "vault: physical, 100 + [0, 30] ms, wind 0.7 m/s from 20 deg + gusts 0.3 m/s",
+            VAULT_KIND,
+            model="physical",
+            link_delay_s=0.1,
+            link_jitter_s=0.03,
+            wind_mps=_wind(0.7, 20.0),
+            gust_mps=0.3,
+        )
+    )
+    out.append(
+        case(
+            "vault: cea2013 draw, 20 % loss, ~30 Hz / 10 ms mocap, navdata 0.2 m/s, wind 1.0 m/s",
+            VAULT_KIND,
+            plant=PlantVariant(params_file=str(design), draw_seed=6401, draw_fraction=VAULT_CEA_SPREAD),
+            navdata_loss=0.2,
+            at_loss=0.2,
+            mocap_rate_hz=MOCAP_30HZ,
+            mocap_latency_s=0.01,
+            navdata_noise_std_mps=0.2,
+            wind_mps=_wind(1.0, 300.0),
+        )
+    )
+    out.append(
+        case(
+            "vault: paper_fig6 draw, 140 + [0, 10] ms, wind 0.6 m/s from 160 deg + gusts 0.3 m/s",
+            VAULT_KIND,
+            plant=PlantVariant(params_file=str(repo_path("paper_fig6")), draw_seed=6501, draw_fraction=0.1),
+            link_delay_s=0.14,
+            link_jitter_s=0.01,
+            wind_mps=_wind(0.6, 160.0),
+            gust_mps=0.3,
+        )
+    )
+    return out
 
 def unseen_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
     """The unseen held-out cases (:data:`UNSEEN_KIND`) for one profile: new draws of the design
