@@ -189,6 +189,9 @@ class FlightRunner:
         self._velocity_fresh = False
         self._estimate: StateEstimate | None = None
         self._last_output: ControlOutput | None = None
+        # (pitch, roll) of the PCMD in force, world senses: what the filter predicts with. Hover
+        # (flag 0) is (0, 0): the drone's own hover, whatever the controller's last output was.
+        self._flown: tuple[float, float] = (0.0, 0.0)
         self._last_action = Action.CONTINUE
         self._fsm_state: FsmState | None = None
         self._next_progress = 0.0
@@ -579,9 +582,10 @@ class FlightRunner:
         self._pose_fresh = self._velocity_fresh = False
         mocap_age = self._mocap_age(pose, now) if mocap_xy is not None and pose is not None else 0.0
         out = self._last_output
-        pitch, roll = (
-            (out.pitch, out.roll) if out is not None and self._last_action is Action.CONTINUE else (0.0, 0.0)
-        )
+        # The command sent at the previous tick, as sent: after the mission's end (the landing), a
+        # hold or take-off it is a hover, never the controller's last output (predicting with a
+        # stale full-tilt command made the filter diverge during every landing).
+        pitch, roll = self._flown
         self._stage = "estimator"
         gain = getattr(self.controller, "plant_gain", None)  # the identified plant (issue 11)
         if gain is not None:
@@ -749,6 +753,7 @@ class FlightRunner:
         link = self.link
         assert link is not None
         link.set_pcmd(pcmd)
+        self._flown = (pcmd.pitch, -pcmd.roll) if pcmd.flag & 1 else (0.0, 0.0)
         if self.log is not None and pcmd != self._logged_pcmd:
             self._logged_pcmd = pcmd
             self.log.log(
