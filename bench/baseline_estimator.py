@@ -5,7 +5,9 @@ and of ``tests/unit/test_estimation_equivalence.py`` (the optimised
 :mod:`groundstation.estimation` must give the same estimates within a tolerance). Built on
 :class:`filterpy.kalman.KalmanFilter`, F/B/Q filled element by element every step and the 2x2
 innovation systems solved with ``np.linalg.solve``; the model, the delays and the gating are the
-ones documented in :mod:`groundstation.estimation`. Not used by the ground station.
+ones documented in :mod:`groundstation.estimation`. Not used by the ground station. One change
+since: the session-6 recovery rules (a re-acquisition restarts the filter from the fix; rejected
+navdata speeds in a row restart the body speeds), so the two keep implementing one filter.
 """
 
 # Kalman-filter textbook names (F, B, Q, H, R, S, P) are kept upper case on purpose.
@@ -62,16 +64,13 @@ class BaselineEstimator:
         self.at_delay_s = float(at_delay_s)
         self.navdata_delay_s = float(navdata_delay_s)
 
-    def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
+    def _initial_diag(self) -> FloatArray:
         cfg = self.config
-        kf = self.kf
-        kf.x = np.zeros((DIM_X, 1))
-        kf.x[PX, 0], kf.x[PY, 0] = x_m, y_m
         ax, ay = self.model.x, self.model.y
         # s1 per m/s of speed is 1/(K wn^2); the initial speed spread maps onto s1.
         s1x_std = cfg.initial_speed_std_mps / (ax.K * ax.wn_radps**2)
         s1y_std = cfg.initial_speed_std_mps / (ay.K * ay.wn_radps**2)
-        diag = np.array(
+        return np.array(
             [
                 cfg.initial_position_std_m**2,
                 cfg.initial_position_std_m**2,
@@ -83,7 +82,12 @@ class BaselineEstimator:
                 cfg.initial_wind_std_mps**2,
             ]
         )
-        kf.P = np.diag(diag)
+
+    def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
+        kf = self.kf
+        kf.x = np.zeros((DIM_X, 1))
+        kf.x[PX, 0], kf.x[PY, 0] = x_m, y_m
+        kf.P = np.diag(self._initial_diag())
         self._last_now = now
         self._innov_pos: tuple[float, float] | None = None
         self._innov_vel: tuple[float, float] | None = None
@@ -94,6 +98,7 @@ class BaselineEstimator:
         self.mocap_dropouts = 0
         self.reacquisitions = 0
         self._consecutive_rejects = 0
+        self._consecutive_vel_rejects = 0
         self._mocap_used = False
         self._t = 0.0 if now is None else now
         # (time sent, pitch, roll) of the commands, and (t, px, py, vbx, vby) of the estimate:
@@ -232,8 +237,13 @@ class BaselineEstimator:
             R = np.eye(2) * cfg.velocity_std_mps**2
             ok, y, nis = self._gated_update(z, Hv, R)
             self._innov_vel, self._nis_vel = (float(y[0, 0]), float(y[1, 0])), nis
-            if not ok:
+            if ok:
+                self._consecutive_vel_rejects = 0
+            else:
                 self.rejected_vel += 1
+                self._consecutive_vel_rejects += 1
+                if self._consecutive_vel_rejects >= cfg.reacquire_after:
+                    self._reacquire_speed(float(z[0, 0]), float(z[1, 0]))
         x = kf.x[:, 0]
         vb = self._velocity_h() @ kf.x
         self._history.append((now, float(x[PX]), float(x[PY]), float(vb[0, 0]), float(vb[1, 0])))
@@ -291,12 +301,23 @@ class BaselineEstimator:
     def _reacquire(self, xy: tuple[float, float]) -> None:
         kf = self.kf
         kf.x[PX, 0], kf.x[PY, 0] = xy
-        kf.P[PX, :] = kf.P[:, PX] = 0.0
-        kf.P[PY, :] = kf.P[:, PY] = 0.0
-        kf.P[PX, PX] = kf.P[PY, PY] = self.config.initial_position_std_m**2
+        kf.x[WX, 0] = kf.x[WY, 0] = 0.0
+        kf.P = np.diag(self._initial_diag())
         self._consecutive_rejects = 0
         self.reacquisitions += 1
         self._mocap_used = True
+
+    def _reacquire_speed(self, vbx: float, vby: float) -> None:
+        kf = self.kf
+        cx, cy = self._velocity_h()[0, S1X], self._velocity_h()[1, S1Y]
+        kf.x[S1X, 0], kf.x[S2X, 0] = vbx / cx, 0.0
+        kf.x[S1Y, 0], kf.x[S2Y, 0] = vby / cy, 0.0
+        initial = self._initial_diag()
+        for i in (S1X, S2X, S1Y, S2Y):
+            kf.P[i, :] = kf.P[:, i] = 0.0
+            kf.P[i, i] = initial[i]
+        self._consecutive_vel_rejects = 0
+        self.reacquisitions += 1
 
     def estimate(self, yaw_rad: float) -> StateEstimate:
         return self._estimate_of(self.kf.x, yaw_rad, self._t)

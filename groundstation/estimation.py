@@ -15,7 +15,9 @@ equivalent to fusing it rotated into the world by yaw, but exact because the LTI
 body axes). Each group is gated by its Mahalanobis distance ``y^T S^-1 y`` against ``gate_chi2`` and
 skipped (and counted) when it fails; a missing group is simply not fused, both missing is
 ``update(None)`` (predict only). After ``reacquire_after`` consecutive rejected mocap fixes the
-position is re-initialised on the measurement, so one bad initial guess cannot lock the filter out.
+filter starts again from the fix (no wind, the initial covariance), and after as many rejected
+navdata speeds the body speeds start again from the measurement, so neither a bad initial guess
+nor a diverged speed or wind can lock the filter out.
 
 Link delay (issue 11, :meth:`Estimator.set_delays`): a PCMD sent at ``t`` acts on the drone at
 ``t + at_delay``, so the prediction over ``[t0, t1]`` uses the command sent ``at_delay`` before the
@@ -464,15 +466,14 @@ class Estimator:
         self.at_delay_s = float(at_delay_s)
         self.navdata_delay_s = float(navdata_delay_s)
 
-    def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
+    def _initial_variances(self) -> FloatArray:
+        """The diagonal of the covariance at a (re)start."""
         cfg = self.config
-        kf = self.kf
-        kf.xl = [float(x_m), float(y_m)] + [0.0] * (DIM_X - 2)
         ax, ay = self.model.x, self.model.y
         # s1 per m/s of speed is 1/(K wn^2); the initial speed spread maps onto s1.
         s1x_std = cfg.initial_speed_std_mps / (ax.K * ax.wn_radps**2)
         s1y_std = cfg.initial_speed_std_mps / (ay.K * ay.wn_radps**2)
-        diag = np.array(
+        return np.array(
             [
                 cfg.initial_position_std_m**2,
                 cfg.initial_position_std_m**2,
@@ -484,7 +485,11 @@ class Estimator:
                 cfg.initial_wind_std_mps**2,
             ]
         )
-        kf.P = np.diag(diag)
+
+    def reset(self, x_m: float = 0.0, y_m: float = 0.0, now: float | None = None) -> None:
+        kf = self.kf
+        kf.xl = [float(x_m), float(y_m)] + [0.0] * (DIM_X - 2)
+        kf.P = np.diag(self._initial_variances())
         self._last_now = now
         self._innov_pos: tuple[float, float] | None = None
         self._innov_vel: tuple[float, float] | None = None
@@ -495,6 +500,7 @@ class Estimator:
         self.mocap_dropouts = 0
         self.reacquisitions = 0
         self._consecutive_rejects = 0
+        self._consecutive_vel_rejects = 0
         self._mocap_used = False
         self._t = 0.0 if now is None else now
         # (time sent, pitch, roll) of the commands, and (t, px, py, vbx, vby) of the estimate:
@@ -712,8 +718,13 @@ class Estimator:
                 then = self._past(now - self.navdata_delay_s)
                 zx, zy = zx + (vbx - then[2]), zy + (vby - then[3])
             ok, self._innov_vel, self._nis_vel = self._update_vel(float(zx - vbx), float(zy - vby))
-            if not ok:
+            if ok:
+                self._consecutive_vel_rejects = 0
+            else:
                 self.rejected_vel += 1
+                self._consecutive_vel_rejects += 1
+                if self._consecutive_vel_rejects >= self.config.reacquire_after:
+                    self._reacquire_speed(float(zx), float(zy))
         x = kf.xl
         vbx, vby = self._body_speeds(x)
         self._history.append((now, x[PX], x[PY], vbx, vby))
@@ -791,15 +802,36 @@ class Estimator:
         return self._estimate_of(x, yaw_rad, self._t + horizon)
 
     def _reacquire(self, xy: tuple[float, float]) -> None:
+        """``reacquire_after`` fixes in a row disagreed with the prediction: the filter has diverged,
+        so it starts again as at take-off, from the fix, with no wind and the initial covariance.
+        Re-initialising the position alone kept the cause (a wrong wind or speed): the estimate ran
+        off again within a few ticks, for good (a speed the navdata gate rejects as well). The body
+        speeds' means stay: the navdata checks them (and re-initialises them, below)."""
         kf = self.kf
-        kf.xl[PX], kf.xl[PY] = float(xy[0]), float(xy[1])
-        P = kf.P
-        P[PX, :] = P[:, PX] = 0.0
-        P[PY, :] = P[:, PY] = 0.0
-        P[PX, PX] = P[PY, PY] = self.config.initial_position_std_m**2
+        x = kf.xl
+        x[PX], x[PY] = float(xy[0]), float(xy[1])
+        x[WX] = x[WY] = 0.0
+        kf.P = np.diag(self._initial_variances())
         self._consecutive_rejects = 0
         self.reacquisitions += 1
         self._mocap_used = True
+
+    def _reacquire_speed(self, vbx: float, vby: float) -> None:
+        """``reacquire_after`` navdata speeds in a row disagreed: the body speed states start again
+        at the measured speeds (steady: no acceleration) with their initial covariance. Counted
+        with the position re-acquisitions."""
+        kf = self.kf
+        x = kf.xl
+        (cx0, _), (cy0, _) = self._cx, self._cy
+        x[S1X], x[S2X] = vbx / cx0, 0.0
+        x[S1Y], x[S2Y] = vby / cy0, 0.0
+        initial = self._initial_variances()
+        P = kf.P
+        for i in (S1X, S2X, S1Y, S2Y):
+            P[i, :] = P[:, i] = 0.0
+            P[i, i] = initial[i]
+        self._consecutive_vel_rejects = 0
+        self.reacquisitions += 1
 
     def estimate(self, yaw_rad: float) -> StateEstimate:
         return self._estimate_of(self.kf.xl, yaw_rad, self._t)
