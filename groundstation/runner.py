@@ -68,6 +68,9 @@ if TYPE_CHECKING:
 
 # Failsafe entries that record an outcome, not a command sent to the drone.
 _NOTHING_SENT = ("LINK_LOST_END", "LANDING_UNCONFIRMED", "CRASH")
+# A mocap frame this much later than the fastest delivery seen means the sender's clock went back
+# (no frame that old is worth fusing as a lagged fix: the filter's history holds ~2 s).
+MOCAP_CLOCK_JUMP_S = 0.5
 
 
 class Phase(enum.Enum):
@@ -610,6 +613,12 @@ class FlightRunner:
             return max(0.0, now - pose.t_rx)
         offset = pose.t_rx - pose.source_time_s
         if self._mocap_clock_offset is None or offset < self._mocap_clock_offset:
+            self._mocap_clock_offset = offset
+        elif offset - self._mocap_clock_offset > MOCAP_CLOCK_JUMP_S:
+            # The sender's clock went back (Motive restarted, a new take): every later frame would
+            # look seconds old to the filter. Count from this frame on.
+            back = offset - self._mocap_clock_offset
+            self._event(now, "mocap", "clock_jump", f"frame times went back {back:.3f} s")
             self._mocap_clock_offset = offset
         return max(0.0, now - (pose.source_time_s + self._mocap_clock_offset))
 
