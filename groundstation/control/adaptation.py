@@ -94,6 +94,16 @@ class AdaptationParams:
     lag_forgetting_per_s: float = 0.1
     lag_margin: float = 0.7
     lag_deadband: float = 0.2
+    # The gain as a function of the command size (session 6): a plant whose answer depends on the
+    # command (quadratic drag: weaker than the design's map at moderate commands, about as strong
+    # at full command) is fitted as the design's LTI block behind a corrected static map,
+    # ``v = LTI(g(|u|) u) + c`` with ``u`` the design map's speed of the command and ``g``
+    # piecewise constant over bins of ``|u|``; the bins' inner edges as fractions of the map's
+    # reach (empty: off, the scalar gain only). Linear in the bins' gains: one twin per bin, fed
+    # the command only while it falls in that bin, and one RLS over (g_1 ... g_n, c). Each bin's
+    # gain is handed out blended with 1 by its own confidence and within ``gain_deadband`` of 1
+    # as 1 (on the design model: 1 in every bin).
+    gain_map_edges: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         positive = (
@@ -121,6 +131,12 @@ class AdaptationParams:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
         if not 0.0 < self.confidence_full <= 1.0:
             raise ValueError(f"confidence_full: got {self.confidence_full!r}, expected a fraction in (0, 1]")
+        edges = self.gain_map_edges
+        increasing = all(b > a for a, b in itertools.pairwise(edges))
+        if edges and (edges[0] <= 0.0 or edges[-1] >= 1.0 or not increasing):
+            raise ValueError(
+                f"gain_map_edges: got {edges!r}, expected increasing fractions of the reach in (0, 1)"
+            )
         if not self.gain_max > 1.0 > self.gain_min:
             raise ValueError(
                 f"gain_max: expected gain_min < 1 < gain_max, got {self.gain_min!r}, {self.gain_max!r}"
@@ -139,6 +155,11 @@ class AxisFit:
     outliers: int
     lag_scale: float = 1.0  # the plant's time constant per the design model's (1: as designed)
     raw_lag_scale: float = 1.0  # the best-predicting candidate scale (for the log)
+    # The gain per command-size bin (``gain_map_edges``; empty: off) at the bins' design speeds
+    # (m/s, positive, increasing): the plant answers ``gain_map[k]`` times the design's there.
+    gain_map: tuple[float, ...] = ()
+    gain_map_speeds_mps: tuple[float, ...] = ()
+    gain_map_raw: tuple[float, ...] = ()  # the bins' fits themselves (for the log)
 
 
 class AxisGainEstimator:
@@ -239,6 +260,86 @@ class AxisGainEstimator:
         return AxisFit(gain, conf, raw, self._c, self.samples, self.outliers)
 
 
+class GainMapEstimator:
+    """The command-size gain map of one axis (``gain_map_edges``): RLS with forgetting on
+    ``v = sum_k g_k y_k + c``, ``y_k`` the design block's response to the commands that fell in
+    bin ``k`` (zero input otherwise), so ``sum_k y_k`` is the design twin's speed. Covariance capped
+    at its prior per parameter; residuals clipped at ``outlier_sigmas`` of a running robust scale."""
+
+    def __init__(self, params: AdaptationParams, axis: AxisParams, step_s: float, reach_mps: float) -> None:
+        self.params = params
+        self.edges_mps = tuple(e * reach_mps for e in params.gain_map_edges)
+        n = len(self.edges_mps) + 1
+        self.twins = [_Twin(axis, step_s) for _ in range(n)]
+        # Each bin's representative design speed: its middle (the last bin's: the reach).
+        bounds = (0.0, *self.edges_mps, reach_mps)
+        self.speeds_mps = tuple(0.5 * (bounds[k] + bounds[k + 1]) for k in range(n))
+        self.P0: FloatArray = np.diag([params.prior_std_gain**2] * n + [params.prior_std_offset_mps**2])
+        self._q = np.diag(self.P0).copy()
+        self.reset()
+
+    def reset(self) -> None:
+        n = len(self.twins)
+        self.theta: FloatArray = np.concatenate([np.ones(n), [0.0]])
+        self.P: FloatArray = self.P0.copy()
+        self.scale = self.params.noise_std_mps
+        self.samples = 0
+        for t in self.twins:
+            t.settle(0.0)
+
+    def bin_of(self, u_mps: float) -> int:
+        return bisect.bisect_right(self.edges_mps, abs(u_mps))
+
+    def settle(self, speed_mps: float) -> None:
+        """The steady state of ``speed_mps``, all of it in the bin of its command."""
+        k = self.bin_of(speed_mps / self.twins[0].d_gain) if self.twins[0].d_gain else 0
+        for i, t in enumerate(self.twins):
+            t.settle(speed_mps if i == k else 0.0)
+
+    def step(self, pending: list[float]) -> None:
+        """Step the bin twins through the pending inputs (each input to its bin's twin only)."""
+        edges = self.edges_mps
+        for t_i, t in enumerate(self.twins):
+            a11, a12, a21, a22, b1, b2 = t.a11, t.a12, t.a21, t.a22, t.b1, t.b2
+            s1, s2 = t.s1, t.s2
+            for u in pending:
+                x = u if bisect.bisect_right(edges, abs(u)) == t_i else 0.0
+                s1, s2 = a11 * s1 + a12 * s2 + b1 * x, a21 * s1 + a22 * s2 + b2 * x
+            t.s1, t.s2 = s1, s2
+
+    def update(self, speed_mps: float, inv_lam: float) -> None:
+        p = self.params
+        phi = np.array([t.c0 * t.s1 + t.c1 * t.s2 for t in self.twins] + [1.0])
+        P = self.P * inv_lam  # noqa: N806
+        d = np.diag(P)
+        f = np.sqrt(np.minimum(1.0, self._q / d))
+        P = P * np.outer(f, f)  # noqa: N806  (cap each parameter's variance at its prior)
+        resid = speed_mps - float(phi @ self.theta)
+        limit = p.outlier_sigmas * self.scale
+        if abs(resid) > limit:
+            resid = math.copysign(limit, resid)
+        self.scale = max(p.noise_floor_mps, 0.98 * self.scale + 0.02 * 1.25 * abs(resid))
+        a = P @ phi
+        k = a / (self.scale**2 + float(phi @ a))
+        self.theta = self.theta + k * resid
+        n = len(self.twins)
+        self.theta[:n] = np.clip(self.theta[:n], p.gain_min, p.gain_max)
+        self.P = P - np.outer(k, a)
+        self.samples += 1
+
+    def confidences(self) -> tuple[float, ...]:
+        n = len(self.twins)
+        info = 1.0 - np.sqrt(np.maximum(np.diag(self.P)[:n], 0.0) / self._q[:n])
+        return tuple(float(max(0.0, min(1.0, i / self.params.confidence_full))) for i in info)
+
+    def handed_out(self) -> tuple[float, ...]:
+        out = []
+        for g, c in zip(self.theta[: len(self.twins)], self.confidences(), strict=True):
+            gain = 1.0 + c * (float(g) - 1.0)
+            out.append(1.0 if abs(gain - 1.0) < self.params.gain_deadband else gain)
+        return tuple(out)
+
+
 def best_scale(scales: tuple[float, ...], powers: list[float], margin: float) -> float:
     """The candidate time scale that predicts best (parabolic interpolation of the prediction-error
     power between grid neighbours); 1 unless it beats the design's power by ``margin``."""
@@ -260,10 +361,13 @@ def best_scale(scales: tuple[float, ...], powers: list[float], margin: float) ->
 class AxisLagBank:
     """One body axis: a twin and a gain fit per candidate time scale (``lag_scales``)."""
 
-    def __init__(self, params: AdaptationParams, axis: AxisParams, step_s: float) -> None:
+    def __init__(
+        self, params: AdaptationParams, axis: AxisParams, step_s: float, reach_mps: float = 1.0
+    ) -> None:
         self.params = params
         self.estimators = [AxisGainEstimator(params) for _ in params.lag_scales]
         self.twins = [_Twin(scaled_axis(axis, s), step_s) for s in params.lag_scales]
+        self.gain_map = GainMapEstimator(params, axis, step_s, reach_mps) if params.gain_map_edges else None
         self._fit: AxisFit | None = None  # the fit of the estimators' current state
         # Twin inputs not yet stepped: the twins are read only at a sample, so their steps run
         # there, each twin's recurrence in one tight loop (the same operations in the same order).
@@ -272,6 +376,8 @@ class AxisLagBank:
     def reset(self) -> None:
         for est in self.estimators:
             est.reset()
+        if self.gain_map is not None:
+            self.gain_map.reset()
         self._pending.clear()
         for twin in self.twins:
             twin.settle(0.0)
@@ -286,6 +392,8 @@ class AxisLagBank:
         return self.estimators[0].samples
 
     def settle(self, speed_mps: float) -> None:
+        if self.gain_map is not None:
+            self.gain_map.settle(speed_mps)
         self._pending.clear()  # a steady state replaces whatever the steps would have given
         for twin in self.twins:
             twin.settle(speed_mps)
@@ -302,6 +410,8 @@ class AxisLagBank:
         pending = self._pending
         if not pending:
             return
+        if self.gain_map is not None:
+            self.gain_map.step(pending)
         for t in self.twins:
             a11, a12, a21, a22, b1, b2 = t.a11, t.a12, t.a21, t.a22, t.b1, t.b2
             s1, s2 = t.s1, t.s2
@@ -311,11 +421,13 @@ class AxisLagBank:
         pending.clear()
 
     def update(self, speed_mps: float, dt_s: float) -> None:
-        self.flush()
         p = self.params
+        self.flush()
         dt = max(dt_s, 0.0)
         inv_lam = math.exp(p.forgetting_per_s * dt)
         decay = math.exp(-p.lag_forgetting_per_s * dt)
+        if self.gain_map is not None:
+            self.gain_map.update(speed_mps, inv_lam)
         for twin, est in zip(self.twins, self.estimators, strict=True):
             est._update(twin.c0 * twin.s1 + twin.c1 * twin.s2, speed_mps, inv_lam, decay)
         self._fit = None
@@ -350,7 +462,17 @@ class AxisLagBank:
         if abs(lag - 1.0) < p.lag_deadband:
             lag = 1.0
         design = self.design
-        return AxisFit(gain, conf, raw_gain, offset, design.samples, design.outliers, lag, raw_scale)
+        fit = AxisFit(gain, conf, raw_gain, offset, design.samples, design.outliers, lag, raw_scale)
+        gm = self.gain_map
+        if gm is None:
+            return fit
+        n = len(gm.twins)
+        return dataclasses.replace(
+            fit,
+            gain_map=gm.handed_out(),
+            gain_map_speeds_mps=gm.speeds_mps,
+            gain_map_raw=tuple(float(g) for g in gm.theta[:n]),
+        )
 
 
 def scaled_axis(axis: AxisParams, scale: float) -> AxisParams:
@@ -359,6 +481,11 @@ def scaled_axis(axis: AxisParams, scale: float) -> AxisParams:
         return axis
     wz = None if axis.wz_radps is None else axis.wz_radps / scale
     return dataclasses.replace(axis, wn_radps=axis.wn_radps / scale, wz_radps=wz)
+
+
+def _reach(fmap: FrictionMap) -> float:
+    """The map's smaller end speed (what the bins' fractions are of)."""
+    return min(abs(v) for v in fmap.speed_range)
 
 
 def extended_forward(fmap: FrictionMap, command: float) -> float:
@@ -376,7 +503,7 @@ class _Twin:
     """The design model's LTI block of one axis driven by the same commands (exact ZOH steps).
     The discretisation's coefficients are unpacked into slots: the bank steps ten twins inline."""
 
-    __slots__ = ("a11", "a12", "a21", "a22", "b1", "b2", "c0", "c1", "d", "s1", "s2", "step_s")
+    __slots__ = ("a11", "a12", "a21", "a22", "b1", "b2", "c0", "c1", "d", "d_gain", "s1", "s2", "step_s")
 
     def __init__(self, axis: AxisParams, step_s: float) -> None:
         self.d = discretise_axis(axis, step_s)
@@ -384,6 +511,7 @@ class _Twin:
         (self.a11, self.a12), (self.a21, self.a22) = self.d.ad
         self.b1, self.b2 = self.d.bd
         self.c0, self.c1 = self.d.c
+        self.d_gain = axis.K  # steady speed per unit of input
         self.s1 = self.s2 = 0.0
 
     def advance(self, u_mps: float) -> None:
@@ -423,8 +551,8 @@ class PlantAdaptation:
         self.params = params
         self.maps = (map_x, map_y)
         self.banks = (
-            AxisLagBank(params, design_axes[0], _TWIN_STEP_S),
-            AxisLagBank(params, design_axes[1], _TWIN_STEP_S),
+            AxisLagBank(params, design_axes[0], _TWIN_STEP_S, _reach(map_x)),
+            AxisLagBank(params, design_axes[1], _TWIN_STEP_S, _reach(map_y)),
         )
         # The design-scale gain fits (the gain identification alone, as before the lag's).
         self.axes = (self.banks[0].design, self.banks[1].design)

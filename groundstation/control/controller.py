@@ -28,7 +28,13 @@ from typing import TYPE_CHECKING, Literal
 from groundstation.control.adaptation import AdaptationParams, AxisFit, PlantAdaptation
 from groundstation.control.fsm import FsmParams, FsmState, TrajectoryFsm
 from groundstation.control.geometry import Route, build_route
-from groundstation.control.midlevel import FrictionMap, MidLevelController, MidLevelParams, SineMap
+from groundstation.control.midlevel import (
+    FrictionMap,
+    MidLevelController,
+    MidLevelParams,
+    SineMap,
+    SpeedGainMap,
+)
 from groundstation.control.planner import AxisDrive, PlannerParams, SpeedPlan
 from groundstation.estimation import EstimatorConfig, StateEstimate
 from sim_backend.models.simplified import AxisParams, SimplifiedParams
@@ -47,6 +53,20 @@ def axis_lag_s(axis: AxisParams) -> float:
     if axis.wz_radps is not None:
         lag -= 1.0 / axis.wz_radps
     return max(lag, 1e-3)
+
+
+def _gain_map(fit: AxisFit) -> SpeedGainMap | None:
+    """The fit's gain per command-size bin as a map. None: no bins, 1 in every bin, or an axis
+    the scalar identification does not find weaker (gain < 1) or slower (lag scale > 1) than the
+    design. The map refines an identified weak or slow plant (the quadratic-drag one); it does
+    not re-fit the tuned plant, whose profile map may differ from the plant's by design
+    (high_speed's sine map_y: on cea2013 its bins read 0.7-1.35 and the scalar y gain touches
+    1.17 for ~1 s mid-flight, which the tuned flights have always flown with the scalar gain)."""
+    if not fit.gain_map or all(g == 1.0 for g in fit.gain_map):
+        return None
+    if not (fit.gain < 1.0 or fit.lag_scale > 1.0):
+        return None
+    return SpeedGainMap(fit.gain_map_speeds_mps, fit.gain_map)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,6 +176,7 @@ class TrajectoryController:
         self.replans = 0
         self._gains = (1.0, 1.0)
         self._lag_scales = (1.0, 1.0)
+        self._gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None)
         self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
 
     @property
@@ -178,6 +199,11 @@ class TrajectoryController:
 
     def plant_fits(self) -> tuple[AxisFit, AxisFit]:
         return self.adaptation.fits()
+
+    @property
+    def plant_gain_maps(self) -> tuple[SpeedGainMap | None, SpeedGainMap | None]:
+        """The identified gain per command size per body axis (None: none, or 1 everywhere)."""
+        return self._gain_maps
 
     @property
     def plant_lag_scale(self) -> tuple[float, float]:
@@ -204,7 +230,12 @@ class TrajectoryController:
             return
         self._gains = (fx.gain, fy.gain)
         self._lag_scales = (fx.lag_scale, fy.lag_scale)
-        self.midlevel.set_plant(self._gains, self._lag_scales)
+        # The command-size gain map (when the profile identifies one) replaces the scalar gain in
+        # the cascade's inverse map only: the planner keeps the scalar gain (docs/gain_map.md: the
+        # map's top bin is the plant's slow approach to full speed, and planning with it cut the
+        # reach and flew wider).
+        self._gain_maps = (_gain_map(fx), _gain_map(fy))
+        self.midlevel.set_plant(self._gains, self._lag_scales, self._gain_maps)
         prm = self.profile.adaptation
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             self._adapted = None  # checked again next tick, once the interval is over
@@ -254,6 +285,7 @@ class TrajectoryController:
         self._adapted = None
         self._gains = (1.0, 1.0)
         self._lag_scales = (1.0, 1.0)
+        self._gain_maps = (None, None)
         self.midlevel.set_plant(self._gains, self._lag_scales)
         if self.replans:
             self.plan = SpeedPlan(self.route, self.mission.limits, self.profile.planner, self._design_drives)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -167,6 +168,60 @@ class FrictionMap:
         return (self.forward(h) - self.forward(-h)) / (2.0 * h)
 
 
+class SpeedGainMap:
+    """The plant's gain relative to the design model as a function of the design's steady speed
+    (online identification per command-size bin, :mod:`groundstation.control.adaptation`): the
+    plant answers ``g(|v|) v`` where the design answers ``v``. Piecewise linear between the bins'
+    speeds, constant beyond them; odd in ``v``. :meth:`design_speed` inverts ``h(v) = g(|v|) v``
+    (kept increasing: a knot that would fold it back is raised to its predecessor's answer)."""
+
+    __slots__ = ("_answers", "gains", "speeds")
+
+    def __init__(self, speeds_mps: Sequence[float], gains: Sequence[float]) -> None:
+        if len(speeds_mps) != len(gains) or not speeds_mps:
+            raise ValueError("gain map: need one gain per speed (at least one)")
+        if not speeds_mps[0] > 0.0 or any(b <= a for a, b in itertools.pairwise(speeds_mps)):
+            raise ValueError(f"gain map: speeds must be positive and increasing, got {tuple(speeds_mps)!r}")
+        if not min(gains) > 0.0:
+            raise ValueError(f"gain map: got {tuple(gains)!r}, expected positive gains")
+        self.speeds = tuple(float(v) for v in speeds_mps)
+        answers: list[float] = []
+        for v, g in zip(self.speeds, gains, strict=True):
+            answers.append(max(g * v, answers[-1] * (1.0 + 1e-6) if answers else 0.0))
+        self._answers = tuple(answers)
+        self.gains = tuple(h / v for h, v in zip(answers, self.speeds, strict=True))
+
+    @property
+    def neutral(self) -> bool:
+        return all(g == 1.0 for g in self.gains)
+
+    def gain_at(self, speed_mps: float) -> float:
+        """``g(|v|)``: the first bin's gain below its speed, the last's beyond it."""
+        v, gs = self.speeds, self.gains
+        a = abs(speed_mps)
+        if a <= v[0]:
+            return gs[0]
+        if a >= v[-1]:
+            return gs[-1]
+        j = bisect.bisect_right(v, a)
+        f = (a - v[j - 1]) / (v[j] - v[j - 1])
+        return gs[j - 1] + f * (gs[j] - gs[j - 1])
+
+    def design_speed(self, plant_speed_mps: float) -> float:
+        """The design speed ``v`` whose plant answer ``g(|v|) v`` is ``plant_speed_mps``."""
+        v, h = self.speeds, self._answers
+        a = abs(plant_speed_mps)
+        if a <= h[0]:
+            out = a / self.gains[0]
+        elif a >= h[-1]:
+            out = a / self.gains[-1]
+        else:
+            j = bisect.bisect_right(h, a)
+            f = (a - h[j - 1]) / (h[j] - h[j - 1])
+            out = v[j - 1] + f * (v[j] - v[j - 1])
+        return math.copysign(out, plant_speed_mps)
+
+
 @dataclasses.dataclass(frozen=True)
 class PidGains:
     """Speed-loop gains of one body axis: steady-speed command (m/s) per m/s of speed error."""
@@ -218,7 +273,6 @@ class MidLevelParams:
     # the closed speed loop's bandwidth (1 + kp) / T stays the design's (c = 1; 0: off). Only
     # acts when the identification has left its dead band (the tuned rows fly s = 1).
     lag_kp_compensation: float = 1.0
-
     def __post_init__(self) -> None:
         nonneg = (
             "pos_kp",
@@ -310,21 +364,33 @@ class MidLevelController:
             self.map_y = FrictionMap([-1.0, 1.0], [-sy, sy])
         self._gain = (1.0, 1.0)
         self._lag_scale = (1.0, 1.0)
+        self._gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
 
-    def set_plant(self, gains: tuple[float, float], lag_scales: tuple[float, float] = (1.0, 1.0)) -> None:
+    def set_plant(
+        self,
+        gains: tuple[float, float],
+        lag_scales: tuple[float, float] = (1.0, 1.0),
+        gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None),
+    ) -> None:
         """The plant's identified gain relative to the design model, per body axis (online
         identification, :mod:`groundstation.control.adaptation`): the inverse map asks the map for
         ``u / gain``; and its time constant per the design's: the acceleration feed-forward
-        ``u += gain * T * a`` uses ``T`` times it. ``(1, 1)``: as designed."""
+        ``u += gain * T * a`` uses ``T`` times it. ``(1, 1)``: as designed. An axis with a
+        (non-neutral) ``gain_maps`` entry uses it instead of its scalar gain: the inverse map asks
+        for the design speed whose plant answer is the demand."""
         if not min(gains) > 0.0:
             raise ValueError(f"gains: got {gains!r}, expected positive gains")
         if not min(lag_scales) > 0.0:
             raise ValueError(f"lag_scales: got {lag_scales!r}, expected positive scales")
         self._gain = gains
         self._lag_scale = lag_scales
+        self._gain_maps = (
+            None if gain_maps[0] is None or gain_maps[0].neutral else gain_maps[0],
+            None if gain_maps[1] is None or gain_maps[1].neutral else gain_maps[1],
+        )
 
     def _command(self, fmap: FrictionMap, speed: float, gain: float) -> tuple[float, float]:
         """PCMD fraction for the steady plant speed ``speed`` and the speed it is clipped to."""
@@ -344,6 +410,16 @@ class MidLevelController:
             # The part of the excess the (clipped) extension reaches.
             got += (want - got) * (clipped - edge) / (u - edge)
         return clipped, speed if got == want else got * gain
+
+    def _axis_gain(self, i: int, speed: float) -> float:
+        """The gain the inverse map divides the demand by: the gain map's at that demand, else
+        the scalar's."""
+        gmap = self._gain_maps[i]
+        if gmap is None:
+            return self._gain[i]
+        if speed == 0.0:
+            return gmap.gains[0]
+        return speed / gmap.design_speed(speed)
 
     def reset(self) -> None:
         self._last_now: float | None = None
@@ -432,7 +508,7 @@ class MidLevelController:
             u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b
         # --- map inverse on the monotonic, most linear part (scaled by the identified gain) ---
-        if self._gain == (1.0, 1.0) and prm.saturation_extension == 0.0:
+        if self._gain == (1.0, 1.0) and prm.saturation_extension == 0.0 and self._gain_maps == (None, None):
             lo_x, hi_x = self.map_x.speed_range
             lo_y, hi_y = self.map_y.speed_range
             f = prm.linear_fraction
@@ -441,8 +517,8 @@ class MidLevelController:
             pitch = max(-1.0, min(1.0, self.map_x.inverse(ubx_c)))
             roll = max(-1.0, min(1.0, self.map_y.inverse(uby_c)))
         else:
-            pitch, ubx_c = self._command(self.map_x, ubx, self._gain[0])
-            roll, uby_c = self._command(self.map_y, uby, self._gain[1])
+            pitch, ubx_c = self._command(self.map_x, ubx, self._axis_gain(0, ubx))
+            roll, uby_c = self._command(self.map_y, uby, self._axis_gain(1, uby))
         norm = math.hypot(pitch, roll)
         tilt_sat = norm > 1.0
         if tilt_sat:
