@@ -177,6 +177,7 @@ class TrajectoryController:
         self._gains = (1.0, 1.0)
         self._lag_scales = (1.0, 1.0)
         self._gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None)
+        self._slow = False  # an axis was identified slower than the design (latched)
         self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
 
     @property
@@ -236,6 +237,10 @@ class TrajectoryController:
         # reach and flew wider).
         self._gain_maps = (_gain_map(fx), _gain_map(fy))
         self.midlevel.set_plant(self._gains, self._lag_scales, self._gain_maps)
+        if not self._slow and max(self._lag_scales) > 1.0:
+            # A slow plant is a property of the plant, not of the moment: latched for the flight.
+            self._slow = True
+            self.midlevel.set_slow_plant(True)
         prm = self.profile.adaptation
         if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             self._adapted = None  # checked again next tick, once the interval is over
@@ -287,6 +292,8 @@ class TrajectoryController:
         self._lag_scales = (1.0, 1.0)
         self._gain_maps = (None, None)
         self.midlevel.set_plant(self._gains, self._lag_scales)
+        self._slow = False
+        self.midlevel.set_slow_plant(False)
         if self.replans:
             self.plan = SpeedPlan(self.route, self.mission.limits, self.profile.planner, self._design_drives)
             self.fsm.plan, self.fsm.drives = self.plan, self._design_drives

@@ -273,6 +273,15 @@ class MidLevelParams:
     # the closed speed loop's bandwidth (1 + kp) / T stays the design's (c = 1; 0: off). Only
     # acts when the identification has left its dead band (the tuned rows fly s = 1).
     lag_kp_compensation: float = 1.0
+    # A slow plant also needs a stiffer position loop (session 6, docs/gain_map.md: the physical
+    # model, lag scale 2-3, flies d_mean 0.047 m with high_speed's 0.5 / 0 and 0.021 m with
+    # 3 / 1.1). Once the identification has found an axis slower than the design (its lag scale
+    # left the dead band), the position loop's kp, kd and cross-track authority are these for the
+    # rest of the flight (None: the profile's). On a plant found as designed nothing changes.
+    slow_pos_kp: float | None = None
+    slow_pos_kd: float | None = None
+    slow_cross_speed_max_mps: float | None = None
+
     def __post_init__(self) -> None:
         nonneg = (
             "pos_kp",
@@ -292,6 +301,10 @@ class MidLevelParams:
         for name in nonneg:
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
+        for name in ("slow_pos_kp", "slow_pos_kd", "slow_cross_speed_max_mps"):
+            value = getattr(self, name)
+            if value is not None and not value >= 0.0:
+                raise ValueError(f"{name}: got {value!r}, expected a number >= 0 or null")
         for name in ("cross_speed_max_mps", "hover_speed_max_mps"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a positive number")
@@ -365,6 +378,7 @@ class MidLevelController:
         self._gain = (1.0, 1.0)
         self._lag_scale = (1.0, 1.0)
         self._gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None)
+        self._pos_gains = (params.pos_kp, params.pos_kd, params.cross_speed_max_mps)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
@@ -411,6 +425,20 @@ class MidLevelController:
             got += (want - got) * (clipped - edge) / (u - edge)
         return clipped, speed if got == want else got * gain
 
+    def set_slow_plant(self, slow: bool) -> None:
+        """Fly the position loop with the ``slow_*`` gains (a plant identified slower than the
+        design) or the profile's."""
+        prm = self.params
+
+        def pick(base: float, slow_value: float | None) -> float:
+            return slow_value if slow and slow_value is not None else base
+
+        self._pos_gains = (
+            pick(prm.pos_kp, prm.slow_pos_kp),
+            pick(prm.pos_kd, prm.slow_pos_kd),
+            pick(prm.cross_speed_max_mps, prm.slow_cross_speed_max_mps),
+        )
+
     def _axis_gain(self, i: int, speed: float) -> float:
         """The gain the inverse map divides the demand by: the gain map's at that demand, else
         the scalar's."""
@@ -453,9 +481,10 @@ class MidLevelController:
         # --- position loop (world) ---
         err = (dx_m, dy_m)
         corr = [0.0, 0.0]
+        pos_kp, pos_kd, cross_max = self._pos_gains
         for i in range(2):
             de = self._d_pos[i].update(err[i], dt)
-            corr[i] = prm.pos_kp * err[i] + prm.pos_kd * de + prm.pos_ki * self._i_pos[i]
+            corr[i] = pos_kp * err[i] + pos_kd * de + prm.pos_ki * self._i_pos[i]
         if along is None:
             if prm.hover_pos_ki > 0.0 and dt > 0.0 and math.hypot(*err) <= prm.hover_integral_zone_m:
                 lim = prm.hover_integral_max_mps / prm.hover_pos_ki
@@ -470,7 +499,7 @@ class MidLevelController:
             # the derivative need not be) and limit it; the feed-forward carries the along part.
             along_c = corr[0] * along[0] + corr[1] * along[1]
             px, py = corr[0] - along_c * along[0], corr[1] - along_c * along[1]
-            cx, cy = _norm_limit(px, py, prm.cross_speed_max_mps)
+            cx, cy = _norm_limit(px, py, cross_max)
             fx, fy = vx_ff_mps, vy_ff_mps
         vrx = fx + cx
         vry = fy + cy

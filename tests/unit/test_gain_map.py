@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from groundstation.benchmark import EpisodeSpec, episode_seeds, run_episode
+from groundstation.commands.fly import load_profile
 from groundstation.control import controller as controller_mod
 from groundstation.control.adaptation import AdaptationParams, PlantAdaptation, extended_forward
 from groundstation.control.controller import TrajectoryController
@@ -106,6 +107,7 @@ def test_a_design_model_flight_is_the_flight_without_the_map(
         original(self, now)
         assert self.plant_gain_maps == (None, None)
         assert self.midlevel._gain_maps == (None, None)
+        assert not self._slow  # and the profile's own position loop throughout
         ticks[0] += 1
 
     monkeypatch.setattr(controller_mod.TrajectoryController, "_adapt", spy)
@@ -128,12 +130,14 @@ def test_the_physical_plant_gets_a_map_below_the_design() -> None:
     # The quadratic-drag physical plant under high_speed: its x axis is identified off-design and
     # the cascade gets a gain map there, weaker than the design at moderate and large commands.
     maps: list[SpeedGainMap] = []
+    stiff: list[tuple[float, float, float]] = []
     original = TrajectoryController._adapt
 
     def spy(self: TrajectoryController, now: float) -> None:
         original(self, now)
         if self.plant_gain_maps[0] is not None:
             maps.append(self.plant_gain_maps[0])
+        stiff.append(self.midlevel._pos_gains)
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(controller_mod.TrajectoryController, "_adapt", spy)
@@ -141,6 +145,27 @@ def test_the_physical_plant_gets_a_map_below_the_design() -> None:
     assert result["completed"]
     assert len(maps) > 100
     assert maps[-1].gains[-1] < 0.8  # full-command bin: the slow approach to full speed
+    # The slow plant latches the profile's stiffer position loop (midlevel.slow_*).
+    prm = load_profile("high_speed").midlevel
+    assert stiff[0] == (prm.pos_kp, prm.pos_kd, prm.cross_speed_max_mps)
+    assert stiff[-1] == (prm.slow_pos_kp, prm.slow_pos_kd, prm.slow_cross_speed_max_mps)
+
+
+@pytest.mark.timeout(60)
+def test_the_slow_plant_position_loop() -> None:
+    map_x, map_y = FrictionMap.from_axis(DESIGN.x), FrictionMap.from_axis(DESIGN.y)
+    params = MidLevelParams(pos_kp=0.5, pos_kd=0.0, slow_pos_kp=3.0, cross_speed_max_mps=0.6)
+
+    def cross_ref(slow: bool) -> float:
+        ml = MidLevelController(params, KinematicLimits(), map_x, map_y)
+        ml.set_slow_plant(slow)
+        # 0.1 m across an x track: the cross-track correction is the y speed reference.
+        return ml.step(0.0, 0.0, 0.1, 1.0, 0.0, (1.0, 0.0), 1.0, 0.0, 0.0).vy_ref_mps
+
+    assert cross_ref(False) == pytest.approx(0.05)
+    assert cross_ref(True) == pytest.approx(0.3)  # slow_pos_kp; kd and the authority unset: kept
+    with pytest.raises(ValueError, match="slow_pos_kd"):
+        MidLevelParams(slow_pos_kd=-1.0)
 
 
 @pytest.mark.timeout(60)

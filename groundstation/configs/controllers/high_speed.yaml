@@ -14,11 +14,12 @@
 # / 36.1-36.2 s.
 # Session 4 (issue 11): also the profile of the Table 2 `physical` row (the physical model); there the
 # online identification (control/adaptation.py: gain and time-constant scale per axis) adapts it.
-# Session 6 (issue 11, docs/gain_map.md): the position loop is the stiffer one of the `physical`
-# profile (pos_kp 3.05, pos_kd 1.12, cross-track authority 0.33 m/s; was 0.5 / 0 / 0.63), and the
-# cascade's inverse map uses a gain per command size (adaptation.gain_map_edges). Benchmark rows
-# (3 runs): high speed 0.009 / 0.098 / 1.51 (was 0.013 / 0.098 / 1.52), physical 0.023-0.026 /
-# 0.102-0.107 / 1.21-1.22 (was 0.047 / 0.129 / 1.18).
+# Session 6 (issue 11, docs/gain_map.md): once the identification finds an axis slower than the
+# design (the physical plant, lag scale 2-3), the position loop is the stiffer one of the
+# `physical` profile for the rest of the flight (midlevel.slow_*: pos_kp 3.05, pos_kd 1.12,
+# cross-track authority 0.33 m/s), and the cascade's inverse map uses a gain per command size on an
+# axis found weaker or slower (adaptation.gain_map_edges). On cea2013 neither acts (the tuned rows
+# fly as before); physical row (3 runs) 0.026 / 0.111 / 1.22 m/s (was 0.047 / 0.129 / 1.18).
 version: 1
 kind: controller
 name: high_speed
@@ -28,11 +29,14 @@ planner: {speed_fraction: 1.0, accel_fraction: 0.9708, turn_accel_fraction: 1.0,
   pivot_speed_mps: 0.3692, start_speed_mps: 0.3, end_speed_mps: 2.5, speed_lag_s: 0.5284, model_accel: true, model_accel_fraction: 1.0}
 fsm: {max_cross_track_m: 1.0, max_behind_m: 1.0, overshoot_m: 0.3, settle_radius_m: 0.05, settle_speed_mps: 0.3}
 midlevel:
-  pos_kp: 3.0543
-  pos_kd: 1.1173
+  pos_kp: 0.5
+  pos_kd: 0.0
   pos_ki: 0.0
   pos_integral_max_mps: 0.3
-  cross_speed_max_mps: 0.3303
+  cross_speed_max_mps: 0.6321
+  slow_pos_kp: 3.0543
+  slow_pos_kd: 1.1173
+  slow_cross_speed_max_mps: 0.3303
   hover_speed_max_mps: 1.0
   speed_x: {kp: 4.0, ki: 0.8564, kd: 0.0, integral_max_mps: 1.0}
   speed_y: {kp: 3.3862, ki: 4.0, kd: 0.0, integral_max_mps: 1.0}
