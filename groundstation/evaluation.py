@@ -115,6 +115,20 @@ VAULT_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
     ("draggy, brisk", PhysicalVariant(mass_scale=1.05, drag_scale=1.3, attitude_bandwidth_scale=1.1)),
 )
 
+LOCKER_KIND = "locker held-out case (fixed in session 6 after the vault was flown; flown only for the report)"
+"""The description of every locker case. The vault was flown once (session 6) and read; a change
+made after that (to the latched stiff loop of a slow plant) is judged here. These cases were
+written in the commit that added them, before that change, and are flown only by the full
+evaluation run the README reports (never in ``quick``)."""
+LOCKER_CEA_SPREAD = 0.15
+LOCKER_CEA_DRAW_SEEDS: tuple[int, ...] = (7101, 7102)
+LOCKER_FIG6_DRAW_SEEDS: tuple[int, ...] = (7201,)
+LOCKER_ALT_DRAW_SEEDS: tuple[int, ...] = (7301,)
+LOCKER_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
+    ("slow, draggy", PhysicalVariant(mass_scale=1.0, drag_scale=1.15, attitude_bandwidth_scale=0.75)),
+    ("heavy", PhysicalVariant(mass_scale=1.12, drag_scale=1.0, attitude_bandwidth_scale=0.95)),
+)
+
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
     a = math.radians(heading_deg)
     return (round(speed * math.cos(a), 4), round(speed * math.sin(a), 4))
@@ -188,6 +202,7 @@ def evaluation_cases(
             cases += unseen_cases(design, case)
             cases += sealed_cases(design, case)
             cases += vault_cases(design, case)
+            cases += locker_cases(design, case)
     return cases
 
 
@@ -316,6 +331,55 @@ def vault_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeS
             link_delay_s=0.14,
             link_jitter_s=0.01,
             wind_mps=_wind(0.6, 160.0),
+            gust_mps=0.3,
+        )
+    )
+    return out
+
+def locker_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
+    """The locker held-out cases (:data:`LOCKER_KIND`) for one profile: new draws, two more
+    perturbed physical plants, and three combinations of a slow plant with link delay and wind
+    (where the vault's run showed the latched stiff loop at its weakest, on other cases)."""
+    out = _held_out_group(
+        "locker",
+        LOCKER_KIND,
+        design,
+        case,
+        cea=(LOCKER_CEA_SPREAD, LOCKER_CEA_DRAW_SEEDS),
+        fig6_seeds=LOCKER_FIG6_DRAW_SEEDS,
+        alt_seeds=LOCKER_ALT_DRAW_SEEDS,
+        physical=LOCKER_PHYSICAL,
+    )
+    out.append(
+        case(
+            "locker: physical slow attitude (-25 %), 120 + [0, 20] ms, wind 0.8 m/s from 60 deg",
+            LOCKER_KIND,
+            model="physical",
+            plant=PhysicalVariant(mass_scale=1.0, drag_scale=0.95, attitude_bandwidth_scale=0.75),
+            link_delay_s=0.12,
+            link_jitter_s=0.02,
+            wind_mps=_wind(0.8, 60.0),
+        )
+    )
+    out.append(
+        case(
+            "locker: physical, 140 + [0, 10] ms, wind 0.9 m/s from 250 deg + gusts 0.2 m/s",
+            LOCKER_KIND,
+            model="physical",
+            link_delay_s=0.14,
+            link_jitter_s=0.01,
+            wind_mps=_wind(0.9, 250.0),
+            gust_mps=0.2,
+        )
+    )
+    out.append(
+        case(
+            "locker: cea2013 draw, 110 + [0, 30] ms, wind 1.0 m/s from 320 deg + gusts 0.3 m/s",
+            LOCKER_KIND,
+            plant=PlantVariant(params_file=str(design), draw_seed=7401, draw_fraction=LOCKER_CEA_SPREAD),
+            link_delay_s=0.11,
+            link_jitter_s=0.03,
+            wind_mps=_wind(1.0, 320.0),
             gust_mps=0.3,
         )
     )

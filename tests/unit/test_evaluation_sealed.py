@@ -1,4 +1,4 @@
-"""Issue 11: the evaluation set's last two held-out groups, sealed (session 5) and vault (session 6).
+"""Issue 11: the evaluation set's last held-out groups, sealed (session 5), vault and locker (session 6).
 
 Each was fixed before it was flown and is never in quick. Fast tests only: the cases and their
 plants are checked without flying them."""
@@ -13,6 +13,11 @@ import pytest
 
 from groundstation.benchmark import EpisodeSpec
 from groundstation.evaluation import (
+    LOCKER_ALT_DRAW_SEEDS,
+    LOCKER_CEA_DRAW_SEEDS,
+    LOCKER_FIG6_DRAW_SEEDS,
+    LOCKER_KIND,
+    LOCKER_PHYSICAL,
     PROFILES,
     SEALED_ALT_DRAW_SEEDS,
     SEALED_CEA_DRAW_SEEDS,
@@ -58,7 +63,14 @@ VAULT = Group(
     VAULT_PHYSICAL,
     (UNSEEN_KIND, SEALED_KIND),
 )
-GROUPS = pytest.mark.parametrize("group", [SEALED, VAULT], ids=lambda g: g.tag)
+LOCKER = Group(
+    "locker",
+    LOCKER_KIND,
+    len(LOCKER_CEA_DRAW_SEEDS) + len(LOCKER_FIG6_DRAW_SEEDS) + len(LOCKER_ALT_DRAW_SEEDS),
+    LOCKER_PHYSICAL,
+    (UNSEEN_KIND, SEALED_KIND, VAULT_KIND),
+)
+GROUPS = pytest.mark.parametrize("group", [SEALED, VAULT, LOCKER], ids=lambda g: g.tag)
 
 
 @GROUPS
@@ -84,7 +96,7 @@ def test_held_out_draws_and_plants_are_new(group: Group) -> None:
     assert draw_seeds(held) and not draw_seeds(held) & draw_seeds(seen)
     old_physical = {c.plant for c in seen if isinstance(c.plant, PhysicalVariant)}
     new_physical = {c.plant for c in held if isinstance(c.plant, PhysicalVariant)}
-    assert len(new_physical) == len(group.physical) and not old_physical & new_physical
+    assert {p for _, p in group.physical} <= new_physical and not old_physical & new_physical
     for kind in group.older:
         assert any(c.description == kind for c in seen)
 
@@ -109,7 +121,7 @@ def test_held_out_cases_are_deterministic_and_picklable(group: Group) -> None:
     assert pickle.loads(pickle.dumps(a)) == a
 
 
-@pytest.mark.parametrize(("name", "variant"), SEALED_PHYSICAL + VAULT_PHYSICAL)
+@pytest.mark.parametrize(("name", "variant"), SEALED_PHYSICAL + VAULT_PHYSICAL + LOCKER_PHYSICAL)
 def test_held_out_physical_plants_can_fly(name: str, variant: PhysicalVariant) -> None:
     params = variant.params()  # raises for an unliftable drone
     assert params.mass.body_kg > 0 and name
