@@ -97,9 +97,10 @@ def test_on_the_design_model_every_bin_is_exactly_one() -> None:
 def test_a_design_model_flight_is_the_flight_without_the_map(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    # The shipped high_speed profile (it identifies a gain map) on its own design model, full
-    # protocol stack in lockstep: the cascade gets no map at any tick (the scalar identification
-    # finds the design there), and the flight is the one without the gain map, sample for sample.
+    # high_speed with the gain map switched on (the shipped profile has it off since session 6:
+    # docs/gain_map.md) on its own design model, full protocol stack in lockstep: the cascade gets
+    # no map at any tick (the scalar identification finds the design there), and the flight is the
+    # one without the gain map, sample for sample.
     ticks = [0]
     original = TrajectoryController._adapt
 
@@ -112,21 +113,26 @@ def test_a_design_model_flight_is_the_flight_without_the_map(
 
     monkeypatch.setattr(controller_mod.TrajectoryController, "_adapt", spy)
     seed = episode_seeds(2012, 1)[0]
-    with_map = run_episode(EpisodeSpec(case="hs", controller="high_speed"), seed)
+    mapped = _high_speed_with_map(tmp_path)
+    with_map = run_episode(EpisodeSpec(case="hs", controller=str(mapped)), seed)
     assert with_map["completed"] and ticks[0] > 1000
-    profile = yaml.safe_load(shipped_file("controllers", "high_speed").read_text())
-    assert profile["adaptation"]["gain_map_edges"]
-    profile["adaptation"]["gain_map_edges"] = []
-    plain = tmp_path / "high_speed_no_map.yaml"
-    plain.write_text(yaml.safe_dump(profile))
-    without = run_episode(EpisodeSpec(case="hs", controller=str(plain)), seed)
+    without = run_episode(EpisodeSpec(case="hs", controller="high_speed"), seed)
     assert with_map["truth_indices"] == without["truth_indices"]
     assert with_map["indices"] == without["indices"]
     assert with_map["route_time_s"] == without["route_time_s"]
 
 
+def _high_speed_with_map(tmp_path: Path) -> Path:
+    profile = yaml.safe_load(shipped_file("controllers", "high_speed").read_text())
+    assert not profile.get("adaptation", {}).get("gain_map_edges")  # shipped: off
+    profile.setdefault("adaptation", {})["gain_map_edges"] = list(EDGES)
+    path = tmp_path / "high_speed_with_map.yaml"
+    path.write_text(yaml.safe_dump(profile))
+    return path
+
+
 @pytest.mark.timeout(300)
-def test_the_physical_plant_gets_a_map_below_the_design() -> None:
+def test_the_physical_plant_gets_a_map_below_the_design(tmp_path: Path) -> None:
     # The quadratic-drag physical plant under high_speed: its x axis is identified off-design and
     # the cascade gets a gain map there, weaker than the design at moderate and large commands.
     maps: list[SpeedGainMap] = []
@@ -141,7 +147,8 @@ def test_the_physical_plant_gets_a_map_below_the_design() -> None:
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(controller_mod.TrajectoryController, "_adapt", spy)
-        result = run_episode(EpisodeSpec(case="phys", controller="high_speed", model="physical"), 865592341)
+        mapped = str(_high_speed_with_map(tmp_path))
+        result = run_episode(EpisodeSpec(case="phys", controller=mapped, model="physical"), 865592341)
     assert result["completed"]
     assert len(maps) > 100
     assert maps[-1].gains[-1] < 0.8  # full-command bin: the slow approach to full speed

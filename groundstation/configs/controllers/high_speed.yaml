@@ -15,11 +15,12 @@
 # Session 4 (issue 11): also the profile of the Table 2 `physical` row (the physical model); there the
 # online identification (control/adaptation.py: gain and time-constant scale per axis) adapts it.
 # Session 6 (issue 11, docs/gain_map.md): once the identification finds an axis slower than the
-# design (the physical plant, lag scale 2-3), the position loop is the stiffer one of the
-# `physical` profile for the rest of the flight (midlevel.slow_*: pos_kp 3.05, pos_kd 1.12,
-# cross-track authority 0.33 m/s), and the cascade's inverse map uses a gain per command size on an
-# axis found weaker or slower (adaptation.gain_map_edges). On cea2013 neither acts (the tuned rows
-# fly as before); physical row (3 runs) 0.026 / 0.111 / 1.22 m/s (was 0.047 / 0.129 / 1.18).
+# design (the physical plant, lag scale 2-3), the position loop is stiffer for the rest of the
+# flight (midlevel.slow_*: halfway between this profile's loop and the `physical` profile's,
+# pos_kp 1.78, pos_kd 0.56, cross-track authority 0.48 m/s). On cea2013 it never acts (the tuned
+# rows fly as before); physical row (3 runs) 0.022 / 0.108 / 1.22 m/s (was 0.047 / 0.129 / 1.18).
+# The command-size gain map (adaptation.gain_map_edges) is off: on the evaluation set it cost a
+# checkpoint circle and two cases over 0.25 m, and the physical row gained nothing from it.
 version: 1
 kind: controller
 name: high_speed
@@ -34,9 +35,9 @@ midlevel:
   pos_ki: 0.0
   pos_integral_max_mps: 0.3
   cross_speed_max_mps: 0.6321
-  slow_pos_kp: 3.0543
-  slow_pos_kd: 1.1173
-  slow_cross_speed_max_mps: 0.3303
+  slow_pos_kp: 1.7772
+  slow_pos_kd: 0.5586
+  slow_cross_speed_max_mps: 0.4812
   hover_speed_max_mps: 1.0
   speed_x: {kp: 4.0, ki: 0.8564, kd: 0.0, integral_max_mps: 1.0}
   speed_y: {kp: 3.3862, ki: 4.0, kd: 0.0, integral_max_mps: 1.0}
@@ -50,4 +51,3 @@ estimator: {mocap_std_m: 0.005, velocity_std_mps: 0.1, input_std_mps: 1.0, wind_
   initial_position_std_m: 0.2, initial_speed_std_mps: 0.3, initial_wind_std_mps: 0.3, gate_chi2: 25.0, reacquire_after: 10,
   use_velocity: true}
 map_y: {amplitude_pos_mps: 2.0209, freq_pos_per_unit: 2.638, amplitude_neg_mps: 2.0349, freq_neg_per_unit: 2.869}
-adaptation: {gain_map_edges: [0.25, 0.5, 0.75]}
