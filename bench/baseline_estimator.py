@@ -309,7 +309,8 @@ class BaselineEstimator:
 
     def _reacquire_speed(self, vbx: float, vby: float) -> None:
         kf = self.kf
-        cx, cy = self._velocity_h()[0, S1X], self._velocity_h()[1, S1Y]
+        Hv = self._velocity_h()
+        cx, cy = Hv[0, S1X], Hv[1, S1Y]
         kf.x[S1X, 0], kf.x[S2X, 0] = vbx / cx, 0.0
         kf.x[S1Y, 0], kf.x[S2Y, 0] = vby / cy, 0.0
         initial = self._initial_diag()
