@@ -129,6 +129,21 @@ LOCKER_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
     ("heavy", PhysicalVariant(mass_scale=1.12, drag_scale=1.0, attitude_bandwidth_scale=0.95)),
 )
 
+CELLAR_KIND = "cellar held-out case (fixed in session 7 before its changes; flown only for the report)"
+"""The description of every cellar case. The vault and the locker were flown and read in session 6,
+so they no longer judge later changes. These cases were written in the commit that added them,
+before any session-7 controller, estimator or planner change, and are flown only by the full
+evaluation run the README reports (never in ``quick``)."""
+CELLAR_CEA_SPREAD = 0.15
+CELLAR_CEA_DRAW_SEEDS: tuple[int, ...] = (8101, 8102)
+CELLAR_FIG6_DRAW_SEEDS: tuple[int, ...] = (8201,)
+CELLAR_ALT_DRAW_SEEDS: tuple[int, ...] = (8301,)
+CELLAR_PHYSICAL: tuple[tuple[str, PhysicalVariant], ...] = (
+    ("light, draggy", PhysicalVariant(mass_scale=0.92, drag_scale=1.2, attitude_bandwidth_scale=1.0)),
+    ("heavy, slow attitude", PhysicalVariant(mass_scale=1.1, drag_scale=1.05, attitude_bandwidth_scale=0.85)),
+    ("brisk", PhysicalVariant(mass_scale=1.0, drag_scale=0.85, attitude_bandwidth_scale=1.2)),
+)
+
 def _wind(speed: float, heading_deg: float) -> tuple[float, float]:
     a = math.radians(heading_deg)
     return (round(speed * math.cos(a), 4), round(speed * math.sin(a), 4))
@@ -203,6 +218,7 @@ def evaluation_cases(
             cases += sealed_cases(design, case)
             cases += vault_cases(design, case)
             cases += locker_cases(design, case)
+            cases += cellar_cases(design, case)
     return cases
 
 
@@ -384,6 +400,59 @@ def locker_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[Episode
         )
     )
     return out
+
+def cellar_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
+    """The cellar held-out cases (:data:`CELLAR_KIND`) for one profile: new draws, three more
+    perturbed physical plants, and three combinations at the edge of the issue's envelope (a
+    physical plant with delay, wind and gusts; a drawn plant with 30 Hz mocap, loss and navdata
+    noise; the physical plant with delay and wind along the route's long legs)."""
+    out = _held_out_group(
+        "cellar",
+        CELLAR_KIND,
+        design,
+        case,
+        cea=(CELLAR_CEA_SPREAD, CELLAR_CEA_DRAW_SEEDS),
+        fig6_seeds=CELLAR_FIG6_DRAW_SEEDS,
+        alt_seeds=CELLAR_ALT_DRAW_SEEDS,
+        physical=CELLAR_PHYSICAL,
+    )
+    out.append(
+        case(
+            "cellar: physical heavy (mass +6 %), 130 + [0, 20] ms, wind 0.9 m/s from 200 deg + gusts 0.3 m/s",
+            CELLAR_KIND,
+            model="physical",
+            plant=PhysicalVariant(mass_scale=1.06, drag_scale=1.0, attitude_bandwidth_scale=1.0),
+            link_delay_s=0.13,
+            link_jitter_s=0.02,
+            wind_mps=_wind(0.9, 200.0),
+            gust_mps=0.3,
+        )
+    )
+    out.append(
+        case(
+            "cellar: cea2013 draw, ~30 Hz / 15 ms mocap, 20 % loss, 0.25 m/s navdata, wind 0.7 m/s at 30 deg",
+            CELLAR_KIND,
+            plant=PlantVariant(params_file=str(design), draw_seed=8401, draw_fraction=CELLAR_CEA_SPREAD),
+            mocap_rate_hz=MOCAP_30HZ,
+            mocap_latency_s=0.015,
+            navdata_loss=0.2,
+            at_loss=0.2,
+            navdata_noise_std_mps=0.25,
+            wind_mps=_wind(0.7, 30.0),
+        )
+    )
+    out.append(
+        case(
+            "cellar: physical, 150 ms without jitter, wind 1.0 m/s from 180 deg",
+            CELLAR_KIND,
+            model="physical",
+            link_delay_s=0.15,
+            link_jitter_s=0.0,
+            wind_mps=_wind(1.0, 180.0),
+        )
+    )
+    return out
+
 
 def unseen_cases(design: Path, case: Callable[..., EpisodeSpec]) -> list[EpisodeSpec]:
     """The unseen held-out cases (:data:`UNSEEN_KIND`) for one profile: new draws of the design

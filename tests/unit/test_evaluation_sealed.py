@@ -1,4 +1,6 @@
-"""Issue 11: the evaluation set's last held-out groups, sealed (session 5), vault and locker (session 6).
+"""Issue 11: the evaluation set's last held-out groups.
+
+Sealed (session 5), vault and locker (session 6), cellar (session 7).
 
 Each was fixed before it was flown and is never in quick. Fast tests only: the cases and their
 plants are checked without flying them."""
@@ -13,6 +15,11 @@ import pytest
 
 from groundstation.benchmark import EpisodeSpec
 from groundstation.evaluation import (
+    CELLAR_ALT_DRAW_SEEDS,
+    CELLAR_CEA_DRAW_SEEDS,
+    CELLAR_FIG6_DRAW_SEEDS,
+    CELLAR_KIND,
+    CELLAR_PHYSICAL,
     LOCKER_ALT_DRAW_SEEDS,
     LOCKER_CEA_DRAW_SEEDS,
     LOCKER_FIG6_DRAW_SEEDS,
@@ -70,7 +77,14 @@ LOCKER = Group(
     LOCKER_PHYSICAL,
     (UNSEEN_KIND, SEALED_KIND, VAULT_KIND),
 )
-GROUPS = pytest.mark.parametrize("group", [SEALED, VAULT, LOCKER], ids=lambda g: g.tag)
+CELLAR = Group(
+    "cellar",
+    CELLAR_KIND,
+    len(CELLAR_CEA_DRAW_SEEDS) + len(CELLAR_FIG6_DRAW_SEEDS) + len(CELLAR_ALT_DRAW_SEEDS),
+    CELLAR_PHYSICAL,
+    (UNSEEN_KIND, SEALED_KIND, VAULT_KIND, LOCKER_KIND),
+)
+GROUPS = pytest.mark.parametrize("group", [SEALED, VAULT, LOCKER, CELLAR], ids=lambda g: g.tag)
 
 
 @GROUPS
@@ -121,7 +135,10 @@ def test_held_out_cases_are_deterministic_and_picklable(group: Group) -> None:
     assert pickle.loads(pickle.dumps(a)) == a
 
 
-@pytest.mark.parametrize(("name", "variant"), SEALED_PHYSICAL + VAULT_PHYSICAL + LOCKER_PHYSICAL)
+ALL_PHYSICAL = SEALED_PHYSICAL + VAULT_PHYSICAL + LOCKER_PHYSICAL + CELLAR_PHYSICAL
+
+
+@pytest.mark.parametrize(("name", "variant"), ALL_PHYSICAL)
 def test_held_out_physical_plants_can_fly(name: str, variant: PhysicalVariant) -> None:
     params = variant.params()  # raises for an unliftable drone
     assert params.mass.body_kg > 0 and name
