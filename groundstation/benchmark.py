@@ -41,7 +41,13 @@ import numpy as np
 from groundstation import executors
 from groundstation.backends import Backend, LockstepBackend, ModelName, SimOptions
 from groundstation.backends_model import ModelBackend
-from groundstation.bounds import AxisLimits, RouteBound, minimum_route_time, plant_limits
+from groundstation.bounds import (
+    AxisLimits,
+    RouteBound,
+    minimum_route_time,
+    physical_plant_limits,
+    plant_limits,
+)
 from groundstation.control.controller import ControllerProfile
 from groundstation.errors import UserError
 from groundstation.filememo import load_memoised
@@ -663,6 +669,35 @@ def plant_route_bound(mission: Mission, steps: int = 120) -> RouteBound:
     )
 
 
+def row_plant_limits(case: EpisodeSpec, mission: Mission) -> tuple[str, tuple[AxisLimits, AxisLimits]]:
+    """The plant a case flies, named, with its own (x, y) limits: a simplified plant's from its
+    model (:func:`plant_limits`), the physical model's measured on it (:func:`physical_plant_limits`,
+    at the mission's tilt limit). T / T_min of a row is stated against the bound with these."""
+    from sim_backend.emulator import DEFAULT_PHYSICAL_PARAMS
+    from sim_backend.models.physical import load_physical_params
+
+    profile, _ = resolve_profile(case.controller)
+    design = design_model_path(case, profile, mission)
+    plant_file = plant_path(case, design)
+    if case.model == "physical":
+        if isinstance(case.plant, PhysicalVariant):
+            return case.plant_label, physical_plant_limits(case.plant.params(), mission.drone)
+        params = load_physical_params(plant_file or DEFAULT_PHYSICAL_PARAMS)
+        name = "physical" if plant_file is None else f"physical ({plant_file.stem})"
+        return name, physical_plant_limits(params, mission.drone)
+    if isinstance(case.plant, PlantVariant):
+        return case.plant_label, plant_limits(case.plant.params())
+    assert plant_file is not None  # a simplified case's plant is its model file or its design model
+    return f"simplified ({plant_file.stem})", plant_limits(load_simplified_params(plant_file))
+
+
+def _limits_bound(mission: Mission, limits: tuple[AxisLimits, AxisLimits], steps: int) -> RouteBound:
+    x, y = limits
+    return minimum_route_time(
+        list(mission.checkpoints), radius_m=mission.checkpoint_radius_m, x_limits=x, y_limits=y, steps=steps
+    )
+
+
 def _fmt_limits(limits: Sequence[Mapping[str, float]]) -> str:
     x, y = limits
     return (
@@ -714,7 +749,9 @@ def format_table2_markdown(rows: Sequence[Mapping[str, Any]], bound_s: float | N
         paper = PAPER_TABLE2.get(str(row.get("paper_row") or row["case"]))
         paper_text = f"{paper[0]:.3f} / {paper[1]:.3f} / {paper[2]:.2f}" if paper else "–"
         t = row.get("route_time_s")
-        ratio = f"{t['mean'] / bound_s:.2f}" if t and bound_s else "–"
+        own = row.get("bound_plant")
+        row_bound = float(own["time_s"]) if own else bound_s
+        ratio = f"{t['mean'] / row_bound:.2f}" if t and row_bound else "–"
         zones = ", ".join(row["zones"]) if row.get("zones") else "–"
         model = "physical" if str(row["plant"]).startswith("physical") else "simplified"
         runs = f"{row['runs']}" + (f" ({row['completed']} done)" if row["completed"] != row["runs"] else "")
@@ -725,7 +762,7 @@ def format_table2_markdown(rows: Sequence[Mapping[str, Any]], bound_s: float | N
             f"| {row['case']} | {row['plant']} | {profile} | {runs} | {_fmt_spread(row['d_mean_m'], 3)} | "
             f"{_fmt_spread(row['d_max_m'], 3)} | {_fmt_spread(row['v_mean_mps'], 2)} | "
             f"{_fmt_spread(t, 1)} | {ratio} | {_fmt_spread(row['gpp'], 1)} | {zones} | {paper_text} | "
-            f"{_target_check(row, model, bound_s)} |"
+            f"{_target_check(row, model, row_bound)} |"
         )
     c = COMPETITION_RESULT
     lines.append(
@@ -815,11 +852,18 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
     jobs = with_backend(jobs, config.backend)
     say(f"{len(jobs)} flights ({len(table)} Table 2 rows x {config.runs}, {len(robust)} robustness cases)")
     bounds: list[RouteBound] = []
+    # Each row's T / T_min is against its own plant's bound (the Fig. 6 and physical rows fly other
+    # plants than the mission's design model); one bound per distinct plant.
+    row_plants = {spec.case: row_plant_limits(spec, mission) for spec in table}
+    plant_bounds: dict[str, tuple[tuple[AxisLimits, AxisLimits], RouteBound]] = {}
 
     def compute_bound() -> None:
-        say("computing the route-time lower bound while the flights run")
+        say("computing the route-time lower bounds while the flights run")
         bounds.append(route_bound(mission, config.bound_steps, progress=config.progress_bars))
         bounds.append(plant_route_bound(mission, config.bound_steps))
+        for name, limits in row_plants.values():
+            if name not in plant_bounds:
+                plant_bounds[name] = (limits, _limits_bound(mission, limits, config.bound_steps))
 
     if config.executor == "dask":
         results = run_dask(
@@ -832,10 +876,13 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
     by_case = _group(results)
     table_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in table]
     robust_rows = [aggregate(by_case[spec.case], quirk=config.quirk) for spec in robust]
-    for row in table_rows:
+    for spec, row in zip(table, table_rows, strict=True):
         t = row.get("route_time_s")
+        plant_name = row_plants[spec.case][0]
+        own = plant_bounds[plant_name][1]
+        row["bound_plant"] = {"plant": plant_name, "time_s": own.time_s}
         row["route_time_ratio"] = (
-            {k: t[k] / bound_plant.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
+            {k: t[k] / own.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
         )
         row["route_time_ratio_planner_limits"] = (
             {k: t[k] / bound.time_s for k in ("mean", "min", "max")} | {"n": t["n"]} if t else None
@@ -880,6 +927,15 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
             "v_mean_mps": bound_plant.v_mean_mps,
             "limits": [dataclasses.asdict(a) for a in plant_limits(_mission_design(mission))],
         },
+        # The bound of every plant a Table 2 row flies, with that plant's own limits.
+        "bound_plants": {
+            name: {
+                "time_s": b.time_s,
+                "v_mean_mps": b.v_mean_mps,
+                "limits": [dataclasses.asdict(a) for a in limits],
+            }
+            for name, (limits, b) in plant_bounds.items()
+        },
         "paper": {
             "table2": {k: list(v) for k, v in PAPER_TABLE2.items()},
             "competition": list(COMPETITION_RESULT),
@@ -915,9 +971,14 @@ def format_report_markdown(summary: Mapping[str, Any]) -> str:
         "",
         "## Table 2",
         "",
-        f"With the plant's own limits ({_fmt_limits(summary['bound_plant']['limits'])}): "
-        f"{summary['bound_plant']['time_s']:.1f} s; T / T_min below is against this bound, the "
-        "route-time target is 1.3 x it.",
+        f"With the design model's own limits ({_fmt_limits(summary['bound_plant']['limits'])}): "
+        f"{summary['bound_plant']['time_s']:.1f} s. T / T_min below is against the bound of the plant "
+        "each row flies, with that plant's own limits (the route-time target is 1.3 x it):",
+        "",
+        *(
+            f"- {name}: {b['time_s']:.1f} s ({_fmt_limits(b['limits'])})"
+            for name, b in summary.get("bound_plants", {}).items()
+        ),
         "",
         format_table2_markdown(summary["table2"], summary["bound_plant"]["time_s"]),
         "## Robustness (paper 4.2 and a real drone's link)",

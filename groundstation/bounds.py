@@ -201,3 +201,37 @@ def plant_limits(params: object, duration_s: float = 6.0, dt: float = 0.005) -> 
         a = float(np.max(np.abs(np.diff(v)) / dt))
         out.append(AxisLimits(float(speeds[k] * axis.K), a))
     return out[0], out[1]
+
+
+def physical_plant_limits(
+    params: object, vehicle: object, duration_s: float = 8.0, dt: float = 0.005, altitude_m: float = 1.0
+) -> tuple[AxisLimits, AxisLimits]:
+    """The physical model's own (x, y) limits, measured as :func:`plant_limits` measures a simplified
+    model's: a full-tilt command step from hover, top speed = the largest speed reached within
+    ``duration_s``, top acceleration = the peak of dv/dt over the 200 Hz steps.
+
+    ``params`` is a :class:`sim_backend.models.physical.PhysicalParams`, ``vehicle`` the
+    :class:`sim_backend.models.common.VehicleLimits` the mission configures (its tilt limit sets the
+    reach). Deterministic: the model's noise drives its sensors, not its motion.
+    """
+    from sim_backend.models.common import VehicleInput, VehicleLimits
+    from sim_backend.models.physical import PhysicalModel, PhysicalParams
+
+    if not isinstance(params, PhysicalParams):
+        raise TypeError("params: expected PhysicalParams")
+    if not isinstance(vehicle, VehicleLimits):
+        raise TypeError("vehicle: expected VehicleLimits")
+    steps = round(duration_s / dt)
+    out: list[AxisLimits] = []
+    for axis_name in ("x", "y"):
+        model = PhysicalModel(params, vehicle)
+        model.reset(z_m=altitude_m)
+        cmd = VehicleInput(pitch=-1.0) if axis_name == "x" else VehicleInput(roll=1.0)
+        speeds = [0.0]
+        for _ in range(steps):
+            model.step(dt, cmd)
+            truth = model.truth()
+            speeds.append(abs(truth.vx_mps if axis_name == "x" else truth.vy_mps))
+        v = np.asarray(speeds)
+        out.append(AxisLimits(float(np.max(v)), float(np.max(np.abs(np.diff(v))) / dt)))
+    return out[0], out[1]

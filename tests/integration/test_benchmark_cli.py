@@ -85,13 +85,17 @@ def test_quick_benchmark_writes_the_tables_and_plots(quick_run: tuple[Path, dict
         assert row["completed"] == 1
         assert 0.0 < row["d_mean_m"]["mean"] < row["d_max_m"]["mean"] < 1.0
         assert row["route_time_ratio"]["mean"] > 1.0  # nothing beats the physical limit
-        # T / T_min is stated against the plant's own limits; the planner-limit ratio is kept beside it.
-        assert row["route_time_ratio"]["mean"] == pytest.approx(
-            row["route_time_s"]["mean"] / summary["bound_plant"]["time_s"]
-        )
+        # T / T_min is stated against the row's own plant's limits; the planner-limit ratio is kept beside it.
+        own = summary["bound_plants"][row["bound_plant"]["plant"]]
+        assert row["bound_plant"]["time_s"] == own["time_s"]
+        assert row["route_time_ratio"]["mean"] == pytest.approx(row["route_time_s"]["mean"] / own["time_s"])
         assert row["route_time_ratio_planner_limits"]["mean"] == pytest.approx(
             row["route_time_s"]["mean"] / summary["bound"]["time_s"]
         )
+    # The design model's rows share the mission's plant bound; the Fig. 6 plant (slow y axis) is slower.
+    assert rows["high_speed"]["bound_plant"]["time_s"] == summary["bound_plant"]["time_s"]
+    assert rows["high_speed (Fig. 6 model)"]["bound_plant"]["time_s"] > summary["bound_plant"]["time_s"]
+    assert rows["physical"]["bound_plant"]["plant"] == "physical"
     assert summary["robustness"], "quick mode still flies robustness cases"
     for row in summary["robustness"]:
         assert row["group"] == "robustness" and row["runs"] == 1

@@ -36,3 +36,44 @@ def test_cea_route_bound_agrees_with_the_reference_figure() -> None:
 def test_rejects_a_route_of_one_point() -> None:
     with pytest.raises(ValueError):
         minimum_route_time([(0.0, 0.0)], radius_m=0.1, x_limits=X, y_limits=Y)
+
+
+# --- each Table 2 row's own plant -----------------------------------------------------------------
+
+
+def test_the_physical_models_own_limits_are_measured_on_it() -> None:
+    from sim_backend.emulator import DEFAULT_PHYSICAL_PARAMS
+    from sim_backend.models.common import VehicleLimits
+    from sim_backend.models.physical import load_physical_params
+
+    from groundstation.bounds import physical_plant_limits
+
+    params = load_physical_params(DEFAULT_PHYSICAL_PARAMS)
+    x, y = physical_plant_limits(params, VehicleLimits(euler_angle_max_rad=0.2094))
+    # The steady speeds of the physical profile's knot map at full command (3.208 / 2.102 m/s) are
+    # the same plant's, measured another way; the accelerations are g * tan(12 deg) = 2.09 m/s^2 at most.
+    assert x.v_max_mps == pytest.approx(3.208, abs=0.05) and y.v_max_mps == pytest.approx(2.102, abs=0.05)
+    assert 1.5 < x.a_max_mps2 <= 2.09 + 0.05 and 1.5 < y.a_max_mps2 <= 2.09 + 0.05
+    assert physical_plant_limits(params, VehicleLimits(euler_angle_max_rad=0.2094)) == (x, y)
+    lx, ly = physical_plant_limits(params, VehicleLimits(euler_angle_max_rad=0.1))
+    assert lx.v_max_mps < x.v_max_mps and ly.a_max_mps2 < y.a_max_mps2  # the tilt limit sets the reach
+    with pytest.raises(TypeError, match="params"):
+        physical_plant_limits(object(), VehicleLimits())
+
+
+def test_each_table2_row_is_bounded_with_its_own_plants_limits() -> None:
+    from groundstation.benchmark import plant_limits as design_limits
+    from groundstation.benchmark import row_plant_limits, table2_cases
+    from groundstation.mission import load_mission
+    from sim_backend.models.simplified import load_simplified_params
+    from sim_backend.shipped import shipped_file
+
+    mission = load_mission("cea2012")
+    plants = {c.case: row_plant_limits(c, mission) for c in table2_cases(trace=False)}
+    assert plants["high_speed"][0] == plants["high_precision"][0] == "simplified (cea2013)"
+    assert plants["high_speed"][1] == design_limits(load_simplified_params(shipped_file("models", "cea2013")))
+    assert plants["high_speed (Fig. 6 model)"][0] == "simplified (paper_fig6)"
+    # The Fig. 6 model's y axis is the slow one (wn 0.852 rad/s): its acceleration limit is half cea2013's.
+    assert plants["high_speed (Fig. 6 model)"][1][1].a_max_mps2 < 0.6 * plants["high_speed"][1][1].a_max_mps2
+    assert plants["physical"][0] == "physical"
+    assert plants["physical"][1][1].a_max_mps2 > plants["high_speed"][1][1].a_max_mps2
