@@ -42,11 +42,10 @@ def test_rejects_a_route_of_one_point() -> None:
 
 
 def test_the_physical_models_own_limits_are_measured_on_it() -> None:
+    from groundstation.bounds import physical_plant_limits
     from sim_backend.emulator import DEFAULT_PHYSICAL_PARAMS
     from sim_backend.models.common import VehicleLimits
     from sim_backend.models.physical import load_physical_params
-
-    from groundstation.bounds import physical_plant_limits
 
     params = load_physical_params(DEFAULT_PHYSICAL_PARAMS)
     x, y = physical_plant_limits(params, VehicleLimits(euler_angle_max_rad=0.2094))
