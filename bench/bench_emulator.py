@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim_backend.emulator import CodecPathEmulator, Emulator, EmulatorConfig  # noqa: E402
 from sim_backend.models.common import VehicleInput  # noqa: E402
-from sim_backend.pacing import DEFAULT_PRIORITY, disable_realtime, enable_realtime  # noqa: E402
+from sim_backend.pacing import DEFAULT_PRIORITY, SPIN_S, enable_realtime, restore_realtime  # noqa: E402
 from sim_backend.server import EmulatorServer  # noqa: E402
 
 CLIENT = ("127.0.0.1", 40999)
@@ -160,13 +160,26 @@ print(json.dumps(times))
 
 
 @dataclass(frozen=True)
+class Mode:
+    """One way of serving: the server class, the policy of its thread, its spin, its receiver."""
+
+    name: str
+    key: str  # in RESULT: navdata_period_<quiet|loaded>_<key>_<send|receive>_<p50|p99>_ms
+    cls: type[EmulatorServer] = EmulatorServer
+    fifo: bool = False  # SCHED_FIFO for the serving thread (as `groundstation emulate` asks)
+    spin_s: float | None = None  # None: the server's default for its thread's policy
+    lock: bool = False  # mlockall as well
+    receiver_fifo: bool | None = None  # None: the receiver at the server's policy
+
+
+@dataclass(frozen=True)
 class RealtimeRun:
     """One real-time serving run: |period - 5 ms| (ms) at the server's send and at the receiver."""
 
     send: list[float]
     receive: list[float]
     packets: int
-    fifo: bool  # SCHED_FIFO was granted (only asked for with --realtime)
+    fifo: bool  # SCHED_FIFO was granted (only asked for in the real-time modes)
 
 
 def deviations_ms(times: list[float], skip: int = 20) -> list[float]:
@@ -174,13 +187,14 @@ def deviations_ms(times: list[float], skip: int = 20) -> list[float]:
     return [abs((b - a) * 1000.0 - 5.0) for a, b in itertools.pairwise(times[skip:])]
 
 
-def realtime_run(
-    model: str, seconds: float, cls: type[EmulatorServer] = EmulatorServer, realtime: bool = False
-) -> RealtimeRun:
+def realtime_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
-    server = cls(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
+    server = mode.cls(
+        emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True, spin_s=mode.spin_s
+    )
     ports = server.open()
-    prio = DEFAULT_PRIORITY if realtime else 0
+    receiver_fifo = mode.fifo if mode.receiver_fifo is None else mode.receiver_fifo
+    prio = DEFAULT_PRIORITY if receiver_fifo else 0
     client = subprocess.Popen(
         [sys.executable, "-c", CLIENT_CODE, str(ports.navdata), str(ports.at), str(prio)],
         stdout=subprocess.PIPE,
@@ -189,13 +203,14 @@ def realtime_run(
     )
     fifo = False
     try:
-        if realtime:  # this thread only (Linux policies are per thread); undone below
-            fifo = enable_realtime(DEFAULT_PRIORITY).fifo
+        status = None
+        if mode.fifo:  # this thread only (Linux policies are per thread); undone below
+            status = enable_realtime(DEFAULT_PRIORITY, lock_memory=mode.lock)
+            fifo = status.fifo
         try:
             server.run_for(seconds)
         finally:
-            if realtime:
-                disable_realtime()
+            restore_realtime(status)
             server.close()
         out, _ = client.communicate(timeout=30)
         received = json.loads(out) if out.strip() else []
@@ -266,11 +281,21 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
 
 
-# (label, key in RESULT, server class, --realtime)
-MODES: tuple[tuple[str, str, type[EmulatorServer], bool], ...] = (
-    ("selector only (baseline)", "baseline", SelectorOnlyServer, False),
-    ("server", "server", EmulatorServer, False),
-    ("server --realtime", "server_rt", EmulatorServer, True),
+MODES: tuple[Mode, ...] = (
+    Mode("selector only (baseline)", "baseline", SelectorOnlyServer),
+    Mode("server, default policy (emulate --no-realtime)", "server"),
+    Mode("server, SCHED_FIFO, no spin (emulate's default)", "server_rt", fifo=True, spin_s=0.0),
+    Mode(
+        "same, receiver at the default policy (the ground station)",
+        "server_rt_rxdefault",
+        fifo=True,
+        spin_s=0.0,
+        receiver_fifo=False,
+    ),
+    Mode("server, SCHED_FIFO + mlockall, no spin", "server_rt_lock", fifo=True, spin_s=0.0, lock=True),
+    Mode(
+        "server, SCHED_FIFO + mlockall + 0.5 ms spin", "server_rt_spin", fifo=True, spin_s=SPIN_S, lock=True
+    ),
 )
 
 
@@ -282,6 +307,10 @@ def main() -> None:
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket runs")
     ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep speed runs")
     ap.add_argument("--load", choices=tuple(LOAD_CMDS), default="benchmark", help="what runs beside 'loaded'")
+    ap.add_argument(
+        "--modes", help=f"comma-separated modes to run (default all: {','.join(m.key for m in MODES)})"
+    )
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of every mode, interleaved (default 1)")
     a = ap.parse_args()
     result: dict[str, object] = {}
     if not a.no_lockstep:
@@ -304,28 +333,45 @@ def main() -> None:
         )
         result.update(lockstep_rtf_full=full, lockstep_rtf_demo=demo, bare_rtf=bare, full_vs_bare=full / bare)
     if not a.no_realtime:
+        modes = MODES if a.modes is None else tuple(m for m in MODES if m.key in a.modes.split(","))
         result["loadavg_before"] = round(os.getloadavg()[0], 2)
         print(f"load average before the real-time runs: {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)")
-        print("|period - 5 ms| of 200 Hz navdata, at the server's send and at the receiver (same priority)")
+        print("|period - 5 ms| of 200 Hz navdata, at the server's send and at a receiver process")
         for label in ("quiet", "loaded"):
             load = lockstep_load(a.load) if label == "loaded" else contextlib.nullcontext([0])
             with load as flights:
-                # The baseline and ours one after the other under the same load.
-                runs = [(name, key, realtime_run(a.model, a.realtime, c, rt)) for name, key, c, rt in MODES]
+                result[f"loadavg_{label}"] = round(os.getloadavg()[0], 2)
+                # Every mode one after the other under the same load, --repeat rounds interleaved.
+                runs: dict[str, RealtimeRun] = {}
+                for _round in range(a.repeat):
+                    for mode in modes:
+                        run = realtime_run(a.model, a.realtime, mode)
+                        prev = runs.get(mode.key)
+                        runs[mode.key] = (
+                            run
+                            if prev is None
+                            else RealtimeRun(
+                                prev.send + run.send,
+                                prev.receive + run.receive,
+                                prev.packets + run.packets,
+                                prev.fifo and run.fifo,
+                            )
+                        )
             extra = f", lockstep {a.load} beside it ({flights[0]} finished)" if label == "loaded" else ""
-            base = runs[0][2]
-            for name, key, run in runs:
+            print(f"{label}: load average {result[f'loadavg_{label}']:.2f}{extra}")
+            for mode in modes:
+                run = runs[mode.key]
                 figures = {
                     side: (pct(dev, 0.5), pct(dev, 0.99), max(dev, default=math.nan))
                     for side, dev in (("send", run.send), ("receive", run.receive))
                 }
-                fifo = "" if key != "server_rt" else f" (SCHED_FIFO {'on' if run.fifo else 'REFUSED'})"
+                fifo = "" if not mode.fifo else f" (SCHED_FIFO {'on' if run.fifo else 'REFUSED'})"
                 target = ""
-                if key != "baseline":
+                if mode.key != "baseline":
                     ok = max(figures["send"][1], figures["receive"][1]) < 1.0
                     target = f"   target p99 < 1 ms: {'OK' if ok else 'MISSED'}"
                 print(
-                    f"real time ({label}{extra}) {name}{fifo}: {run.packets} packets in {a.realtime:.1f} s;"
+                    f"  {mode.name}{fifo}: {run.packets} packets in {a.realtime * a.repeat:.1f} s;"
                     + "".join(
                         f" {side} p50 {p50:.3f} p99 {p99:.3f} max {mx:.3f} ms;"
                         for side, (p50, p99, mx) in figures.items()
@@ -333,17 +379,19 @@ def main() -> None:
                     + target
                 )
                 for side, (p50, p99, _mx) in figures.items():
-                    result[f"navdata_period_{label}_{key}_{side}_p50_ms"] = round(p50, 4)
-                    result[f"navdata_period_{label}_{key}_{side}_p99_ms"] = round(p99, 4)
-                if key == "server_rt":
-                    result[f"realtime_fifo_{label}"] = run.fifo
-            for _name, key, run in runs[1:]:
-                tag = "realtime" if key == "server_rt" else "server"
+                    result[f"navdata_period_{label}_{mode.key}_{side}_p50_ms"] = round(p50, 4)
+                    result[f"navdata_period_{label}_{mode.key}_{side}_p99_ms"] = round(p99, 4)
+                if mode.fifo:
+                    result[f"realtime_fifo_{label}" + mode.key.removeprefix("server_rt")] = run.fifo
+            base = runs.get("baseline")
+            for mode in modes:
+                if base is None or mode.key == "baseline":
+                    continue
                 for side in ("send", "receive"):
-                    ours = pct(getattr(run, side), 0.99)
+                    ours = pct(getattr(runs[mode.key], side), 0.99)
                     before = pct(getattr(base, side), 0.99)
                     print(
-                        f"RATIO navdata_period_p99_{label}_{tag}_{side}_vs_selector_only"
+                        f"RATIO navdata_period_p99_{label}_{mode.key}_{side}_vs_selector_only"
                         f" {ours / before:.3f} ({ours:.3f} / {before:.3f} ms)"
                     )
             result[f"load_flights_{label}"] = flights[0]

@@ -35,7 +35,10 @@ Clock = Callable[[], float]
 Sleep = Callable[[float], None]
 
 SPIN_S = 0.0005  # the part of every deadline wait spent spinning rather than sleeping
+REALTIME_SPIN_S = SPIN_S  # the spin under a real-time policy (default_spin_s)
 DEFAULT_PRIORITY = 10  # SCHED_FIFO 1..99: above normal processes, below the kernel's own RT threads
+WATCHDOG_S = 0.1  # RLIMIT_RTTIME soft: CPU without one blocking call before demotion (20 periods)
+WATCHDOG_HARD_S = 5.0  # RLIMIT_RTTIME hard: SIGKILL (the demotion could not run)
 _MCL_CURRENT, _MCL_FUTURE = 1, 2  # <sys/mman.h>
 
 logger = logging.getLogger(__name__)
@@ -65,31 +68,136 @@ def finish_wait(deadline: float, clock: Clock, sleep: Sleep, spin_s: float = SPI
     return now
 
 
+def _base_policy(policy: int) -> int:
+    """The policy without the SCHED_RESET_ON_FORK flag (sched_getscheduler reports it or'ed in)."""
+    return policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+
+
 def running_realtime() -> bool:
     """Whether the calling thread runs under a real-time policy (SCHED_FIFO or SCHED_RR)."""
     get = getattr(os, "sched_getscheduler", None)
     if get is None:
         return False
     try:
-        policy = get(0)
+        policy = _base_policy(get(0))
     except OSError:
         return False
     return policy in {getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1)}
 
 
 def default_spin_s() -> float:
-    """The spin for this thread: :data:`SPIN_S` under a real-time policy, else none (see above)."""
-    return SPIN_S if running_realtime() else 0.0
+    """The spin for this thread: :data:`REALTIME_SPIN_S` under a real-time policy, else none."""
+    return REALTIME_SPIN_S if running_realtime() else 0.0
+
+
+# --- the watchdog: a real-time thread that stops sleeping is demoted, never left to starve the machine
+
+
+_watchdog: dict[str, object] = {}  # what install_watchdog replaced (restored by remove_watchdog)
+_trips = [0]  # how many times the watchdog demoted the process's threads
+
+
+def watchdog_trips() -> int:
+    """How many times the watchdog has demoted this process's real-time threads."""
+    return _trips[0]
+
+
+def demote_all_threads() -> int:
+    """Every thread of this process back to the default policy; returns how many were changed."""
+    other = getattr(os, "SCHED_OTHER", 0)
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # no procfs: at least the calling thread
+        tids = [0]
+    changed = 0
+    for tid in tids:
+        with contextlib.suppress(OSError):
+            if _base_policy(os.sched_getscheduler(tid)) != other:
+                os.sched_setscheduler(tid, other, os.sched_param(0))
+                changed += 1
+    return changed
+
+
+def _on_sigxcpu(signum: int, frame: object) -> None:
+    """SIGXCPU from RLIMIT_RTTIME: a real-time thread ran ``WATCHDOG_S`` without blocking once."""
+    del signum, frame
+    _trips[0] += 1
+    changed = demote_all_threads()
+    logger.error(
+        "a real-time thread ran %.0f ms without sleeping: %d thread(s) back to the default policy",
+        WATCHDOG_S * 1000.0,
+        changed,
+    )
+
+
+def install_watchdog(soft_s: float = WATCHDOG_S, hard_s: float = WATCHDOG_HARD_S) -> str:
+    """Arm the kernel's RLIMIT_RTTIME: a real-time thread of this process that runs ``soft_s`` of
+    CPU without one blocking call gets SIGXCPU, whose handler demotes every thread to the default
+    policy; ``hard_s`` without blocking is SIGKILL (a thread stuck in C code, where no Python
+    handler runs). Returns an empty string, or why it cannot be armed (then do not go real-time).
+    A healthy serving loop blocks every period (the selector, the sleep, or a wait for the GIL),
+    so it never comes near ``soft_s``."""
+    if not 0.0 < soft_s <= hard_s:
+        raise ValueError(f"watchdog: expected 0 < soft_s <= hard_s, got {soft_s}, {hard_s}")
+    import signal
+    import threading
+
+    try:
+        import resource
+    except ImportError:
+        return "no resource module (not POSIX)"
+    limit = getattr(resource, "RLIMIT_RTTIME", None)
+    xcpu = getattr(signal, "SIGXCPU", None)
+    if limit is None or xcpu is None:
+        return "no RLIMIT_RTTIME on this platform"
+    if threading.current_thread() is not threading.main_thread():
+        return "its SIGXCPU handler can only be installed from the main thread"
+    try:
+        previous_limit = resource.getrlimit(limit)
+        hard_us = round(hard_s * 1e6)
+        if previous_limit[1] != resource.RLIM_INFINITY:
+            hard_us = min(hard_us, previous_limit[1])  # never ask for more than the admin allows
+        soft_us = min(round(soft_s * 1e6), hard_us)
+        previous_handler = signal.signal(xcpu, _on_sigxcpu)
+        try:
+            resource.setrlimit(limit, (soft_us, hard_us))
+        except (OSError, ValueError):
+            signal.signal(xcpu, previous_handler)
+            raise
+    except (OSError, ValueError) as exc:
+        return f"RLIMIT_RTTIME: {exc}"
+    if not _watchdog:  # nested arming keeps the first saved state
+        _watchdog.update(limit=previous_limit, handler=previous_handler)
+    return ""
+
+
+def remove_watchdog() -> None:
+    """Undo :func:`install_watchdog` (the previous limit and SIGXCPU handler)."""
+    if not _watchdog:
+        return
+    import resource
+    import signal
+
+    with contextlib.suppress(OSError, ValueError):  # a lowered hard limit may not rise again
+        resource.setrlimit(resource.RLIMIT_RTTIME, _watchdog["limit"])  # type: ignore[arg-type]
+    with contextlib.suppress(OSError, ValueError, TypeError):  # not the main thread
+        signal.signal(signal.SIGXCPU, _watchdog["handler"])  # type: ignore[arg-type]
+    _watchdog.clear()
+
+
+# --- real-time scheduling of the serving thread
 
 
 @dataclass(frozen=True)
 class RealtimeStatus:
-    """What :func:`enable_realtime` obtained."""
+    """What :func:`enable_realtime` obtained, and what :func:`restore_realtime` puts back."""
 
     fifo: bool
     priority: int
     locked: bool
     refused: str = ""  # why something was refused (empty when all was granted)
+    watchdog: bool = False  # RLIMIT_RTTIME armed (always, when fifo)
+    previous: tuple[int, int] | None = None  # the thread's (policy, priority) before
 
 
 def _mlockall() -> str:
@@ -115,33 +223,58 @@ def _mlockall() -> str:
         return str(exc)
 
 
+def _current_policy() -> tuple[int, int] | None:
+    try:
+        return _base_policy(os.sched_getscheduler(0)), os.sched_getparam(0).sched_priority
+    except (OSError, AttributeError):
+        return None
+
+
 def enable_realtime(
     priority: int = DEFAULT_PRIORITY,
     *,
     lock_memory: bool = True,
+    reset_on_fork: bool = True,
+    watchdog: bool = True,
+    refusal_level: int = logging.WARNING,
     setscheduler: Callable[[int, int, os.sched_param], None] | None = None,
     mlockall: Callable[[], str] | None = None,
 ) -> RealtimeStatus:
-    """Run the calling thread under ``SCHED_FIFO`` at ``priority`` and lock memory, if allowed.
+    """Run the calling thread under ``SCHED_FIFO`` at ``priority`` (and lock memory), if allowed.
 
-    Never raises for a refusal: logs one warning naming what was refused and carries on with the
-    default policy (the loop is then as precise as the machine's load allows).
-    ``setscheduler`` / ``mlockall`` are seams for tests (defaults: the real calls).
+    ``reset_on_fork``: threads and processes this thread starts afterwards get the default policy
+    (the camera worker, a Foxglove thread); off when the thread must hand the policy to serving
+    threads it starts (several drones). ``watchdog``: arm :func:`install_watchdog` first, and do
+    not go real-time where it cannot be armed. Never raises for a refusal: logs one line at
+    ``refusal_level`` naming what was refused and carries on with the default policy (the loop is
+    then as precise as the machine's load allows). ``setscheduler`` / ``mlockall`` are seams for
+    tests (defaults: the real calls; a fake ``setscheduler`` also skips the watchdog).
     """
     if not 1 <= priority <= 99:
         raise ValueError(f"priority: expected 1..99, got {priority}")
     refused: list[str] = []
-    fifo = False
+    fifo = armed = False
+    previous = _current_policy()
     policy = getattr(os, "SCHED_FIFO", None)
     set_sched = setscheduler if setscheduler is not None else getattr(os, "sched_setscheduler", None)
     if policy is None or set_sched is None:
         refused.append("SCHED_FIFO: not available on this platform")
     else:
-        try:
-            set_sched(0, policy, os.sched_param(priority))
-            fifo = True
-        except OSError as exc:
-            refused.append(f"SCHED_FIFO priority {priority}: {exc.strerror or exc}")
+        why = install_watchdog() if watchdog and setscheduler is None else ""
+        if why:
+            refused.append(f"SCHED_FIFO: no watchdog ({why})")
+        else:
+            armed = watchdog and setscheduler is None
+            if reset_on_fork:
+                policy |= getattr(os, "SCHED_RESET_ON_FORK", 0)
+            try:
+                set_sched(0, policy, os.sched_param(priority))
+                fifo = True
+            except OSError as exc:
+                refused.append(f"SCHED_FIFO priority {priority}: {exc.strerror or exc}")
+                if armed:
+                    remove_watchdog()
+                    armed = False
     locked = False
     if lock_memory:
         reason = (mlockall if mlockall is not None else _mlockall)()
@@ -150,20 +283,46 @@ def enable_realtime(
         else:
             locked = True
     status = RealtimeStatus(
-        fifo=fifo, priority=priority if fifo else 0, locked=locked, refused="; ".join(refused)
+        fifo=fifo,
+        priority=priority if fifo else 0,
+        locked=locked,
+        refused="; ".join(refused),
+        watchdog=armed,
+        previous=previous,
     )
     if refused:
-        logger.warning("real-time scheduling refused (%s); running with the default policy", status.refused)
+        logger.log(
+            refusal_level,
+            "real-time scheduling refused (%s); running with the default policy",
+            status.refused,
+        )
     else:
-        logger.info("real-time: SCHED_FIFO priority %d, memory locked", priority)
+        logger.info("real-time: SCHED_FIFO priority %d%s", priority, ", memory locked" if locked else "")
     return status
 
 
+def restore_realtime(status: RealtimeStatus | None) -> None:
+    """Undo :func:`enable_realtime` for the calling thread: its previous policy, the watchdog, and
+    the memory lock (an in-process ``emulate`` must not leave its caller real-time)."""
+    if status is None:
+        return
+    if status.fifo:
+        policy, prio = status.previous if status.previous is not None else (getattr(os, "SCHED_OTHER", 0), 0)
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(0, policy, os.sched_param(prio))
+    if status.watchdog:
+        remove_watchdog()
+    if status.locked:
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).munlockall()
+
+
 def disable_realtime() -> None:
-    """Back to the default policy and unlocked memory (the benchmark's runs side by side)."""
+    """Back to the default policy, unlocked memory, no watchdog (the benchmark's runs side by side)."""
     other = getattr(os, "SCHED_OTHER", None)
     if other is not None and hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, other, os.sched_param(0))
+    remove_watchdog()
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).munlockall()
