@@ -1,4 +1,4 @@
-"""Pacing of the emulator's real-time loop, and optional real-time scheduling.
+"""Pacing of the emulator's real-time loop, and real-time scheduling of its serving thread.
 
 The loop's deadlines are absolute (the emulator's ``get_timer()`` is ``epoch + k * 5 ms``), so a
 late wake-up delays one packet and never the ones after it. What remains is waking on time:
@@ -6,18 +6,23 @@ late wake-up delays one packet and never the ones after it. What remains is waki
 * epoll takes whole milliseconds and rounds a timeout up, so the selector waits only the whole
   milliseconds that end at least ``spin_s`` before the deadline (input still wakes it at once);
 * then ``time.sleep`` (``clock_nanosleep``, microseconds) sleeps to ``spin_s`` before the deadline;
-* then, under a real-time policy only, a short spin on the clock absorbs the sleep's own wake-up
-  latency (timer slack, the scheduler's wake-up path): ~0.5 ms of CPU per 5 ms period, 10 % of
-  one core. Under the default policy the spin is off: on a contended machine the spinning process
-  uses up its fair share and is then woken later (measured: p50 0.05 ms without the spin, 0.7 ms
-  with it, at a load average of 8 on 2 cores).
+* then an optional spin on the clock, bounded by time (``spin_s`` at most). The default is no spin
+  under any policy: under SCHED_OTHER the spinning process used up its fair share and was woken
+  later; under SCHED_FIFO (timer slack 0, the woken thread preempts normal processes) the plain
+  sleep measured 0.08 / 0.09 ms p99 loaded at send / receive against 0.07 / 0.07 with a 0.5 ms
+  spin, which is not worth 10 % of a core spent busy in a real-time thread.
 
 On a loaded machine none of that helps when the kernel does not run the process: under the
 default policy a woken process may wait a whole scheduler slice (4-10 ms periods measured with a
 lockstep benchmark beside it). :func:`enable_realtime` asks for ``SCHED_FIFO`` at a modest
-priority (it preempts every normal process, and the kernel's RT throttling still keeps 5 % of
-each second for them) and ``mlockall`` (no page fault in the loop); when refused (no root, no
-``CAP_SYS_NICE``, a container without an RT budget) it logs one warning and the loop runs as before.
+priority for the calling thread (threads and processes it starts later get the default policy:
+``SCHED_RESET_ON_FORK``). Safety: a real-time thread that stopped sleeping would starve the
+machine's normal processes (the kernel's RT throttling leaves them 5 %), so the kernel's
+``RLIMIT_RTTIME`` watchdog is armed first: a real-time thread of this process that runs
+:data:`WATCHDOG_S` of CPU without one blocking call gets SIGXCPU, and every thread of the process
+goes back to the default policy (logged as an error); after :data:`WATCHDOG_HARD_S` the kernel
+kills it. When refused (no root, no ``CAP_SYS_NICE``, a container without an RT budget) it logs
+one line and the loop runs as before.
 """
 
 from __future__ import annotations
@@ -34,8 +39,8 @@ from dataclasses import dataclass
 Clock = Callable[[], float]
 Sleep = Callable[[float], None]
 
-SPIN_S = 0.0005  # the part of every deadline wait spent spinning rather than sleeping
-REALTIME_SPIN_S = SPIN_S  # the spin under a real-time policy (default_spin_s)
+SPIN_S = 0.0005  # a spin that absorbs sleep latency, when asked for (EmulatorServer(spin_s=...))
+REALTIME_SPIN_S = 0.0  # the default spin under a real-time policy: none needed (module docstring)
 DEFAULT_PRIORITY = 10  # SCHED_FIFO 1..99: above normal processes, below the kernel's own RT threads
 WATCHDOG_S = 0.1  # RLIMIT_RTTIME soft: CPU without one blocking call before demotion (20 periods)
 WATCHDOG_HARD_S = 5.0  # RLIMIT_RTTIME hard: SIGKILL (the demotion could not run)
@@ -125,18 +130,35 @@ def _on_sigxcpu(signum: int, frame: object) -> None:
     changed = demote_all_threads()
     logger.error(
         "a real-time thread ran %.0f ms without sleeping: %d thread(s) back to the default policy",
-        WATCHDOG_S * 1000.0,
+        float(_watchdog.get("soft_s", WATCHDOG_S)) * 1000.0,  # type: ignore[arg-type]
         changed,
     )
 
 
-def install_watchdog(soft_s: float = WATCHDOG_S, hard_s: float = WATCHDOG_HARD_S) -> str:
+def _can_raise_limits() -> bool:
+    """Whether this process holds CAP_SYS_RESOURCE (it may raise a hard rlimit again)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) >> 24 & 1)  # CAP_SYS_RESOURCE = 24
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
+
+
+def install_watchdog(soft_s: float | None = None, hard_s: float | None = None) -> str:
     """Arm the kernel's RLIMIT_RTTIME: a real-time thread of this process that runs ``soft_s`` of
     CPU without one blocking call gets SIGXCPU, whose handler demotes every thread to the default
-    policy; ``hard_s`` without blocking is SIGKILL (a thread stuck in C code, where no Python
-    handler runs). Returns an empty string, or why it cannot be armed (then do not go real-time).
+    policy (the kernel repeats the signal every second while it goes on); ``hard_s`` without
+    blocking is SIGKILL (a thread stuck in C code, where no Python handler runs), set only with
+    CAP_SYS_RESOURCE (without it a lowered hard limit cannot be raised back; the kernel's RT
+    throttling, 5 % of each second for normal processes, is then the last resort).
+    Returns an empty string, or why it cannot be armed (then do not go real-time).
     A healthy serving loop blocks every period (the selector, the sleep, or a wait for the GIL),
     so it never comes near ``soft_s``."""
+    soft_s = WATCHDOG_S if soft_s is None else soft_s  # read at call time: a test may shorten them
+    hard_s = WATCHDOG_HARD_S if hard_s is None else hard_s
     if not 0.0 < soft_s <= hard_s:
         raise ValueError(f"watchdog: expected 0 < soft_s <= hard_s, got {soft_s}, {hard_s}")
     import signal
@@ -154,10 +176,16 @@ def install_watchdog(soft_s: float = WATCHDOG_S, hard_s: float = WATCHDOG_HARD_S
         return "its SIGXCPU handler can only be installed from the main thread"
     try:
         previous_limit = resource.getrlimit(limit)
-        hard_us = round(hard_s * 1e6)
-        if previous_limit[1] != resource.RLIM_INFINITY:
-            hard_us = min(hard_us, previous_limit[1])  # never ask for more than the admin allows
-        soft_us = min(round(soft_s * 1e6), hard_us)
+        hard_us = previous_limit[1]
+        if _can_raise_limits():  # else a lowered hard limit could never be put back (restore)
+            hard_us = (
+                round(hard_s * 1e6)
+                if hard_us == resource.RLIM_INFINITY
+                else min(hard_us, round(hard_s * 1e6))
+            )
+        soft_us = (
+            round(soft_s * 1e6) if hard_us == resource.RLIM_INFINITY else min(round(soft_s * 1e6), hard_us)
+        )
         previous_handler = signal.signal(xcpu, _on_sigxcpu)
         try:
             resource.setrlimit(limit, (soft_us, hard_us))
@@ -168,6 +196,7 @@ def install_watchdog(soft_s: float = WATCHDOG_S, hard_s: float = WATCHDOG_HARD_S
         return f"RLIMIT_RTTIME: {exc}"
     if not _watchdog:  # nested arming keeps the first saved state
         _watchdog.update(limit=previous_limit, handler=previous_handler)
+    _watchdog["soft_s"] = soft_us / 1e6
     return ""
 
 
@@ -244,8 +273,9 @@ def enable_realtime(
 
     ``reset_on_fork``: threads and processes this thread starts afterwards get the default policy
     (the camera worker, a Foxglove thread); off when the thread must hand the policy to serving
-    threads it starts (several drones). ``watchdog``: arm :func:`install_watchdog` first, and do
-    not go real-time where it cannot be armed. Never raises for a refusal: logs one line at
+    threads it starts (several drones). ``watchdog``: arm :func:`install_watchdog` right after the
+    switch, and go back to the previous policy where it cannot be armed (not the main thread).
+    Never raises for a refusal: logs one line at
     ``refusal_level`` naming what was refused and carries on with the default policy (the loop is
     then as precise as the machine's load allows). ``setscheduler`` / ``mlockall`` are seams for
     tests (defaults: the real calls; a fake ``setscheduler`` also skips the watchdog).
@@ -260,21 +290,22 @@ def enable_realtime(
     if policy is None or set_sched is None:
         refused.append("SCHED_FIFO: not available on this platform")
     else:
-        why = install_watchdog() if watchdog and setscheduler is None else ""
+        if reset_on_fork:
+            policy |= getattr(os, "SCHED_RESET_ON_FORK", 0)
+        try:
+            set_sched(0, policy, os.sched_param(priority))
+            fifo = True
+        except OSError as exc:  # refused: no limit or handler was touched
+            refused.append(f"SCHED_FIFO priority {priority}: {exc.strerror or exc}")
+        # Armed right after the switch (microseconds of Python between them); undone if it cannot be.
+        why = install_watchdog() if fifo and watchdog and setscheduler is None else ""
         if why:
+            fifo = False
             refused.append(f"SCHED_FIFO: no watchdog ({why})")
-        else:
-            armed = watchdog and setscheduler is None
-            if reset_on_fork:
-                policy |= getattr(os, "SCHED_RESET_ON_FORK", 0)
-            try:
-                set_sched(0, policy, os.sched_param(priority))
-                fifo = True
-            except OSError as exc:
-                refused.append(f"SCHED_FIFO priority {priority}: {exc.strerror or exc}")
-                if armed:
-                    remove_watchdog()
-                    armed = False
+            back, prio = previous if previous is not None else (getattr(os, "SCHED_OTHER", 0), 0)
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, back, os.sched_param(prio))
+        armed = fifo and watchdog and setscheduler is None
     locked = False
     if lock_memory:
         reason = (mlockall if mlockall is not None else _mlockall)()
@@ -326,3 +357,24 @@ def disable_realtime() -> None:
     remove_watchdog()
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).munlockall()
+
+
+def serving_realtime(choice: bool | None, *, threads_inherit: bool = False) -> RealtimeStatus | None:
+    """The real-time policy of a serving thread, as ``groundstation emulate`` asks for it.
+
+    ``None`` (the default): SCHED_FIFO without memory locking where the OS grants it, a refusal
+    logged at INFO (a normal user's machine refuses it: nothing to warn about); ``True``
+    (``--realtime``): memory locked too, a refusal is a warning; ``False`` (``--no-realtime``):
+    the default policy. ``threads_inherit``: the serving threads this thread starts get the policy
+    (several drones); otherwise nothing started from this thread inherits it. Pass the result to
+    :func:`restore_realtime` when serving ends.
+    """
+    if choice is False:
+        logger.debug("real-time scheduling off (--no-realtime)")
+        return None
+    return enable_realtime(
+        DEFAULT_PRIORITY,
+        lock_memory=choice is True,
+        reset_on_fork=not threads_inherit,
+        refusal_level=logging.WARNING if choice else logging.INFO,
+    )

@@ -15,6 +15,7 @@ from groundstation.errors import UserError
 
 if TYPE_CHECKING:  # imported by run(): `emulate --help` stays fast
     from sim_backend.emulator import Emulator, EmulatorConfig
+    from sim_backend.pacing import RealtimeStatus
 
 
 def _blackout(text: str) -> tuple[float, float]:
@@ -156,9 +157,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--qtm-port", type=port, help="--mocap qtm: the fake QTM's RT port (22223 + offset)")
     p.add_argument(
         "--realtime",
-        action="store_true",
-        help="serve under SCHED_FIFO (priority 10) with memory locked, for 200 Hz navdata within ~0.2 ms "
-        "on a loaded machine; needs root or CAP_SYS_NICE, else one warning and the default policy",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the serving thread under SCHED_FIFO (priority 10), for 200 Hz navdata within ~0.1 ms on a "
+        "loaded machine (docs/performance.md). Default: asked for where the OS grants it (root or "
+        "CAP_SYS_NICE), else logged and the default policy; --realtime also locks memory and warns "
+        "when refused; --no-realtime: the default policy",
     )
     p.add_argument("--foxglove", action="store_true", help="stream the true state to Foxglove (127.0.0.1)")
     p.add_argument("--foxglove-port", type=port, default=8765, metavar="PORT", help="default 8765 (0: free)")
@@ -215,22 +219,29 @@ def _run_multi(args: argparse.Namespace) -> int:
         f"({motive.delivery})"
     )
     log.info("%s, %d rigid bodies", mocap, count)
-    _realtime(args)  # the drones' serving threads inherit the policy
+    status = _realtime(args, threads_inherit=True)  # the drones' serving threads inherit the policy
     try:
         multi.serve(None if args.duration is None else time.monotonic() + args.duration)
     except KeyboardInterrupt:
         pass
     finally:
+        _unrealtime(status)
         multi.close()
     return 0
 
 
-def _realtime(args: argparse.Namespace) -> None:
-    """``--realtime``: SCHED_FIFO + mlockall for the calling thread, or one warning (sim_backend.pacing)."""
-    if args.realtime:
-        from sim_backend.pacing import enable_realtime
+def _realtime(args: argparse.Namespace, threads_inherit: bool = False) -> RealtimeStatus | None:
+    """SCHED_FIFO for the calling (serving) thread unless --no-realtime (sim_backend.pacing)."""
+    from sim_backend.pacing import serving_realtime
 
-        enable_realtime()
+    return serving_realtime(args.realtime, threads_inherit=threads_inherit)
+
+
+def _unrealtime(status: RealtimeStatus | None) -> None:
+    """The thread's policy back (an in-process ``main(["emulate", ...])`` leaves its caller as it was)."""
+    from sim_backend.pacing import restore_realtime
+
+    restore_realtime(status)
 
 
 def build_config(args: argparse.Namespace) -> EmulatorConfig:
@@ -316,7 +327,7 @@ def run(args: argparse.Namespace) -> int:
             else ""
         ),
     )
-    stream = None
+    stream = status = None
     try:
         if args.foxglove:
             from groundstation.foxglove_live import EmulatorStream, FoxgloveLive
@@ -325,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"foxglove: streaming on {live.url}", file=sys.stderr, flush=True)
             stream = EmulatorStream(emulator.truth, live)
             stream.start()
-        _realtime(args)  # this thread only: the Foxglove and camera workers keep the default policy
+        status = _realtime(args)  # this thread only: the Foxglove and camera workers keep the default policy
         if args.duration is not None:
             server.serve_forever(deadline=time.monotonic() + args.duration)
         else:
@@ -333,6 +344,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass  # Ctrl-C is how one stops it: a clean exit
     finally:
+        _unrealtime(status)
         server.close()
         if stream is not None:
             stream.close()

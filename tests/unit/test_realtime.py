@@ -1,6 +1,7 @@
-"""``emulate --realtime``: the option parses, and a refusal of SCHED_FIFO / mlockall is one
-warning and a normal run (never a timing assertion; the machine's own policy is never changed
-here: the kernel calls are replaced by refusing or recording fakes)."""
+"""``emulate``'s real-time scheduling: the option parses (default: asked for; ``--realtime``: with
+memory locked and a warning when refused; ``--no-realtime``: never), and a refusal is one log line
+and a normal run (never a timing assertion; except where a test says it uses the real kernel, the
+kernel calls are replaced by refusing or recording fakes)."""
 
 from __future__ import annotations
 
@@ -26,17 +27,49 @@ def _refuse(pid: int, policy: int, param: os.sched_param) -> None:
 def test_realtime_option_parses() -> None:
     parser = build_parser()
     assert parser.parse_args(["emulate", "--realtime"]).realtime is True
-    assert parser.parse_args(["emulate"]).realtime is False
+    assert parser.parse_args(["emulate", "--no-realtime"]).realtime is False
+    assert parser.parse_args(["emulate"]).realtime is None  # the default: asked for, quietly
+
+
+def test_no_realtime_asks_for_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    asked: list[int] = []
+    monkeypatch.setattr(pacing.os, "sched_setscheduler", lambda pid, policy, param: asked.append(policy))
+    assert pacing.serving_realtime(False) is None
+    assert asked == []
+
+
+@pytest.mark.parametrize(
+    ("choice", "level", "lock"), [(None, logging.INFO, False), (True, logging.WARNING, True)]
+)
+def test_default_refusal_is_info_and_explicit_is_a_warning(
+    monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
+    choice: bool | None,
+    level: int,
+    lock: bool,
+) -> None:
+    locks: list[bool] = []
+
+    def fake_mlockall() -> str:
+        locks.append(True)
+        return "Operation not permitted"
+
+    monkeypatch.setattr(pacing.os, "sched_setscheduler", _refuse)
+    monkeypatch.setattr(pacing, "_mlockall", fake_mlockall)
+    with caplog.at_level(logging.DEBUG, logger="sim_backend.pacing"):
+        status = pacing.serving_realtime(choice)
+    assert status is not None and not status.fifo and not status.watchdog
+    lines = [r for r in caplog.records if "refused" in r.getMessage()]
+    assert [r.levelno for r in lines] == [level]
+    assert locks == ([True] if lock else [])  # memory is locked only on an explicit --realtime
 
 
 def test_refused_is_one_warning_and_the_default_policy(caplog: pytest.LogCaptureFixture) -> None:
     with caplog.at_level(logging.INFO, logger="sim_backend.pacing"):
         status = pacing.enable_realtime(10, setscheduler=_refuse, mlockall=lambda: "Operation not permitted")
-    assert status == pacing.RealtimeStatus(
-        fifo=False,
-        priority=0,
-        locked=False,
-        refused="SCHED_FIFO priority 10: Operation not permitted; mlockall: Operation not permitted",
+    assert (status.fifo, status.priority, status.locked, status.watchdog) == (False, 0, False, False)
+    assert (
+        status.refused == "SCHED_FIFO priority 10: Operation not permitted; mlockall: Operation not permitted"
     )
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "refused" in warnings[0].getMessage()
@@ -50,8 +83,9 @@ def test_granted_asks_for_fifo_at_the_priority(caplog: pytest.LogCaptureFixture)
 
     with caplog.at_level(logging.INFO, logger="sim_backend.pacing"):
         status = pacing.enable_realtime(12, setscheduler=record, mlockall=lambda: "")
-    assert calls == [(0, os.SCHED_FIFO, 12)]  # 0: this thread
-    assert status == pacing.RealtimeStatus(fifo=True, priority=12, locked=True)
+    assert calls == [(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, 12)]  # 0: this thread; children: default
+    assert (status.fifo, status.priority, status.locked, status.refused) == (True, 12, True, "")
+    assert not status.watchdog  # a fake scheduler: the real kernel's watchdog is not armed
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
 
@@ -73,6 +107,12 @@ def test_emulate_realtime_refused_still_serves(
         assert main(argv) == 0
     refused = [r for r in caplog.records if r.levelno == logging.WARNING and r.name == "sim_backend.pacing"]
     assert len(refused) == 1
+    assert any("served" in r.getMessage() for r in caplog.records)  # it ran to its --duration
+    caplog.clear()
+    with caplog.at_level(logging.INFO):  # the default: the same refusal, at INFO only
+        assert main([a for a in argv if a != "--realtime"]) == 0
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING and r.name == "sim_backend.pacing"]
+    assert len([r for r in caplog.records if "refused" in r.getMessage()]) == 1
     assert any("served" in r.getMessage() for r in caplog.records)  # it ran to its --duration
 
 

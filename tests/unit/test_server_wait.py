@@ -78,7 +78,7 @@ def server(monkeypatch: pytest.MonkeyPatch) -> Iterator[EmulatorServer]:
         ftp=False,
         clock=FAKE.clock,
         sleep=FAKE.sleep,
-        spin_s=SPIN_S,  # as under SCHED_FIFO (the default spins only under a real-time policy)
+        spin_s=SPIN_S,  # the optional spin (EmulatorServer(spin_s=...)); the default has none
     )
     srv.open()
     try:
@@ -207,12 +207,22 @@ def test_navdata_keeps_absolute_deadlines_through_late_wakeups(server: EmulatorS
 
 
 @pytest.mark.parametrize(
-    ("policy", "spin"), [(os.SCHED_OTHER, 0.0), (os.SCHED_FIFO, SPIN_S), (os.SCHED_RR, SPIN_S)]
+    ("policy", "realtime"),
+    [
+        (os.SCHED_OTHER, False),
+        (os.SCHED_FIFO, True),
+        (os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, True),  # as `emulate` sets it
+        (os.SCHED_RR, True),
+    ],
 )
-def test_the_default_spins_only_under_a_realtime_policy(
-    monkeypatch: pytest.MonkeyPatch, policy: int, spin: float
+def test_the_default_spin_follows_the_policy(
+    monkeypatch: pytest.MonkeyPatch, policy: int, realtime: bool
 ) -> None:
+    """No spin under the default policy; under a real-time one, REALTIME_SPIN_S (none: measured
+    unnecessary under SCHED_FIFO, docs/performance.md)."""
     monkeypatch.setattr(pacing.os, "sched_getscheduler", lambda pid: policy)
+    assert pacing.running_realtime() is realtime
+    spin = pacing.REALTIME_SPIN_S if realtime else 0.0
     assert pacing.default_spin_s() == spin
     srv = EmulatorServer(Emulator(EmulatorConfig()), navdata_port=0, at_port=0, control_port=0)
     assert srv._spin == spin
