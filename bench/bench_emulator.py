@@ -26,6 +26,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -170,6 +171,7 @@ class Mode:
     spin_s: float | None = None  # None: the server's default for its thread's policy
     lock: bool = False  # mlockall as well
     receiver_fifo: bool | None = None  # None: the receiver at the server's policy
+    command: tuple[str, ...] | None = None  # serve with `groundstation emulate <these>` (a process)
 
 
 @dataclass(frozen=True)
@@ -187,7 +189,67 @@ def deviations_ms(times: list[float], skip: int = 20) -> list[float]:
     return [abs((b - a) * 1000.0 - 5.0) for a, b in itertools.pairwise(times[skip:])]
 
 
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def command_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
+    """The shipped command itself: `groundstation emulate` in its own process, measured at the
+    receiver only (its send times stay in that process). ``fifo``: it logged SCHED_FIFO."""
+    assert mode.command is not None
+    nav, at, ctl = (
+        _free_port(socket.SOCK_DGRAM),
+        _free_port(socket.SOCK_DGRAM),
+        _free_port(socket.SOCK_STREAM),
+    )
+    ports = ["--navdata-port", str(nav), "--at-port", str(at), "--control-port", str(ctl)]
+    argv = ["emulate", "--model", model, "--no-video", "--no-ftp", *ports, "--duration", str(seconds)]
+    emulate = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", *argv, *mode.command],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    client = None
+    lines: list[str] = []
+    try:
+        assert emulate.stderr is not None
+        while not any("emulating" in line for line in lines):  # its sockets are bound: subscribe
+            line = emulate.stderr.readline()
+            if not line:
+                raise RuntimeError("groundstation emulate exited before serving: " + "".join(lines))
+            lines.append(line)
+        prio = DEFAULT_PRIORITY if mode.receiver_fifo else 0
+        client = subprocess.Popen(
+            [sys.executable, "-c", CLIENT_CODE, str(nav), str(at), str(prio)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        out, _ = client.communicate(timeout=60 + seconds)
+        emulate.wait(timeout=60)
+        rest = emulate.stderr.read()  # not communicate(): the lines buffered by readline stay here
+        received = json.loads(out) if out.strip() else []
+    finally:
+        for proc in (client, emulate):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+            if proc is not None:
+                proc.wait()
+    said = "".join(lines) + rest
+    fifo = "real-time: SCHED_FIFO" in said
+    if mode.fifo and not fifo:
+        print("  (emulate said: " + " | ".join(x for x in said.splitlines() if "real-time" in x) + ")")
+    return RealtimeRun([], deviations_ms(received), len(received), fifo)
+
+
 def realtime_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
+    if mode.command is not None:
+        return command_run(model, seconds, mode)
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
     server = mode.cls(
         emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True, spin_s=mode.spin_s
@@ -296,6 +358,19 @@ MODES: tuple[Mode, ...] = (
     Mode(
         "server, SCHED_FIFO + mlockall + 0.5 ms spin", "server_rt_spin", fifo=True, spin_s=SPIN_S, lock=True
     ),
+    Mode(
+        "`groundstation emulate` (its default), receiver FIFO",
+        "cmd",
+        fifo=True,
+        receiver_fifo=True,
+        command=(),
+    ),
+    Mode(
+        "`groundstation emulate --no-realtime`, receiver default",
+        "cmd_no_rt",
+        receiver_fifo=False,
+        command=("--no-realtime",),
+    ),
 )
 
 
@@ -368,7 +443,7 @@ def main() -> None:
                 fifo = "" if not mode.fifo else f" (SCHED_FIFO {'on' if run.fifo else 'REFUSED'})"
                 target = ""
                 if mode.key != "baseline":
-                    ok = max(figures["send"][1], figures["receive"][1]) < 1.0
+                    ok = all(p99 < 1.0 for _p50, p99, _mx in figures.values() if math.isfinite(p99))
                     target = f"   target p99 < 1 ms: {'OK' if ok else 'MISSED'}"
                 print(
                     f"  {mode.name}{fifo}: {run.packets} packets in {a.realtime * a.repeat:.1f} s;"
