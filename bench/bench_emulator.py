@@ -133,6 +133,7 @@ class SelectorOnlyServer(EmulatorServer):
 CLIENT_CODE = """
 import json, os, socket, sys, time
 nav_port, at_port, prio = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+record_s = float(sys.argv[4]) if len(sys.argv) > 4 else 1e9  # after the first packet
 if prio:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # the same priority as the server
 nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -154,8 +155,40 @@ while clock() < give_up:
         except TimeoutError:
             continue
         times.append(clock())
-    if times and clock() - times[-1] > 0.5:
+    if times and (clock() - times[-1] > 0.5 or clock() - times[0] > record_s):
         break
+print(json.dumps(times))
+""".replace("FULL_SETUP", repr(FULL))
+
+# The ground station's own receive path as `fly --backend drone` runs it: DroneBackend.wait (epoll,
+# woken by the datagram), stamped when wait returns; argv[3] 1: what `fly --realtime` asks for.
+GS_CLIENT_CODE = """
+import json, sys, time
+from groundstation.backends import DroneBackend
+from groundstation.mocap import MocapConfig
+nav_port, at_port, realtime = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+record_s = float(sys.argv[4])  # after the first packet
+if realtime:
+    from sim_backend.pacing import enable_realtime
+    enable_realtime(lock_memory=False)
+backend = DroneBackend("127.0.0.1", MocapConfig(source="none"), navdata_port=nav_port, at_port=at_port)
+backend.open()
+backend.send("navdata", b"\\x01\\x00\\x00\\x00", 0.0)
+for data in FULL_SETUP:
+    backend.send("at", data, 0.0)
+seq, times, clock = 3, [], time.monotonic
+give_up = clock() + 120.0
+while clock() < give_up:
+    backend.send("at", b"AT*COMWDG=%d\\r" % seq, 0.0)
+    seq += 1
+    end = backend.clock.now() + 0.1
+    while backend.clock.now() < end:
+        got = backend.wait(min(end, backend.clock.now() + 0.01))
+        stamp = clock()
+        times.extend(stamp for _ in got.navdata)
+    if times and (clock() - times[-1] > 0.5 or clock() - times[0] > record_s):
+        break
+backend.close()
 print(json.dumps(times))
 """.replace("FULL_SETUP", repr(FULL))
 
@@ -172,6 +205,7 @@ class Mode:
     lock: bool = False  # mlockall as well
     receiver_fifo: bool | None = None  # None: the receiver at the server's policy
     command: tuple[str, ...] | None = None  # serve with `groundstation emulate <these>` (a process)
+    ground_station: bool = False  # the receiver is the ground station's DroneBackend (command only)
 
 
 @dataclass(frozen=True)
@@ -206,7 +240,9 @@ def command_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
         _free_port(socket.SOCK_STREAM),
     )
     ports = ["--navdata-port", str(nav), "--at-port", str(at), "--control-port", str(ctl)]
-    argv = ["emulate", "--model", model, "--no-video", "--no-ftp", *ports, "--duration", str(seconds)]
+    # Served until the receiver (whose imports take seconds on a loaded machine) has recorded
+    # ``seconds`` from its first packet; then Ctrl-C (its clean exit).
+    argv = ["emulate", "--model", model, "--no-video", "--no-ftp", *ports, "--duration", str(seconds + 60)]
     emulate = subprocess.Popen(
         [sys.executable, "-m", "groundstation", *argv, *mode.command],
         cwd=ROOT,
@@ -223,14 +259,19 @@ def command_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
             if not line:
                 raise RuntimeError("groundstation emulate exited before serving: " + "".join(lines))
             lines.append(line)
-        prio = DEFAULT_PRIORITY if mode.receiver_fifo else 0
+        if mode.ground_station:
+            code, arg = GS_CLIENT_CODE, str(int(bool(mode.receiver_fifo)))
+        else:
+            code, arg = CLIENT_CODE, str(DEFAULT_PRIORITY if mode.receiver_fifo else 0)
         client = subprocess.Popen(
-            [sys.executable, "-c", CLIENT_CODE, str(nav), str(at), str(prio)],
+            [sys.executable, "-c", code, str(nav), str(at), arg, str(seconds)],
+            cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
             text=True,
         )
         out, _ = client.communicate(timeout=60 + seconds)
+        emulate.send_signal(signal.SIGINT)
         emulate.wait(timeout=60)
         rest = emulate.stderr.read()  # not communicate(): the lines buffered by readline stay here
         received = json.loads(out) if out.strip() else []
@@ -371,6 +412,22 @@ MODES: tuple[Mode, ...] = (
         receiver_fifo=False,
         command=("--no-realtime",),
     ),
+    Mode(
+        "`groundstation emulate`, received by the ground station's DroneBackend (fly's default)",
+        "gs",
+        fifo=True,
+        receiver_fifo=False,
+        command=(),
+        ground_station=True,
+    ),
+    Mode(
+        "same, the DroneBackend under `fly --realtime`'s SCHED_FIFO",
+        "gs_rt",
+        fifo=True,
+        receiver_fifo=True,
+        command=(),
+        ground_station=True,
+    ),
 )
 
 
@@ -457,7 +514,9 @@ def main() -> None:
                     result[f"navdata_period_{label}_{mode.key}_{side}_p50_ms"] = round(p50, 4)
                     result[f"navdata_period_{label}_{mode.key}_{side}_p99_ms"] = round(p99, 4)
                 if mode.fifo:
-                    result[f"realtime_fifo_{label}" + mode.key.removeprefix("server_rt")] = run.fifo
+                    suffix = mode.key.removeprefix("server_rt")
+                    suffix = "_" + suffix if suffix == mode.key else suffix
+                    result[f"realtime_fifo_{label}{suffix}"] = run.fifo
             base = runs.get("baseline")
             for mode in modes:
                 if base is None or mode.key == "baseline":

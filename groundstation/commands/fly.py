@@ -151,6 +151,13 @@ def register(subparsers: Any) -> None:
         "--no-log", action="store_true", help="do not write a flight log (default: out/flights/...)"
     )
     parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="real-time backends (drone, sim): the flight loop's thread under SCHED_FIFO, to receive "
+        "200 Hz navdata on time on a loaded machine (docs/performance.md); needs root or CAP_SYS_NICE, "
+        "else one warning",
+    )
+    parser.add_argument(
         "--no-keys",
         action="store_true",
         help="do not watch the terminal for stop keys (Ctrl-C still lands, then cuts the motors)",
@@ -356,6 +363,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.video import FlightVideo, check_video_path
     from sim_backend.configfile import read_yaml_text
     from sim_backend.models.simplified import load_simplified_params
+    from sim_backend.pacing import enable_realtime, restore_realtime
 
     controller: MissionController | None = None
     targets: tuple[tuple[float, float], ...] | None = None
@@ -420,8 +428,7 @@ def run(args: argparse.Namespace) -> int:
         )
     sink, hub = flight_sink(flight_log, live, real_time=not backend.clock.simulated)
     control = OperatorControl() if args.console else None
-    console = None
-    video = None
+    console = video = realtime = None
     try:
         if args.video is not None:
             video = FlightVideo(args.video, backend, sink, out=progress)  # own thread; closed below
@@ -447,8 +454,11 @@ def run(args: argparse.Namespace) -> int:
             targets=targets,
             control=control,
         )
+        if args.realtime and not backend.clock.simulated:  # a simulated clock never sleeps
+            realtime = enable_realtime(lock_memory=False)  # this thread only (sim_backend.pacing)
         report = run_with_stop_keys(runner, operator, None if args.no_keys else keys, progress)
     finally:
+        restore_realtime(realtime)
         if video is not None:
             video.close()
         if console is not None:

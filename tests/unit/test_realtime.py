@@ -134,3 +134,10 @@ def test_a_real_refusal_by_the_kernel_is_one_warning_and_exit_0() -> None:
     refused = [line for line in proc.stderr.splitlines() if "real-time scheduling refused" in line]
     assert len(refused) == 1 and "SCHED_FIFO" in refused[0], proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_fly_realtime_is_opt_in() -> None:
+    """`fly` never asks for SCHED_FIFO unless told (tests and lockstep flights stay at the default)."""
+    parser = build_parser()
+    assert parser.parse_args(["fly", "cea2012"]).realtime is False
+    assert parser.parse_args(["fly", "cea2012", "--realtime"]).realtime is True
