@@ -6,10 +6,14 @@ full navdata built by the codec, ``encode_navdata`` for every option of every pa
 emulator did before its template-and-patch packet builder). The bare loop steps the model with
 the very inputs the emulated flight gave it (take-off, then hover), recorded in an untimed run
 of the same script, so that both integrate the same flight and differ only by the emulator.
-The real-time period is measured quiet and loaded, for the selector-only wait (the baseline),
-the server's pacing, and the pacing under ``SCHED_FIFO`` (``emulate --realtime``), each at the
-server's send (its own clock after ``sendto``) and at a receiver process of the same priority
-(a late receiver would otherwise count as a late emulator, or hide one). Loaded = a lockstep
+The real-time period is measured quiet and loaded for every mode in ``MODES``: the selector-only
+wait (the baseline), the server's pacing at the default policy (``emulate --no-realtime``), under
+``SCHED_FIFO`` without a spin (``emulate``'s default), with ``mlockall`` (``--realtime``), with the
+0.5 ms spin, each at the server's send (its own clock after ``sendto``) and at a receiver process of
+the same priority (a late receiver would otherwise count as a late emulator, or hide one), or of
+the default policy; then ``groundstation emulate`` itself in its own process, received by that
+plain receiver or by the ground station's ``DroneBackend`` (default, and as ``fly --realtime``).
+Loaded = a lockstep
 benchmark beside it: ``groundstation benchmark --quick`` on 2 workers (both cores busy;
 ``--load fly``: one lockstep ``fly`` at a time), back to back, killed with its process group
 when the measurement ends. "Quiet" means no load of this script's own; on a shared machine
