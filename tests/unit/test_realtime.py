@@ -141,3 +141,19 @@ def test_fly_realtime_is_opt_in() -> None:
     parser = build_parser()
     assert parser.parse_args(["fly", "cea2012"]).realtime is False
     assert parser.parse_args(["fly", "cea2012", "--realtime"]).realtime is True
+
+
+@pytest.mark.parametrize(("inherit", "flag"), [(False, os.SCHED_RESET_ON_FORK), (True, 0)])
+def test_only_several_drones_hand_the_policy_to_their_threads(
+    monkeypatch: pytest.MonkeyPatch, inherit: bool, flag: int
+) -> None:
+    """One drone: SCHED_RESET_ON_FORK (nothing it starts inherits); --drones N: its serving threads do."""
+    asked: list[int] = []
+    monkeypatch.setattr(pacing.os, "sched_setscheduler", lambda pid, policy, param: asked.append(policy))
+    status = pacing.serving_realtime(None, threads_inherit=inherit)
+    try:
+        assert status is not None and status.fifo and not status.locked  # the default locks nothing
+        assert asked == [os.SCHED_FIFO | flag]
+    finally:
+        pacing.restore_realtime(status)  # the watchdog armed on this process is removed again
+    assert not pacing._watchdog
