@@ -153,9 +153,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--realtime",
         action="store_true",
-        help="real-time backends (drone, sim): the flight loop's thread under SCHED_FIFO, to receive "
-        "200 Hz navdata on time on a loaded machine (docs/performance.md); needs root or CAP_SYS_NICE, "
-        "else one warning",
+        help="real-time backends (meant for drone): the flight loop's thread under SCHED_FIFO, to "
+        "receive 200 Hz navdata on time on a loaded machine (docs/performance.md); needs root or "
+        "CAP_SYS_NICE, else one warning",
     )
     parser.add_argument(
         "--no-keys",
@@ -428,7 +428,9 @@ def run(args: argparse.Namespace) -> int:
         )
     sink, hub = flight_sink(flight_log, live, real_time=not backend.clock.simulated)
     control = OperatorControl() if args.console else None
-    console = video = realtime = None
+    console = None
+    video = None
+    realtime = None  # SCHED_FIFO for the flight loop (--realtime)
     try:
         if args.video is not None:
             video = FlightVideo(args.video, backend, sink, out=progress)  # own thread; closed below
