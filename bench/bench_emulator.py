@@ -275,8 +275,12 @@ def command_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
             text=True,
         )
         out, _ = client.communicate(timeout=60 + seconds)
-        emulate.send_signal(signal.SIGINT)
-        emulate.wait(timeout=60)
+        emulate.send_signal(signal.SIGINT)  # its clean exit, unless SIGINT is ignored (a background job)
+        try:
+            emulate.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emulate.kill()
+            emulate.wait()
         rest = emulate.stderr.read()  # not communicate(): the lines buffered by readline stay here
         received = json.loads(out) if out.strip() else []
     finally:
