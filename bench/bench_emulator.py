@@ -6,10 +6,14 @@ full navdata built by the codec, ``encode_navdata`` for every option of every pa
 emulator did before its template-and-patch packet builder). The bare loop steps the model with
 the very inputs the emulated flight gave it (take-off, then hover), recorded in an untimed run
 of the same script, so that both integrate the same flight and differ only by the emulator.
-The real-time period is measured quiet and loaded, for the selector-only wait (the baseline),
-the server's pacing, and the pacing under ``SCHED_FIFO`` (``emulate --realtime``), each at the
-server's send (its own clock after ``sendto``) and at a receiver process of the same priority
-(a late receiver would otherwise count as a late emulator, or hide one). Loaded = a lockstep
+The real-time period is measured quiet and loaded for every mode in ``MODES``: the selector-only
+wait (the baseline), the server's pacing at the default policy (``emulate --no-realtime``), under
+``SCHED_FIFO`` without a spin (``emulate``'s default), with ``mlockall`` (``--realtime``), with the
+0.5 ms spin, each at the server's send (its own clock after ``sendto``) and at a receiver process of
+the same priority (a late receiver would otherwise count as a late emulator, or hide one), or of
+the default policy; then ``groundstation emulate`` itself in its own process, received by that
+plain receiver or by the ground station's ``DroneBackend`` (default, and as ``fly --realtime``).
+Loaded = a lockstep
 benchmark beside it: ``groundstation benchmark --quick`` on 2 workers (both cores busy;
 ``--load fly``: one lockstep ``fly`` at a time), back to back, killed with its process group
 when the measurement ends. "Quiet" means no load of this script's own; on a shared machine
@@ -26,6 +30,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -40,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim_backend.emulator import CodecPathEmulator, Emulator, EmulatorConfig  # noqa: E402
 from sim_backend.models.common import VehicleInput  # noqa: E402
-from sim_backend.pacing import DEFAULT_PRIORITY, disable_realtime, enable_realtime  # noqa: E402
+from sim_backend.pacing import DEFAULT_PRIORITY, SPIN_S, enable_realtime, restore_realtime  # noqa: E402
 from sim_backend.server import EmulatorServer  # noqa: E402
 
 CLIENT = ("127.0.0.1", 40999)
@@ -132,6 +137,7 @@ class SelectorOnlyServer(EmulatorServer):
 CLIENT_CODE = """
 import json, os, socket, sys, time
 nav_port, at_port, prio = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+record_s = float(sys.argv[4]) if len(sys.argv) > 4 else 1e9  # after the first packet
 if prio:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # the same priority as the server
 nav = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -153,10 +159,57 @@ while clock() < give_up:
         except TimeoutError:
             continue
         times.append(clock())
-    if times and clock() - times[-1] > 0.5:
+    if times and (clock() - times[-1] > 0.5 or clock() - times[0] > record_s):
         break
 print(json.dumps(times))
 """.replace("FULL_SETUP", repr(FULL))
+
+# The ground station's own receive path as `fly --backend drone` runs it: DroneBackend.wait (epoll,
+# woken by the datagram), stamped when wait returns; argv[3] 1: what `fly --realtime` asks for.
+GS_CLIENT_CODE = """
+import json, sys, time
+from groundstation.backends import DroneBackend
+from groundstation.mocap import MocapConfig
+nav_port, at_port, realtime = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+record_s = float(sys.argv[4])  # after the first packet
+if realtime:
+    from sim_backend.pacing import enable_realtime
+    enable_realtime(lock_memory=False)
+backend = DroneBackend("127.0.0.1", MocapConfig(source="none"), navdata_port=nav_port, at_port=at_port)
+backend.open()
+backend.send("navdata", b"\\x01\\x00\\x00\\x00", 0.0)
+for data in FULL_SETUP:
+    backend.send("at", data, 0.0)
+seq, times, clock = 3, [], time.monotonic
+give_up = clock() + 120.0
+while clock() < give_up:
+    backend.send("at", b"AT*COMWDG=%d\\r" % seq, 0.0)
+    seq += 1
+    end = backend.clock.now() + 0.1
+    while backend.clock.now() < end:
+        got = backend.wait(min(end, backend.clock.now() + 0.01))
+        stamp = clock()
+        times.extend(stamp for _ in got.navdata)
+    if times and (clock() - times[-1] > 0.5 or clock() - times[0] > record_s):
+        break
+backend.close()
+print(json.dumps(times))
+""".replace("FULL_SETUP", repr(FULL))
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One way of serving: the server class, the policy of its thread, its spin, its receiver."""
+
+    name: str
+    key: str  # in RESULT: navdata_period_<quiet|loaded>_<key>_<send|receive>_<p50|p99>_ms
+    cls: type[EmulatorServer] = EmulatorServer
+    fifo: bool = False  # SCHED_FIFO for the serving thread (as `groundstation emulate` asks)
+    spin_s: float | None = None  # None: the server's default for its thread's policy
+    lock: bool = False  # mlockall as well
+    receiver_fifo: bool | None = None  # None: the receiver at the server's policy
+    command: tuple[str, ...] | None = None  # serve with `groundstation emulate <these>` (a process)
+    ground_station: bool = False  # the receiver is the ground station's DroneBackend (command only)
 
 
 @dataclass(frozen=True)
@@ -166,7 +219,7 @@ class RealtimeRun:
     send: list[float]
     receive: list[float]
     packets: int
-    fifo: bool  # SCHED_FIFO was granted (only asked for with --realtime)
+    fifo: bool  # SCHED_FIFO was granted (only asked for in the real-time modes)
 
 
 def deviations_ms(times: list[float], skip: int = 20) -> list[float]:
@@ -174,13 +227,85 @@ def deviations_ms(times: list[float], skip: int = 20) -> list[float]:
     return [abs((b - a) * 1000.0 - 5.0) for a, b in itertools.pairwise(times[skip:])]
 
 
-def realtime_run(
-    model: str, seconds: float, cls: type[EmulatorServer] = EmulatorServer, realtime: bool = False
-) -> RealtimeRun:
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def command_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
+    """The shipped command itself: `groundstation emulate` in its own process, measured at the
+    receiver only (its send times stay in that process). ``fifo``: it logged SCHED_FIFO."""
+    assert mode.command is not None
+    nav, at, ctl = (
+        _free_port(socket.SOCK_DGRAM),
+        _free_port(socket.SOCK_DGRAM),
+        _free_port(socket.SOCK_STREAM),
+    )
+    ports = ["--navdata-port", str(nav), "--at-port", str(at), "--control-port", str(ctl)]
+    # Served until the receiver (whose imports take seconds on a loaded machine) has recorded
+    # ``seconds`` from its first packet; then Ctrl-C (its clean exit).
+    argv = ["emulate", "--model", model, "--no-video", "--no-ftp", *ports, "--duration", str(seconds + 60)]
+    emulate = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", *argv, *mode.command],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    client = None
+    lines: list[str] = []
+    try:
+        assert emulate.stderr is not None
+        while not any("emulating" in line for line in lines):  # its sockets are bound: subscribe
+            line = emulate.stderr.readline()
+            if not line:
+                raise RuntimeError("groundstation emulate exited before serving: " + "".join(lines))
+            lines.append(line)
+        if mode.ground_station:
+            code, arg = GS_CLIENT_CODE, str(int(bool(mode.receiver_fifo)))
+        else:
+            code, arg = CLIENT_CODE, str(DEFAULT_PRIORITY if mode.receiver_fifo else 0)
+        client = subprocess.Popen(
+            [sys.executable, "-c", code, str(nav), str(at), arg, str(seconds)],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        out, _ = client.communicate(timeout=60 + seconds)
+        emulate.send_signal(signal.SIGINT)  # its clean exit, unless SIGINT is ignored (a background job)
+        try:
+            emulate.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emulate.kill()
+            emulate.wait()
+        rest = emulate.stderr.read()  # not communicate(): the lines buffered by readline stay here
+        received = json.loads(out) if out.strip() else []
+    finally:
+        for proc in (client, emulate):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+            if proc is not None:
+                proc.wait()
+    said = "".join(lines) + rest
+    fifo = "real-time: SCHED_FIFO" in said
+    if mode.fifo and not fifo:
+        print("  (emulate said: " + " | ".join(x for x in said.splitlines() if "real-time" in x) + ")")
+    return RealtimeRun([], deviations_ms(received), len(received), fifo)
+
+
+def realtime_run(model: str, seconds: float, mode: Mode) -> RealtimeRun:
+    if mode.command is not None:
+        return command_run(model, seconds, mode)
     emu = Emulator(EmulatorConfig(model=model))  # type: ignore[arg-type]
-    server = cls(emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True)
+    server = mode.cls(
+        emu, navdata_port=0, at_port=0, control_port=0, record_navdata_times=True, spin_s=mode.spin_s
+    )
     ports = server.open()
-    prio = DEFAULT_PRIORITY if realtime else 0
+    receiver_fifo = mode.fifo if mode.receiver_fifo is None else mode.receiver_fifo
+    prio = DEFAULT_PRIORITY if receiver_fifo else 0
     client = subprocess.Popen(
         [sys.executable, "-c", CLIENT_CODE, str(ports.navdata), str(ports.at), str(prio)],
         stdout=subprocess.PIPE,
@@ -189,13 +314,14 @@ def realtime_run(
     )
     fifo = False
     try:
-        if realtime:  # this thread only (Linux policies are per thread); undone below
-            fifo = enable_realtime(DEFAULT_PRIORITY).fifo
+        status = None
+        if mode.fifo:  # this thread only (Linux policies are per thread); undone below
+            status = enable_realtime(DEFAULT_PRIORITY, lock_memory=mode.lock)
+            fifo = status.fifo
         try:
             server.run_for(seconds)
         finally:
-            if realtime:
-                disable_realtime()
+            restore_realtime(status)
             server.close()
         out, _ = client.communicate(timeout=30)
         received = json.loads(out) if out.strip() else []
@@ -266,11 +392,50 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
 
 
-# (label, key in RESULT, server class, --realtime)
-MODES: tuple[tuple[str, str, type[EmulatorServer], bool], ...] = (
-    ("selector only (baseline)", "baseline", SelectorOnlyServer, False),
-    ("server", "server", EmulatorServer, False),
-    ("server --realtime", "server_rt", EmulatorServer, True),
+MODES: tuple[Mode, ...] = (
+    Mode("selector only (baseline)", "baseline", SelectorOnlyServer),
+    Mode("server, default policy (emulate --no-realtime)", "server"),
+    Mode("server, SCHED_FIFO, no spin (emulate's default)", "server_rt", fifo=True, spin_s=0.0),
+    Mode(
+        "same, receiver at the default policy (the ground station)",
+        "server_rt_rxdefault",
+        fifo=True,
+        spin_s=0.0,
+        receiver_fifo=False,
+    ),
+    Mode("server, SCHED_FIFO + mlockall, no spin", "server_rt_lock", fifo=True, spin_s=0.0, lock=True),
+    Mode(
+        "server, SCHED_FIFO + mlockall + 0.5 ms spin", "server_rt_spin", fifo=True, spin_s=SPIN_S, lock=True
+    ),
+    Mode(
+        "`groundstation emulate` (its default), receiver FIFO",
+        "cmd",
+        fifo=True,
+        receiver_fifo=True,
+        command=(),
+    ),
+    Mode(
+        "`groundstation emulate --no-realtime`, receiver default",
+        "cmd_no_rt",
+        receiver_fifo=False,
+        command=("--no-realtime",),
+    ),
+    Mode(
+        "`groundstation emulate`, received by the ground station's DroneBackend (fly's default)",
+        "gs",
+        fifo=True,
+        receiver_fifo=False,
+        command=(),
+        ground_station=True,
+    ),
+    Mode(
+        "same, the DroneBackend under `fly --realtime`'s SCHED_FIFO",
+        "gs_rt",
+        fifo=True,
+        receiver_fifo=True,
+        command=(),
+        ground_station=True,
+    ),
 )
 
 
@@ -282,6 +447,10 @@ def main() -> None:
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time socket runs")
     ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep speed runs")
     ap.add_argument("--load", choices=tuple(LOAD_CMDS), default="benchmark", help="what runs beside 'loaded'")
+    ap.add_argument(
+        "--modes", help=f"comma-separated modes to run (default all: {','.join(m.key for m in MODES)})"
+    )
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of every mode, interleaved (default 1)")
     a = ap.parse_args()
     result: dict[str, object] = {}
     if not a.no_lockstep:
@@ -304,28 +473,45 @@ def main() -> None:
         )
         result.update(lockstep_rtf_full=full, lockstep_rtf_demo=demo, bare_rtf=bare, full_vs_bare=full / bare)
     if not a.no_realtime:
+        modes = MODES if a.modes is None else tuple(m for m in MODES if m.key in a.modes.split(","))
         result["loadavg_before"] = round(os.getloadavg()[0], 2)
         print(f"load average before the real-time runs: {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs)")
-        print("|period - 5 ms| of 200 Hz navdata, at the server's send and at the receiver (same priority)")
+        print("|period - 5 ms| of 200 Hz navdata, at the server's send and at a receiver process")
         for label in ("quiet", "loaded"):
             load = lockstep_load(a.load) if label == "loaded" else contextlib.nullcontext([0])
             with load as flights:
-                # The baseline and ours one after the other under the same load.
-                runs = [(name, key, realtime_run(a.model, a.realtime, c, rt)) for name, key, c, rt in MODES]
+                result[f"loadavg_{label}"] = round(os.getloadavg()[0], 2)
+                # Every mode one after the other under the same load, --repeat rounds interleaved.
+                runs: dict[str, RealtimeRun] = {}
+                for _round in range(a.repeat):
+                    for mode in modes:
+                        run = realtime_run(a.model, a.realtime, mode)
+                        prev = runs.get(mode.key)
+                        runs[mode.key] = (
+                            run
+                            if prev is None
+                            else RealtimeRun(
+                                prev.send + run.send,
+                                prev.receive + run.receive,
+                                prev.packets + run.packets,
+                                prev.fifo and run.fifo,
+                            )
+                        )
             extra = f", lockstep {a.load} beside it ({flights[0]} finished)" if label == "loaded" else ""
-            base = runs[0][2]
-            for name, key, run in runs:
+            print(f"{label}: load average {result[f'loadavg_{label}']:.2f}{extra}")
+            for mode in modes:
+                run = runs[mode.key]
                 figures = {
                     side: (pct(dev, 0.5), pct(dev, 0.99), max(dev, default=math.nan))
                     for side, dev in (("send", run.send), ("receive", run.receive))
                 }
-                fifo = "" if key != "server_rt" else f" (SCHED_FIFO {'on' if run.fifo else 'REFUSED'})"
+                fifo = "" if not mode.fifo else f" (SCHED_FIFO {'on' if run.fifo else 'REFUSED'})"
                 target = ""
-                if key != "baseline":
-                    ok = max(figures["send"][1], figures["receive"][1]) < 1.0
+                if mode.key != "baseline":
+                    ok = all(p99 < 1.0 for _p50, p99, _mx in figures.values() if math.isfinite(p99))
                     target = f"   target p99 < 1 ms: {'OK' if ok else 'MISSED'}"
                 print(
-                    f"real time ({label}{extra}) {name}{fifo}: {run.packets} packets in {a.realtime:.1f} s;"
+                    f"  {mode.name}{fifo}: {run.packets} packets in {a.realtime * a.repeat:.1f} s;"
                     + "".join(
                         f" {side} p50 {p50:.3f} p99 {p99:.3f} max {mx:.3f} ms;"
                         for side, (p50, p99, mx) in figures.items()
@@ -333,17 +519,21 @@ def main() -> None:
                     + target
                 )
                 for side, (p50, p99, _mx) in figures.items():
-                    result[f"navdata_period_{label}_{key}_{side}_p50_ms"] = round(p50, 4)
-                    result[f"navdata_period_{label}_{key}_{side}_p99_ms"] = round(p99, 4)
-                if key == "server_rt":
-                    result[f"realtime_fifo_{label}"] = run.fifo
-            for _name, key, run in runs[1:]:
-                tag = "realtime" if key == "server_rt" else "server"
+                    result[f"navdata_period_{label}_{mode.key}_{side}_p50_ms"] = round(p50, 4)
+                    result[f"navdata_period_{label}_{mode.key}_{side}_p99_ms"] = round(p99, 4)
+                if mode.fifo:
+                    suffix = mode.key.removeprefix("server_rt")
+                    suffix = "_" + suffix if suffix == mode.key else suffix
+                    result[f"realtime_fifo_{label}{suffix}"] = run.fifo
+            base = runs.get("baseline")
+            for mode in modes:
+                if base is None or mode.key == "baseline":
+                    continue
                 for side in ("send", "receive"):
-                    ours = pct(getattr(run, side), 0.99)
+                    ours = pct(getattr(runs[mode.key], side), 0.99)
                     before = pct(getattr(base, side), 0.99)
                     print(
-                        f"RATIO navdata_period_p99_{label}_{tag}_{side}_vs_selector_only"
+                        f"RATIO navdata_period_p99_{label}_{mode.key}_{side}_vs_selector_only"
                         f" {ours / before:.3f} ({ours:.3f} / {before:.3f} ms)"
                     )
             result[f"load_flights_{label}"] = flights[0]
