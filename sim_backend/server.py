@@ -187,7 +187,7 @@ class EmulatorServer:
             raise ValueError(f"spin_s: expected 0..0.002 s, got {spin_s}")
         self.clock = clock
         self.sleep = sleep  # with clock: the loop's time, replaceable together in tests
-        self.spin_s = spin_s  # None: spin only under a real-time policy (sim_backend.pacing)
+        self.spin_s = spin_s  # None: the policy's default (pacing.default_spin_s: none today)
         self._spin = default_spin_s() if spin_s is None else spin_s
         self._sel: selectors.BaseSelector | None = None
         self._nav_sock: socket.socket | None = None

@@ -115,10 +115,16 @@ def test_table_from_fake_results() -> None:
         in rows["benchmark flights per CPU-second, full protocol stack"][2]
     )
     assert "not reported (bench_tick failed)" in rows["tick p99, quiet (us)"][2]
-    assert rows["navdata 200 Hz period error p99, quiet, send (ms)"][:3] == ["0.400", "< 1", "met"]
-    assert rows["same, loaded, send (ms)"][:3] == ["3.200", "< 1", "missed"]
-    assert rows["same, emulate --realtime, loaded, send (ms)"][:3] == ["0.120", "< 1", "met"]
-    assert "realtime_fifo_quiet False" in rows["same, emulate --realtime, quiet, receiver (ms)"][2]
+    # The default policy's rows are context (emulate serves under SCHED_FIFO by default); the target
+    # is judged on emulate's default.
+    no_rt = "navdata 200 Hz period error p99, emulate --no-realtime (default policy), quiet, send (ms)"
+    assert rows[no_rt][:2] == ["0.400", "–"]
+    assert rows["same, loaded, send (ms)"][:2] == ["3.200", "–"]
+    assert rows["same, emulate default, loaded, send (ms)"][:3] == ["0.120", "< 1", "met"]
+    default_quiet = (
+        "navdata 200 Hz period error p99, emulate (default: SCHED_FIFO where granted), quiet, receiver (ms)"
+    )
+    assert "realtime_fifo_quiet False" in rows[default_quiet][2]
     assert rows["AT PCMD build + encode / node-ar-drone"][:3] == ["1.02", "<= 1", "missed"]
     assert "not reported (x)" in rows["model-level backend flights per CPU-second"][2]
     assert "- bench_tick.py: failed (exit 1: boom)" in table
