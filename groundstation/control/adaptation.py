@@ -59,6 +59,7 @@ from collections import deque
 import numpy as np
 import numpy.typing as npt
 
+from groundstation.control.drag_map import DragAxisEstimator, DragFit
 from groundstation.control.midlevel import FrictionMap
 from sim_backend.models.common import saturate_tilt
 from sim_backend.models.simplified import AxisParams, discretise_axis
@@ -104,6 +105,17 @@ class AdaptationParams:
     # gain is handed out blended with 1 by its own confidence and within ``gain_deadband`` of 1
     # as 1 (on the design model: 1 in every bin).
     gain_map_edges: tuple[float, ...] = ()
+    # The static map from a drag law (session 7, control/drag_map.py): each axis fits
+    # ``dv/dt = p tan(theta) - q v|v| + r``; off by default. The controller swaps an axis's map for
+    # the fit's once the plant is identified slow, on an axis whose time constant is as designed.
+    drag_map: bool = False
+    drag_attitude_lag_s: float = 0.1  # the tilt's first-order lag behind the acting command
+    drag_forgetting_per_s: float = 0.0
+    drag_rel_std: float = 0.05  # confident below this relative standard error of p and q
+    drag_min_speed_mps: float = 1.0  # and once the axis has flown this fast
+    # The swap waits while the axis's own identified lag scale is above this (a slow axis keeps
+    # the design map: its scalar gain against it is what slows the planner down for the lag).
+    drag_swap_max_lag_scale: float = 1.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -126,7 +138,10 @@ class AdaptationParams:
             raise ValueError(f"lag_scales: got {scales!r}, expected increasing scales starting at 1.0")
         if not 0.0 < self.lag_margin <= 1.0:
             raise ValueError(f"lag_margin: got {self.lag_margin!r}, expected a fraction in (0, 1]")
-        for name in ("gain_deadband", "replan_change", "lag_deadband"):
+        if not self.drag_rel_std > 0.0:
+            raise ValueError(f"drag_rel_std: got {self.drag_rel_std!r}, expected a positive number")
+        for name in ("gain_deadband", "replan_change", "lag_deadband", "drag_attitude_lag_s",
+                     "drag_forgetting_per_s", "drag_min_speed_mps", "drag_swap_max_lag_scale"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
         if not 0.0 < self.confidence_full <= 1.0:
@@ -547,9 +562,22 @@ class PlantAdaptation:
         map_y: FrictionMap,
         design_axes: tuple[AxisParams, AxisParams],
         at_delay_s: float = 0.0,
+        tilt_max_rad: float | None = None,
     ) -> None:
         self.params = params
         self.maps = (map_x, map_y)
+        # The drag-law fits (``drag_map``; they need the tilt a full command means).
+        self.tilt_max_rad = tilt_max_rad
+        self.drag: tuple[DragAxisEstimator, DragAxisEstimator] | None = None
+        if params.drag_map and tilt_max_rad is not None:
+            self.drag = tuple(  # type: ignore[assignment]
+                DragAxisEstimator(
+                    params.drag_attitude_lag_s, params.drag_forgetting_per_s, params.drag_rel_std,
+                    params.drag_min_speed_mps,
+                )
+                for _ in range(2)
+            )
+        self._signs = (map_x.sign, map_y.sign)
         self.banks = (
             AxisLagBank(params, design_axes[0], _TWIN_STEP_S, _reach(map_x)),
             AxisLagBank(params, design_axes[1], _TWIN_STEP_S, _reach(map_y)),
@@ -569,6 +597,31 @@ class PlantAdaptation:
         self._commands: deque[tuple[float, float, float, bool]] = deque(maxlen=256)
         self._times: deque[float] = deque(maxlen=256)
         self._last_sample: float | None = None
+        self._last_speeds = (0.0, 0.0)
+        if self.drag is not None:
+            for d in self.drag:
+                d.reset()
+
+    def set_map(self, axis: int, fmap: FrictionMap) -> None:
+        """Identify ``axis`` against ``fmap`` from now on: its fits start again (their gain and
+        lag were relative to the old map), its twins from the plant's speed now."""
+        maps = list(self.maps)
+        maps[axis] = fmap
+        self.maps = (maps[0], maps[1])
+        bank = self.banks[axis]
+        bank.reset()
+        bank.settle(self._last_speeds[axis])
+
+    def drag_fits(self) -> tuple[DragFit, DragFit] | None:
+        if self.drag is None:
+            return None
+        return self.drag[0].fit(), self.drag[1].fit()
+
+    def _drives(self, pitch: float, roll: float) -> tuple[float, float]:
+        """``tan(theta)`` per axis, signed as the speed it drives (the map's sign)."""
+        tilt = self.tilt_max_rad or 0.0
+        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
+        return self._signs[0] * math.tan(tilt * pitch), self._signs[1] * math.tan(tilt * roll)
 
     def _map_speeds(self, pitch: float, roll: float) -> tuple[float, float]:
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
@@ -579,7 +632,7 @@ class PlantAdaptation:
         i = bisect.bisect_right(self._times, t + 1e-9) - 1
         if i < 0:
             return None
-        _, fx, fy, active = self._commands[i]
+        _, fx, fy, active = self._commands[i][:4]
         return fx, fy, active
 
     def observe(
@@ -590,7 +643,12 @@ class PlantAdaptation:
         if self._times and now <= self._times[-1]:
             return
         fx, fy = self._map_speeds(pitch, roll)
-        self._commands.append((now, fx, fy, active))
+        drag = self.drag
+        if drag is None:
+            self._commands.append((now, fx, fy, active))
+        else:
+            self._commands.append((now, fx, fy, active, *self._drives(pitch, roll)))
+        self._last_speeds = (vbx_mps, vby_mps)
         self._times.append(now)
         if self._twin_t is None:
             self._twin_t = now
@@ -600,6 +658,14 @@ class PlantAdaptation:
             if acting is None or not acting[2]:
                 self._synced = False
                 continue
+            if drag is not None:
+                i = bisect.bisect_right(self._times, self._twin_t - 0.5 * _TWIN_STEP_S - self.at_delay_s + 1e-9) - 1
+                cmd = self._commands[i]
+                if not self._synced:
+                    drag[0].resync()
+                    drag[1].resync()
+                drag[0].step(cmd[4], _TWIN_STEP_S)
+                drag[1].step(cmd[5], _TWIN_STEP_S)
             if not self._synced:
                 # Start from the plant's speed, as a steady state (the twin knows nothing before).
                 self.banks[0].settle(vbx_mps)
@@ -614,6 +680,9 @@ class PlantAdaptation:
         self._last_sample = now
         self.banks[0].update(vbx_mps, dt)
         self.banks[1].update(vby_mps, dt)
+        if drag is not None:
+            drag[0].sample(vbx_mps, dt)
+            drag[1].sample(vby_mps, dt)
 
     def fits(self) -> tuple[AxisFit, AxisFit]:
         return self.banks[0].fit(), self.banks[1].fit()

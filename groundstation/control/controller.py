@@ -26,6 +26,7 @@ import math
 from typing import TYPE_CHECKING, Literal
 
 from groundstation.control.adaptation import AdaptationParams, AxisFit, PlantAdaptation
+from groundstation.control.drag_map import drag_map
 from groundstation.control.fsm import FsmParams, FsmState, TrajectoryFsm
 from groundstation.control.geometry import Route, build_route
 from groundstation.control.midlevel import (
@@ -168,7 +169,14 @@ class TrajectoryController:
         self.midlevel = MidLevelController(profile.midlevel, mission.limits, map_x, map_y, lags)
         # Online identification of the plant flown (issue 11): the inverse map, the feed-forward
         # lag and the planner's limits follow it once it has evidence.
-        self.adaptation = PlantAdaptation(profile.adaptation, map_x, map_y, (design_model.x, design_model.y))
+        self.adaptation = PlantAdaptation(
+            profile.adaptation,
+            map_x,
+            map_y,
+            (design_model.x, design_model.y),
+            tilt_max_rad=mission.drone.euler_angle_max_rad,
+        )
+        self._design_maps = (map_x, map_y)
         self._design_drives = self.drives
         self._plan_drives = self.drives
         self._plan_limits = mission.limits
@@ -178,6 +186,8 @@ class TrajectoryController:
         self._lag_scales = (1.0, 1.0)
         self._gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None)
         self._slow = False  # an axis was identified slower than the design (latched)
+        # Per axis: the static map identified from the drag law replaced the design's (latched).
+        self._map_swapped = [False, False]
         self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
 
     @property
@@ -205,6 +215,37 @@ class TrajectoryController:
     def plant_gain_maps(self) -> tuple[SpeedGainMap | None, SpeedGainMap | None]:
         """The identified gain per command size per body axis (None: none, or 1 everywhere)."""
         return self._gain_maps
+
+    @property
+    def plant_maps_swapped(self) -> tuple[bool, bool]:
+        """Per body axis: flying the static map identified from the drag law (not the design's)."""
+        return self._map_swapped[0], self._map_swapped[1]
+
+    def _swap_maps(self) -> bool:
+        """Replace the design map of an axis by the drag law's once that fit is confident, the
+        plant was identified slow (the drag law is the physical plant's, not the linear design's)
+        and the axis's own time constant is as designed. On a slow axis the scalar gain against
+        the design map is what scales the planner down for the slowness; a map that makes it 1
+        flew wider (docs/physical_row.md). True when a map changed."""
+        fits = self.adaptation.drag_fits()
+        if fits is None or not self._slow:
+            return False
+        changed = False
+        tilt = self.mission.drone.euler_angle_max_rad
+        max_lag = self.profile.adaptation.drag_swap_max_lag_scale
+        for i, fit in enumerate(fits):
+            if self._map_swapped[i] or not fit.confident or self._lag_scales[i] > max_lag:
+                continue
+            fmap = drag_map(fit, tilt, self._design_maps[i].sign)
+            self._map_swapped[i] = True
+            self.midlevel.set_map(i, fmap)
+            self.adaptation.set_map(i, fmap)
+            reach = self.profile.midlevel.linear_fraction * min(abs(v) for v in fmap.speed_range)
+            drives = list(self._design_drives)
+            drives[i] = AxisDrive(drives[i].lag_s, reach)
+            self._design_drives = (drives[0], drives[1])
+            changed = True
+        return changed
 
     @property
     def plant_lag_scale(self) -> tuple[float, float]:
@@ -241,8 +282,9 @@ class TrajectoryController:
             # A slow plant is a property of the plant, not of the moment: latched for the flight.
             self._slow = True
             self.midlevel.set_slow_plant(True)
+        swapped = self._swap_maps()
         prm = self.profile.adaptation
-        if self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
+        if not swapped and self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
             self._adapted = None  # checked again next tick, once the interval is over
             return
         self._adapted = (fx, fy)
@@ -272,7 +314,7 @@ class TrajectoryController:
             or moved(limits.ax_max_mps2, old_l.ax_max_mps2)
             or moved(limits.ay_max_mps2, old_l.ay_max_mps2)
         )
-        if not changed:
+        if not changed and not swapped:
             return
         pair = (drives[0], drives[1])
         self.plan = SpeedPlan(self.route, limits, self._planner_params(), pair)
@@ -294,6 +336,12 @@ class TrajectoryController:
         self.midlevel.set_plant(self._gains, self._lag_scales)
         self._slow = False
         self.midlevel.set_slow_plant(False)
+        for i in (0, 1):
+            if self._map_swapped[i]:
+                self._map_swapped[i] = False
+                self.midlevel.set_map(i, self._design_maps[i])
+                self.adaptation.set_map(i, self._design_maps[i])
+        self._design_drives = self.drives
         if self.replans:
             self.plan = SpeedPlan(self.route, self.mission.limits, self.profile.planner, self._design_drives)
             self.fsm.plan, self.fsm.drives = self.plan, self._design_drives

@@ -406,6 +406,16 @@ class MidLevelController:
             None if gain_maps[1] is None or gain_maps[1].neutral else gain_maps[1],
         )
 
+    def set_map(self, axis: int, fmap: FrictionMap) -> None:
+        """The static map the inverse uses on ``axis`` (0: x, 1: y), e.g. one identified in flight."""
+        if not self.params.use_map_inverse:
+            s = fmap.slope_at_zero()
+            fmap = FrictionMap([-1.0, 1.0], [-s, s])
+        if axis == 0:
+            self.map_x = fmap
+        else:
+            self.map_y = fmap
+
     def _command(self, fmap: FrictionMap, speed: float, gain: float) -> tuple[float, float]:
         """PCMD fraction for the steady plant speed ``speed`` and the speed it is clipped to."""
         lo, hi = fmap.speed_range
