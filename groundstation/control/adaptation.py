@@ -570,13 +570,14 @@ class PlantAdaptation:
         self.tilt_max_rad = tilt_max_rad
         self.drag: tuple[DragAxisEstimator, DragAxisEstimator] | None = None
         if params.drag_map and tilt_max_rad is not None:
-            self.drag = tuple(  # type: ignore[assignment]
+            drag = [
                 DragAxisEstimator(
                     params.drag_attitude_lag_s, params.drag_forgetting_per_s, params.drag_rel_std,
                     params.drag_min_speed_mps,
                 )
                 for _ in range(2)
-            )
+            ]
+            self.drag = (drag[0], drag[1])
         self._signs = (map_x.sign, map_y.sign)
         self.banks = (
             AxisLagBank(params, design_axes[0], _TWIN_STEP_S, _reach(map_x)),
@@ -596,6 +597,7 @@ class PlantAdaptation:
         # (time sent, F_x, F_y, active): long enough for a 0.3 s delay at 200 Hz estimate updates.
         self._commands: deque[tuple[float, float, float, bool]] = deque(maxlen=256)
         self._times: deque[float] = deque(maxlen=256)
+        self._drive_q: deque[tuple[float, float]] = deque(maxlen=256)  # with drag_map: tan(theta)
         self._last_sample: float | None = None
         self._last_speeds = (0.0, 0.0)
         if self.drag is not None:
@@ -632,7 +634,7 @@ class PlantAdaptation:
         i = bisect.bisect_right(self._times, t + 1e-9) - 1
         if i < 0:
             return None
-        _, fx, fy, active = self._commands[i][:4]
+        _, fx, fy, active = self._commands[i]
         return fx, fy, active
 
     def observe(
@@ -644,10 +646,9 @@ class PlantAdaptation:
             return
         fx, fy = self._map_speeds(pitch, roll)
         drag = self.drag
-        if drag is None:
-            self._commands.append((now, fx, fy, active))
-        else:
-            self._commands.append((now, fx, fy, active, *self._drives(pitch, roll)))
+        self._commands.append((now, fx, fy, active))
+        if drag is not None:
+            self._drive_q.append(self._drives(pitch, roll))
         self._last_speeds = (vbx_mps, vby_mps)
         self._times.append(now)
         if self._twin_t is None:
@@ -659,13 +660,14 @@ class PlantAdaptation:
                 self._synced = False
                 continue
             if drag is not None:
-                i = bisect.bisect_right(self._times, self._twin_t - 0.5 * _TWIN_STEP_S - self.at_delay_s + 1e-9) - 1
-                cmd = self._commands[i]
+                # The drive acting over the step just taken (the twin's command, as tan(theta)).
+                at = self._twin_t - 0.5 * _TWIN_STEP_S - self.at_delay_s + 1e-9
+                dx, dy = self._drive_q[bisect.bisect_right(self._times, at) - 1]
                 if not self._synced:
                     drag[0].resync()
                     drag[1].resync()
-                drag[0].step(cmd[4], _TWIN_STEP_S)
-                drag[1].step(cmd[5], _TWIN_STEP_S)
+                drag[0].step(dx, _TWIN_STEP_S)
+                drag[1].step(dy, _TWIN_STEP_S)
             if not self._synced:
                 # Start from the plant's speed, as a steady state (the twin knows nothing before).
                 self.banks[0].settle(vbx_mps)

@@ -284,7 +284,8 @@ class TrajectoryController:
             self.midlevel.set_slow_plant(True)
         swapped = self._swap_maps()
         prm = self.profile.adaptation
-        if not swapped and self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s:
+        recent = self._replanned_at is not None and now - self._replanned_at < prm.replan_interval_s
+        if recent and not swapped:
             self._adapted = None  # checked again next tick, once the interval is over
             return
         self._adapted = (fx, fy)

@@ -88,7 +88,7 @@ def test_a_fit_without_speed_is_not_confident() -> None:
 
 @pytest.mark.timeout(60)
 def test_the_fit_s_map_is_odd_monotonic_and_signed() -> None:
-    fit = DragFit(p=G, q=0.5, r=0.0, rel_std_p=0.01, rel_std_q=0.01, samples=100, top_speed_mps=2.0, confident=True)
+    fit = DragFit(G, 0.5, 0.0, rel_std_p=0.01, rel_std_q=0.01, samples=100, top_speed_mps=2.0, confident=True)
     for sign in (1.0, -1.0):
         fmap = drag_map(fit, TILT, sign)
         assert fmap.sign == sign
@@ -120,9 +120,8 @@ def test_the_adaptation_fits_both_axes_through_the_commands_it_sees() -> None:
     # the body speeds): each axis's reach is found, with the axis's sign (x: pitch < 0 is +x).
     design = load_simplified_params(shipped_file("models", "cea2013"))
     map_x, map_y = FrictionMap.from_axis(design.x), FrictionMap.from_axis(design.y)
-    adapt = PlantAdaptation(
-        AdaptationParams(drag_map=True), map_x, map_y, (design.x, design.y), at_delay_s=0.03, tilt_max_rad=TILT
-    )
+    params = AdaptationParams(drag_map=True)
+    adapt = PlantAdaptation(params, map_x, map_y, (design.x, design.y), at_delay_s=0.03, tilt_max_rad=TILT)
     qx, qy = 0.2, 0.47
     plants = (_DragPlant(qx, sign=map_x.sign), _DragPlant(qy, sign=map_y.sign))
     rng = np.random.default_rng(5)
@@ -178,9 +177,14 @@ def test_on_the_physical_plant_the_y_axis_flies_the_identified_map(monkeypatch: 
     reach = max(abs(v) for v in ctl.midlevel.map_y.speed_range)
     assert reach == pytest.approx(true_reach_y, rel=0.06)
     assert ctl.midlevel.map_x is ctl._design_maps[0]
+    # Its shape is the plant's, not the design's sine (1.75 m/s at |u| = 0.4, the plant 1.32).
     sine = load_profile("high_speed").map_y
-    assert sine is not None  # the design y map (2.02 m/s) is not the plant's (2.10 m/s)
-    assert max(abs(v) for v in FrictionMap.from_sine(sine).speed_range) < 0.98 * reach
+    assert sine is not None
+    design_y = FrictionMap.from_sine(sine)
+    for u in (0.1, 0.4):
+        plant = true_reach_y * math.sqrt(math.tan(TILT * u) / math.tan(TILT))
+        assert abs(ctl.midlevel.map_y.forward(u)) == pytest.approx(plant, rel=0.06)
+        assert abs(abs(design_y.forward(u)) - plant) > 0.1
 
 
 @pytest.mark.timeout(900)
