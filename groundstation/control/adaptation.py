@@ -113,6 +113,7 @@ class AdaptationParams:
     drag_forgetting_per_s: float = 0.0
     drag_rel_std: float = 0.05  # confident below this relative standard error of p and q
     drag_min_speed_mps: float = 1.0  # and once the axis has flown this fast
+    drag_p_tolerance: float = 0.5  # and with its tilt gain p within this fraction of g
     # The swap waits while the axis's own identified lag scale is above this (a slow axis keeps
     # the design map: its scalar gain against it is what slows the planner down for the lag).
     drag_swap_max_lag_scale: float = 1.0
@@ -141,7 +142,8 @@ class AdaptationParams:
         if not self.drag_rel_std > 0.0:
             raise ValueError(f"drag_rel_std: got {self.drag_rel_std!r}, expected a positive number")
         for name in ("gain_deadband", "replan_change", "lag_deadband", "drag_attitude_lag_s",
-                     "drag_forgetting_per_s", "drag_min_speed_mps", "drag_swap_max_lag_scale"):  # fmt: skip
+                     "drag_forgetting_per_s", "drag_min_speed_mps", "drag_swap_max_lag_scale",
+                     "drag_p_tolerance"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
         if not 0.0 < self.confidence_full <= 1.0:
@@ -573,7 +575,7 @@ class PlantAdaptation:
             drag = [
                 DragAxisEstimator(
                     params.drag_attitude_lag_s, params.drag_forgetting_per_s, params.drag_rel_std,
-                    params.drag_min_speed_mps,
+                    params.drag_min_speed_mps, params.drag_p_tolerance,
                 )
                 for _ in range(2)
             ]

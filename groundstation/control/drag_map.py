@@ -18,10 +18,12 @@ reached (the physical plant's time constant is 2-3 s, the route's straights are 
 sign of each axis's speed per command is the design map's.
 
 The fit is *confident* once its relative standard errors of ``p`` and ``q`` are both below
-``rel_std`` and the axis has flown at least ``min_speed_mps``: the quadratic term is only seen at
-speed. On a plant of another law (the linear cea2013 model) the fit is meaningless; the controller
-uses it only on a plant the lag identification has already found slower than the design
-(:mod:`groundstation.control.controller`), and only on an axis whose time constant is as designed.
+``rel_std``, the axis has flown at least ``min_speed_mps`` (the quadratic term is only seen at
+speed) and ``p`` is within ``p_tolerance`` of g: a thrust-levelled tilt accelerates by
+``g tan(theta)``, so a law needing another ``p`` is not this plant's (the paper's Fig. 6 model, a
+linear one, fits ``p`` ~ 27 m/s² on x). The controller uses the fit only on a plant the lag
+identification has already found slower than the design (:mod:`groundstation.control.controller`;
+never the linear cea2013 model), and only on an axis whose time constant is as designed.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 
 from groundstation.control.midlevel import FrictionMap
 
+G_MPS2 = 9.81
 # The commands the identified map is tabulated at (the map is odd; 0 included once).
 _MAP_COMMANDS = (0.025, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)
 
@@ -62,10 +65,15 @@ class DragAxisEstimator:
     ``tan(theta)`` (signed as the axis's speed), :meth:`sample` with the measured body speed."""
 
     __slots__ = ("_a", "_b", "_d_int", "_fit", "_lag", "_n", "_sse", "_theta", "_top", "_v_prev",
-                 "forgetting_per_s", "lag_s", "min_speed_mps", "rel_std")  # fmt: skip
+                 "forgetting_per_s", "lag_s", "min_speed_mps", "p_tolerance", "rel_std")  # fmt: skip
 
     def __init__(
-        self, lag_s: float, forgetting_per_s: float = 0.0, rel_std: float = 0.05, min_speed_mps: float = 1.0
+        self,
+        lag_s: float,
+        forgetting_per_s: float = 0.0,
+        rel_std: float = 0.05,
+        min_speed_mps: float = 1.0,
+        p_tolerance: float = 0.5,
     ) -> None:
         if not lag_s >= 0.0:
             raise ValueError(f"drag_attitude_lag_s: got {lag_s!r}, expected a number >= 0")
@@ -73,6 +81,7 @@ class DragAxisEstimator:
         self.forgetting_per_s = forgetting_per_s
         self.rel_std = rel_std
         self.min_speed_mps = min_speed_mps
+        self.p_tolerance = p_tolerance
         self.reset()
 
     def reset(self) -> None:
@@ -150,6 +159,7 @@ class DragAxisEstimator:
             and rel_p < self.rel_std
             and rel_q < self.rel_std
             and self._top >= self.min_speed_mps
+            and abs(p / G_MPS2 - 1.0) <= self.p_tolerance
         )
         return DragFit(p, q, r, rel_p, rel_q, self._n, self._top, confident)
 
