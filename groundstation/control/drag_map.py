@@ -64,7 +64,7 @@ class DragAxisEstimator:
     """The drag-law fit of one body axis: :meth:`step` per twin step with the acting drive
     ``tan(theta)`` (signed as the axis's speed), :meth:`sample` with the measured body speed."""
 
-    __slots__ = ("_a", "_b", "_d_int", "_fit", "_lag", "_n", "_sse", "_theta", "_top", "_v_prev",
+    __slots__ = ("_a", "_b", "_d_int", "_fit", "_lag", "_n", "_syy", "_theta", "_top", "_v_prev",
                  "forgetting_per_s", "lag_s", "min_speed_mps", "p_tolerance", "rel_std")  # fmt: skip
 
     def __init__(
@@ -87,7 +87,7 @@ class DragAxisEstimator:
     def reset(self) -> None:
         self._a = np.zeros((3, 3))
         self._b = np.zeros(3)
-        self._sse = 0.0
+        self._syy = 0.0
         self._n = 0
         self._top = 0.0
         self._theta: np.ndarray | None = None  # the fit after the last sample
@@ -118,12 +118,9 @@ class DragAxisEstimator:
         phi = np.array([d_int, -quad, dt_s])
         y = speed_mps - v_prev
         lam = math.exp(-self.forgetting_per_s * dt_s)
-        # The residual power for the parameters' errors: the prediction error before the update.
-        if self._theta is not None:
-            e = y - float(phi @ self._theta)
-            self._sse = lam * self._sse + e * e
         self._a = lam * self._a + np.outer(phi, phi)
         self._b = lam * self._b + phi * y
+        self._syy = lam * self._syy + y * y  # the fit's residual power is syy - theta . b
         self._n += 1
         self._top = max(self._top, abs(speed_mps))
         self._theta = self._solve() if self._n >= 3 else None
@@ -146,7 +143,7 @@ class DragAxisEstimator:
         if theta is None:
             return DragFit(0.0, 0.0, 0.0, math.inf, math.inf, self._n, self._top, False)
         p, q, r = (float(x) for x in theta)
-        sigma2 = self._sse / max(self._n - 3, 1)  # (the first three samples have no prediction)
+        sigma2 = max(self._syy - float(theta @ self._b), 0.0) / max(self._n - 3, 1)
         try:
             cov = sigma2 * np.linalg.inv(self._a)
         except np.linalg.LinAlgError:
