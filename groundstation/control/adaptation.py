@@ -59,6 +59,7 @@ from collections import deque
 import numpy as np
 import numpy.typing as npt
 
+from groundstation.control.drag_map import DragAxisEstimator, DragFit
 from groundstation.control.midlevel import FrictionMap
 from sim_backend.models.common import saturate_tilt
 from sim_backend.models.simplified import AxisParams, discretise_axis
@@ -104,6 +105,18 @@ class AdaptationParams:
     # gain is handed out blended with 1 by its own confidence and within ``gain_deadband`` of 1
     # as 1 (on the design model: 1 in every bin).
     gain_map_edges: tuple[float, ...] = ()
+    # The static map from a drag law (session 7, control/drag_map.py): each axis fits
+    # ``dv/dt = p tan(theta) - q v|v| + r``; off by default. The controller swaps an axis's map for
+    # the fit's once the plant is identified slow, on an axis whose time constant is as designed.
+    drag_map: bool = False
+    drag_attitude_lag_s: float = 0.1  # the tilt's first-order lag behind the acting command
+    drag_forgetting_per_s: float = 0.0
+    drag_rel_std: float = 0.05  # confident below this relative standard error of p and q
+    drag_min_speed_mps: float = 1.0  # and once the axis has flown this fast
+    drag_p_tolerance: float = 0.5  # and with its tilt gain p within this fraction of g
+    # The swap waits while the axis's own identified lag scale is above this (a slow axis keeps
+    # the design map: its scalar gain against it is what slows the planner down for the lag).
+    drag_swap_max_lag_scale: float = 1.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -126,7 +139,11 @@ class AdaptationParams:
             raise ValueError(f"lag_scales: got {scales!r}, expected increasing scales starting at 1.0")
         if not 0.0 < self.lag_margin <= 1.0:
             raise ValueError(f"lag_margin: got {self.lag_margin!r}, expected a fraction in (0, 1]")
-        for name in ("gain_deadband", "replan_change", "lag_deadband"):
+        if not self.drag_rel_std > 0.0:
+            raise ValueError(f"drag_rel_std: got {self.drag_rel_std!r}, expected a positive number")
+        for name in ("gain_deadband", "replan_change", "lag_deadband", "drag_attitude_lag_s",
+                     "drag_forgetting_per_s", "drag_min_speed_mps", "drag_swap_max_lag_scale",
+                     "drag_p_tolerance"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: got {getattr(self, name)!r}, expected a number >= 0")
         if not 0.0 < self.confidence_full <= 1.0:
@@ -547,9 +564,23 @@ class PlantAdaptation:
         map_y: FrictionMap,
         design_axes: tuple[AxisParams, AxisParams],
         at_delay_s: float = 0.0,
+        tilt_max_rad: float | None = None,
     ) -> None:
         self.params = params
         self.maps = (map_x, map_y)
+        # The drag-law fits (``drag_map``; they need the tilt a full command means).
+        self.tilt_max_rad = tilt_max_rad
+        self.drag: tuple[DragAxisEstimator, DragAxisEstimator] | None = None
+        if params.drag_map and tilt_max_rad is not None:
+            drag = [
+                DragAxisEstimator(
+                    params.drag_attitude_lag_s, params.drag_forgetting_per_s, params.drag_rel_std,
+                    params.drag_min_speed_mps, params.drag_p_tolerance,
+                )
+                for _ in range(2)
+            ]
+            self.drag = (drag[0], drag[1])
+        self._signs = (map_x.sign, map_y.sign)
         self.banks = (
             AxisLagBank(params, design_axes[0], _TWIN_STEP_S, _reach(map_x)),
             AxisLagBank(params, design_axes[1], _TWIN_STEP_S, _reach(map_y)),
@@ -568,7 +599,33 @@ class PlantAdaptation:
         # (time sent, F_x, F_y, active): long enough for a 0.3 s delay at 200 Hz estimate updates.
         self._commands: deque[tuple[float, float, float, bool]] = deque(maxlen=256)
         self._times: deque[float] = deque(maxlen=256)
+        self._drive_q: deque[tuple[float, float]] = deque(maxlen=256)  # with drag_map: tan(theta)
         self._last_sample: float | None = None
+        self._last_speeds = (0.0, 0.0)
+        if self.drag is not None:
+            for d in self.drag:
+                d.reset()
+
+    def set_map(self, axis: int, fmap: FrictionMap) -> None:
+        """Identify ``axis`` against ``fmap`` from now on: its fits start again (their gain and
+        lag were relative to the old map), its twins from the plant's speed now."""
+        maps = list(self.maps)
+        maps[axis] = fmap
+        self.maps = (maps[0], maps[1])
+        bank = self.banks[axis]
+        bank.reset()
+        bank.settle(self._last_speeds[axis])
+
+    def drag_fits(self) -> tuple[DragFit, DragFit] | None:
+        if self.drag is None:
+            return None
+        return self.drag[0].fit(), self.drag[1].fit()
+
+    def _drives(self, pitch: float, roll: float) -> tuple[float, float]:
+        """``tan(theta)`` per axis, signed as the speed it drives (the map's sign)."""
+        tilt = self.tilt_max_rad or 0.0
+        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
+        return self._signs[0] * math.tan(tilt * pitch), self._signs[1] * math.tan(tilt * roll)
 
     def _map_speeds(self, pitch: float, roll: float) -> tuple[float, float]:
         roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
@@ -590,7 +647,11 @@ class PlantAdaptation:
         if self._times and now <= self._times[-1]:
             return
         fx, fy = self._map_speeds(pitch, roll)
+        drag = self.drag
         self._commands.append((now, fx, fy, active))
+        if drag is not None:
+            self._drive_q.append(self._drives(pitch, roll))
+        self._last_speeds = (vbx_mps, vby_mps)
         self._times.append(now)
         if self._twin_t is None:
             self._twin_t = now
@@ -600,6 +661,15 @@ class PlantAdaptation:
             if acting is None or not acting[2]:
                 self._synced = False
                 continue
+            if drag is not None:
+                # The drive acting over the step just taken (the twin's command, as tan(theta)).
+                at = self._twin_t - 0.5 * _TWIN_STEP_S - self.at_delay_s + 1e-9
+                dx, dy = self._drive_q[bisect.bisect_right(self._times, at) - 1]
+                if not self._synced:
+                    drag[0].resync()
+                    drag[1].resync()
+                drag[0].step(dx, _TWIN_STEP_S)
+                drag[1].step(dy, _TWIN_STEP_S)
             if not self._synced:
                 # Start from the plant's speed, as a steady state (the twin knows nothing before).
                 self.banks[0].settle(vbx_mps)
@@ -614,6 +684,9 @@ class PlantAdaptation:
         self._last_sample = now
         self.banks[0].update(vbx_mps, dt)
         self.banks[1].update(vby_mps, dt)
+        if drag is not None:
+            drag[0].sample(vbx_mps, dt)
+            drag[1].sample(vby_mps, dt)
 
     def fits(self) -> tuple[AxisFit, AxisFit]:
         return self.banks[0].fit(), self.banks[1].fit()
