@@ -49,9 +49,12 @@ __all__ = [
     "Pwm",
     "Ref",
     "SequencedCommand",
+    "check_config",
     "decode_command",
     "decode_datagram",
     "encode_command",
+    "encode_config",
+    "encode_ref",
     "float_to_int32",
     "int32_to_float",
 ]
@@ -166,6 +169,8 @@ def _ref_other_checked(other_bits: object, base_bits: bool) -> int:
 #   cleared every _INTERN_MAX builds, so it stays bounded.
 _CONFIG_HEADS_MAX = 4096
 _CONFIG_HEADS: dict[str, str] = {}
+# The same keys for encode_config (no command object, no %-template): key -> ``,"key","``.
+_CONFIG_MIDS: dict[str, str] = {}
 _config_builds = 0
 
 
@@ -222,6 +227,7 @@ def _config_checked(key: object, value: object) -> bytes:
         head = _config_head(key)
         if type(key) is str and len(_CONFIG_HEADS) < _CONFIG_HEADS_MAX:
             _CONFIG_HEADS[key] = head  # validated: its next CONFIG takes the fast path
+            _CONFIG_MIDS[key] = ',"' + key + '","'
     return f'{head}{value.replace("%", "%%")}"\r'.encode("ascii")
 
 
@@ -755,6 +761,84 @@ def _one(cmd: AtCommand, seq: int) -> bytes:
         return f"AT*{cmd.name}={seq}{cmd.wire_args()}\r".encode("ascii")
 
 
+# --- direct encoding: the command's bytes without a command object ------------------------------
+# What the link sends a CONFIG with (and what a client building REFs with extra bits can use):
+# the same checks and the same bytes as ``encode_command(Config(key, value), seq)`` /
+# ``encode_command(Ref(...), seq)`` (tests/unit/test_at_direct.py), without the interned class
+# call, the frozen instance and its template (issue 17: those are ~2/3 of a first build, and
+# CPython cannot make them as cheap as node-ar-drone's whole command). The command classes stay
+# for everything that keeps or compares commands (the decoder, the tap, users' code).
+
+# The REF input word for takeoff + 2 * emergency + 4 * base_bits.
+_REF_WORDS = tuple(
+    (REF_BASE if i & 4 else 0) | (REF_EMERGENCY_BIT if i & 2 else 0) | (REF_TAKEOFF_BIT if i & 1 else 0)
+    for i in range(8)
+)
+
+
+def encode_config(key: str, value: str, seq: int) -> bytes:
+    """``AT*CONFIG=seq,"key","value"\r`` as bytes, checked as :class:`Config` checks (an
+    ``AtEncodeError`` naming the key and what is expected), without building the command."""
+    # Fast path: a key of the table (the registry's and every one validated since), a value of
+    # printable ASCII without '"' (C string predicates, cheapest first), an exact int seq in
+    # range. One f-string, nothing to escape (no %-template here). Anything else: checked path.
+    mid = _CONFIG_MIDS.get(key) if type(key) is str else None
+    if (
+        mid is not None
+        and type(value) is str
+        and value.isascii()
+        and (value.isalnum() or (value.isprintable() and '"' not in value))
+        and type(seq) is int
+        and 0 <= seq <= 4294967295  # SEQ_MAX, as a constant
+    ):
+        return f'AT*CONFIG={seq}{mid}{value}"\r'.encode()
+    fmt = _config_checked(key, value)  # raises naming the key; a valid pair gives its template
+    return fmt % _checked_seq(seq)
+
+
+def check_config(key: str, value: str) -> None:
+    """Raise ``AtEncodeError`` (naming the key) unless ``AT*CONFIG`` of ``key`` = ``value`` can
+    be sent; builds nothing (what :meth:`DroneLink.configure` checks a queued CONFIG with)."""
+    if not (
+        type(key) is str
+        and key in _CONFIG_MIDS
+        and type(value) is str
+        and value.isascii()
+        and (value.isalnum() or (value.isprintable() and '"' not in value))
+    ):
+        _config_checked(key, value)
+
+
+def encode_ref(
+    seq: int, takeoff: bool = False, emergency: bool = False, base_bits: bool = True, other_bits: int = 0
+) -> bytes:
+    """``AT*REF=seq,word\r`` as bytes: ``encode_command(Ref(takeoff, emergency, base_bits,
+    other_bits), seq)`` without building the command (same checks, same errors)."""
+    # Fast path: exact bools, an exact int seq in range, other_bits an exact 32-bit int with
+    # none of the fields' or the base's bits (chained comparisons: cheaper in CPython 3.11 than
+    # one mask test of a negative int). Anything else: Ref's own rules, then the seq check.
+    if (
+        type(seq) is int
+        and 0 <= seq <= 4294967295
+        and type(other_bits) is int
+        and 0 <= other_bits <= 4294967295
+        and not other_bits & 0x11540300  # REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
+        and (takeoff is True or takeoff is False)
+        and (emergency is True or emergency is False)
+        and (base_bits is True or base_bits is False)
+    ):
+        return b"AT*REF=%d,%d\r" % (seq, other_bits | _REF_WORDS[takeoff + 2 * emergency + 4 * base_bits])
+    t, e, b = bool(takeoff), bool(emergency), bool(base_bits)
+    other = _ref_other_checked(other_bits, b)  # Ref(...) raises these before any seq check
+    return b"AT*REF=%d,%d\r" % (_checked_seq(seq), other | _REF_WORDS[t + 2 * e + 4 * b])
+
+
+def _checked_seq(seq: object) -> int:
+    if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq <= SEQ_MAX:
+        raise AtEncodeError(f"sequence number must be an int in [0, {SEQ_MAX}], got {seq!r}")
+    return int(seq)
+
+
 @dataclass(slots=True)
 class AtEncoder:
     """Assigns consecutive sequence numbers and packs commands into datagrams of <= 1024 bytes.
@@ -825,6 +909,28 @@ class AtEncoder:
             datagrams.append(b"".join(current))
         self.next_seq = seq
         return datagrams
+
+    def encode_config(self, key: str, value: str, ids: ConfigIds | None = None) -> list[bytes]:
+        """Number and pack one ``AT*CONFIG`` (after its ``AT*CONFIG_IDS`` when ``ids`` is given),
+        as :meth:`encode` of ``[ids, Config(key, value)]`` gives it, without building the Config:
+        what the link sends a CONFIG with. Raises before numbering anything, as encode does."""
+        if type(self) is not AtEncoder:
+            # A subclass (the model backend's tap) sees every command as an object in encode().
+            return self.encode([Config(key, value)] if ids is None else [ids, Config(key, value)])
+        seq = self.next_seq
+        if ids is None:
+            if seq <= SEQ_MAX:
+                wire = encode_config(key, value, seq)  # the module's function: checks, bytes
+                if len(wire) <= self.max_datagram_bytes:
+                    self.next_seq = seq + 1
+                    return [wire]
+        elif seq < SEQ_MAX:
+            wire = _one(ids, seq) + encode_config(key, value, seq + 1)
+            if len(wire) <= self.max_datagram_bytes:
+                self.next_seq = seq + 2
+                return [wire]
+        # Past the limit (two datagrams, or the over-limit error) or past SEQ_MAX: encode's way.
+        return self.encode([Config(key, value)] if ids is None else [ids, Config(key, value)])
 
     def reset(self, first_seq: int = 1) -> None:
         """Start numbering again (seq 1 always resets the drone's counter)."""

@@ -71,13 +71,13 @@ from ardrone_proto.at import (
     AtEncoder,
     Calib,
     Comwdg,
-    Config,
     ConfigIds,
     Ctrl,
     Ftrim,
     Pcmd,
     PcmdMag,
     Ref,
+    check_config,
 )
 from ardrone_proto.config import CONFIG_KEYS, format_value
 from ardrone_proto.constants import (
@@ -618,7 +618,7 @@ class DroneLink:
     def configure(self, key: str, value: str | bool | int | float) -> None:
         """Queue ``AT*CONFIG`` of ``key``; sent in order, one outstanding, acknowledged (bit 6)."""
         text = value if isinstance(value, str) else format_value(key, value)
-        Config(key, text)  # validates now: a bad key is the caller's mistake, raised here
+        check_config(key, text)  # validates now: a bad key is the caller's mistake, raised here
         ids = self._current_ids() if self.config.multiconfig and _needs_ids(key) else None
         self._cfg_queue.append(_ConfigItem(key, text, ids, startup=False))
         self._update_ready()
@@ -731,17 +731,20 @@ class DroneLink:
         if self._comwdg_pending:
             cmds.append(Comwdg())
             self._comwdg_pending = False
-        config_cmds = self._config_tick(now, cmds)
+        send = self._config_tick(now, cmds)
         cmds.extend(self._oneshots)
         self._oneshots.clear()
         if self._seq_reset_pending:
             self._encoder.reset(1)
             self._seq_reset_pending = False
         datagrams = self._encoder.encode(cmds)
-        if config_cmds:
-            datagrams.extend(self._encoder.encode(config_cmds))  # a CONFIG goes alone
+        n_config = 0
+        if send is not None:
+            # A CONFIG goes alone (after its CONFIG_IDS), encoded from its key and value.
+            datagrams.extend(self._encoder.encode_config(send.key, send.value, send.ids))
+            n_config = 1 if send.ids is None else 2
         self._c["at_datagrams_sent"] += len(datagrams)
-        self._c["at_commands_sent"] += len(cmds) + len(config_cmds)
+        self._c["at_commands_sent"] += len(cmds) + n_config
         return datagrams
 
     def _emergency_bit(self, now: float) -> bool:
@@ -866,11 +869,11 @@ class DroneLink:
                     self._cfg_applied[item.key] = item
                 self._cfg_item, self._cfg_deadline = None, None
 
-    def _config_tick(self, now: float, tick_cmds: list[AtCommand]) -> list[AtCommand]:
-        """Advance the handshake at a tick: CTRL 5 into ``tick_cmds``; returns the CONFIG datagram."""
+    def _config_tick(self, now: float, tick_cmds: list[AtCommand]) -> _ConfigItem | None:
+        """Advance the handshake at a tick: CTRL 5 into ``tick_cmds``; returns the CONFIG to send."""
         ack = self._last_nav is not None and bool(int(self._last_nav.state) & _COMMAND)
         if not self._connected:
-            return []
+            return None
         if self._cfg_item is None and self._cfg_queue:
             self._cfg_item = self._cfg_queue.popleft()
             self._cfg_attempt = 0
@@ -881,21 +884,17 @@ class DroneLink:
         if ack and (item is None or self._cfg_phase == "clear"):
             tick_cmds.append(Ctrl(int(CtrlMode.ACK), 0))
         if item is None:
-            return []
+            return None
         if self._cfg_phase == "clear":
             if self._cfg_deadline is None:
                 self._cfg_deadline = now + self.config.config_ack_timeout_s
-            return []
+            return None
         if self._cfg_phase == "send":
             self._cfg_phase = "wait_ack"
             self._cfg_deadline = now + self.config.config_ack_timeout_s
             self._cfg_bootstrap_at_send = bool(self._bootstrap)
-            cmds: list[AtCommand] = []
-            if item.ids is not None:
-                cmds.append(item.ids)
-            cmds.append(Config(item.key, item.value))
-            return cmds
-        return []
+            return item
+        return None
 
     def _config_timeout(self, now: float) -> None:
         item = self._cfg_item
