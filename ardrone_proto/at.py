@@ -769,19 +769,25 @@ def _one(cmd: AtCommand, seq: int) -> bytes:
 # CPython cannot make them as cheap as node-ar-drone's whole command). The command classes stay
 # for everything that keeps or compares commands (the decoder, the tap, users' code).
 
-# The REF input word for takeoff + 2 * emergency + 4 * base_bits.
+# The REF input word for takeoff + 2 * emergency + 4 * base_bits, and the same words as
+# _REF_WORD3[base_bits][emergency][takeoff] (three subscripts by bools: cheaper than the sum).
 _REF_WORDS = tuple(
     (REF_BASE if i & 4 else 0) | (REF_EMERGENCY_BIT if i & 2 else 0) | (REF_TAKEOFF_BIT if i & 1 else 0)
     for i in range(8)
 )
+_REF_WORD3 = tuple(
+    tuple(tuple(_REF_WORDS[t + 2 * e + 4 * b] for t in (0, 1)) for e in (0, 1)) for b in (0, 1)
+)
+# The fast paths compare with 2**30 - 1 rather than 2**32 - 1: CPython 3.11 specialises a
+# comparison of two one-digit ints only (a sequence number or extra bits past it take the checks).
 
 
 def encode_config(key: str, value: str, seq: int) -> bytes:
     """``AT*CONFIG=seq,"key","value"\r`` as bytes, checked as :class:`Config` checks (an
     ``AtEncodeError`` naming the key and what is expected), without building the command."""
     # Fast path: a key of the table (the registry's and every one validated since), a value of
-    # printable ASCII without '"' (C string predicates, cheapest first), an exact int seq in
-    # range. One f-string, nothing to escape (no %-template here). Anything else: checked path.
+    # printable ASCII without '"' (C string predicates, cheapest first), an exact int seq below
+    # 2**30. One f-string, nothing to escape (no %-template here). Anything else: checked path.
     mid = _CONFIG_MIDS.get(key) if type(key) is str else None
     if (
         mid is not None
@@ -789,7 +795,7 @@ def encode_config(key: str, value: str, seq: int) -> bytes:
         and value.isascii()
         and (value.isalnum() or (value.isprintable() and '"' not in value))
         and type(seq) is int
-        and 0 <= seq <= 4294967295  # SEQ_MAX, as a constant
+        and 0 <= seq <= 1073741823  # 2**30 - 1 (see _REF_WORD3)
     ):
         return f'AT*CONFIG={seq}{mid}{value}"\r'.encode()
     fmt = _config_checked(key, value)  # raises naming the key; a valid pair gives its template
@@ -814,20 +820,19 @@ def encode_ref(
 ) -> bytes:
     """``AT*REF=seq,word\r`` as bytes: ``encode_command(Ref(takeoff, emergency, base_bits,
     other_bits), seq)`` without building the command (same checks, same errors)."""
-    # Fast path: exact bools, an exact int seq in range, other_bits an exact 32-bit int with
-    # none of the fields' or the base's bits (chained comparisons: cheaper in CPython 3.11 than
-    # one mask test of a negative int). Anything else: Ref's own rules, then the seq check.
+    # Fast path: exact bools, an exact int seq and other_bits below 2**30, the latter with none
+    # of the fields' or the base's bits. Anything else: Ref's own rules, then the seq check.
     if (
         type(seq) is int
-        and 0 <= seq <= 4294967295
+        and 0 <= seq <= 1073741823  # 2**30 - 1 (see _REF_WORD3)
         and type(other_bits) is int
-        and 0 <= other_bits <= 4294967295
+        and 0 <= other_bits <= 1073741823
         and not other_bits & 0x11540300  # REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
         and (takeoff is True or takeoff is False)
-        and (emergency is True or emergency is False)
+        and (emergency is False or emergency is True)
         and (base_bits is True or base_bits is False)
     ):
-        return b"AT*REF=%d,%d\r" % (seq, other_bits | _REF_WORDS[takeoff + 2 * emergency + 4 * base_bits])
+        return b"AT*REF=%d,%d\r" % (seq, other_bits | _REF_WORD3[base_bits][emergency][takeoff])
     t, e, b = bool(takeoff), bool(emergency), bool(base_bits)
     other = _ref_other_checked(other_bits, b)  # Ref(...) raises these before any seq check
     return b"AT*REF=%d,%d\r" % (_checked_seq(seq), other | _REF_WORDS[t + 2 * e + 4 * b])
@@ -919,11 +924,22 @@ class AtEncoder:
             return self.encode([Config(key, value)] if ids is None else [ids, Config(key, value)])
         seq = self.next_seq
         if ids is None:
-            if seq <= SEQ_MAX:
+            # encode_config's fast path inline (one Python call less), else the function itself.
+            mid = _CONFIG_MIDS.get(key) if type(key) is str else None
+            if (
+                mid is not None
+                and type(value) is str
+                and value.isascii()
+                and (value.isalnum() or (value.isprintable() and '"' not in value))
+            ):
+                wire = f'AT*CONFIG={seq}{mid}{value}"\r'.encode()
+            elif seq <= SEQ_MAX:
                 wire = encode_config(key, value, seq)  # the module's function: checks, bytes
-                if len(wire) <= self.max_datagram_bytes:
-                    self.next_seq = seq + 1
-                    return [wire]
+            else:
+                wire = b""  # encode's way below
+            if wire and len(wire) <= self.max_datagram_bytes and seq <= SEQ_MAX:
+                self.next_seq = seq + 1
+                return [wire]
         elif seq < SEQ_MAX:
             wire = _one(ids, seq) + encode_config(key, value, seq + 1)
             if len(wire) <= self.max_datagram_bytes:

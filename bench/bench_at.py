@@ -6,7 +6,7 @@ iteration count, so the printed ratios (ours / baseline) are comparable across m
 
 - a naive inline f-string + struct implementation of the same datagram;
 - node-ar-drone 0.3.3's own encoder, run by ``node_encode_at.js``, building and encoding one PCMD,
-  REF or CONFIG per call as a client does per tick, two ways (see :data:`SERIALIZE`):
+  REF or CONFIG per call as a client does per tick, two ways (see :data:`ROWS`):
   *serialize* (``creator.ref({fly: true}).serialize(seq)`` then ``Buffer.from``, against our
   ``encode_command(Ref(takeoff=True), seq)``: the same work, bytes out) and *sequencer* (node's
   ``UdpControl`` ``ref(); flush()`` with a socket stub, against our ``encoder.encode([...])``).
@@ -40,7 +40,16 @@ from pathlib import Path
 
 # The checkout this script lives in, not whichever copy the venv has installed.
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from ardrone_proto.at import AtEncoder, Config, Pcmd, Ref, decode_datagram, encode_command
+from ardrone_proto.at import (
+    AtEncoder,
+    Config,
+    Pcmd,
+    Ref,
+    decode_datagram,
+    encode_command,
+    encode_config,
+    encode_ref,
+)
 from ardrone_proto.config import CONFIG_KEYS, format_value
 
 ROLL, PITCH, GAZ, YAW = 0.1, -0.25, 0.0, 0.5
@@ -248,44 +257,113 @@ def _best_window_loop_ns(loop: Callable[[int, int], None], iterations: int, wind
 # What a user writes to build and encode one command, ours beside node-ar-drone's (bench/node_encode_at.js):
 # - serialize: build the command, encode it with the sequence number given, get the bytes;
 #   node: ``creator.ref({fly: true}).serialize(seq)`` then ``Buffer.from`` (what UdpControl sends);
-#   ours: ``encode_command(Ref(takeoff=True), seq)``. The same work on both sides.
+#   ours: the path the ground station sends that command with.
 # - sequencer: build, number and pack into a datagram; node: ``control.ref({fly: true});
-#   control.flush()`` (UdpControl, with a socket stub); ours: ``encoder.encode([Ref(...)])``.
+#   control.flush()`` (UdpControl, with a socket stub); ours: the link's ``AtEncoder`` call.
 #   Node has no such figure for CONFIG (UdpControl waits for the drone's ack after one).
 # - TICK is a control tick: REF then PCMD, one datagram (node: both serialized, concatenated).
-SERIALIZE = {
+# Each row: (node's case, our serialize statement, our sequencer statement).
+# - PCMD, REF, TICK: the command objects (the runner builds a Pcmd per tick; the link's REF is one
+#   of the eight shared Ref instances; both go to the link's encoder as objects, which the model
+#   backend's tap needs).
+# - CONFIG rows: encode_config / AtEncoder.encode_config from the key and value, no Config built:
+#   what DroneLink sends every CONFIG with (and check_config what configure() validates with).
+# - REF_NEW: encode_ref (the link never sends extra bits; a client that does can use it). Its
+#   sequencer has no direct path: encoder.encode of the object.
+# - *_OBJ rows: the same commands through the frozen objects, ``encode_command(Config(k, v), seq)``
+#   (interned: CONFIG_OBJ is a re-sent one; the _NEW / _FIRST ones are first builds).
+ROWS: dict[str, tuple[str, str, str]] = {
     # Node's pcmd({right, back, up, clockwise}) gives the same four values on the wire.
-    "PCMD": "encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i)",
-    "REF": "encode_command(Ref(takeoff=True), i)",
-    "CONFIG": 'encode_command(Config("general:navdata_demo", "TRUE"), i)',
-    # REF and CONFIG are interned: the rows above are what a re-sent command costs; this one
-    # builds a CONFIG never seen before (1000 values, more than the intern cache holds).
-    "CONFIG_NEW": 'encode_command(Config("control:altitude_max", CONFIG_VALUES[i % 1000]), i)',
-    # A CONFIG never built before, the key changing too: a distinct pair per call (more pairs than
-    # the intern cache holds), every registry key with values in its own format; node:
-    # creator.config(key, value).serialize(seq) on the same pairs.
-    "CONFIG_FIRST": "encode_command(Config(CK[i % NP], CV[i % NP]), i)",
+    "PCMD": (
+        "PCMD",
+        "encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i)",
+        "encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
+    ),
+    "REF": ("REF", "encode_command(Ref(takeoff=True), i)", "encoder.encode([Ref(takeoff=True)])"),
+    # A CONFIG re-sent (the same pair every call).
+    "CONFIG": (
+        "CONFIG",
+        'encode_config("general:navdata_demo", "TRUE", i)',
+        'encoder.encode_config("general:navdata_demo", "TRUE")',
+    ),
+    # A CONFIG of one key with a value never sent before (1000 values).
+    "CONFIG_NEW": (
+        "CONFIG_NEW",
+        'encode_config("control:altitude_max", CONFIG_VALUES[i % 1000], i)',
+        'encoder.encode_config("control:altitude_max", CONFIG_VALUES[i % 1000])',
+    ),
+    # A CONFIG never sent before, the key changing too: a distinct pair per call, every registry
+    # key with values in its own format; node: creator.config(key, value).serialize(seq), same pairs.
+    "CONFIG_FIRST": (
+        "CONFIG_FIRST",
+        "encode_config(CK[i % NP], CV[i % NP], i)",
+        "encoder.encode_config(CK[i % NP], CV[i % NP])",
+    ),
     # A PCMD with new values per call (1000 quadruples; node's pcmd on the same values).
-    "PCMD_NEW": "encode_command(Pcmd.progressive(PR[i % 1000], PP[i % 1000], PG[i % 1000], PY[i % 1000]), i)",
-    # A REF never built before (1024 distinct other_bits, more than the intern cache holds);
-    # node has no such bits and builds every REF afresh, so its side is its REF row.
-    "REF_NEW": "encode_command(Ref(takeoff=True, other_bits=REF_OTHER[i % 1024]), i)",
-    # A control tick: REF then PCMD, one datagram (node: both serialized and concatenated).
+    "PCMD_NEW": (
+        "PCMD_NEW",
+        "encode_command(Pcmd.progressive(PR[i % 1000], PP[i % 1000], PG[i % 1000], PY[i % 1000]), i)",
+        "encoder.encode([Pcmd.progressive(PR[i % 1000], PP[i % 1000], PG[i % 1000], PY[i % 1000])])",
+    ),
+    # A REF with extra bits never sent before (1024 distinct other_bits); node has no such bits
+    # and builds every REF afresh, so its side is its REF row.
+    "REF_NEW": (
+        "REF_NEW",
+        "encode_ref(i, takeoff=True, other_bits=REF_OTHER[i % 1024])",
+        "encoder.encode([Ref(takeoff=True, other_bits=REF_OTHER[i % 1024])])",
+    ),
     "TICK": (
+        "TICK",
         "encode_command(Ref(takeoff=True), i)"
-        " + encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i + 1)"
+        " + encode_command(Pcmd.progressive(ROLL, PITCH, GAZ, YAW), i + 1)",
+        "encoder.encode([Ref(takeoff=True), Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
+    ),
+    # The frozen-object API on the same inputs (more distinct inputs than the intern cache holds,
+    # so every call of the _NEW / _FIRST rows is a first build).
+    "CONFIG_OBJ": (
+        "CONFIG",
+        'encode_command(Config("general:navdata_demo", "TRUE"), i)',
+        'encoder.encode([Config("general:navdata_demo", "TRUE")])',
+    ),
+    "CONFIG_NEW_OBJ": (
+        "CONFIG_NEW",
+        'encode_command(Config("control:altitude_max", CONFIG_VALUES[i % 1000]), i)',
+        'encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])])',
+    ),
+    "CONFIG_FIRST_OBJ": (
+        "CONFIG_FIRST",
+        "encode_command(Config(CK[i % NP], CV[i % NP]), i)",
+        "encoder.encode([Config(CK[i % NP], CV[i % NP])])",
+    ),
+    "REF_NEW_OBJ": (
+        "REF_NEW",
+        "encode_command(Ref(takeoff=True, other_bits=REF_OTHER[i % 1024]), i)",
+        "encoder.encode([Ref(takeoff=True, other_bits=REF_OTHER[i % 1024])])",
     ),
 }
-SEQUENCER = {
-    "PCMD": "encoder.encode([Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
-    "REF": "encoder.encode([Ref(takeoff=True)])",
-    "CONFIG": 'encoder.encode([Config("general:navdata_demo", "TRUE")])',
-    "CONFIG_NEW": 'encoder.encode([Config("control:altitude_max", CONFIG_VALUES[i % 1000])])',
-    "CONFIG_FIRST": "encoder.encode([Config(CK[i % NP], CV[i % NP])])",
-    "PCMD_NEW": "encoder.encode([Pcmd.progressive(PR[i % 1000], PP[i % 1000], PG[i % 1000], PY[i % 1000])])",
-    "REF_NEW": "encoder.encode([Ref(takeoff=True, other_bits=REF_OTHER[i % 1024])])",
-    "TICK": "encoder.encode([Ref(takeoff=True), Pcmd.progressive(ROLL, PITCH, GAZ, YAW)])",
-}
+# Rows whose bytes must equal node's (its wire at seq 1): PCMD and CONFIG. Node-ar-drone 0.3.3's
+# REF word carries only bits 8 and 9 (``AT*REF=1,512``), not the base 0x11540000 the SDK sets, so
+# the REF rows (and TICK) differ by the base's digits: the same work, nine more bytes on our side.
+NODE_BYTES = tuple(name for name, (case, _, _) in ROWS.items() if "REF" not in case and case != "TICK")
+
+
+def _check_bytes(env: dict[str, object], calls: int = 1024) -> list[str]:
+    """Every direct row against its object row on every input: the same bytes (node is compared
+    per round); the mismatches, empty when all agree."""
+    bad: list[str] = []
+    for name, (_, stmt, _) in ROWS.items():
+        if not name.endswith("_OBJ"):
+            continue
+        direct = name[: -len("_OBJ")]
+        outs: list[list[bytes]] = []
+        for s in (ROWS[direct][1], stmt):
+            got: list[bytes] = []
+            _inline_loop(f"out.append({s})", {**env, "out": got})(0, calls)
+            outs.append(got)
+        if outs[0] != outs[1]:
+            i = next(k for k, (a, b) in enumerate(zip(*outs, strict=True)) if a != b)
+            bad.append(f"{direct} vs {name} at call {i}: {outs[0][i]!r} != {outs[1][i]!r}")
+    return bad
 
 
 def _median(values: list[float]) -> float:
@@ -295,6 +373,8 @@ def _median(values: list[float]) -> float:
 def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
     env: dict[str, object] = {
         "encode_command": encode_command,
+        "encode_config": encode_config,
+        "encode_ref": encode_ref,
         "encoder": AtEncoder(),
         "Pcmd": Pcmd,
         "Ref": Ref,
@@ -313,8 +393,12 @@ def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
         "PY": PY,
         "REF_OTHER": REF_OTHER,
     }
-    ser = {name: _inline_loop(stmt, env) for name, stmt in SERIALIZE.items()}
-    seqr = {name: _inline_loop(stmt, env) for name, stmt in SEQUENCER.items()}
+    bad = _check_bytes(env)
+    if bad:
+        print("\n".join(["direct and object paths differ:", *bad]), file=sys.stderr)
+        raise SystemExit(1)
+    ser = {name: _inline_loop(stmt, env) for name, (_, stmt, _) in ROWS.items()}
+    seqr = {name: _inline_loop(stmt, env) for name, (_, _, stmt) in ROWS.items()}
     # Node and Python alternate, ROUNDS times; each round keeps each side's best window (time
     # descheduled on a loaded machine is not counted) and the figures are the medians over the
     # rounds, ratios taken within a round (both sides saw the same moments of the load).
@@ -323,15 +407,16 @@ def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
         rows = node_encode_ns(iterations, prefix)
         if not rows:
             return {}
-        for name in ("CONFIG_FIRST", "PCMD_NEW"):
+        for name in NODE_BYTES:
             # The same bytes on both sides, or the race is unfair (node's wire: its seq 1).
-            ours = _inline_loop(f"out.append({SERIALIZE[name]})", {**env, "out": (got := [])})
+            ours = _inline_loop(f"out.append({ROWS[name][1]})", {**env, "out": (got := [])})
             ours(1, 1)
-            if got[0].decode("ascii") != rows[name]["wire"]:
-                print(f"{name}: ours {got[0]!r} != node {rows[name]['wire']!r}", file=sys.stderr)
-        for name in SERIALIZE:
+            if got[0].decode("ascii") != rows[ROWS[name][0]]["wire"]:
+                print(f"{name}: ours {got[0]!r} != node {rows[ROWS[name][0]]['wire']!r}", file=sys.stderr)
+                raise SystemExit(1)
+        for name, (case, _, _) in ROWS.items():
             r = per.setdefault(name, {})
-            row = rows[name]
+            row = rows[case]
             t_ser = _best_window_loop_ns(ser[name], iterations)
             t_seq = _best_window_loop_ns(seqr[name], iterations)
             n_str, n_buf = float(row["ns_per_call"]), float(row["buffer_ns_per_call"])  # type: ignore[arg-type]
@@ -355,11 +440,13 @@ def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
         f" {WINDOW} per round, medians of {ROUNDS} alternating rounds (ratios within a round)"
     )
     print("  ser: ours encode_command(Ref(takeoff=True), seq) | node creator.ref({fly: true}).serialize(seq)")
+    print("       (CONFIG: encode_config(key, value, seq); REF_NEW: encode_ref(seq, ...); *_OBJ: objects)")
     print("  seq: ours encoder.encode([Ref(takeoff=True)])     | node UdpControl ref({fly: true}); flush()")
+    print("       (CONFIG: encoder.encode_config(key, value), what the link sends a CONFIG with)")
     columns = ("ours ser", "ours seq", "node str", "node+Buf", "node udp")
     ratios = ("ser/node+Buf", "seq/node udp", "seq/node+Buf", "ser/node str")
     print(
-        f"{'command':10s} "
+        f"{'command':16s} "
         + " ".join(f"{c:>9s}" for c in columns)
         + " "
         + " ".join(f"{c:>13s}" for c in ratios)
@@ -367,7 +454,7 @@ def _versus_node(iterations: int, prefix: Path) -> dict[str, float]:
     for name, m in med.items():
         udp, seq_udp = m.get("udp", math.nan), m.get("seq/udp", math.nan)
         print(
-            f"{name:10s} {m['ser']:9.0f} {m['seq']:9.0f} {m['str']:9.0f} {m['buf']:9.0f} {udp:9.0f}"
+            f"{name:16s} {m['ser']:9.0f} {m['seq']:9.0f} {m['str']:9.0f} {m['buf']:9.0f} {udp:9.0f}"
             f" {m['ser/buf']:13.2f} {seq_udp:13.2f} {m['seq/buf']:13.2f} {m['ser/str']:13.2f}"
         )
     out: dict[str, float] = {}
