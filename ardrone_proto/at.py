@@ -769,15 +769,13 @@ def _one(cmd: AtCommand, seq: int) -> bytes:
 # CPython cannot make them as cheap as node-ar-drone's whole command). The command classes stay
 # for everything that keeps or compares commands (the decoder, the tap, users' code).
 
-# The REF input word for takeoff + 2 * emergency + 4 * base_bits, and the same words as
-# _REF_WORD3[base_bits][emergency][takeoff] (three subscripts by bools: cheaper than the sum).
+# The REF input word's known bits for takeoff + 2 * emergency + 4 * base_bits (the checked path;
+# encode_ref's fast path spells them as literals).
 _REF_WORDS = tuple(
     (REF_BASE if i & 4 else 0) | (REF_EMERGENCY_BIT if i & 2 else 0) | (REF_TAKEOFF_BIT if i & 1 else 0)
     for i in range(8)
 )
-_REF_WORD3 = tuple(
-    tuple(tuple(_REF_WORDS[t + 2 * e + 4 * b] for t in (0, 1)) for e in (0, 1)) for b in (0, 1)
-)
+assert (REF_BASE, REF_EMERGENCY_BIT, REF_TAKEOFF_BIT) == (0x11540000, 0x100, 0x200)
 # The fast paths compare with 2**30 - 1 rather than 2**32 - 1: CPython 3.11 specialises a
 # comparison of two one-digit ints only (a sequence number or extra bits past it take the checks).
 
@@ -822,17 +820,34 @@ def encode_ref(
     other_bits), seq)`` without building the command (same checks, same errors)."""
     # Fast path: exact bools, an exact int seq and other_bits below 2**30, the latter with none
     # of the fields' or the base's bits. Anything else: Ref's own rules, then the seq check.
+    # The known bits by identity tests on the three flags (-1: not exact bools, checked path):
+    # a fraction of what indexing a table with bools or adding them costs in CPython 3.11.
+    # (Literals: REF_BASE 0x11540000, REF_EMERGENCY_BIT 0x100, REF_TAKEOFF_BIT 0x200; asserted.)
+    if takeoff is True:
+        if emergency is False:
+            known = 0x11540200 if base_bits is True else 0x200 if base_bits is False else -1
+        elif emergency is True:
+            known = 0x11540300 if base_bits is True else 0x300 if base_bits is False else -1
+        else:
+            known = -1
+    elif takeoff is False:
+        if emergency is False:
+            known = 0x11540000 if base_bits is True else 0 if base_bits is False else -1
+        elif emergency is True:
+            known = 0x11540100 if base_bits is True else 0x100 if base_bits is False else -1
+        else:
+            known = -1
+    else:
+        known = -1
     if (
-        type(seq) is int
-        and 0 <= seq <= 1073741823  # 2**30 - 1 (see _REF_WORD3)
+        known >= 0
+        and type(seq) is int
+        and 0 <= seq <= 1073741823  # 2**30 - 1 (see _REF_WORDS)
         and type(other_bits) is int
         and 0 <= other_bits <= 1073741823
         and not other_bits & 0x11540300  # REF_BASE | REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
-        and (takeoff is True or takeoff is False)
-        and (emergency is False or emergency is True)
-        and (base_bits is True or base_bits is False)
     ):
-        return b"AT*REF=%d,%d\r" % (seq, other_bits | _REF_WORD3[base_bits][emergency][takeoff])
+        return b"AT*REF=%d,%d\r" % (seq, other_bits | known)
     t, e, b = bool(takeoff), bool(emergency), bool(base_bits)
     other = _ref_other_checked(other_bits, b)  # Ref(...) raises these before any seq check
     return b"AT*REF=%d,%d\r" % (_checked_seq(seq), other | _REF_WORDS[t + 2 * e + 4 * b])
