@@ -77,6 +77,7 @@ _REF_FIELD_BITS = REF_EMERGENCY_BIT | REF_TAKEOFF_BIT
 # their whole command as a bytes template: ``_fmt % seq`` costs about half an f-string + encode.
 _IF4 = struct.Struct("<i4f")  # flag, then the four fractions as float32
 _I5 = struct.Struct("<5i")  # the same bytes read as the five ints the wire carries
+_new_object = object.__new__
 _PCMD_PROGRESSIVE = int(PcmdFlag.PROGRESSIVE)
 _PCMD_PROGRESSIVE_COMBINED = int(PcmdFlag.PROGRESSIVE | PcmdFlag.COMBINED_YAW)
 
@@ -469,6 +470,26 @@ class Pcmd:
         cls, roll: float, pitch: float, gaz: float, yaw: float, *, combined_yaw: bool = False
     ) -> Pcmd:
         """Flag 1 (progressive), optionally with bit 1 (combined yaw)."""
+        # The runner builds one per control tick: __init__'s fast path inline, on an instance made
+        # by object.__new__ (a class call to a Python __init__ costs about a fifth of the build).
+        if (
+            cls is Pcmd
+            and type(roll) is float
+            and type(pitch) is float
+            and type(gaz) is float
+            and type(yaw) is float
+            and -1.0 <= roll <= 1.0
+            and -1.0 <= pitch <= 1.0
+            and -1.0 <= gaz <= 1.0
+            and -1.0 <= yaw <= 1.0
+        ):
+            flag = _PCMD_PROGRESSIVE_COMBINED if combined_yaw else _PCMD_PROGRESSIVE
+            self = _new_object(Pcmd)
+            d = self.__dict__
+            packed = _IF4.pack(flag, roll, pitch, gaz, yaw)
+            d["flag"], d["roll"], d["pitch"], d["gaz"], d["yaw"] = _IF4.unpack(packed)
+            d["_fmt"] = b"AT*PCMD=%%d,%d,%d,%d,%d,%d\r" % _I5.unpack(packed)
+            return self
         return cls(_PCMD_PROGRESSIVE_COMBINED if combined_yaw else _PCMD_PROGRESSIVE, roll, pitch, gaz, yaw)
 
     def wire_args(self) -> str:
