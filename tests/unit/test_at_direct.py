@@ -5,6 +5,8 @@ sends its CONFIGs through them with unchanged bytes."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -14,6 +16,7 @@ from ardrone_proto.at import (
     Config,
     ConfigIds,
     Ctrl,
+    Pcmd,
     Ref,
     check_config,
     decode_datagram,
@@ -57,11 +60,11 @@ others = st.one_of(
 
 
 def _outcome(fn: object, *args: object) -> tuple[str, object]:
-    """The bytes, or the error's type and message."""
+    """("ok", the result), or the error's type and message."""
     assert callable(fn)
     try:
-        return ("bytes", fn(*args))
-    except (AtEncodeError, TypeError) as exc:
+        return ("ok", fn(*args))
+    except (AtEncodeError, TypeError, ValueError) as exc:
         return (type(exc).__name__, str(exc))
 
 
@@ -80,8 +83,8 @@ def test_encode_config_is_the_object_path(key: object, value: object, seq: objec
     expected = _outcome(_object_config, key, value, seq)
     assert _outcome(encode_config, key, value, seq) == expected
     check = _outcome(check_config, key, value)
-    if check[0] == "bytes":  # it returned (None): the pair is valid, only the seq may be wrong
-        assert expected[0] == "bytes" or "sequence number" in str(expected[1])
+    if check[0] == "ok":  # it returned (None): the pair is valid, only the seq may be wrong
+        assert expected[0] == "ok" or "sequence number" in str(expected[1])
     else:
         assert check == _outcome(Config, key, value)
 
@@ -200,3 +203,32 @@ def test_the_link_sends_its_configs_with_the_objects_bytes() -> None:
     assert ("control:altitude_max", "3000") in pairs and ("general:ardrone_name", "ground 50%") in pairs
     assert any(b"AT*CONFIG_IDS=" in d for d in direct)  # euler_angle_max is a non-common key
     assert [c for c in observed.seen if isinstance(c, Config)] == configs
+
+
+fractions = st.one_of(
+    st.floats(min_value=-1.0, max_value=1.0),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-2, max_value=2),
+    st.sampled_from([True, None, "0.5", -0.0, 5e-324]),
+)
+
+
+@pytest.mark.timeout(300)
+@settings(max_examples=600, deadline=None)
+@given(fractions, fractions, fractions, fractions, st.booleans())
+def test_progressive_is_the_class_call(r: object, p: object, g: object, y: object, combined: bool) -> None:
+    """Pcmd.progressive builds on object.__new__ (its fast path inline): the same instance as
+    Pcmd(flag, ...) in every field, hash, template and bytes, and the same refusals."""
+    flag = 3 if combined else 1
+    got = _outcome(lambda: Pcmd.progressive(r, p, g, y, combined_yaw=combined))  # type: ignore[arg-type]
+    want = _outcome(lambda: Pcmd(flag, r, p, g, y))  # type: ignore[arg-type]
+    assert got[0] == want[0]
+    if got[0] != "ok":
+        assert got == want
+        return
+    a, b = got[1], want[1]
+    assert isinstance(a, Pcmd) and type(a) is Pcmd and a == b and hash(a) == hash(b)
+    assert a.__dict__ == b.__dict__ and list(a.__dict__) == list(b.__dict__)
+    assert encode_command(a, 7) == encode_command(b, 7)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.roll = 0.0  # type: ignore[misc]
