@@ -210,18 +210,32 @@ FIGURES: tuple[Figure, ...] = (
         "AT CONFIG build + encode / node-ar-drone", "bench_at", "at_encode_config_vs_node", "{:.2f}", "<= 1"
     ),
     Figure(
-        "AT CONFIG first build (a key/value never sent before) / node-ar-drone",
+        "AT CONFIG first build (a key never sent before), encode_config (the link's path) / node-ar-drone",
         "bench_at",
         "at_encode_config_first_vs_node",
         "{:.2f}",
         "<= 1",
     ),
     Figure(
-        "AT REF first build (new extra bits) / node-ar-drone",
+        "AT REF first build (new extra bits), encode_ref / node-ar-drone",
         "bench_at",
         "at_encode_ref_new_vs_node",
         "{:.2f}",
         "<= 1",
+    ),
+    Figure(
+        "same CONFIG first build through the frozen Config object / node-ar-drone",
+        "bench_at",
+        "at_encode_config_first_obj_vs_node",
+        "{:.2f}",
+        "–",
+    ),
+    Figure(
+        "same REF first build through the frozen Ref object / node-ar-drone",
+        "bench_at",
+        "at_encode_ref_new_obj_vs_node",
+        "{:.2f}",
+        "–",
     ),
     Figure(
         "navdata decode, 2120 B packet / node-ar-drone",
