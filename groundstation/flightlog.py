@@ -57,6 +57,19 @@ from mcap.stream_reader import StreamReader
 
 from groundstation import __version__
 from groundstation.errors import UserError
+from groundstation.flightlog_cdr import KINDS as CDR_KINDS
+from groundstation.flightlog_cdr import MESSAGE_ENCODING as CDR_ENCODING
+from groundstation.flightlog_cdr import SCHEMA_ENCODING as CDR_SCHEMA_ENCODING
+from groundstation.flightlog_cdr import CdrKind, CdrRecord
+from groundstation.flightlog_cdr import decode as decode_cdr
+
+# The runner's record builders (re-exported: the runner and the tests import them from here).
+from groundstation.flightlog_cdr import estimate_record as estimate_record
+from groundstation.flightlog_cdr import navdata_record as navdata_record
+from groundstation.flightlog_cdr import pose_record as pose_record
+from groundstation.flightlog_cdr import references_record as references_record
+from groundstation.flightlog_cdr import tick_record as tick_record
+from groundstation.flightlog_cdr import truth_record as truth_record
 from groundstation.flightlog_proto import (
     PoseEncoder,
     StampEncoder,
@@ -73,7 +86,7 @@ logger = logging.getLogger(__name__)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 MISSION_ATTACHMENT = "mission.yaml"
 METADATA_NAME = "groundstation"
-FORMAT_VERSION = "2"
+FORMAT_VERSION = "3"  # 3: the high-rate channels as CDR (ros2msg schemas); 2: all JSON
 PROFILE = ""  # no ROS profile: JSON and protobuf messages
 _NS_PER_S = 1_000_000_000
 
@@ -266,7 +279,10 @@ def to_json_value(value: Any) -> Any:
 
 def encode_payload(payload: Mapping[str, Any]) -> bytes:
     """Compact JSON bytes of a payload: one native ``orjson`` call (NaN/Inf -> null, dataclasses,
-    enums by value); the generic :func:`to_json_value` walk only for what it refuses (bytes, ...)."""
+    enums by value); the generic :func:`to_json_value` walk only for what it refuses (bytes, ...).
+    A CDR record is its JSON channel's dict (what a reader of the log gets)."""
+    if type(payload) is CdrRecord:
+        payload = payload.as_dict()
     try:
         return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
     except TypeError:
@@ -503,35 +519,62 @@ class FoxgloveMapper:
         if handler is not None:
             handler(ns, payload)
 
+    # Each handler reads a CDR record's ``head`` (``flightlog_cdr``: the values in order) directly,
+    # a mapping (a record another sink made) by name.
     def _map_mocap(self, ns: int, payload: Mapping[str, Any]) -> None:
-        # Decimated to the control rate: a 3D view needs no 100 Hz, the JSON /mocap keeps every pose.
-        if ns >= self._next_mocap_ns and payload.get("valid"):
-            self._next_mocap_ns = ns + self.mocap_period_ns
-            z = float(payload["z_m"])
-            self._z = z
+        # Decimated to the control rate: a 3D view needs no 100 Hz, the /mocap channel keeps every pose.
+        if ns < self._next_mocap_ns:
+            return
+        if type(payload) is CdrRecord:
+            v = payload.head  # (t_s, t_rx, x, y, z, qx, qy, qz, qw, source_time_s, valid)
+            if not v[10]:
+                return
+            x, y, z, q = v[2], v[3], v[4], v[5:9]
+        else:
+            if not payload.get("valid"):
+                return
+            x, y, z = payload["x_m"], payload["y_m"], float(payload["z_m"])
             q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
-            self._pose("/pose/mocap", "drone_mocap", ns, payload["x_m"], payload["y_m"], z, q)
+        self._next_mocap_ns = ns + self.mocap_period_ns
+        self._z = z
+        self._pose("/pose/mocap", "drone_mocap", ns, x, y, z, q)
 
     def _map_estimate(self, ns: int, payload: Mapping[str, Any]) -> None:
-        x, y = payload["x_m"], payload["y_m"]
+        if type(payload) is CdrRecord:
+            x, y = payload.head  # (x_m, y_m)
+        else:
+            x, y = payload["x_m"], payload["y_m"]
         self._est_xy = (x, y)
         self._pose("/pose/estimate", "drone_estimate", ns, x, y, self._z, yaw_quaternion(self._yaw))
 
     def _map_navdata(self, ns: int, payload: Mapping[str, Any]) -> None:
-        psi = payload.get("psi_rad")
-        if psi is not None:
+        if type(payload) is CdrRecord:
+            v = payload.head  # (t_s, theta, phi, psi, altitude, ..., demo at 12, ...)
+            psi, altitude = (v[3], v[4]) if v[12] else (None, None)
+        else:
+            psi, altitude = payload.get("psi_rad"), payload.get("altitude_m")
+        if psi is not None and psi - psi == 0.0:
             self._yaw = -psi  # SDK heading is clockwise; the world's yaw counter-clockwise
-        if self._z == 0.0 and payload.get("altitude_m") is not None:
-            self._z = payload["altitude_m"]
+        if self._z == 0.0 and altitude is not None and altitude - altitude == 0.0:
+            self._z = altitude
 
     def _map_truth(self, ns: int, payload: Mapping[str, Any]) -> None:
-        q = rpy_quaternion(payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"])
-        self._pose("/pose/truth", "drone_truth", ns, payload["x_m"], payload["y_m"], payload["z_m"], q)
+        if type(payload) is CdrRecord:
+            v = payload.head  # the 13 fields: t, x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r
+            x, y, z, roll, pitch, yaw = v[1], v[2], v[3], v[7], v[8], v[9]
+        else:
+            x, y, z = payload["x_m"], payload["y_m"], payload["z_m"]
+            roll, pitch, yaw = payload["roll_rad"], payload["pitch_rad"], payload["yaw_rad"]
+        self._pose("/pose/truth", "drone_truth", ns, x, y, z, rpy_quaternion(roll, pitch, yaw))
 
     def _map_references(self, ns: int, payload: Mapping[str, Any]) -> None:
         if ns >= self._next_reference_ns:  # 10 Hz is plenty for an arrow and a sphere
             self._next_reference_ns = ns + 100_000_000
-            self._reference(ns, payload)
+            if type(payload) is CdrRecord:
+                v = payload.head  # (pitch, roll, dx, dy, vx_ref, vy_ref, vx_plan, vy_plan, target_index, ...)
+                self._reference(ns, v[4], v[5], v[8])
+            else:
+                self._reference(ns, payload["vx_ref"], payload["vy_ref"], payload["target_index"])
 
     def _map_event(self, ns: int, payload: Mapping[str, Any]) -> None:
         message = f"{payload['kind']} - {payload['detail']}"
@@ -551,13 +594,12 @@ class FoxgloveMapper:
         )
         self._channel(VIDEO_CHANNEL)(frame.encode(), ns)
 
-    def _reference(self, ns: int, payload: Mapping[str, Any]) -> None:
+    def _reference(self, ns: int, vx: float, vy: float, index: int) -> None:
         fm = self._fm
         entity: dict[str, Any] = {"timestamp": self._stamp(ns), "frame_id": WORLD_FRAME, "id": "reference"}
         mission = self.mission
         z = mission.altitude_m if mission is not None else self._z
         if self._est_xy is not None:
-            vx, vy = payload["vx_ref"], payload["vy_ref"]
             speed = math.hypot(vx, vy)
             if speed > 1e-6:
                 origin = fm.Vector3(x=self._est_xy[0], y=self._est_xy[1], z=z)
@@ -573,7 +615,6 @@ class FoxgloveMapper:
                         color=fm.Color(r=1.0, g=0.8, b=0.0, a=1.0),
                     )
                 ]
-        index = payload["target_index"]
         if mission is not None and 0 <= index < len(mission.checkpoints):
             x, y = mission.checkpoints[index]
             entity["spheres"] = [
@@ -619,6 +660,10 @@ def flight_metadata(**fields: Any) -> dict[str, str]:
     return out
 
 
+_Entry = tuple[Any, Any, str, CdrKind | None]
+"""A topic's ``(channel log, mapper handler, topic, CDR kind or None)``."""
+
+
 class RecordChannels:
     """The runner's records on the channels of one ``foxglove.Context``: each record as JSON on its
     own channel and, through :class:`FoxgloveMapper`, as well-known messages. The flight log's file
@@ -638,11 +683,12 @@ class RecordChannels:
         foxglove: bool = True,
         on_due: Callable[[int], None] | None = None,
         batch_size: int = 1,
+        binary: bool = False,
     ) -> None:
         opener = sdk_channel_opener(context)
         self._opener = opener
         self.start_unix_ns = start_unix_ns
-        self._entries: dict[str, tuple[Any, Any, str]] = {}
+        self._entries: dict[str, tuple[Any, Any, str, CdrKind | None]] = {}
         self.last_ns = start_unix_ns
         self.message_count = 0
         self.mapping_errors = 0
@@ -650,39 +696,49 @@ class RecordChannels:
         self._on_due = on_due
         self.batch_size = batch_size
         """Records held before they are encoded (1: each at once, as the live stream does)."""
-        self._pending: list[tuple[tuple[Any, Any, str], int, Mapping[str, Any]]] = []
+        self.binary = binary
+        """A channel whose first record is a :class:`CdrRecord` (the runner's high-rate records) is
+        a CDR channel (``ros2msg`` schema); otherwise, and always when False (the live stream), JSON."""
+        self._pending: list[tuple[tuple[Any, Any, str, CdrKind | None], int, Mapping[str, Any]]] = []
         self.next_due_ns = _NEVER
         self.closed = False
 
-    def open(self, channel: str) -> tuple[Any, Any, str]:
-        """``(the channel's log or None, the mapper's handler or None, channel)`` of a topic, made
-        once."""
+    def open(self, channel: str, first: Mapping[str, Any] | None = None) -> _Entry:
+        """``(the channel's log or None, the mapper's handler or None, channel, its CDR kind or None)``
+        of a topic, made once (``first``: the topic's first record, which picks CDR or JSON)."""
         if self.closed:
             raise ValueError("log: the flight log is closed")
         base = _base_channel(channel)
         target = None
+        kind: CdrKind | None = None
         if base != VIDEO_CHANNEL:  # video frames are stored once, as foxglove.CompressedVideo
-            schema = CHANNEL_SCHEMAS[base]
-            data = _SCHEMA_BYTES.get(base)
-            if data is None:
-                data = _SCHEMA_BYTES[base] = json.dumps(schema).encode("utf-8")
-            target = self._opener(channel, str(schema["title"]), "jsonschema", data, "json")
+            if self.binary and type(first) is CdrRecord and first.kind is CDR_KINDS.get(base):
+                kind = first.kind
+                target = self._opener(
+                    channel, kind.schema_name, CDR_SCHEMA_ENCODING, kind.schema_data, CDR_ENCODING
+                )
+            else:
+                schema = CHANNEL_SCHEMAS[base]
+                data = _SCHEMA_BYTES.get(base)
+                if data is None:
+                    data = _SCHEMA_BYTES[base] = json.dumps(schema).encode("utf-8")
+                target = self._opener(channel, str(schema["title"]), "jsonschema", data, "json")
         handler = self.mapper.handlers.get(base) if self.mapper is not None else None
-        entry = self._entries[channel] = (target, handler, channel)
+        entry = self._entries[channel] = (target, handler, channel, kind)
         return entry
 
     def log(self, channel: str, now: float, payload: Mapping[str, Any]) -> None:
-        """Log ``payload`` (a JSON-able mapping, not to be changed afterwards) on ``channel`` at
-        ``now`` (seconds from the start). The record joins the batch; a full batch, or one whose
-        log time reached :attr:`next_due_ns`, is encoded at once (:meth:`drain`)."""
+        """Log ``payload`` (a :class:`CdrRecord` or a JSON-able mapping, not to be changed afterwards)
+        on ``channel`` at ``now`` (seconds from the start). The record joins the batch; a full
+        batch, or one whose log time reached :attr:`next_due_ns`, is written at once (:meth:`drain`)."""
         entry = self._entries.get(channel)
         if entry is None:
-            entry = self.open(channel)
+            entry = self.open(channel, payload)
         try:
             ns = self.start_unix_ns + round(now * _NS_PER_S)
         except (OverflowError, TypeError, ValueError):
             raise ValueError(f"now: expected finite seconds, got {now!r}") from None
-        if type(payload) is not dict and not isinstance(payload, Mapping):
+        if type(payload) is not CdrRecord and type(payload) is not dict and not isinstance(payload, Mapping):
             raise TypeError(f"payload: expected a mapping, got {type(payload).__name__}")
         pending = self._pending
         pending.append((entry, ns, payload))
@@ -692,10 +748,10 @@ class RecordChannels:
                 self._on_due(ns)
 
     def drain(self) -> None:
-        """Encode and write the batched records, in order (issue 17: the same code run over a batch
-        costs about half the CPU it costs run once per record between control ticks, whose code
-        and data evict it from the caches). A record that cannot be encoded as JSON is left out and
-        its ``TypeError`` raised once the others are written."""
+        """Write the batched records, in order (issue 17: the same code run over a batch costs about
+        half the CPU it costs run once per record between control ticks, whose code and data evict
+        it from the caches). A record that cannot be encoded (not JSON-able; a mapping that does not
+        fit its CDR channel) is left out and its ``TypeError`` raised once the others are written."""
         pending = self._pending
         if not pending:
             return
@@ -703,26 +759,36 @@ class RecordChannels:
         last = self.last_ns
         written = 0
         error: TypeError | None = None
-        for (target, handler, channel), ns, payload in pending:
+        for (target, handler, channel, kind), ns, payload in pending:
             if ns < last:  # kept monotonic
                 ns = last
             else:
                 last = ns
             if target is not None:
-                try:  # one native call for the runner's plain dicts
-                    data = _dumps(payload, None, _OPT_NUMPY)
-                except TypeError:
-                    try:
-                        data = encode_payload(payload)
-                    except TypeError as exc:
-                        error = error or exc
-                        continue
-                target(data, ns)
+                if kind is not None:  # a CDR channel: the record's own bytes
+                    if type(payload) is not CdrRecord or payload.kind is not kind:
+                        try:
+                            payload = kind.from_dict(payload)
+                        except (TypeError, ValueError, KeyError, IndexError, struct.error) as exc:
+                            error = error or TypeError(f"{channel}: cannot encode {payload!r} as CDR ({exc})")
+                            continue
+                    target(payload.data, ns)
+                else:
+                    try:  # one native call for plain dicts
+                        plain = payload.as_dict() if type(payload) is CdrRecord else payload
+                        data = _dumps(plain, None, _OPT_NUMPY)
+                    except TypeError:
+                        try:
+                            data = encode_payload(payload)
+                        except TypeError as exc:
+                            error = error or exc
+                            continue
+                    target(data, ns)
                 written += 1
             if handler is not None:
                 try:
                     handler(ns, payload)
-                except (KeyError, TypeError, ValueError) as exc:
+                except (KeyError, TypeError, ValueError, IndexError) as exc:
                     self._mapping_error(channel, exc)
         self.last_ns = last
         self.message_count += written
@@ -838,6 +904,7 @@ class FlightLogWriter:
         foxglove: bool = True,
         compression: str = DEFAULT_COMPRESSION,
         batch_size: int = BATCH_SIZE,
+        binary: bool = True,
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size: must be >= 1, got {batch_size!r}")
@@ -876,6 +943,7 @@ class FlightLogWriter:
             foxglove=foxglove,
             on_due=self._due,
             batch_size=batch_size,
+            binary=binary,
         )
         self.channels.next_due_ns = self.start_unix_ns + self._flush_interval_ns
         self.log: Callable[[str, float, Mapping[str, Any]], None] = self.channels.log
@@ -1008,32 +1076,46 @@ def _start_ns(metadata: Mapping[str, str]) -> int:
 
 
 def _messages(path: str | Path, stream: IO[bytes]) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    channels: dict[int, tuple[str, bool]] = {}
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str, str]] = {}
     origin = 0
     for record in _records(path, stream):
-        if isinstance(record, Channel):
-            channels[record.id] = (record.topic, record.message_encoding == "json")
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            channels[record.id] = (record.topic, record.message_encoding, schemas.get(record.schema_id, ""))
         elif isinstance(record, Metadata) and record.name == METADATA_NAME:
             origin = _start_ns(record.metadata)
         elif isinstance(record, Message):
             known = channels.get(record.channel_id)
             if known is None:
                 raise FlightLogError(f"{path}: message on an undeclared channel {record.channel_id}")
-            topic, is_json = known
-            if not is_json:
-                continue  # a Foxglove well-known (protobuf) message: derived from the JSON ones
-            try:
-                payload = json.loads(record.data)
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise FlightLogError(f"{path}: {topic}: message is not JSON ({exc})") from None
-            if not isinstance(payload, dict):
-                raise FlightLogError(f"{path}: {topic}: message is not a JSON object")
+            topic, encoding, schema = known
+            if encoding == "json":  # the project's channels up to format 2; the rare ones since
+                try:
+                    payload = json.loads(record.data)
+                except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                    raise FlightLogError(f"{path}: {topic}: message is not JSON ({exc})") from None
+                if not isinstance(payload, dict):
+                    raise FlightLogError(f"{path}: {topic}: message is not a JSON object")
+            elif encoding == CDR_ENCODING:  # the high-rate channels since format 3
+                try:
+                    decoded = decode_cdr(schema, record.data)
+                except ValueError as exc:
+                    raise FlightLogError(f"{path}: {topic}: {exc}") from None
+                if decoded is None:
+                    continue  # a CDR schema that is not one of the project's
+                payload = decoded
+            else:
+                continue  # a Foxglove well-known (protobuf) message: derived from the project's
             yield topic, (record.log_time - origin) / _NS_PER_S, payload
 
 
 def read_flight_log(path: str | Path) -> Iterator[tuple[str, float, dict[str, Any]]]:
-    """The project's JSON messages in file (= log time) order: ``(channel, time_s, payload)``, with
-    ``time_s`` in seconds since the flight's start (the runner's ``now``, to the nanosecond).
+    """The project's messages in file (= log time) order: ``(channel, time_s, payload)``, with
+    ``time_s`` in seconds since the flight's start (the runner's ``now``, to the nanosecond) and
+    ``payload`` the channel's JSON object (``CHANNEL_SCHEMAS``), whether the message is JSON (every
+    channel up to format 2) or CDR (the high-rate channels since format 3: decoded to the same dict).
 
     Raises :class:`FlightLogError` at once when the file is missing or not an MCAP file.
     """
@@ -1057,6 +1139,8 @@ class FlightLogInfo:
     """The declared JSON schema per JSON channel."""
     attachments: Mapping[str, str] = dataclasses.field(default_factory=dict)
     """Every text attachment by name (the mission, the controller profile, the design model)."""
+    ros2msg_schemas: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    """The ``ros2msg`` definition per CDR channel (its payloads decode to ``CHANNEL_SCHEMAS``'s)."""
 
 
 def read_flight_log_info(path: str | Path) -> FlightLogInfo:
@@ -1067,6 +1151,7 @@ def read_flight_log_info(path: str | Path) -> FlightLogInfo:
     channels: dict[str, str] = {}
     json_schemas: dict[str, dict[str, Any]] = {}
     attachments: dict[str, str] = {}
+    ros2msg: dict[str, str] = {}
     complete = False
     for record in _records(path, _open_checked(path)):
         if isinstance(record, Footer):
@@ -1087,6 +1172,8 @@ def read_flight_log_info(path: str | Path) -> FlightLogInfo:
                     json_schemas[record.topic] = json.loads(schema.data)
                 except (UnicodeDecodeError, json.JSONDecodeError):
                     raise FlightLogError(f"{path}: {record.topic}: schema is not JSON") from None
+            if schema is not None and schema.encoding == CDR_SCHEMA_ENCODING:
+                ros2msg.setdefault(record.topic, schema.data.decode("utf-8", "replace"))
     return FlightLogInfo(
         mission_yaml=mission,
         metadata=metadata,
@@ -1096,6 +1183,7 @@ def read_flight_log_info(path: str | Path) -> FlightLogInfo:
         start_unix_ns=_start_ns(metadata),
         json_schemas=json_schemas,
         attachments=attachments,
+        ros2msg_schemas=ros2msg,
     )
 
 
@@ -1156,104 +1244,8 @@ def decode_compressed_video(data: bytes) -> tuple[int, str, bytes, str]:
 
 
 # --- the runner's records, built directly (no dataclass walk per message) ------------------------
-
-
-def navdata_record(now: float, navdata: Any, raw: bytes | None) -> dict[str, Any]:
-    """``/navdata``: the decoded demo values (SDK senses) and the raw datagram (replay feeds it back)."""
-    demo = navdata.demo
-    if demo is None:
-        return {
-            "t_s": now, "sequence": navdata.sequence, "state": int(navdata.state), "flight_state": None,
-            "battery_percent": None, "theta_rad": None, "phi_rad": None, "psi_rad": None, "altitude_m": None,
-            "vx_mps": None, "vy_mps": None, "vz_mps": None,
-            "raw_b64": base64.b64encode(raw).decode("ascii") if raw is not None else "",
-        }  # fmt: skip
-    return {
-        "t_s": now, "sequence": navdata.sequence, "state": int(navdata.state),
-        "flight_state": int(demo.flight_state), "battery_percent": demo.battery_percent,
-        "theta_rad": demo.theta_rad, "phi_rad": demo.phi_rad, "psi_rad": demo.psi_rad,
-        "altitude_m": demo.altitude_m, "vx_mps": demo.vx_mps, "vy_mps": demo.vy_mps, "vz_mps": demo.vz_mps,
-        "raw_b64": base64.b64encode(raw).decode("ascii") if raw is not None else "",
-    }  # fmt: skip
-
-
-def pose_record(now: float, pose: Any) -> dict[str, Any]:
-    """``/mocap``: every field of the pose (NaN coordinates of an invalid pose become null)."""
-    if pose.valid:
-        return {
-            "t_s": now, "t_rx": pose.t_rx, "x_m": pose.x_m, "y_m": pose.y_m, "z_m": pose.z_m,
-            "qx": pose.qx, "qy": pose.qy, "qz": pose.qz, "qw": pose.qw, "valid": True,
-            "source_time_s": pose.source_time_s,
-        }  # fmt: skip
-    record = {"t_s": now, "t_rx": pose.t_rx, "valid": False, "source_time_s": pose.source_time_s}
-    for name in ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"):
-        value = getattr(pose, name)
-        record[name] = value if math.isfinite(value) else None
-    return record
-
-
-_TRIU: dict[int, Any] = {}
-"""Per state size, the flat indices of the covariance's upper triangle (row by row)."""
-
-
-def estimate_record(est: Any, estimator: Any) -> dict[str, Any]:
-    """``/estimate``: the state the controller used, the filter state, the covariance's upper
-    triangle (36 values for 8 states instead of 64), the innovations and the filter's counters."""
-    kf = estimator.kf
-    cov = kf.P
-    n = cov.shape[0]
-    triu = _TRIU.get(n)
-    if triu is None:
-        import numpy as np
-
-        triu = _TRIU[n] = np.flatnonzero(np.triu(np.ones((n, n), dtype=bool)))
-    mean = getattr(kf, "xl", None)  # the estimator's own list of floats (``x`` is a fresh array)
-    innov_pos, innov_vel = estimator._innov_pos, estimator._innov_vel
-    return {
-        "t": est.t, "x_m": est.x_m, "y_m": est.y_m, "vx_mps": est.vx_mps, "vy_mps": est.vy_mps,
-        "wind_x": est.wind_x, "wind_y": est.wind_y, "vx_body_mps": est.vx_body_mps,
-        "vy_body_mps": est.vy_body_mps, "std_x_m": est.std_x_m, "std_y_m": est.std_y_m,
-        "mocap_used": bool(est.mocap_used),
-        "filter": {
-            "t": est.t,
-            "x": list(mean) if mean is not None else kf.x[:, 0].tolist(),
-            "P_upper": cov.take(triu).tolist(),
-            "innovation_pos": None if innov_pos is None else [float(innov_pos[0]), float(innov_pos[1])],
-            "nis_pos": estimator._nis_pos,
-            "innovation_vel": None if innov_vel is None else [float(innov_vel[0]), float(innov_vel[1])],
-            "nis_vel": estimator._nis_vel,
-            "rejected_pos": estimator.rejected_pos,
-            "rejected_vel": estimator.rejected_vel,
-            "mocap_dropouts": estimator.mocap_dropouts,
-            "reacquisitions": estimator.reacquisitions,
-        },
-    }  # fmt: skip
-
-
-def references_record(out: Any) -> dict[str, Any]:
-    """``/references``: the controller's output of the tick."""
-    return {
-        "pitch": out.pitch, "roll": out.roll, "fsm_state": out.fsm_state.name, "dx_ref": out.dx_ref,
-        "dy_ref": out.dy_ref, "vx_ref": out.vx_ref, "vy_ref": out.vy_ref, "target_index": out.target_index,
-        "done": out.done, "vx_plan": out.vx_plan, "vy_plan": out.vy_plan, "segment_index": out.segment_index,
-        "hover": out.hover,
-    }  # fmt: skip
-
-
-_PLAIN_TRUTH: dict[type, bool] = {}
-"""Per truth type: are its instances' ``__dict__`` exactly the record (the fields, in order)?"""
-
-
-def truth_record(truth: Any) -> dict[str, Any]:
-    """``/truth``: the emulated drone's true state (a copy of a dataclass's ``__dict__`` when that
-    is exactly the record: one C call instead of 13 attribute reads)."""
-    kind = type(truth)
-    plain = _PLAIN_TRUTH.get(kind)
-    if plain is None:
-        plain = _PLAIN_TRUTH[kind] = tuple(getattr(truth, "__dict__", ())) == _TRUTH_FIELDS
-    if plain:
-        return truth.__dict__.copy()  # type: ignore[no-any-return]
-    return {name: getattr(truth, name) for name in _TRUTH_FIELDS}
+# The high-rate ones are CDR messages (``groundstation/flightlog_cdr.py``): ``navdata_record``,
+# ``pose_record``, ``estimate_record``, ``truth_record``, ``references_record``, ``tick_record``.
 
 
 def link_record(counters: Any) -> dict[str, Any]:

@@ -54,6 +54,7 @@ from groundstation.flightlog import (
     navdata_record,
     pose_record,
     references_record,
+    tick_record,
     truth_record,
 )
 from groundstation.metrics import RouteIndexAccumulator
@@ -446,7 +447,7 @@ class FlightRunner:
         self.stats.control_ticks += 1
         if self.log is not None:
             # The tick's time (replay ticks at it) and the emulated drone's truth (3D views).
-            self.log.log("/tick", now, {"t_s": now, "phase": self.phase.value})
+            self.log.log("/tick", now, tick_record(now, self.phase.value))
             truth = self.backend.truth()
             if truth is not None:
                 self.log.log("/truth", now, truth_record(truth))
