@@ -320,6 +320,9 @@ def _quat(fm: Any, q: tuple[float, float, float, float]) -> Any:
 
 
 WORLD_FRAME = "world"
+POSE_PERIOD_NS = 30_000_000
+"""The 3D views' pose period per stream (truth, estimate, mocap): the control tick's."""
+_POSE_SLACK_NS = 2_000_000  # a tick a little early (float times) still counts as the next one
 _TF_KEYS = [bytes((0x0A, n)) for n in range(128)]
 """``FrameTransforms.transforms`` field key and one-byte length, per length below 128."""
 WELL_KNOWN_TOPICS: Mapping[str, str] = {
@@ -384,8 +387,10 @@ class FoxgloveMapper:
         self._z = 0.0
         self._yaw = 0.0
         self._est_xy: tuple[float, float] | None = None
-        self.mocap_period_ns = 30_000_000
-        self._next_mocap_ns = 0
+        self.pose_period_ns = POSE_PERIOD_NS
+        """The 3D views' poses (``/pose/*``, ``/tf``) at most this often per stream (the JSON and CDR
+        channels keep every record)."""
+        self._next_mocap_ns = self._next_truth_ns = self._next_estimate_ns = 0
         self._next_reference_ns = 0
         self._encoders: dict[str, tuple[PoseEncoder, Any]] = {}
         self._stamps = StampEncoder()
@@ -522,7 +527,7 @@ class FoxgloveMapper:
     # Each handler reads a CDR record's ``head`` (``flightlog_cdr``: the values in order) directly,
     # a mapping (a record another sink made) by name.
     def _map_mocap(self, ns: int, payload: Mapping[str, Any]) -> None:
-        # Decimated to the control rate: a 3D view needs no 100 Hz, the /mocap channel keeps every pose.
+        # Decimated: a 3D view needs no 100 Hz, the /mocap channel keeps every pose.
         if ns < self._next_mocap_ns:
             return
         if type(payload) is CdrRecord:
@@ -535,7 +540,7 @@ class FoxgloveMapper:
                 return
             x, y, z = payload["x_m"], payload["y_m"], float(payload["z_m"])
             q = (payload["qx"], payload["qy"], payload["qz"], payload["qw"])
-        self._next_mocap_ns = ns + self.mocap_period_ns
+        self._next_mocap_ns = ns + self.pose_period_ns - _POSE_SLACK_NS
         self._z = z
         self._pose("/pose/mocap", "drone_mocap", ns, x, y, z, q)
 
@@ -545,6 +550,9 @@ class FoxgloveMapper:
         else:
             x, y = payload["x_m"], payload["y_m"]
         self._est_xy = (x, y)
+        if ns < self._next_estimate_ns:
+            return
+        self._next_estimate_ns = ns + self.pose_period_ns - _POSE_SLACK_NS
         self._pose("/pose/estimate", "drone_estimate", ns, x, y, self._z, yaw_quaternion(self._yaw))
 
     def _map_navdata(self, ns: int, payload: Mapping[str, Any]) -> None:
@@ -559,6 +567,9 @@ class FoxgloveMapper:
             self._z = altitude
 
     def _map_truth(self, ns: int, payload: Mapping[str, Any]) -> None:
+        if ns < self._next_truth_ns:
+            return
+        self._next_truth_ns = ns + self.pose_period_ns - _POSE_SLACK_NS
         if type(payload) is CdrRecord:
             v = payload.head  # the 13 fields: t, x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r
             x, y, z, roll, pitch, yaw = v[1], v[2], v[3], v[7], v[8], v[9]

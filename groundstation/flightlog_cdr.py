@@ -429,8 +429,29 @@ def _estimate_from_dict(p: Mapping[str, Any]) -> CdrRecord:
     return CdrRecord(ESTIMATE, data, (_float(p.get("x_m")), _float(p.get("y_m"))))
 
 
-_TRIU: dict[int, Any] = {}
-"""Per state size, the flat indices of the covariance's upper triangle (row by row)."""
+_LAST_TRIANGLE: list[Any] = []
+"""``[P, the array it is taken from, the flat indices of P's upper triangle in it]`` for the last P
+logged (the same view object every tick of a flight)."""
+
+
+def _address(array: Any) -> int:
+    return int(array.__array_interface__["data"][0])
+
+
+def _triangle_indices(cov: Any, source: Any) -> Any:
+    """Flat indices into ``source`` (``cov`` itself, or the contiguous array ``cov`` is a view of)
+    of ``cov``'s upper triangle, row by row."""
+    import numpy as np
+
+    n = cov.shape[0]
+    rows, cols = np.triu_indices(n)
+    if source is cov:
+        return np.ravel_multi_index((rows, cols), cov.shape)
+    item = cov.itemsize
+    offset = _address(cov) - _address(source)
+    flat = (offset + rows * cov.strides[0] + cols * cov.strides[1]) // item
+    assert np.array_equal(source.reshape(-1)[flat], cov[rows, cols]), "P is not a plain view"
+    return flat
 
 
 def estimate_record(est: Any, estimator: Any) -> CdrRecord:
@@ -439,13 +460,17 @@ def estimate_record(est: Any, estimator: Any) -> CdrRecord:
     innovations and the filter's counters. ``head``: ``(x_m, y_m)``."""
     kf = estimator.kf
     cov = kf.P
-    n = cov.shape[0]
-    triu = _TRIU.get(n)
-    if triu is None:
-        import numpy as np
-
-        triu = _TRIU[n] = np.flatnonzero(np.triu(np.ones((n, n), dtype=bool)))
-    triangle = cov.take(triu)
+    last = _LAST_TRIANGLE
+    if last and last[0] is cov:
+        source, triu = last[1], last[2]
+    else:
+        # The estimator's P is a view of its work matrix W (8 x 8 of 10 x 10): taking the triangle
+        # from W's contiguous buffer is one C loop; from the strided view numpy copies it first.
+        base = cov.base
+        source = base if base is not None and base.flags.c_contiguous and base.dtype == cov.dtype else cov
+        triu = _triangle_indices(cov, source)
+        _LAST_TRIANGLE[:] = [cov, source, triu]  # one estimator flies at a time: one entry
+    triangle = source.take(triu)
     if not (_NUMPY_LE and triangle.dtype.char == "d"):
         triangle = triangle.astype("<f8")
     mean = getattr(kf, "xl", None)  # the estimator's own list of floats (``x`` is a fresh array)

@@ -43,7 +43,7 @@ def _estimator_after_steps() -> tuple[Estimator, object]:
 @pytest.mark.timeout(120)
 def test_estimate_record_holds_the_filter_state_exactly() -> None:
     estimator, est = _estimator_after_steps()
-    record = estimate_record(est, estimator)
+    record = estimate_record(est, estimator).as_dict()
     jsonschema.validate(record, CHANNEL_SCHEMAS["/estimate"])
     walked = to_json_value(est)
     for name in ("t", "x_m", "y_m", "vx_mps", "vy_mps", "wind_x", "wind_y", "std_x_m", "std_y_m"):
@@ -62,9 +62,9 @@ def test_truth_record_is_every_field_in_order() -> None:
     record = truth_record(truth)
     assert list(record) == [f.name for f in dataclasses.fields(TruthState)]
     assert record == dataclasses.asdict(truth)
-    jsonschema.validate(record, CHANNEL_SCHEMAS["/truth"])
-    record["x_m"] = 99.0  # a copy: the state is not touched
-    assert truth.x_m == pytest.approx(-0.45)
+    jsonschema.validate(record.as_dict(), CHANNEL_SCHEMAS["/truth"])
+    with pytest.raises(TypeError):  # a record is read-only (the log holds it until its batch is written)
+        record["x_m"] = 99.0  # type: ignore[index]
 
     @dataclasses.dataclass(frozen=True)
     class Wider(TruthState):  # more attributes than the record: only the record's are read
@@ -87,7 +87,7 @@ def test_records_round_trip_through_a_log(tmp_path: Path) -> None:
     got = list(read_flight_log(path))
     assert [c for c, _, _ in got] == ["/tick", "/truth", "/estimate", "/truth"]
     assert got[1][2] == truth_record(truth)
-    assert got[2][2] == estimate_record(est, estimator)  # floats survive JSON exactly
+    assert got[2][2] == estimate_record(est, estimator)  # floats survive exactly
     assert [t for _, t, _ in got] == pytest.approx([0.87, 0.87, 0.87, 0.9], abs=1e-9)
     # The tick's truth and estimate frames share one /tf message; the next truth starts another.
     tfs = [m for m in read_raw_messages(path) if m.topic == "/tf"]
