@@ -54,6 +54,7 @@ def fly_once(
     log_dir: Path | None,
     compression: str | None = None,
     batch_size: int | None = None,
+    pose_period_ms: float | None = None,
 ) -> tuple[float, int, bool]:
     """CPU seconds of one flight (set-up included), messages logged, completed."""
     path = resolve_mission_path(mission_name)
@@ -69,6 +70,8 @@ def fly_once(
         if batch_size is not None:
             options["batch_size"] = batch_size
         log = FlightLogWriter(log_dir / "flight.mcap", path.read_text(encoding="utf-8"), **options)
+        if pose_period_ms is not None and log.channels.mapper is not None:
+            log.channels.mapper.pose_period_ns = round(pose_period_ms * 1e6)
     try:
         report = FlightRunner(mission, profile, design, backend, log=log).run()
     finally:
@@ -137,6 +140,7 @@ def main() -> int:
     parser.add_argument("--instructions", action="store_true", help="count instructions under valgrind")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), help="default: the writer's")
     parser.add_argument("--batch-size", type=int, help="records encoded together (default: the writer's)")
+    parser.add_argument("--pose-period-ms", type=float, help="the 3D poses' period (default: the writer's)")
     parser.add_argument("--child", choices=("bare", "base", "none", "log"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child is not None:
@@ -168,7 +172,9 @@ def main() -> int:
         cpu, _, ok = fly_once(args.mission, None)
         without.append(cpu)
         with tempfile.TemporaryDirectory(prefix="bench-flightlog-") as tmp:
-            cpu_log, messages, ok_log = fly_once(args.mission, Path(tmp), args.compression, args.batch_size)
+            cpu_log, messages, ok_log = fly_once(
+                args.mission, Path(tmp), args.compression, args.batch_size, args.pose_period_ms
+            )
         with_log.append(cpu_log)
         if not (ok and ok_log):
             print("warning: a flight did not complete", file=sys.stderr)

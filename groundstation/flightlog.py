@@ -1153,6 +1153,15 @@ class FlightLogInfo:
     ros2msg_schemas: Mapping[str, str] = dataclasses.field(default_factory=dict)
     """The ``ros2msg`` definition per CDR channel (its payloads decode to ``CHANNEL_SCHEMAS``'s)."""
 
+    @property
+    def payload_schemas(self) -> dict[str, dict[str, Any]]:
+        """The JSON schema of every channel's payloads as :func:`read_flight_log` gives them: the one
+        stored for a JSON channel, the channel's ``CHANNEL_SCHEMAS`` entry for a CDR channel."""
+        out = dict(self.json_schemas)
+        for topic in self.ros2msg_schemas:
+            out.setdefault(topic, CHANNEL_SCHEMAS[_base_channel(topic)])
+        return out
+
 
 def read_flight_log_info(path: str | Path) -> FlightLogInfo:
     """The mission YAML attachment, the metadata and the channel list of a flight log."""

@@ -68,9 +68,15 @@ def test_a_console_flight_logs_operator_records_matching_their_schema(tmp_path: 
 
 @pytest.mark.timeout(300)
 def test_every_message_matches_its_declared_schema(flight_log: Path) -> None:
+    """JSON channels against the JSON schema stored in the file; CDR channels (format 3: the
+    high-rate ones) decoded against their channel's JSON schema, and their bytes read and written
+    back identically by rosbags from the ros2msg definition stored in the file."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     info = read_flight_log_info(flight_log)
+    assert not set(info.json_schemas) & set(info.ros2msg_schemas)
     validators = {
-        topic: jsonschema.Draft202012Validator(schema) for topic, schema in info.json_schemas.items()
+        topic: jsonschema.Draft202012Validator(schema) for topic, schema in info.payload_schemas.items()
     }
     for schema in info.json_schemas.values():
         jsonschema.Draft202012Validator.check_schema(schema)
@@ -81,7 +87,17 @@ def test_every_message_matches_its_declared_schema(flight_log: Path) -> None:
         counts[channel] += 1
     # Every channel was exercised by the flight; /operator only exists with a console (next test).
     assert set(counts) == set(CHANNEL_SCHEMAS) - {"/operator"}
-    assert info.json_schemas == {c: CHANNEL_SCHEMAS[c] for c in counts}
+    assert set(info.ros2msg_schemas) == {"/navdata", "/mocap", "/estimate", "/references", "/tick", "/truth"}
+    assert info.json_schemas == {c: CHANNEL_SCHEMAS[c] for c in counts if c not in info.ros2msg_schemas}
+    store = get_typestore(Stores.EMPTY)
+    names = {m.topic: m.schema for m in read_raw_messages(flight_log) if m.encoding == "cdr"}
+    for topic, definition in info.ros2msg_schemas.items():
+        store.register(get_types_from_msg(definition, names[topic]))
+    cdr_messages = [m for m in read_raw_messages(flight_log) if m.encoding == "cdr"]
+    assert len(cdr_messages) == sum(counts[t] for t in info.ros2msg_schemas)
+    for m in cdr_messages:
+        msg = store.deserialize_cdr(m.data, m.schema)
+        assert bytes(store.serialize_cdr(msg, m.schema)) == m.data
     # The Foxglove well-known channels are there too, with their schemas.
     for topic, schema in WELL_KNOWN_TOPICS.items():
         if topic != "/video":
@@ -422,7 +438,7 @@ def test_real_time_flight_logs_off_the_tick_and_streams(
     assert "foxglove: streaming on ws://127.0.0.1:" in capsys.readouterr().err
     info = read_flight_log_info(log)
     assert info.complete and info.metadata["backend"] == "sim"
-    validators = {t: jsonschema.Draft202012Validator(s) for t, s in info.json_schemas.items()}
+    validators = {t: jsonschema.Draft202012Validator(s) for t, s in info.payload_schemas.items()}
     messages = list(read_flight_log(log))
     assert all(not list(validators[c].iter_errors(p)) for c, _, p in messages)
     ticks = [p["t_s"] for c, _, p in messages if c == "/tick"]
