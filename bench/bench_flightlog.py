@@ -21,7 +21,9 @@ The two figures differ (issue 17, ``docs/flightlog.md``): instructions count wor
 count how fast it runs. The log's code run once per record between control ticks finds its code and
 data evicted by the flight's and runs at about half the instructions per cycle it reaches in a
 tight loop; and system time (the write calls) is not an instruction. ``--batch-size 1`` writes each
-record as it comes (the writer's former behaviour), for comparison with the batched default.
+record as it comes (the writer's former behaviour), for comparison with the batched default;
+``--pose-period-ms`` sets how often the 3D views' poses (``/pose/*``, ``/tf``) are mapped per stream
+(default: the writer's, every control tick).
 """
 
 from __future__ import annotations
