@@ -117,6 +117,12 @@ class AdaptationParams:
     # The swap waits while the axis's own identified lag scale is above this (a slow axis keeps
     # the design map: its scalar gain against it is what slows the planner down for the lag).
     drag_swap_max_lag_scale: float = 1.0
+    # The filter's wind states enter the twins' input as they enter the filter's and the speed
+    # loop's (session 7, docs/delay_wind.md): the twins then predict the speed the plant flies in
+    # that wind, so holding still against a steady wind (a command with no speed) is not read as
+    # a weak plant. Off: the twins see the commands only (a crosswind in the start hover drove
+    # the gain fit to 0.45-0.6, the cascade then drove the plant ~2x too hard).
+    wind_in_twin: bool = False
 
     def __post_init__(self) -> None:
         positive = (
@@ -640,13 +646,24 @@ class PlantAdaptation:
         return fx, fy, active
 
     def observe(
-        self, now: float, vbx_mps: float, vby_mps: float, pitch: float, roll: float, active: bool
+        self,
+        now: float,
+        vbx_mps: float,
+        vby_mps: float,
+        pitch: float,
+        roll: float,
+        active: bool,
+        disturbance_b: tuple[float, float] = (0.0, 0.0),
     ) -> None:
+        """``disturbance_b``: the filter's wind as the steady speed it adds per body axis (the
+        twins' input with ``wind_in_twin``)."""
         if not self.params.enabled:
             return
         if self._times and now <= self._times[-1]:
             return
         fx, fy = self._map_speeds(pitch, roll)
+        if self.params.wind_in_twin:
+            fx, fy = fx + disturbance_b[0], fy + disturbance_b[1]
         drag = self.drag
         self._commands.append((now, fx, fy, active))
         if drag is not None:

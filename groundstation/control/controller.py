@@ -189,6 +189,8 @@ class TrajectoryController:
         # Per axis: the static map identified from the drag law replaced the design's (latched).
         self._map_swapped = [False, False]
         self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
+        self._yaw_rad = 0.0  # the heading of the last step (the body axes of ``observe``)
+        self._delay_set = 0.0  # the link delay the cascade was last told (set_delay)
 
     @property
     def at_delay_s(self) -> float:
@@ -201,7 +203,15 @@ class TrajectoryController:
     def observe(self, now: float, estimate: StateEstimate, pitch: float, roll: float, active: bool) -> None:
         """The filter's current estimate and the command in effect since the last one (runner
         hook, once per estimate): feeds the online identification."""
-        self.adaptation.observe(now, estimate.vx_body_mps, estimate.vy_body_mps, pitch, roll, active)
+        self.adaptation.observe(
+            now,
+            estimate.vx_body_mps,
+            estimate.vy_body_mps,
+            pitch,
+            roll,
+            active,
+            self._disturbance_body(estimate, self._yaw_rad),
+        )
 
     @property
     def plant_gain(self) -> tuple[float, float]:
@@ -360,6 +370,10 @@ class TrajectoryController:
         return (c * wx + s * wy, -s * wx + c * wy)
 
     def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
+        self._yaw_rad = yaw_rad
+        if self.link_delay_s != self._delay_set:
+            self._delay_set = self.link_delay_s
+            self.midlevel.set_delay(self.link_delay_s)
         self._adapt(now)
         self.fsm.set_conditions(self._disturbance_body(estimate, yaw_rad), self.link_delay_s, yaw_rad)
         ref = self.fsm.step(now, estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps)
