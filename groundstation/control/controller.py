@@ -190,7 +190,6 @@ class TrajectoryController:
         self._map_swapped = [False, False]
         self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
         self._yaw_rad = 0.0  # the heading of the last step (the body axes of ``observe``)
-        self._delay_set = 0.0  # the link delay the cascade was last told (set_delay)
 
     @property
     def at_delay_s(self) -> float:
@@ -371,9 +370,6 @@ class TrajectoryController:
 
     def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
         self._yaw_rad = yaw_rad
-        if self.link_delay_s != self._delay_set:
-            self._delay_set = self.link_delay_s
-            self.midlevel.set_delay(self.link_delay_s)
         self._adapt(now)
         self.fsm.set_conditions(self._disturbance_body(estimate, yaw_rad), self.link_delay_s, yaw_rad)
         ref = self.fsm.step(now, estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps)
