@@ -123,6 +123,10 @@ class AdaptationParams:
     # a weak plant. Off: the twins see the commands only (a crosswind in the start hover drove
     # the gain fit to 0.45-0.6, the cascade then drove the plant ~2x too hard).
     wind_in_twin: bool = False
+    # Only while the FSM hovers (the start hover, a checkpoint's hover): where the commands hold
+    # still against the wind, the case the twins cannot tell from a weak plant; in flight the fit's
+    # offset takes the wind (False: always, once ``wind_in_twin``).
+    wind_in_twin_hover_only: bool = False
 
     def __post_init__(self) -> None:
         positive = (

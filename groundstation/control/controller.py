@@ -209,8 +209,15 @@ class TrajectoryController:
             pitch,
             roll,
             active,
-            self._disturbance_body(estimate, self._yaw_rad),
+            self._twin_disturbance(estimate),
         )
+
+    def _twin_disturbance(self, estimate: StateEstimate) -> tuple[float, float]:
+        """The filter's wind for the identification's twins (``adaptation.wind_in_twin``)."""
+        prm = self.profile.adaptation
+        if not prm.wind_in_twin or (prm.wind_in_twin_hover_only and self.fsm.state is not FsmState.HOVER):
+            return 0.0, 0.0
+        return self._disturbance_body(estimate, self._yaw_rad)
 
     @property
     def plant_gain(self) -> tuple[float, float]:

@@ -86,14 +86,17 @@ def test_the_shipped_profiles_feed_the_wind_to_the_twins() -> None:
     from groundstation.benchmark import resolve_profile
 
     for name in ("high_speed", "high_precision"):
-        assert resolve_profile(name)[0].adaptation.wind_in_twin
+        prm = resolve_profile(name)[0].adaptation
+        # While the FSM hovers only: in flight the fit's offset takes the wind (docs/delay_wind.md).
+        assert prm.wind_in_twin and prm.wind_in_twin_hover_only
 
 
 @pytest.mark.timeout(1200)
 def test_a_150_ms_link_in_a_1_m_s_wind_flies_within_the_target() -> None:
     # An evaluation case of the session's tuning set (docs/delay_wind.md): cea2013_alt,
     # 150 + [0, 20] ms, 1 m/s wind from 200 deg, high_speed, lockstep, seed 2013. With the twins
-    # blind to the wind it flew d_max 0.280 m at 0.76 m/s, and the true path missed circle 1.
+    # blind to the wind it flew d_max 0.280 m at 0.76 m/s, and the true path missed circle 1: the
+    # start hover against the wind read as an x gain of 0.42 (0.65 with the wind in the twins).
     name = "high_speed: fresh: cea2013_alt, 150 + [0, 20] ms, wind 1.0 m/s from 200 deg"
     (case,) = [c for c in evaluation_cases(profiles=("high_speed",)) if c.case == name]
     result = run_episode(dataclasses.replace(case, backend="lockstep"), 2013)
