@@ -281,18 +281,9 @@ class MidLevelParams:
     slow_pos_kp: float | None = None
     slow_pos_kd: float | None = None
     slow_cross_speed_max_mps: float | None = None
-    # A long link delay (session 7, docs/delay_wind.md): the speed loop's proportional gain is
-    # divided by ``1 + delay_kp_per_s * (d - delay_kp_deadband_s)`` for the round-trip delay ``d``
-    # the estimate is propagated over beyond the dead band (0: off). The delay-predicted estimate
-    # is the design model's, so on a plant unlike it the delay is not compensated: with 140 ms each
-    # way the physical plant's y speed loop limit-cycled at full tilt (~0.7 Hz, 0.2 m across).
-    delay_kp_per_s: float = 0.0
-    delay_kp_deadband_s: float = 0.1
 
     def __post_init__(self) -> None:
         nonneg = (
-            "delay_kp_per_s",
-            "delay_kp_deadband_s",
             "pos_kp",
             "pos_kd",
             "pos_ki",
@@ -388,7 +379,6 @@ class MidLevelController:
         self._lag_scale = (1.0, 1.0)
         self._gain_maps: tuple[SpeedGainMap | None, SpeedGainMap | None] = (None, None)
         self._pos_gains = (params.pos_kp, params.pos_kd, params.cross_speed_max_mps)
-        self._kp_scale = 1.0  # the link delay's cut of the speed loop's kp (set_delay)
         self._d_pos = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self._d_spd = (_Derivative(params.derivative_tau_s), _Derivative(params.derivative_tau_s))
         self.reset()
@@ -444,12 +434,6 @@ class MidLevelController:
             # The part of the excess the (clipped) extension reaches.
             got += (want - got) * (clipped - edge) / (u - edge)
         return clipped, speed if got == want else got * gain
-
-    def set_delay(self, round_trip_s: float) -> None:
-        """The round-trip link delay the estimate is propagated over (``delay_kp_per_s``)."""
-        prm = self.params
-        excess = max(0.0, round_trip_s - prm.delay_kp_deadband_s)
-        self._kp_scale = 1.0 / (1.0 + prm.delay_kp_per_s * excess)
 
     def set_slow_plant(self, slow: bool) -> None:
         """Fly the position loop with the ``slow_*`` gains (a plant identified slower than the
@@ -559,8 +543,6 @@ class MidLevelController:
             if self._lag_scale[i] != 1.0:
                 # A plant identified s times slower: (1 + kp) s keeps the loop's bandwidth.
                 kp += prm.lag_kp_compensation * (1.0 + kp) * (self._lag_scale[i] - 1.0)
-            if self._kp_scale != 1.0:
-                kp *= self._kp_scale
             u_b[i] = vref_b[i] + ff + kp * verr[i] + g.ki * self._i_spd[i] + g.kd * dv
             u_b[i] -= prm.wind_ff_gain * disturbance_b[i]
         ubx, uby = u_b

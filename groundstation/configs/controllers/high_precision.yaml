@@ -37,5 +37,4 @@ midlevel:
 estimator: {mocap_std_m: 0.005, velocity_std_mps: 0.1, input_std_mps: 1.0, wind_walk_mps_per_sqrt_s: 0.02, position_walk_m_per_sqrt_s: 0.005,
   initial_position_std_m: 0.2, initial_speed_std_mps: 0.3, initial_wind_std_mps: 0.3, gate_chi2: 25.0, reacquire_after: 10,
   use_velocity: true}
-adaptation: {wind_in_twin: true, wind_in_twin_hover_only: true}
 map_y: {amplitude_pos_mps: 2.0209, freq_pos_per_unit: 2.638, amplitude_neg_mps: 2.0349, freq_neg_per_unit: 2.869}

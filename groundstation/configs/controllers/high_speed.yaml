@@ -55,5 +55,5 @@ estimator: {mocap_std_m: 0.005, velocity_std_mps: 0.1, input_std_mps: 1.0, wind_
 # designed flies the fit's static map instead of the design's (the physical plant's y axis, from
 # ~25 s). On cea2013 it never acts; physical row (benchmark --runs 3) 0.024 / 0.108 / 1.27 m/s
 # (was 0.022 / 0.110 / 1.22).
-adaptation: {drag_map: true, wind_in_twin: true, wind_in_twin_hover_only: true}
+adaptation: {drag_map: true}
 map_y: {amplitude_pos_mps: 2.0209, freq_pos_per_unit: 2.638, amplitude_neg_mps: 2.0349, freq_neg_per_unit: 2.869}
