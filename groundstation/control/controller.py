@@ -189,6 +189,7 @@ class TrajectoryController:
         # Per axis: the static map identified from the drag law replaced the design's (latched).
         self._map_swapped = [False, False]
         self._adapted: tuple[AxisFit, AxisFit] | None = None  # the fits _adapt last acted on
+        self._yaw_rad = 0.0  # the heading of the last step (the body axes of ``observe``)
 
     @property
     def at_delay_s(self) -> float:
@@ -201,7 +202,22 @@ class TrajectoryController:
     def observe(self, now: float, estimate: StateEstimate, pitch: float, roll: float, active: bool) -> None:
         """The filter's current estimate and the command in effect since the last one (runner
         hook, once per estimate): feeds the online identification."""
-        self.adaptation.observe(now, estimate.vx_body_mps, estimate.vy_body_mps, pitch, roll, active)
+        self.adaptation.observe(
+            now,
+            estimate.vx_body_mps,
+            estimate.vy_body_mps,
+            pitch,
+            roll,
+            active,
+            self._twin_disturbance(estimate),
+        )
+
+    def _twin_disturbance(self, estimate: StateEstimate) -> tuple[float, float]:
+        """The filter's wind for the identification's twins (``adaptation.wind_in_twin``)."""
+        prm = self.profile.adaptation
+        if not prm.wind_in_twin or (prm.wind_in_twin_hover_only and self.fsm.state is not FsmState.HOVER):
+            return 0.0, 0.0
+        return self._disturbance_body(estimate, self._yaw_rad)
 
     @property
     def plant_gain(self) -> tuple[float, float]:
@@ -360,6 +376,7 @@ class TrajectoryController:
         return (c * wx + s * wy, -s * wx + c * wy)
 
     def step(self, now: float, estimate: StateEstimate, yaw_rad: float = 0.0) -> ControlOutput:
+        self._yaw_rad = yaw_rad
         self._adapt(now)
         self.fsm.set_conditions(self._disturbance_body(estimate, yaw_rad), self.link_delay_s, yaw_rad)
         ref = self.fsm.step(now, estimate.x_m, estimate.y_m, estimate.vx_mps, estimate.vy_mps)
