@@ -272,7 +272,7 @@ def test_groundstation_video_records_the_bottom_camera(
         assert isinstance(source, CameraSource) and source.wait_ready(90)
         path = tmp_path / "cli.mp4"
         argv = ["video", "--drone-ip", HOST, "--port-offset", str(offset), "--camera", "bottom"]
-        code = main([*argv, "--record", str(path), "--duration", "3", "--quiet"])
+        code = main([*argv, "--record", str(path), "--duration", "5", "--quiet"])
         assert server.emulator.firmware.store.get("video:video_channel") == "1"
     finally:
         stop.set()
@@ -280,7 +280,10 @@ def test_groundstation_video_records_the_bottom_camera(
         server.close()
     out = capsys.readouterr().out
     summary = json.loads(out.strip().splitlines()[-1])
-    assert code == 0 and summary["recorded_frames"] > 10 and summary["bad_frames"] == 0
+    # How many frames arrive in 5 s depends on the machine's load (9 in 3 s once on a loaded CI, 91
+    # idle): the test asks for a recording that starts at an IDR and decodes whole, not a rate.
+    assert code == 0 and summary["idr_frames"] >= 1 and summary["recorded_frames"] >= 1
+    assert summary["bad_frames"] == 0 and summary["decode_errors"] == 0
     with av.open(str(path)) as mp4:
         assert sum(1 for _ in mp4.decode(video=0)) == summary["recorded_frames"]
 
