@@ -94,7 +94,9 @@ COMPETITION_RESULT: tuple[float, float, float] = (0.10, 0.62, 1.96)
 
 TARGETS: Mapping[str, Mapping[str, float]] = {
     "simplified": {"d_mean_m": 0.03, "d_max_m": 0.10, "v_mean_mps": 1.5},
-    "physical": {"d_mean_m": 0.06, "d_max_m": 0.20, "v_mean_mps": 1.5},
+    # Issue 11: one profile per speed mode serves both plants, so the physical row is a tuned row
+    # with the same targets (the looser 0.06 / 0.20 of a plant-specific profile no longer apply).
+    "physical": {"d_mean_m": 0.03, "d_max_m": 0.10, "v_mean_mps": 1.5},
 }
 ROUTE_TIME_TARGET_RATIO = 1.3
 """Route time within 30 % of the lower bound with the plant's own identified limits (issue 11)."""

@@ -366,6 +366,9 @@ def test_table_formatting_puts_the_paper_beside_the_runs() -> None:
     own = {**rows[0], "bound_plant": {"plant": "physical", "time_s": 25.0}}
     assert f"| {34.0 / 25.0:.2f} |" in format_table2_markdown([own], bound_s=31.3)
     assert "T/Tmin 1.36 vs 1.3" in format_table2_markdown([own], bound_s=31.3)
+    # The physical row is judged on the tuned rows' targets (one profile serves both plants).
+    wide = aggregate([_result(plant="physical", indices={**_result()["indices"], "d_max_m": 0.116})])
+    assert "missed: d_max 0.116 vs 0.1" in format_table2_markdown([wide], 31.3)
     slow = aggregate([_result(indices={**_result()["indices"], "d_max_m": 0.2})])
     assert "missed: d_max 0.200 vs 0.1" in format_table2_markdown([slow], 31.3)
     robust = format_robustness_markdown(
