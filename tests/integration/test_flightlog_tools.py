@@ -315,6 +315,12 @@ def test_live_foxglove_stream_of_a_lockstep_flight() -> None:
         profile = load_profile(mission.controller_path())
         report = FlightRunner(mission, profile, load_design_model(mission), backend, log=sink).run()
         assert report["completed"]
+        # A lockstep flight outruns the stream's queue on a loaded machine: its channels may be
+        # advertised only as the queue drains. Keep the server up (bounded) until the client has
+        # subscribed and received them, so the close below does not race the subscription.
+        wait_until = time.monotonic() + 90
+        while not {"/navdata", "/tf"} <= received.keys() and time.monotonic() < wait_until:
+            time.sleep(0.1)
     finally:
         hub.close()  # drains the queue, then stops the server
         done.set()
