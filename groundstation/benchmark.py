@@ -665,7 +665,14 @@ def _mission_design(mission: Mission) -> Any:
 
 def plant_route_bound(mission: Mission, steps: int = 120) -> RouteBound:
     """The bound with the mission's design model's own limits (:func:`plant_limits`)."""
-    x, y = plant_limits(_mission_design(mission))
+    return limits_route_bound(mission, plant_limits(_mission_design(mission)), steps)
+
+
+def limits_route_bound(
+    mission: Mission, limits: tuple[AxisLimits, AxisLimits], steps: int = 120
+) -> RouteBound:
+    """The mission's bound with per-axis ``(x, y)`` limits."""
+    x, y = limits
     return minimum_route_time(
         list(mission.checkpoints), radius_m=mission.checkpoint_radius_m, x_limits=x, y_limits=y, steps=steps
     )
@@ -691,13 +698,6 @@ def row_plant_limits(case: EpisodeSpec, mission: Mission) -> tuple[str, tuple[Ax
         return case.plant_label, plant_limits(case.plant.params())
     assert plant_file is not None  # a simplified case's plant is its model file or its design model
     return f"simplified ({plant_file.stem})", plant_limits(load_simplified_params(plant_file))
-
-
-def _limits_bound(mission: Mission, limits: tuple[AxisLimits, AxisLimits], steps: int) -> RouteBound:
-    x, y = limits
-    return minimum_route_time(
-        list(mission.checkpoints), radius_m=mission.checkpoint_radius_m, x_limits=x, y_limits=y, steps=steps
-    )
 
 
 def _fmt_limits(limits: Sequence[Mapping[str, float]]) -> str:
@@ -862,10 +862,18 @@ def run_benchmark(config: BenchmarkConfig, progress: Callable[[str], None] | Non
     def compute_bound() -> None:
         say("computing the route-time lower bounds while the flights run")
         bounds.append(route_bound(mission, config.bound_steps, progress=config.progress_bars))
-        bounds.append(plant_route_bound(mission, config.bound_steps))
+        # One LP search per distinct set of limits: the design model's rows share its bound.
+        by_limits: dict[tuple[AxisLimits, AxisLimits], RouteBound] = {}
+
+        def bound_of(limits: tuple[AxisLimits, AxisLimits]) -> RouteBound:
+            if limits not in by_limits:
+                by_limits[limits] = limits_route_bound(mission, limits, config.bound_steps)
+            return by_limits[limits]
+
+        bounds.append(bound_of(plant_limits(_mission_design(mission))))
         for name, limits in row_plants.values():
             if name not in plant_bounds:
-                plant_bounds[name] = (limits, _limits_bound(mission, limits, config.bound_steps))
+                plant_bounds[name] = (limits, bound_of(limits))
 
     if config.executor == "dask":
         results = run_dask(

@@ -632,13 +632,12 @@ class PlantAdaptation:
         return self.drag[0].fit(), self.drag[1].fit()
 
     def _drives(self, pitch: float, roll: float) -> tuple[float, float]:
-        """``tan(theta)`` per axis, signed as the speed it drives (the map's sign)."""
+        """``tan(theta)`` per axis of a saturated command, signed as the speed it drives."""
         tilt = self.tilt_max_rad or 0.0
-        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
         return self._signs[0] * math.tan(tilt * pitch), self._signs[1] * math.tan(tilt * roll)
 
     def _map_speeds(self, pitch: float, roll: float) -> tuple[float, float]:
-        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
+        """The maps' speeds of a saturated command."""
         return extended_forward(self.maps[0], pitch), extended_forward(self.maps[1], roll)
 
     def _acting(self, t: float) -> tuple[float, float, bool] | None:
@@ -665,6 +664,8 @@ class PlantAdaptation:
             return
         if self._times and now <= self._times[-1]:
             return
+        # The command as the firmware flies it (clamped, then the tilt saturated), once for both uses.
+        roll, pitch = saturate_tilt(max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)))
         fx, fy = self._map_speeds(pitch, roll)
         if self.params.wind_in_twin:
             fx, fy = fx + disturbance_b[0], fy + disturbance_b[1]
